@@ -1,0 +1,195 @@
+//! Command bodies behind the CLI. `main.rs` only parses arguments and calls these.
+//!
+//! Exit codes: 0 success; 1 a check failed or a run failed; 2 bad input (config, CSV,
+//! arguments) with nothing run; 3 the command is not implemented yet.
+
+use crate::backend::{self, BackendChoice};
+use crate::config::{Config, ConfigError};
+use crate::gpu::{GpuError, context};
+use serde::Serialize;
+use std::path::Path;
+
+pub mod doe;
+
+/// Why a command did not succeed.
+#[derive(Debug, thiserror::Error)]
+pub enum CmdError {
+    /// The config was refused (exit 2).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// Other bad input (exit 2).
+    #[error("{0}")]
+    BadInput(String),
+    /// No usable GPU for `--backend gpu` (exit 1).
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    /// A check ran and failed (exit 1).
+    #[error("{0}")]
+    CheckFailed(String),
+    /// Not built yet (exit 3): says what is missing.
+    #[error("`gpudem {command}` is not implemented yet: {detail}")]
+    NotImplemented {
+        /// The command.
+        command: String,
+        /// What is missing.
+        detail: String,
+    },
+    /// Anything else that went wrong while running (exit 1).
+    #[error(transparent)]
+    Other(#[from] anyhow::Error),
+}
+
+impl CmdError {
+    /// The process exit code for this error.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            CmdError::Config(_) | CmdError::BadInput(_) => 2,
+            CmdError::NotImplemented { .. } => 3,
+            CmdError::Gpu(_) | CmdError::CheckFailed(_) | CmdError::Other(_) => 1,
+        }
+    }
+}
+
+/// Result of a command.
+pub type CmdResult = Result<(), CmdError>;
+
+pub(crate) fn print_json<T: Serialize>(v: &T) -> CmdResult {
+    println!(
+        "{}",
+        serde_json::to_string_pretty(v).map_err(|e| CmdError::Other(e.into()))?
+    );
+    Ok(())
+}
+
+fn not_implemented(command: &str, detail: &str) -> CmdError {
+    CmdError::NotImplemented {
+        command: command.to_string(),
+        detail: detail.to_string(),
+    }
+}
+
+/// `gpudem adapters [--json]`.
+pub fn adapters(json: bool) -> CmdResult {
+    let list = context::list_adapters();
+    if json {
+        #[derive(Serialize)]
+        struct Out {
+            adapters: Vec<context::AdapterReport>,
+        }
+        return print_json(&Out { adapters: list });
+    }
+    if list.is_empty() {
+        println!("no adapters found: {}", GpuError::NoAdapter);
+        return Ok(());
+    }
+    for a in &list {
+        let l = &a.limits;
+        println!(
+            "{}{} [{} / {}]\n    driver: {}\n    storage binding {} MiB, buffer {} MiB, {} storage buffers/stage, \
+             {} invocations/workgroup (x <= {}), {} workgroups/dim, {} KiB shared",
+            if a.preferred { "* " } else { "  " },
+            a.name,
+            a.backend,
+            a.device_type,
+            a.driver,
+            l.max_storage_buffer_binding_size >> 20,
+            l.max_buffer_size >> 20,
+            l.max_storage_buffers_per_shader_stage,
+            l.max_compute_invocations_per_workgroup,
+            l.max_compute_workgroup_size_x,
+            l.max_compute_workgroups_per_dimension,
+            l.max_compute_workgroup_storage_size >> 10,
+        );
+    }
+    println!("(* = chosen by default; pick another with --adapter <substring> or GPUDEM_ADAPTER)");
+    Ok(())
+}
+
+/// Options shared by the simulating commands.
+#[derive(Debug, Clone, Default)]
+pub struct SimOptions {
+    /// `--backend`.
+    pub backend: BackendChoice,
+    /// `--adapter`.
+    pub adapter: Option<String>,
+}
+
+/// `gpudem run <config>`: validates the config and picks the backend; the repose scene
+/// itself is not built yet.
+pub fn run(config: &Path, sim: &SimOptions) -> CmdResult {
+    let cfg = Config::load(config)?;
+    let engine = backend::select(sim.backend, sim.adapter.as_deref())?;
+    log::info!(
+        "config {} ok (hash {}); backend {} on {}",
+        cfg.source,
+        cfg.hash_hex(),
+        engine.name(),
+        engine.adapter()
+    );
+    Err(not_implemented(
+        "run",
+        &format!(
+            "config {} is valid and backend {} ({}) is ready, but the lifting-cylinder scene \
+             (clumps, contacts, walls, factory) is not built yet",
+            cfg.source,
+            engine.name(),
+            engine.adapter()
+        ),
+    ))
+}
+
+/// `gpudem calibrate [config]`.
+pub fn calibrate(config: Option<&Path>, sim: &SimOptions) -> CmdResult {
+    let cfg = Config::load_or_default(config)?;
+    let _ = sim;
+    Err(not_implemented(
+        "calibrate",
+        &format!(
+            "config {} is valid, but the calibration chain needs the repose scene, which is not built yet",
+            cfg.source
+        ),
+    ))
+}
+
+/// `gpudem parity --stage free-fall`: the stages that exist so far.
+pub fn parity_free_fall(
+    count: usize,
+    steps: u32,
+    seed: u64,
+    adapter: Option<&str>,
+    json: bool,
+) -> CmdResult {
+    if count == 0 {
+        return Err(CmdError::BadInput("--count = 0: must be >= 1".into()));
+    }
+    let ctx = crate::gpu::GpuContext::new(adapter)?;
+    let report = crate::parity::free_fall(&ctx, count, steps, 1.0e-4, seed);
+    if json {
+        print_json(&report)?;
+    } else {
+        println!(
+            "parity of stage {} on {}: {} spheres, {} steps",
+            report.stage, report.adapter, report.count, report.steps
+        );
+        println!(
+            "{:<16} {:>12} {:>12} {:>12}  pass",
+            "quantity", "max_abs", "max_rel", "tolerance"
+        );
+        for c in &report.checks {
+            println!(
+                "{:<16} {:>12.3e} {:>12.3e} {:>12.3e}  {}",
+                c.quantity, c.max_abs, c.max_rel, c.tolerance, c.pass
+            );
+        }
+    }
+    if report.pass {
+        Ok(())
+    } else {
+        Err(CmdError::CheckFailed("parity failed".into()))
+    }
+}
+
+/// A command that does not exist yet.
+pub fn unimplemented_command(command: &str, detail: &str) -> CmdResult {
+    Err(not_implemented(command, detail))
+}

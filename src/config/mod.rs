@@ -1,0 +1,380 @@
+//! Scene configuration: TOML, parsed with serde (unknown fields rejected), then validated.
+//!
+//! Every number is SI (m, kg, s, Pa, kg/m^3) unless its key ends in `_deg`. Parsing and
+//! validation are separate: [`SceneFile`] mirrors the file, [`Config::from_toml_str`]
+//! checks every field and returns a [`Config`] only when all rules hold, otherwise every
+//! broken rule as a [`ConfigError`] naming the field path, the value and the rule.
+
+mod validate;
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub use validate::{ConfigError, Violation};
+
+/// The paper's full scene, embedded so that `gpudem` runs without any file.
+pub const GINSENG_REPOSE_TOML: &str = include_str!("../../configs/ginseng_repose.toml");
+
+/// The whole scene file, as written in TOML.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// Human-readable scene name, used in reports.
+    pub name: String,
+    /// Time stepping, gravity and stop criteria.
+    pub simulation: Simulation,
+    /// Bulk materials by name (`seed`, `aluminium`).
+    pub materials: Materials,
+    /// Pairwise contact coefficients.
+    pub interactions: Interactions,
+    /// Seed size distribution (Table 1).
+    pub particles: Particles,
+    /// Named, switchable model effects.
+    pub effects: Effects,
+    /// Contact law options.
+    pub contact: Contact,
+    /// The lifting-cylinder rig.
+    pub rig: Rig,
+    /// Measured values of the physical seeds (targets and checks, not model inputs).
+    pub measured: Measured,
+    /// Calibration factors and their ranges.
+    pub calibration: Calibration,
+}
+
+/// Time stepping, gravity and stop criteria.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    /// Seed of every random choice of a run (sizes, insertion, orientation).
+    pub seed: u64,
+    /// Gravitational acceleration, m/s^2, z up.
+    pub gravity: [f64; 3],
+    /// Time step as a fraction of the Rayleigh time of the smallest sphere, in (0, 1].
+    /// EDEM advises 0.2-0.4; the default 0.2 is the conservative end.
+    pub time_step_rayleigh_fraction: f64,
+    /// Hard limit on simulated time, s.
+    pub max_time: f64,
+    /// At-rest criterion: mean kinetic energy per seed below this, J.
+    pub rest_kinetic_energy_per_seed: f64,
+}
+
+/// A bulk, isotropic elastic material.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Material {
+    /// Mass density, kg/m^3.
+    pub density: f64,
+    /// Poisson's ratio, dimensionless, in (-1, 0.5).
+    pub poisson_ratio: f64,
+    /// Shear modulus G, Pa.
+    pub shear_modulus: f64,
+}
+
+impl Material {
+    /// Young's modulus E = 2 G (1 + nu), Pa (the paper's Eq. 3 solved for E).
+    pub fn young_modulus(&self) -> f64 {
+        2.0 * self.shear_modulus * (1.0 + self.poisson_ratio)
+    }
+}
+
+/// The two materials of the rig.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Materials {
+    /// The seeds.
+    pub seed: Material,
+    /// The plate and the cylinder.
+    pub aluminium: Material,
+}
+
+/// Contact coefficients of one material pair.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PairCoefficients {
+    /// Coefficient of restitution e, in (0, 1].
+    pub restitution: f64,
+    /// Coulomb static friction coefficient mu_s, >= 0.
+    pub static_friction: f64,
+    /// Rolling friction coefficient mu_r, >= 0 (dimensionless, EDEM's definition).
+    pub rolling_friction: f64,
+}
+
+/// The pairs of the rig.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Interactions {
+    /// Seed against seed.
+    pub seed_seed: PairCoefficients,
+    /// Seed against the aluminium plate or cylinder.
+    pub seed_aluminium: PairCoefficients,
+}
+
+/// A truncated normal distribution of one dimension, m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SizeDistribution {
+    /// Mean, m.
+    pub mean: f64,
+    /// Standard deviation, m.
+    pub std: f64,
+    /// Smallest measured value (truncation), m.
+    pub min: f64,
+    /// Largest measured value (truncation), m.
+    pub max: f64,
+}
+
+/// Seed size (Table 1): an elliptical cylinder, ellipse L x W extruded over T.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Particles {
+    /// Length L (major axis of the ellipse), m.
+    pub length: SizeDistribution,
+    /// Width W (minor axis of the ellipse), m.
+    pub width: SizeDistribution,
+    /// Thickness T (extrusion), m.
+    pub thickness: SizeDistribution,
+}
+
+/// What a clump template is matched to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShapeMatch {
+    /// The elliptical cylinder's extents and volume at the particle density.
+    Extents,
+    /// Scaled so the mean seed weighs the measured 1000-seed weight / 1000.
+    MeasuredMass,
+}
+
+/// Effect `shape`: clump resolution.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShapeEffect {
+    /// Spheres per seed clump, >= 1 (1 = volume-equivalent sphere).
+    pub spheres_per_seed: u32,
+    /// What the template matches.
+    #[serde(rename = "match")]
+    pub match_: ShapeMatch,
+}
+
+/// Effect `size_distribution`: the measured size spread.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SizeDistributionEffect {
+    /// Off: every seed has the mean size.
+    pub enabled: bool,
+    /// Scale on Table 1's standard deviations, >= 0.
+    pub std_scale: f64,
+}
+
+/// Rolling friction law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RollingModel {
+    /// EDEM's standard rolling friction: torque mu_r F_n R against the relative rotation.
+    ConstantDirectionalTorque,
+}
+
+/// Radius used in the rolling torque.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RollingRadius {
+    /// EDEM: distance from the particle's centre of mass to the contact point.
+    ContactDistance,
+    /// R1 R2 / (R1 + R2).
+    EffectiveRadius,
+}
+
+/// Effect `rolling_friction`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RollingFrictionEffect {
+    /// Off: no rolling torque at all.
+    pub enabled: bool,
+    /// The law.
+    pub model: RollingModel,
+    /// The radius in the torque.
+    pub radius: RollingRadius,
+}
+
+/// Named, switchable parts of the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Effects {
+    /// Clump resolution.
+    pub shape: ShapeEffect,
+    /// Size spread.
+    pub size_distribution: SizeDistributionEffect,
+    /// Rolling resistance.
+    pub rolling_friction: RollingFrictionEffect,
+}
+
+/// Normal/tangential contact law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactLaw {
+    /// EDEM's Hertz-Mindlin (no slip).
+    HertzMindlin,
+}
+
+/// Contact law options.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Contact {
+    /// The law.
+    pub law: ContactLaw,
+    /// Clamp the damped normal force at zero (never attractive). EDEM does not.
+    pub clamp_attractive_normal_force: bool,
+}
+
+/// Dynamic particle factory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Factory {
+    /// Seeds to generate.
+    pub count: u32,
+    /// Generation rate, seeds per second.
+    pub rate: f64,
+}
+
+/// The lifting-cylinder rig.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Rig {
+    /// Inner diameter of the cylinder, m.
+    pub cylinder_inner_diameter: f64,
+    /// Height of the cylinder, m.
+    pub cylinder_height: f64,
+    /// Wall thickness of the cylinder, m.
+    pub cylinder_wall_thickness: f64,
+    /// Lift speed, m/s.
+    pub lift_speed: f64,
+    /// Side of the square plate, m.
+    pub plate_size: f64,
+    /// Particle factory.
+    pub factory: Factory,
+}
+
+/// Measured values of the physical seeds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Measured {
+    /// Angle of repose, degrees.
+    pub repose_angle_deg: f64,
+    /// Bulk density, kg/m^3.
+    pub bulk_density: f64,
+    /// Particle density, kg/m^3.
+    pub particle_density: f64,
+    /// Mass of 1000 seeds, kg.
+    pub thousand_seed_weight: f64,
+    /// Its standard deviation, kg.
+    pub thousand_seed_weight_std: f64,
+    /// Water mass fraction, in [0, 1).
+    pub moisture_content: f64,
+    /// Poisson's ratio.
+    pub poisson_ratio: f64,
+    /// Elastic (Young's) modulus, Pa.
+    pub elastic_modulus: f64,
+    /// Shear modulus, Pa.
+    pub shear_modulus: f64,
+}
+
+/// One calibration factor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Factor {
+    /// Short symbol (the paper's A-H).
+    pub symbol: String,
+    /// Dotted path of the model parameter it sets.
+    pub parameter: String,
+    /// Low level (coded -1), in the parameter's SI unit.
+    pub low: f64,
+    /// High level (coded +1), in the parameter's SI unit.
+    pub high: f64,
+}
+
+/// Calibration factors and ranges.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// Symbols of dummy (virtual) factors of the screening design.
+    pub dummies: Vec<String>,
+    /// The factors.
+    pub factors: Vec<Factor>,
+}
+
+/// The model parameters a calibration factor may set.
+pub const CALIBRATABLE_PARAMETERS: [&str; 10] = [
+    "materials.seed.poisson_ratio",
+    "materials.seed.shear_modulus",
+    "interactions.seed_seed.restitution",
+    "interactions.seed_seed.static_friction",
+    "interactions.seed_seed.rolling_friction",
+    "interactions.seed_aluminium.restitution",
+    "interactions.seed_aluminium.static_friction",
+    "interactions.seed_aluminium.rolling_friction",
+    "materials.aluminium.poisson_ratio",
+    "materials.aluminium.shear_modulus",
+];
+
+/// A scene file that passed every rule. Only [`Config::from_toml_str`] and
+/// [`Config::load`] make one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    scene: SceneFile,
+    /// Where it came from (a path, or `<embedded ginseng_repose.toml>`).
+    pub source: String,
+}
+
+impl Config {
+    /// Parse and validate TOML text. `source` names it in messages.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<Config, ConfigError> {
+        let scene: SceneFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            source_name: source.to_string(),
+            message: e.to_string(),
+        })?;
+        validate::validate(&scene)?;
+        Ok(Config {
+            scene,
+            source: source.to_string(),
+        })
+    }
+
+    /// Read, parse and validate a file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The embedded paper scene.
+    pub fn embedded_default() -> Config {
+        Self::from_toml_str(GINSENG_REPOSE_TOML, "<embedded ginseng_repose.toml>")
+            .expect("the embedded config is valid (tested)")
+    }
+
+    /// Load `path`, or the embedded default when `None`.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Config, ConfigError> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Ok(Self::embedded_default()),
+        }
+    }
+
+    /// The validated scene.
+    pub fn scene(&self) -> &SceneFile {
+        &self.scene
+    }
+
+    /// A stable 64-bit FNV-1a hash of the canonical TOML form, to tie results to a config.
+    pub fn hash_hex(&self) -> String {
+        let canon = toml::to_string(&self.scene).expect("scene serialises");
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in canon.as_bytes() {
+            h ^= u64::from(*b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+}

@@ -1,0 +1,309 @@
+//! The rules a scene must satisfy. Each broken rule is reported with the field's dotted
+//! path, the value found and the rule, e.g.
+//! `interactions.seed_seed.restitution = 1.3: must be in (0, 1]`.
+
+use super::{CALIBRATABLE_PARAMETERS, Material, PairCoefficients, SceneFile, SizeDistribution};
+use std::fmt;
+
+/// One broken rule.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Violation {
+    /// Dotted path of the field, e.g. `materials.seed.poisson_ratio`.
+    pub path: String,
+    /// The value found, as written.
+    pub value: String,
+    /// The rule it breaks.
+    pub rule: String,
+}
+
+impl fmt::Display for Violation {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{} = {}: {}", self.path, self.value, self.rule)
+    }
+}
+
+/// Why a config was refused. The CLI maps every variant to exit code 2.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {message}")]
+    Io {
+        /// The path.
+        path: String,
+        /// The OS error.
+        message: String,
+    },
+    /// Not TOML, a wrong type, a missing or an unknown field.
+    #[error("config {source_name} does not parse: {message}")]
+    Parse {
+        /// File name or `<embedded ...>`.
+        source_name: String,
+        /// The parser's message (with line and column).
+        message: String,
+    },
+    /// Parsed, but values break rules.
+    #[error("config is invalid ({} problem{}):\n{}", .0.len(), if .0.len() == 1 { "" } else { "s" },
+        .0.iter().map(|v| format!("  {v}")).collect::<Vec<_>>().join("\n"))]
+    Invalid(Vec<Violation>),
+}
+
+struct Checker {
+    found: Vec<Violation>,
+}
+
+impl Checker {
+    fn fail(&mut self, path: &str, value: impl fmt::Display, rule: &str) {
+        self.found.push(Violation {
+            path: path.to_string(),
+            value: value.to_string(),
+            rule: rule.to_string(),
+        });
+    }
+
+    /// Non-finite numbers are refused everywhere; returns whether `v` is finite.
+    fn finite(&mut self, path: &str, v: f64) -> bool {
+        if v.is_finite() {
+            true
+        } else {
+            self.fail(path, v, "must be a finite number");
+            false
+        }
+    }
+
+    fn positive(&mut self, path: &str, v: f64) {
+        if self.finite(path, v) && v <= 0.0 {
+            self.fail(path, v, "must be > 0");
+        }
+    }
+
+    fn non_negative(&mut self, path: &str, v: f64) {
+        if self.finite(path, v) && v < 0.0 {
+            self.fail(path, v, "must be >= 0");
+        }
+    }
+
+    /// lo < v <= hi
+    fn in_open_closed(&mut self, path: &str, v: f64, lo: f64, hi: f64) {
+        if self.finite(path, v) && !(v > lo && v <= hi) {
+            self.fail(path, v, &format!("must be in ({lo}, {hi}]"));
+        }
+    }
+
+    /// lo < v < hi
+    fn in_open(&mut self, path: &str, v: f64, lo: f64, hi: f64) {
+        if self.finite(path, v) && !(v > lo && v < hi) {
+            self.fail(path, v, &format!("must be in ({lo}, {hi})"));
+        }
+    }
+
+    fn material(&mut self, path: &str, m: &Material) {
+        self.positive(&format!("{path}.density"), m.density);
+        self.in_open(&format!("{path}.poisson_ratio"), m.poisson_ratio, -1.0, 0.5);
+        self.positive(&format!("{path}.shear_modulus"), m.shear_modulus);
+    }
+
+    fn pair(&mut self, path: &str, p: &PairCoefficients) {
+        self.in_open_closed(&format!("{path}.restitution"), p.restitution, 0.0, 1.0);
+        self.non_negative(&format!("{path}.static_friction"), p.static_friction);
+        self.non_negative(&format!("{path}.rolling_friction"), p.rolling_friction);
+    }
+
+    fn size(&mut self, path: &str, s: &SizeDistribution) {
+        self.positive(&format!("{path}.mean"), s.mean);
+        self.non_negative(&format!("{path}.std"), s.std);
+        self.positive(&format!("{path}.min"), s.min);
+        self.positive(&format!("{path}.max"), s.max);
+        if s.min.is_finite() && s.max.is_finite() && s.mean.is_finite() {
+            if s.min > s.mean {
+                self.fail(
+                    &format!("{path}.min"),
+                    s.min,
+                    &format!("must be <= mean ({})", s.mean),
+                );
+            }
+            if s.max < s.mean {
+                self.fail(
+                    &format!("{path}.max"),
+                    s.max,
+                    &format!("must be >= mean ({})", s.mean),
+                );
+            }
+        }
+    }
+}
+
+/// Check every rule; all violations are returned together.
+pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
+    let mut c = Checker { found: Vec::new() };
+
+    if s.name.trim().is_empty() {
+        c.fail("name", "\"\"", "must not be empty");
+    }
+    let sim = &s.simulation;
+    for (i, g) in sim.gravity.iter().enumerate() {
+        c.finite(&format!("simulation.gravity[{i}]"), *g);
+    }
+    c.in_open_closed(
+        "simulation.time_step_rayleigh_fraction",
+        sim.time_step_rayleigh_fraction,
+        0.0,
+        1.0,
+    );
+    c.positive("simulation.max_time", sim.max_time);
+    c.positive(
+        "simulation.rest_kinetic_energy_per_seed",
+        sim.rest_kinetic_energy_per_seed,
+    );
+
+    c.material("materials.seed", &s.materials.seed);
+    c.material("materials.aluminium", &s.materials.aluminium);
+    c.pair("interactions.seed_seed", &s.interactions.seed_seed);
+    c.pair(
+        "interactions.seed_aluminium",
+        &s.interactions.seed_aluminium,
+    );
+
+    c.size("particles.length", &s.particles.length);
+    c.size("particles.width", &s.particles.width);
+    c.size("particles.thickness", &s.particles.thickness);
+    let (l, w) = (s.particles.length.mean, s.particles.width.mean);
+    if l.is_finite() && w.is_finite() && w > l {
+        c.fail(
+            "particles.width.mean",
+            w,
+            &format!("must be <= particles.length.mean ({l}): width is the ellipse's minor axis"),
+        );
+    }
+
+    if s.effects.shape.spheres_per_seed == 0 {
+        c.fail(
+            "effects.shape.spheres_per_seed",
+            0,
+            "must be >= 1 (1 = one volume-equivalent sphere)",
+        );
+    }
+    if s.effects.shape.spheres_per_seed > 64 {
+        c.fail(
+            "effects.shape.spheres_per_seed",
+            s.effects.shape.spheres_per_seed,
+            "must be <= 64",
+        );
+    }
+    c.non_negative(
+        "effects.size_distribution.std_scale",
+        s.effects.size_distribution.std_scale,
+    );
+
+    let rig = &s.rig;
+    c.positive("rig.cylinder_inner_diameter", rig.cylinder_inner_diameter);
+    c.positive("rig.cylinder_height", rig.cylinder_height);
+    c.positive("rig.cylinder_wall_thickness", rig.cylinder_wall_thickness);
+    c.positive("rig.lift_speed", rig.lift_speed);
+    c.positive("rig.plate_size", rig.plate_size);
+    if rig.plate_size.is_finite()
+        && rig.cylinder_inner_diameter.is_finite()
+        && rig.plate_size <= rig.cylinder_inner_diameter + 2.0 * rig.cylinder_wall_thickness
+    {
+        c.fail(
+            "rig.plate_size",
+            rig.plate_size,
+            "must exceed the cylinder's outer diameter",
+        );
+    }
+    if rig.factory.count == 0 {
+        c.fail("rig.factory.count", 0, "must be >= 1");
+    }
+    c.positive("rig.factory.rate", rig.factory.rate);
+    let max_len = s.particles.length.max;
+    if rig.cylinder_inner_diameter.is_finite()
+        && max_len.is_finite()
+        && rig.cylinder_inner_diameter <= max_len
+    {
+        c.fail(
+            "rig.cylinder_inner_diameter",
+            rig.cylinder_inner_diameter,
+            &format!("must exceed the largest seed length ({max_len} m): the factory region cannot hold one seed"),
+        );
+    }
+
+    let m = &s.measured;
+    c.in_open_closed("measured.repose_angle_deg", m.repose_angle_deg, 0.0, 90.0);
+    c.positive("measured.bulk_density", m.bulk_density);
+    c.positive("measured.particle_density", m.particle_density);
+    c.positive("measured.thousand_seed_weight", m.thousand_seed_weight);
+    c.non_negative(
+        "measured.thousand_seed_weight_std",
+        m.thousand_seed_weight_std,
+    );
+    if c.finite("measured.moisture_content", m.moisture_content)
+        && !(0.0..1.0).contains(&m.moisture_content)
+    {
+        c.fail(
+            "measured.moisture_content",
+            m.moisture_content,
+            "must be in [0, 1)",
+        );
+    }
+    c.in_open("measured.poisson_ratio", m.poisson_ratio, -1.0, 0.5);
+    c.positive("measured.elastic_modulus", m.elastic_modulus);
+    c.positive("measured.shear_modulus", m.shear_modulus);
+    if m.bulk_density.is_finite()
+        && m.particle_density.is_finite()
+        && m.bulk_density >= m.particle_density
+    {
+        c.fail(
+            "measured.bulk_density",
+            m.bulk_density,
+            &format!(
+                "must be below measured.particle_density ({})",
+                m.particle_density
+            ),
+        );
+    }
+
+    let mut symbols: Vec<&str> = Vec::new();
+    for (i, d) in s.calibration.dummies.iter().enumerate() {
+        let path = format!("calibration.dummies[{i}]");
+        if d.trim().is_empty() {
+            c.fail(&path, "\"\"", "must not be empty");
+        } else if symbols.contains(&d.as_str()) {
+            c.fail(&path, format!("{d:?}"), "symbol used twice");
+        }
+        symbols.push(d);
+    }
+    for (i, f) in s.calibration.factors.iter().enumerate() {
+        let path = format!("calibration.factors[{i}]");
+        if f.symbol.trim().is_empty() {
+            c.fail(&format!("{path}.symbol"), "\"\"", "must not be empty");
+        } else if symbols.contains(&f.symbol.as_str()) {
+            c.fail(
+                &format!("{path}.symbol"),
+                format!("{:?}", f.symbol),
+                "symbol used twice",
+            );
+        }
+        symbols.push(&f.symbol);
+        if !CALIBRATABLE_PARAMETERS.contains(&f.parameter.as_str()) {
+            c.fail(
+                &format!("{path}.parameter"),
+                format!("{:?}", f.parameter),
+                &format!("must be one of {}", CALIBRATABLE_PARAMETERS.join(", ")),
+            );
+        }
+        let ok_lo = c.finite(&format!("{path}.low"), f.low);
+        let ok_hi = c.finite(&format!("{path}.high"), f.high);
+        if ok_lo && ok_hi && f.low >= f.high {
+            c.fail(
+                &format!("{path}.high"),
+                f.high,
+                &format!("must be > low ({})", f.low),
+            );
+        }
+    }
+
+    if c.found.is_empty() {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid(c.found))
+    }
+}

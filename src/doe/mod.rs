@@ -1,0 +1,43 @@
+//! Design of experiments and response-surface statistics, pure host code: designs
+//! ([`design`]), model terms ([`model`]), least squares with ANOVA ([`fit`]), the analysis
+//! of a CSV of runs ([`analysis`]), desirability optimisation ([`optimize`]) and charts
+//! ([`charts`]). Reproduces the paper's Tables 9 and 13 and Eq. 5 (see `tests/doe_paper.rs`).
+
+pub mod analysis;
+pub mod charts;
+pub mod design;
+pub mod fit;
+pub mod model;
+pub mod optimize;
+
+/// Why a design, an analysis or an optimisation was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum DoeError {
+    /// A design request is impossible.
+    #[error("{0}")]
+    Design(String),
+    /// A model specification is wrong.
+    #[error("model: {0}")]
+    Model(String),
+    /// The data cannot support the model (too few runs, constant response...).
+    #[error("{0}")]
+    Data(String),
+    /// A CSV cell or header is wrong: row (1-based, header = 1), column, reason.
+    #[error("{file}: row {row}, column {column:?}: {reason}")]
+    Csv {
+        /// File name.
+        file: String,
+        /// 1-based line number (the header is row 1).
+        row: usize,
+        /// Column name.
+        column: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Aliased (linearly dependent) model terms.
+    #[error("singular design: {0}")]
+    Singular(String),
+    /// File input/output.
+    #[error("{0}")]
+    Io(String),
+}

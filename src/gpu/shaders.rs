@@ -1,0 +1,43 @@
+//! WGSL sources, embedded at build time, with one include mechanism.
+//!
+//! A line `//!include shared/<file>.wgsl` in a stage is replaced by that shared file (once
+//! per stage, even if several includes ask for it), so shared structs and maths live in
+//! `shaders/shared/` and are never pasted twice.
+
+/// Shared WGSL files, by path relative to `shaders/`.
+const SHARED: &[(&str, &str)] = &[(
+    "shared/index.wgsl",
+    include_str!("../../shaders/shared/index.wgsl"),
+)];
+
+/// Stage files, by stage name.
+pub const STAGES: &[(&str, &str)] = &[("free_fall", include_str!("../../shaders/free_fall.wgsl"))];
+
+/// The assembled source of a stage, includes resolved. Panics on an unknown stage or
+/// include: both are fixed at compile time and covered by the shader validation test.
+pub fn stage_source(name: &str) -> String {
+    let (_, text) = STAGES
+        .iter()
+        .find(|(n, _)| *n == name)
+        .unwrap_or_else(|| panic!("unknown WGSL stage {name:?}"));
+    let mut included: Vec<&str> = Vec::new();
+    let mut out = String::new();
+    for line in text.lines() {
+        if let Some(path) = line.trim().strip_prefix("//!include ") {
+            let path = path.trim();
+            if !included.contains(&path) {
+                let (_, shared) = SHARED
+                    .iter()
+                    .find(|(p, _)| *p == path)
+                    .unwrap_or_else(|| panic!("stage {name:?} includes unknown {path:?}"));
+                out.push_str(shared);
+                out.push('\n');
+                included.push(path);
+            }
+        } else {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out
+}

@@ -1,0 +1,181 @@
+//! `gpudem` command line: parses arguments and calls the library.
+
+use clap::{Parser, Subcommand};
+use gpudem::backend::BackendChoice;
+use gpudem::commands::doe::DoeCommand;
+use gpudem::commands::{self, SimOptions};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// gpudem: GPU discrete element method for calibrating granular materials.
+#[derive(Parser)]
+#[command(version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(clap::Args, Clone)]
+struct SimArgs {
+    /// Engine: auto (GPU if any adapter, else the CPU reference), gpu, cpu.
+    #[arg(long, value_enum, default_value_t = BackendChoice::Auto)]
+    backend: BackendChoice,
+    /// Adapter to use: a substring of its name, backend or driver (also GPUDEM_ADAPTER).
+    #[arg(long)]
+    adapter: Option<String>,
+}
+
+impl SimArgs {
+    fn options(&self) -> SimOptions {
+        SimOptions {
+            backend: self.backend,
+            adapter: self.adapter.clone(),
+        }
+    }
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ParityStage {
+    /// The full step pipeline on a config's scene.
+    Pipeline,
+    /// Free spheres under gravity (shaders/free_fall.wgsl).
+    FreeFall,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List GPU adapters with the limits that matter to DEM.
+    Adapters {
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run the analytic validation suite on the CPU reference.
+    Validate {
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Run a scene (the lifting-cylinder repose test).
+    Run {
+        /// Scene config (TOML).
+        config: PathBuf,
+        #[command(flatten)]
+        sim: SimArgs,
+        /// Seed override.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Compare GPU stages with their CPU mirrors.
+    Parity {
+        /// Scene config (for the pipeline stage).
+        config: Option<PathBuf>,
+        /// What to compare.
+        #[arg(long, value_enum, default_value_t = ParityStage::Pipeline)]
+        stage: ParityStage,
+        /// Steps.
+        #[arg(long, default_value_t = 1000)]
+        steps: u32,
+        /// Spheres (free-fall stage).
+        #[arg(long, default_value_t = 10_000)]
+        count: usize,
+        /// Seed of the initial state.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Adapter substring.
+        #[arg(long)]
+        adapter: Option<String>,
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Throughput benchmarks.
+    Bench {
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Measure a repose angle from a picture.
+    Measure {
+        /// The image.
+        image: PathBuf,
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Design of experiments and response surfaces.
+    Doe {
+        #[command(subcommand)]
+        command: DoeCommand,
+    },
+    /// The whole calibration chain (screening, steepest ascent, CCD, optimum, verification).
+    Calibrate {
+        /// Material config (default: the embedded ginseng config).
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        sim: SimArgs,
+        /// Output directory.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn dispatch(cli: Cli) -> commands::CmdResult {
+    match cli.command {
+        Command::Adapters { json } => commands::adapters(json),
+        Command::Validate { .. } => commands::unimplemented_command(
+            "validate",
+            "the CPU reference DEM (clumps, Hertz-Mindlin, walls) and its analytic cases are not built yet",
+        ),
+        Command::Run { config, sim, .. } => commands::run(&config, &sim.options()),
+        Command::Parity {
+            stage: ParityStage::FreeFall,
+            steps,
+            count,
+            seed,
+            adapter,
+            json,
+            ..
+        } => commands::parity_free_fall(count, steps, seed, adapter.as_deref(), json),
+        Command::Parity {
+            stage: ParityStage::Pipeline,
+            ..
+        } => commands::unimplemented_command(
+            "parity",
+            "the DEM step pipeline is not built yet; `--stage free-fall` compares the stages that exist",
+        ),
+        Command::Bench { .. } => {
+            commands::unimplemented_command("bench", "the DEM step pipeline is not built yet")
+        }
+        Command::Measure { .. } => commands::unimplemented_command(
+            "measure",
+            "the silhouette image pipeline is not built yet",
+        ),
+        Command::Doe { command } => match command {
+            DoeCommand::Design(a) => commands::doe::design_cmd(&a),
+            DoeCommand::Analyze(a) => commands::doe::analyze_cmd(&a),
+            DoeCommand::Optimize(a) => commands::doe::optimize_cmd(&a),
+        },
+        Command::Calibrate { config, sim, .. } => {
+            commands::calibrate(config.as_deref(), &sim.options())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
+    let cli = Cli::parse();
+    match dispatch(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("gpudem: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}

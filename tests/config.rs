@@ -1,0 +1,172 @@
+//! Config parsing and validation, and the CLI's behaviour on bad configs.
+
+use gpudem::config::{Config, ConfigError, GINSENG_REPOSE_TOML};
+use std::process::Command;
+
+#[test]
+fn embedded_config_is_valid_and_carries_the_papers_numbers() {
+    let cfg = Config::embedded_default();
+    let s = cfg.scene();
+    assert_eq!(s.materials.seed.density, 878.0);
+    assert_eq!(s.materials.aluminium.density, 2700.0);
+    assert_eq!(s.particles.length.mean, 5.90e-3);
+    assert_eq!(s.particles.width.std, 0.41e-3);
+    assert_eq!(s.particles.thickness.max, 4.02e-3);
+    assert_eq!(s.measured.bulk_density, 513.0);
+    assert_eq!(s.measured.thousand_seed_weight, 0.0525);
+    assert_eq!(s.measured.repose_angle_deg, 38.52);
+    assert_eq!(s.interactions.seed_seed.restitution, 0.346);
+    assert_eq!(s.interactions.seed_seed.static_friction, 0.769);
+    assert_eq!(s.interactions.seed_seed.rolling_friction, 0.49);
+    assert_eq!(s.rig.cylinder_inner_diameter, 0.033);
+    assert_eq!(s.rig.cylinder_height, 0.098);
+    assert_eq!(s.rig.lift_speed, 0.05);
+    assert_eq!(s.rig.factory.count, 1400);
+    assert_eq!(s.rig.factory.rate, 5000.0);
+    assert_eq!(s.calibration.factors.len(), 8);
+    // E = 2 G (1 + nu) = 2 * 1.66 MPa * 1.31 = 4.35 MPa, the paper's measured 4.36 MPa.
+    assert!((s.materials.seed.young_modulus() - 4.3492e6).abs() < 1e2);
+}
+
+#[test]
+fn file_on_disk_is_the_embedded_one() {
+    let disk = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/ginseng_repose.toml"
+    ))
+    .unwrap();
+    assert_eq!(disk, GINSENG_REPOSE_TOML);
+}
+
+fn with(replace: &str, by: &str) -> String {
+    assert!(
+        GINSENG_REPOSE_TOML.contains(replace),
+        "{replace:?} not in the config"
+    );
+    GINSENG_REPOSE_TOML.replacen(replace, by, 1)
+}
+
+fn violations(text: &str) -> Vec<String> {
+    match Config::from_toml_str(text, "test") {
+        Err(ConfigError::Invalid(v)) => v.iter().map(|v| v.to_string()).collect(),
+        other => panic!("expected Invalid, got {other:?}"),
+    }
+}
+
+#[test]
+fn restitution_above_one_is_refused_with_path_value_and_rule() {
+    let v = violations(&with("restitution = 0.346", "restitution = 1.3"));
+    assert_eq!(
+        v,
+        vec!["interactions.seed_seed.restitution = 1.3: must be in (0, 1]"]
+    );
+}
+
+#[test]
+fn every_material_rule_is_enforced() {
+    let cases = [
+        (
+            "shear_modulus = 1.66e6",
+            "shear_modulus = -1.0",
+            "materials.seed.shear_modulus = -1: must be > 0",
+        ),
+        (
+            "poisson_ratio = 0.31 ",
+            "poisson_ratio = 0.5 ",
+            "materials.seed.poisson_ratio = 0.5: must be in (-1, 0.5)",
+        ),
+        (
+            "static_friction = 0.55",
+            "static_friction = -0.1",
+            "interactions.seed_aluminium.static_friction = -0.1: must be >= 0",
+        ),
+        (
+            "rolling_friction = 0.49",
+            "rolling_friction = nan",
+            "interactions.seed_seed.rolling_friction = NaN: must be a finite number",
+        ),
+        (
+            "spheres_per_seed = 5",
+            "spheres_per_seed = 0",
+            "effects.shape.spheres_per_seed = 0: must be >= 1 (1 = one volume-equivalent sphere)",
+        ),
+        (
+            "max_time = 8.0",
+            "max_time = inf",
+            "simulation.max_time = inf: must be a finite number",
+        ),
+    ];
+    for (from, to, expected) in cases {
+        let v = violations(&with(from, to));
+        assert!(v.iter().any(|x| x == expected), "{to}: got {v:?}");
+    }
+}
+
+#[test]
+fn several_problems_are_reported_together() {
+    let text = with("restitution = 0.346", "restitution = 0.0").replacen(
+        "density = 878.0",
+        "density = -5.0",
+        1,
+    );
+    assert_eq!(violations(&text).len(), 2);
+}
+
+#[test]
+fn unknown_field_is_rejected() {
+    let text = with("seed = 1\n", "seed = 1\nsede = 2\n");
+    match Config::from_toml_str(&text, "test") {
+        Err(ConfigError::Parse { message, .. }) => assert!(message.contains("sede"), "{message}"),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+}
+
+#[test]
+fn factory_region_too_narrow_for_one_seed_is_refused() {
+    let v = violations(&with(
+        "cylinder_inner_diameter = 0.033",
+        "cylinder_inner_diameter = 0.005",
+    ));
+    assert!(
+        v.iter().any(|x| x.starts_with(
+            "rig.cylinder_inner_diameter = 0.005: must exceed the largest seed length"
+        )),
+        "{v:?}"
+    );
+}
+
+#[test]
+fn run_with_a_bad_value_prints_field_value_rule_and_exits_2() {
+    let dir = std::env::temp_dir().join(format!("gpudem-badcfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.toml");
+    std::fs::write(&path, with("restitution = 0.346", "restitution = 1.3")).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args(["run", path.to_str().unwrap(), "--backend", "cpu", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {stderr}");
+    assert!(
+        stderr.contains("interactions.seed_seed.restitution = 1.3: must be in (0, 1]"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.join("out").exists(),
+        "nothing may be written for a refused config"
+    );
+}
+
+#[test]
+fn unimplemented_commands_say_so_and_exit_nonzero() {
+    for args in [vec!["validate"], vec!["bench"], vec!["calibrate"]] {
+        let out = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "{args:?}: {stderr}");
+        assert!(stderr.contains("not implemented yet"), "{args:?}: {stderr}");
+    }
+}

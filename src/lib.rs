@@ -16,4 +16,7 @@ pub mod cpu;
 pub mod doe;
 pub mod gpu;
 pub mod parity;
+pub mod physics;
+pub mod scene;
 pub mod util;
+pub mod validate;

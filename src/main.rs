@@ -129,10 +129,7 @@ enum Command {
 fn dispatch(cli: Cli) -> commands::CmdResult {
     match cli.command {
         Command::Adapters { json } => commands::adapters(json),
-        Command::Validate { .. } => commands::unimplemented_command(
-            "validate",
-            "the CPU reference DEM (clumps, Hertz-Mindlin, walls) and its analytic cases are not built yet",
-        ),
+        Command::Validate { json } => commands::validate(json),
         Command::Run { config, sim, .. } => commands::run(&config, &sim.options()),
         Command::Parity {
             stage: ParityStage::FreeFall,

@@ -111,7 +111,7 @@ fn free_fall_dispatch_splits_over_two_dimensions_beyond_the_per_dimension_limit(
     let per_dim = ctx.limits.max_compute_workgroups_per_dimension as usize;
     let n = per_dim * 64 + 1000;
     let bytes = n * 16;
-    if bytes as u64 > u64::from(ctx.limits.max_storage_buffer_binding_size) {
+    if bytes as u64 > ctx.limits.max_storage_buffer_binding_size {
         eprintln!(
             "adapter binding limit below {bytes} B; two-dimensional split not reachable here"
         );

@@ -530,7 +530,7 @@ pub fn optimize_cmd(a: &OptimizeArgs) -> CmdResult {
         a.low.unwrap_or(m.response_range.0),
         a.high.unwrap_or(m.response_range.1),
     );
-    if !(lo < hi) {
+    if lo.partial_cmp(&hi) != Some(std::cmp::Ordering::Less) {
         return Err(CmdError::BadInput(format!(
             "--low {lo} / --high {hi}: low must be below high"
         )));

@@ -189,6 +189,48 @@ pub fn parity_free_fall(
     }
 }
 
+/// `gpudem validate [--json]`: the analytic cases of the CPU reference.
+pub fn validate(json: bool) -> CmdResult {
+    let start = std::time::Instant::now();
+    let (cases, pour) = crate::validate::run_all(500, 0.4);
+    let pass = cases.iter().all(|c| c.pass);
+    if json {
+        print_json(&serde_json::json!({
+            "cases": cases,
+            "pass": pass,
+            "pour": pour,
+            "wall_time_s": start.elapsed().as_secs_f64(),
+        }))?;
+    } else {
+        for c in &cases {
+            println!(
+                "{} {}
+      measured {:.6e}  expected {:.6e}  tolerance {:.3e}  ({})",
+                if c.pass { "PASS" } else { "FAIL" },
+                c.name,
+                c.measured,
+                c.expected,
+                c.tolerance,
+                c.detail
+            );
+        }
+        println!(
+            "{} of {} cases pass in {:.1} s; CPU reference on the 500-clump pour: {:.3e} sphere-steps/s ({} spheres, {} steps)",
+            cases.iter().filter(|c| c.pass).count(),
+            cases.len(),
+            start.elapsed().as_secs_f64(),
+            pour.sphere_steps_per_s,
+            pour.spheres,
+            pour.steps
+        );
+    }
+    if pass {
+        Ok(())
+    } else {
+        Err(CmdError::CheckFailed("validation failed".into()))
+    }
+}
+
 /// A command that does not exist yet.
 pub fn unimplemented_command(command: &str, detail: &str) -> CmdResult {
     Err(not_implemented(command, detail))

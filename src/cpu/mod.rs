@@ -2,4 +2,5 @@
 //! written loop-style so that a diff against the shader reads like a translation.
 //! All arithmetic is f32, like the GPU.
 
+pub mod dem;
 pub mod free_fall;

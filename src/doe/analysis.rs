@@ -387,7 +387,7 @@ pub fn analyze(table: &Table, req: &AnalysisRequest) -> Result<Analysis, DoeErro
                     )));
                 }
             };
-            if !(r.0 < r.1) {
+            if r.0.partial_cmp(&r.1) != Some(std::cmp::Ordering::Less) {
                 return Err(DoeError::Data(format!(
                     "range of {f:?} = {}:{}: low must be below high",
                     r.0, r.1

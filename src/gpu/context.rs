@@ -72,7 +72,7 @@ impl DemLimits {
     /// Extract from wgpu's limits.
     pub fn from_wgpu(l: &wgpu::Limits) -> Self {
         DemLimits {
-            max_storage_buffer_binding_size: l.max_storage_buffer_binding_size as u64,
+            max_storage_buffer_binding_size: l.max_storage_buffer_binding_size,
             max_buffer_size: l.max_buffer_size,
             max_storage_buffers_per_shader_stage: l.max_storage_buffers_per_shader_stage,
             max_compute_invocations_per_workgroup: l.max_compute_invocations_per_workgroup,

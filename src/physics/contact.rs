@@ -1,0 +1,210 @@
+//! The contact law: EDEM's Hertz-Mindlin (no slip) with Coulomb friction and the constant
+//! directional torque (CDT) rolling friction.
+//!
+//! Source: EDEM 2.x-2023 Theory Reference Guide, "Hertz-Mindlin (no slip) contact model"
+//! and "Rolling friction"; Tsuji, Tanaka & Ishida (1992) for the damping form;
+//! Mindlin & Deresiewicz (1953) for the tangential stiffness.
+//!
+//! With overlap delta, effective radius R* (1/R* = 1/R1 + 1/R2; R* = R1 against a wall),
+//! effective Young's modulus E* (1/E* = (1-nu1^2)/E1 + (1-nu2^2)/E2), effective shear
+//! modulus G* (1/G* = (2-nu1)/G1 + (2-nu2)/G2) and effective mass m* (1/m* = 1/m1 + 1/m2;
+//! m* = m1 against a wall; for clumps the clump masses):
+//!
+//! - normal:      F_n = 4/3 E* sqrt(R*) delta^(3/2)
+//! - normal damping:  F_n^d = -2 sqrt(5/6) beta sqrt(S_n m*) v_n,  S_n = 2 E* sqrt(R* delta)
+//! - tangential:  F_t = -S_t delta_t,  S_t = 8 G* sqrt(R* delta), delta_t the accumulated
+//!   tangential displacement (contact history)
+//! - tangential damping: F_t^d = -2 sqrt(5/6) beta sqrt(S_t m*) v_t
+//! - beta = ln e / sqrt(ln^2 e + pi^2) (negative, so the damping opposes the motion)
+//! - Coulomb: |F_t| <= mu_s |F_n|; when exceeded the spring is reset to the slip limit
+//! - rolling (CDT): tau = -mu_r F_n R_i w_hat, w_hat the unit relative angular velocity,
+//!   R_i the distance from the body's centre of mass to the contact point (EDEM), or
+//!   R1 R2 / (R1 + R2) as an option.
+//!
+//! Contract: a law reads a [`ContactInput`] (geometry, relative velocities, pair
+//! parameters), reads and writes the contact's tangential history, and writes a
+//! [`ContactOutput`] (force on body 1 and rolling torque on body 1, world frame). The
+//! caller applies -force and the opposite rolling torque to body 2, and the lever-arm
+//! torques to both.
+
+use crate::config::{PairCoefficients, RollingRadius};
+use glam::Vec3;
+
+/// Damping ratio from the coefficient of restitution, EDEM/Tsuji form:
+/// beta = ln e / sqrt(ln^2 e + pi^2). Zero for e = 1 (undamped).
+pub fn beta(restitution: f32) -> f32 {
+    let l = restitution.ln();
+    l / (l * l + std::f32::consts::PI * std::f32::consts::PI).sqrt()
+}
+
+/// Parameters of one material pair, precomputed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairParams {
+    /// Effective Young's modulus E*, Pa.
+    pub e_star: f32,
+    /// Effective shear modulus G*, Pa.
+    pub g_star: f32,
+    /// Damping ratio beta (<= 0).
+    pub beta: f32,
+    /// Static friction coefficient.
+    pub mu_s: f32,
+    /// Rolling friction coefficient (0 when rolling friction is off).
+    pub mu_r: f32,
+}
+
+impl PairParams {
+    /// From two materials (E, nu, G) and the pair coefficients.
+    pub fn new(
+        m1: &crate::config::Material,
+        m2: &crate::config::Material,
+        c: &PairCoefficients,
+        rolling: bool,
+    ) -> PairParams {
+        let (e1, e2) = (m1.young_modulus(), m2.young_modulus());
+        let e_star =
+            1.0 / ((1.0 - m1.poisson_ratio.powi(2)) / e1 + (1.0 - m2.poisson_ratio.powi(2)) / e2);
+        let g_star = 1.0
+            / ((2.0 - m1.poisson_ratio) / m1.shear_modulus
+                + (2.0 - m2.poisson_ratio) / m2.shear_modulus);
+        PairParams {
+            e_star: e_star as f32,
+            g_star: g_star as f32,
+            beta: beta(c.restitution as f32),
+            mu_s: c.static_friction as f32,
+            mu_r: if rolling {
+                c.rolling_friction as f32
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+/// Options of the law that change the answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawOptions {
+    /// Which radius the rolling torque uses.
+    pub rolling_radius: RollingRadius,
+    /// Clamp the damped normal force at zero (EDEM does not).
+    pub clamp_attractive: bool,
+}
+
+/// What a contact law reads.
+#[derive(Debug, Clone, Copy)]
+pub struct ContactInput {
+    /// Unit normal pointing from body 2 to body 1.
+    pub normal: Vec3,
+    /// Overlap, m (> 0).
+    pub overlap: f32,
+    /// Effective radius R*, m.
+    pub r_eff: f32,
+    /// Effective mass m*, kg.
+    pub m_eff: f32,
+    /// Relative velocity of body 1 w.r.t. body 2 at the contact point, m/s.
+    pub v_rel: Vec3,
+    /// Relative angular velocity w1 - w2, rad/s.
+    pub w_rel: Vec3,
+    /// Distance from body 1's centre of mass to the contact point, m.
+    pub lever1: f32,
+    /// Sphere radii of the two spheres in contact (R2 = infinity for a wall), m.
+    pub radius1: f32,
+    /// See `radius1`.
+    pub radius2: f32,
+    /// Time step, s (to advance the tangential spring).
+    pub dt: f32,
+}
+
+/// What a contact law writes.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ContactOutput {
+    /// Force on body 1 at the contact point, N (body 2 gets the opposite).
+    pub force: Vec3,
+    /// Rolling torque on body 1, N m (body 2 gets the opposite for particle pairs).
+    pub rolling_torque: Vec3,
+    /// Normal force magnitude (may be negative at the end of a contact when not clamped), N.
+    pub normal_force: f32,
+}
+
+/// Hertz-Mindlin (no slip) + CDT rolling friction. `history` is the tangential
+/// displacement delta_t (m), read and updated.
+pub fn hertz_mindlin(
+    inp: &ContactInput,
+    p: &PairParams,
+    opt: &LawOptions,
+    history: &mut Vec3,
+) -> ContactOutput {
+    let n = inp.normal;
+    let sqrt_rd = (inp.r_eff * inp.overlap).sqrt();
+    let sqrt56 = (5.0f32 / 6.0).sqrt();
+    // Normal: elastic + damping.
+    let fn_el = 4.0 / 3.0 * p.e_star * sqrt_rd * inp.overlap;
+    let s_n = 2.0 * p.e_star * sqrt_rd;
+    let v_n = inp.v_rel.dot(n);
+    // Damping opposes the normal relative velocity: with c = -2 sqrt(5/6) beta sqrt(S_n m*)
+    // (> 0 since beta <= 0) the force on body 1 along n is -c v_n (v_n < 0 while approaching).
+    let fn_damp = 2.0 * sqrt56 * p.beta * (s_n * inp.m_eff).sqrt() * v_n;
+    let mut f_n = fn_el + fn_damp;
+    if opt.clamp_attractive {
+        f_n = f_n.max(0.0);
+    }
+    // Tangential: rotate the history into the current tangent plane, advance, cap.
+    let v_t = inp.v_rel - v_n * n;
+    let mut dt_hist = *history - history.dot(n) * n;
+    dt_hist += v_t * inp.dt;
+    let s_t = 8.0 * p.g_star * sqrt_rd;
+    let ft_spring = -s_t * dt_hist;
+    let ft_damp = 2.0 * sqrt56 * p.beta * (s_t * inp.m_eff).sqrt() * v_t;
+    let mut f_t = ft_spring + ft_damp;
+    let cap = p.mu_s * f_n.abs();
+    let ft_mag = f_t.length();
+    if ft_mag > cap {
+        // Sliding: the force sits at the Coulomb limit; the spring is reset to match it.
+        if ft_mag > 0.0 {
+            f_t *= cap / ft_mag;
+        }
+        dt_hist = if s_t > 0.0 {
+            -(f_t - ft_damp) / s_t
+        } else {
+            Vec3::ZERO
+        };
+        // Keep the spring within the limit too (it would otherwise store more than mu F_n).
+        let lim = cap / s_t.max(f32::MIN_POSITIVE);
+        if dt_hist.length() > lim {
+            dt_hist = dt_hist.normalize_or_zero() * lim;
+        }
+    }
+    *history = dt_hist;
+    // Rolling friction: constant directional torque against the relative rotation.
+    let mut rolling_torque = Vec3::ZERO;
+    let w = inp.w_rel.length();
+    if p.mu_r > 0.0 && w > 1e-12 {
+        let r = match opt.rolling_radius {
+            RollingRadius::ContactDistance => inp.lever1,
+            RollingRadius::EffectiveRadius => {
+                if inp.radius2.is_finite() {
+                    inp.radius1 * inp.radius2 / (inp.radius1 + inp.radius2)
+                } else {
+                    inp.radius1
+                }
+            }
+        };
+        rolling_torque = -p.mu_r * f_n.abs() * r * (inp.w_rel / w);
+    }
+    ContactOutput {
+        force: f_n * n + f_t,
+        rolling_torque,
+        normal_force: f_n,
+    }
+}
+
+/// Rayleigh time step of a sphere, s: T_R = pi R sqrt(rho / G) / (0.1631 nu + 0.8766)
+/// (EDEM's definition).
+pub fn rayleigh_time(radius: f64, density: f64, shear_modulus: f64, poisson: f64) -> f64 {
+    std::f64::consts::PI * radius * (density / shear_modulus).sqrt() / (0.1631 * poisson + 0.8766)
+}
+
+/// Hertz contact duration of an undamped impact, s:
+/// t_c = 2.868 (m*^2 / (R* E*^2 v0))^(1/5) (Johnson, Contact Mechanics, 1985, eq. 11.24).
+pub fn hertz_contact_time(m_eff: f64, r_eff: f64, e_star: f64, v0: f64) -> f64 {
+    2.868 * (m_eff * m_eff / (r_eff * e_star * e_star * v0)).powf(0.2)
+}

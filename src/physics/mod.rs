@@ -1,0 +1,3 @@
+//! Contact physics shared by the CPU reference and (as WGSL twins) the GPU pipeline.
+
+pub mod contact;

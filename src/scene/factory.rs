@@ -1,0 +1,238 @@
+//! EDEM-style dynamic particle factory: a region, a rate (seeds per second), a total count,
+//! random orientation and size, an initial velocity, and no overlap at insertion: each seed
+//! gets up to `max_attempts` random positions; a seed that fits nowhere is counted as not
+//! placed (reported), never inserted overlapping.
+
+use super::template::{TemplateError, random_orientation, seed_template};
+use crate::config::SizeDistribution;
+use crate::cpu::dem::World;
+use glam::Vec3;
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+/// Where seeds appear.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Region {
+    /// Vertical cylinder: axis (x, y), bottom height, radius, height.
+    Cylinder {
+        /// Axis (x, y), m.
+        axis: [f32; 2],
+        /// Bottom, m.
+        z0: f32,
+        /// Radius, m.
+        radius: f32,
+        /// Height, m.
+        height: f32,
+    },
+    /// Axis-aligned box.
+    Box {
+        /// Lower corner, m.
+        lo: Vec3,
+        /// Upper corner, m.
+        hi: Vec3,
+    },
+}
+
+/// Seed sizes: Table 1's truncated normals, scaled spread, or all at the mean.
+#[derive(Debug, Clone, Copy)]
+pub struct SizeSampler {
+    /// Length L, m.
+    pub length: SizeDistribution,
+    /// Width W, m.
+    pub width: SizeDistribution,
+    /// Thickness T, m.
+    pub thickness: SizeDistribution,
+    /// Scale on the standard deviations (0 = every seed at the mean size).
+    pub std_scale: f64,
+}
+
+fn truncated(d: &SizeDistribution, scale: f64, rng: &mut impl rand::Rng) -> f64 {
+    let sd = d.std * scale;
+    if sd <= 0.0 {
+        return d.mean;
+    }
+    let n = Normal::new(d.mean, sd).expect("finite positive std");
+    for _ in 0..10_000 {
+        let v = n.sample(rng);
+        if v >= d.min && v <= d.max {
+            return v;
+        }
+    }
+    d.mean
+}
+
+impl SizeSampler {
+    /// One seed's (L, W, T), sorted so that L >= W >= T (the independent normals of
+    /// Table 1 overlap slightly: a width above a length is swapped rather than redrawn).
+    pub fn sample(&self, rng: &mut impl rand::Rng) -> (f64, f64, f64) {
+        let mut v = [
+            truncated(&self.length, self.std_scale, rng),
+            truncated(&self.width, self.std_scale, rng),
+            truncated(&self.thickness, self.std_scale, rng),
+        ];
+        v.sort_by(|a, b| b.total_cmp(a));
+        (v[0], v[1], v[2])
+    }
+}
+
+/// The factory.
+#[derive(Debug, Clone)]
+pub struct Factory {
+    /// Region.
+    pub region: Region,
+    /// Seeds per second.
+    pub rate: f64,
+    /// Seeds to generate.
+    pub total: u32,
+    /// Start time, s.
+    pub start: f64,
+    /// Initial velocity, m/s.
+    pub velocity: Vec3,
+    /// Sizes.
+    pub sizes: SizeSampler,
+    /// Spheres per seed.
+    pub spheres_per_seed: u32,
+    /// Density, kg/m^3.
+    pub density: f64,
+    /// Scale on every template's linear size (1 = match extents; < 1 to match a mass).
+    pub size_scale: f64,
+    /// Attempts per seed.
+    pub max_attempts: u32,
+    /// Seeds inserted so far.
+    pub inserted: u32,
+    /// Seeds that could not be placed.
+    pub not_placed: u32,
+    rng: rand::rngs::Xoshiro256PlusPlus,
+}
+
+impl Factory {
+    /// A factory; `seed` makes a run reproducible.
+    pub fn new(
+        region: Region,
+        rate: f64,
+        total: u32,
+        sizes: SizeSampler,
+        spheres_per_seed: u32,
+        density: f64,
+        seed: u64,
+    ) -> Factory {
+        Factory {
+            region,
+            rate,
+            total,
+            start: 0.0,
+            velocity: Vec3::ZERO,
+            sizes,
+            spheres_per_seed,
+            density,
+            size_scale: 1.0,
+            max_attempts: 50,
+            inserted: 0,
+            not_placed: 0,
+            rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed),
+        }
+    }
+
+    /// Done generating.
+    pub fn finished(&self) -> bool {
+        self.inserted + self.not_placed >= self.total
+    }
+
+    fn random_point(&mut self, margin: f32) -> Option<Vec3> {
+        match self.region {
+            Region::Cylinder {
+                axis,
+                z0,
+                radius,
+                height,
+            } => {
+                let r = radius - margin;
+                if r < 0.0 || height < 2.0 * margin {
+                    return None;
+                }
+                let (rr, th) = (
+                    r * self.rng.random::<f32>().sqrt(),
+                    std::f32::consts::TAU * self.rng.random::<f32>(),
+                );
+                let z = z0 + margin + (height - 2.0 * margin) * self.rng.random::<f32>();
+                Some(Vec3::new(
+                    axis[0] + rr * th.cos(),
+                    axis[1] + rr * th.sin(),
+                    z,
+                ))
+            }
+            Region::Box { lo, hi } => {
+                let (a, b) = (lo + Vec3::splat(margin), hi - Vec3::splat(margin));
+                if a.cmpgt(b).any() {
+                    return None;
+                }
+                Some(
+                    a + (b - a)
+                        * Vec3::new(self.rng.random(), self.rng.random(), self.rng.random()),
+                )
+            }
+        }
+    }
+
+    /// Insert the seeds due by the world's time. Returns how many were inserted now.
+    pub fn update(&mut self, world: &mut World) -> Result<u32, TemplateError> {
+        let due = (((world.time - self.start).max(0.0) * self.rate).floor() as u64 + 1)
+            .min(u64::from(self.total)) as u32;
+        let mut now = 0;
+        while self.inserted + self.not_placed < due {
+            let (l, w, t) = self.sizes.sample(&mut self.rng);
+            let s = self.size_scale;
+            let tpl = seed_template(l * s, w * s, t * s, self.spheres_per_seed, self.density, 32)?;
+            let bound = tpl
+                .elements
+                .iter()
+                .map(|e| Vec3::from_array(e.offset).length() + e.radius)
+                .fold(0.0f32, f32::max);
+            let existing = world.spheres();
+            let mut placed = None;
+            for _ in 0..self.max_attempts {
+                let Some(p) = self.random_point(bound) else {
+                    return Err(TemplateError::Invalid(format!(
+                        "the factory region cannot hold one seed of bounding radius {bound:.5} m"
+                    )));
+                };
+                let q = random_orientation(self.rng.random(), self.rng.random(), self.rng.random());
+                let fits = tpl.elements.iter().all(|e| {
+                    let c = p + q * Vec3::from_array(e.offset);
+                    existing
+                        .iter()
+                        .all(|(d, r, _)| (c - *d).length() >= e.radius + r)
+                });
+                let clear_of_walls = tpl.elements.iter().all(|e| {
+                    let c = p + q * Vec3::from_array(e.offset);
+                    let mut hits = Vec::new();
+                    world.walls.iter().all(|wl| {
+                        hits.clear();
+                        crate::cpu::dem::wall_contacts(
+                            wl,
+                            c,
+                            e.radius,
+                            world.time as f32,
+                            &mut hits,
+                        );
+                        hits.is_empty()
+                    })
+                });
+                if fits && clear_of_walls {
+                    placed = Some((p, q));
+                    break;
+                }
+            }
+            match placed {
+                Some((p, q)) => {
+                    let ti = world.add_template(tpl);
+                    world.add_body(ti, p, q, self.velocity, Vec3::ZERO);
+                    self.inserted += 1;
+                    now += 1;
+                }
+                None => self.not_placed += 1,
+            }
+        }
+        Ok(now)
+    }
+}

@@ -1,0 +1,4 @@
+//! Scene building: clump templates, the particle factory and the rigs.
+
+pub mod factory;
+pub mod template;

@@ -1,0 +1,678 @@
+//! `gpudem validate`: analytic cases for the CPU reference, each printing measured vs
+//! expected with its tolerance. Every case is also a test in `tests/validate.rs`.
+//!
+//! Materials are the paper's seed (G = 1.66 MPa, nu = 0.31, 878 kg/m^3) and aluminium. Time
+//! steps of the impact cases resolve the Hertz contact (dt = t_c / 200): the 20 % Rayleigh
+//! step of a 1 m/s impact would give only ~3 steps per contact, too coarse to test a 1 %
+//! restitution tolerance.
+
+use crate::config::{Config, PairCoefficients, RollingRadius};
+use crate::cpu::dem::{Wall, World};
+use crate::physics::contact::{LawOptions, PairParams, hertz_contact_time, rayleigh_time};
+use crate::scene::factory::{Factory, Region, SizeSampler};
+use crate::scene::template::{custom_template, seed_template, sphere_template};
+use glam::{Quat, Vec3};
+use serde::Serialize;
+
+/// One case.
+#[derive(Debug, Clone, Serialize)]
+pub struct Case {
+    /// Name.
+    pub name: String,
+    /// Measured value.
+    pub measured: f64,
+    /// Expected value (closed form).
+    pub expected: f64,
+    /// Allowed |measured - expected| (absolute, in the case's unit).
+    pub tolerance: f64,
+    /// Pass.
+    pub pass: bool,
+    /// Unit and what the tolerance means.
+    pub detail: String,
+}
+
+fn case(name: &str, measured: f64, expected: f64, tolerance: f64, detail: &str) -> Case {
+    Case {
+        name: name.into(),
+        measured,
+        expected,
+        tolerance,
+        pass: measured.is_finite() && (measured - expected).abs() <= tolerance,
+        detail: detail.into(),
+    }
+}
+
+fn relative_case(name: &str, measured: f64, expected: f64, rel: f64, unit: &str) -> Case {
+    case(
+        name,
+        measured,
+        expected,
+        rel * expected.abs(),
+        &format!("{unit}; tolerance {} % of expected", rel * 100.0),
+    )
+}
+
+struct Mats {
+    seed: crate::config::Material,
+    al: crate::config::Material,
+}
+
+fn mats() -> Mats {
+    let c = Config::embedded_default();
+    Mats {
+        seed: c.scene().materials.seed,
+        al: c.scene().materials.aluminium,
+    }
+}
+
+fn pair(
+    m1: &crate::config::Material,
+    m2: &crate::config::Material,
+    e: f64,
+    mu_s: f64,
+    mu_r: f64,
+) -> PairParams {
+    PairParams::new(
+        m1,
+        m2,
+        &PairCoefficients {
+            restitution: e,
+            static_friction: mu_s,
+            rolling_friction: mu_r,
+        },
+        mu_r > 0.0,
+    )
+}
+
+fn options(clamp: bool) -> LawOptions {
+    LawOptions {
+        rolling_radius: RollingRadius::ContactDistance,
+        clamp_attractive: clamp,
+    }
+}
+
+const R: f64 = 0.002;
+
+/// Sphere on the plate at `v0`, no gravity: rebound / impact speed and contact duration.
+fn plate_impact(e: f64, clamp: bool, v0: f32) -> (f64, f64) {
+    let m = mats();
+    let tpl = sphere_template(R, m.seed.density, 64);
+    let pw = pair(&m.seed, &m.al, e, 0.5, 0.0);
+    let tc = hertz_contact_time(tpl.mass, R, f64::from(pw.e_star), f64::from(v0));
+    let mut w = World::new(Vec3::ZERO, (tc / 200.0) as f32, pw, pw, options(clamp));
+    w.walls.push(Wall::Plane {
+        point: Vec3::ZERO,
+        normal: Vec3::Z,
+    });
+    let t = w.add_template(tpl);
+    w.add_body(
+        t,
+        Vec3::new(0.0, 0.0, R as f32 + 1e-6),
+        Quat::IDENTITY,
+        Vec3::new(0.0, 0.0, -v0),
+        Vec3::ZERO,
+    );
+    let (mut in_contact, mut steps_in_contact, mut touched) = (false, 0u64, false);
+    for _ in 0..100_000 {
+        w.step().expect("stable");
+        in_contact = w.contacts > 0;
+        if in_contact {
+            touched = true;
+            steps_in_contact += 1;
+        }
+        if touched && !in_contact {
+            break;
+        }
+    }
+    assert!(!in_contact, "contact did not end");
+    (
+        f64::from(w.bodies[0].vel.z / v0),
+        steps_in_contact as f64 * f64::from(w.dt),
+    )
+}
+
+/// Case 1: restitution on the plate (EDEM's damping, and the clamped variant).
+pub fn restitution_cases() -> Vec<Case> {
+    let mut out: Vec<Case> = [0.2, 0.346, 0.6]
+        .iter()
+        .map(|&e| {
+            relative_case(
+                &format!("plate rebound/impact speed, e = {e}"),
+                plate_impact(e, false, 1.0).0,
+                e,
+                0.01,
+                "ratio",
+            )
+        })
+        .collect();
+    // Clamping the attractive end of the damped force lets the sphere leave earlier and
+    // faster: it must come out above the input e (about 0.43 for 0.346 was measured with
+    // another code); this case only requires it to exceed the input by more than 5 %.
+    let clamped = plate_impact(0.346, true, 1.0).0;
+    out.push(Case {
+        name: "clamped normal force raises the effective restitution (e = 0.346)".into(),
+        measured: clamped,
+        expected: 0.346,
+        tolerance: f64::INFINITY,
+        pass: clamped > 0.346 * 1.05,
+        detail: "pass when measured > 1.05 x input".into(),
+    });
+    out
+}
+
+/// Case 2: undamped Hertz impact duration.
+pub fn hertz_duration_case() -> Case {
+    let m = mats();
+    let tpl = sphere_template(R, m.seed.density, 64);
+    let pw = pair(&m.seed, &m.al, 1.0, 0.5, 0.0);
+    let expected = hertz_contact_time(tpl.mass, R, f64::from(pw.e_star), 1.0);
+    let (ratio, measured) = plate_impact(1.0, false, 1.0);
+    let mut c = relative_case(
+        "undamped Hertz contact duration (s)",
+        measured,
+        expected,
+        0.02,
+        "s, Johnson (1985) t_c = 2.868 (m*^2/(R* E*^2 v0))^(1/5)",
+    );
+    c.detail.push_str(&format!("; rebound ratio {ratio:.5}"));
+    c
+}
+
+/// Case 3: head-on sphere-sphere impact: momentum and restitution.
+pub fn head_on_cases() -> Vec<Case> {
+    let m = mats();
+    let e = 0.346;
+    let pp = pair(&m.seed, &m.seed, e, 0.5, 0.0);
+    let (r1, r2) = (0.002, 0.0015);
+    let t1 = sphere_template(r1, m.seed.density, 64);
+    let t2 = sphere_template(r2, m.seed.density, 64);
+    let m_eff = t1.mass * t2.mass / (t1.mass + t2.mass);
+    let tc = hertz_contact_time(m_eff, r1 * r2 / (r1 + r2), f64::from(pp.e_star), 1.0);
+    let mut w = World::new(Vec3::ZERO, (tc / 200.0) as f32, pp, pp, options(false));
+    let a = w.add_template(t1);
+    let b = w.add_template(t2);
+    let gap = 1e-6;
+    w.add_body(
+        a,
+        Vec3::new(-(r1 as f32) - gap, 0.0, 0.0),
+        Quat::IDENTITY,
+        Vec3::new(0.5, 0.0, 0.0),
+        Vec3::ZERO,
+    );
+    w.add_body(
+        b,
+        Vec3::new(r2 as f32 + gap, 0.0, 0.0),
+        Quat::IDENTITY,
+        Vec3::new(-0.5, 0.0, 0.0),
+        Vec3::ZERO,
+    );
+    let p = |w: &World| {
+        w.bodies
+            .iter()
+            .map(|b| f64::from(b.mass) * f64::from(b.vel.x))
+            .sum::<f64>()
+    };
+    let scale: f64 = w
+        .bodies
+        .iter()
+        .map(|b| f64::from(b.mass) * f64::from(b.vel.x).abs())
+        .sum();
+    let p0 = p(&w);
+    let mut touched = false;
+    for _ in 0..100_000 {
+        w.step().expect("stable");
+        touched |= w.contacts > 0;
+        if touched && w.contacts == 0 {
+            break;
+        }
+    }
+    let e_out = f64::from((w.bodies[1].vel.x - w.bodies[0].vel.x) / 1.0);
+    vec![
+        case(
+            "head-on impact: momentum change / sum |m v|",
+            (p(&w) - p0).abs() / scale,
+            0.0,
+            1e-6,
+            "relative; equal and opposite contact forces, f32 rounding only",
+        ),
+        relative_case(
+            "head-on impact: restitution recovered",
+            e_out,
+            e,
+            0.01,
+            "ratio",
+        ),
+    ]
+}
+
+/// A 5-sphere seed of mean size lying flat on a plate, settled.
+fn settled_seed(mu_s: f64, mu_r: f64) -> World {
+    let m = mats();
+    let tpl = seed_template(5.90e-3, 4.69e-3, 3.26e-3, 5, m.seed.density, 64).expect("template");
+    let pw = pair(&m.seed, &m.al, 0.2, mu_s, mu_r);
+    let rmin = tpl
+        .elements
+        .iter()
+        .map(|e| e.radius)
+        .fold(f32::INFINITY, f32::min);
+    let dt = 0.2
+        * rayleigh_time(
+            f64::from(rmin),
+            m.seed.density,
+            m.seed.shear_modulus,
+            m.seed.poisson_ratio,
+        );
+    let mut w = World::new(
+        Vec3::new(0.0, 0.0, -9.81),
+        dt as f32,
+        pw,
+        pw,
+        options(false),
+    );
+    w.walls.push(Wall::Plane {
+        point: Vec3::ZERO,
+        normal: Vec3::Z,
+    });
+    let half_t = 3.26e-3 / 2.0;
+    let t = w.add_template(tpl);
+    w.add_body(
+        t,
+        Vec3::new(0.0, 0.0, half_t),
+        Quat::IDENTITY,
+        Vec3::ZERO,
+        Vec3::ZERO,
+    );
+    while w.time < 0.05 {
+        w.step().expect("stable");
+    }
+    w
+}
+
+/// Case 4: clump on an inclined plate (gravity tilted by the angle), rolling friction off.
+pub fn incline_cases() -> Vec<Case> {
+    let mu = 0.55;
+    let g = 9.81f64;
+    let run = |deg: f64| {
+        let mut w = settled_seed(mu, 0.0);
+        let a = deg.to_radians();
+        w.gravity = Vec3::new((g * a.sin()) as f32, 0.0, (-g * a.cos()) as f32);
+        let t0 = w.time;
+        let (mut v1, mut t1) = (0.0, 0.0);
+        while w.time < t0 + 0.1 {
+            w.step().expect("stable");
+            if t1 == 0.0 && w.time >= t0 + 0.03 {
+                v1 = f64::from(w.bodies[0].vel.x);
+                t1 = w.time;
+            }
+        }
+        (
+            f64::from(w.bodies[0].vel.x),
+            v1,
+            t1,
+            w.time,
+            f64::from(w.bodies[0].pos.x),
+        )
+    };
+    let (v_stick, _, _, _, x_stick) = run(20.0);
+    let (v2, v1, t1, t2, _) = run(40.0);
+    let a_meas = (v2 - v1) / (t2 - t1);
+    let a_exp = g * (40f64.to_radians().sin() - mu * 40f64.to_radians().cos());
+    vec![
+        case(
+            "incline 20 deg (tan < mu = 0.55): speed after 0.1 s (m/s)",
+            v_stick.abs(),
+            0.0,
+            1e-4,
+            &format!("m/s, sticks; displacement {x_stick:.2e} m (tangential spring)"),
+        ),
+        relative_case(
+            "incline 40 deg: sliding acceleration g (sin a - mu cos a)",
+            a_meas,
+            a_exp,
+            0.01,
+            "m/s^2",
+        ),
+    ]
+}
+
+/// Case 5: a sphere rolling on the plate decelerates at (5/7) mu_r g / R (rad/s^2).
+pub fn rolling_case() -> Case {
+    let m = mats();
+    let mu_r = 0.41;
+    let tpl = sphere_template(R, m.seed.density, 64);
+    let pw = pair(&m.seed, &m.al, 0.2, 0.55, mu_r);
+    let dt = 0.2
+        * rayleigh_time(
+            R,
+            m.seed.density,
+            m.seed.shear_modulus,
+            m.seed.poisson_ratio,
+        );
+    let mut w = World::new(
+        Vec3::new(0.0, 0.0, -9.81),
+        dt as f32,
+        pw,
+        pw,
+        options(false),
+    );
+    w.walls.push(Wall::Plane {
+        point: Vec3::ZERO,
+        normal: Vec3::Z,
+    });
+    // Start at the static Hertz overlap delta = (3 m g / (4 E* sqrt(R)))^(2/3).
+    let delta = (3.0 * tpl.mass * 9.81 / (4.0 * f64::from(pw.e_star) * R.sqrt())).powf(2.0 / 3.0);
+    let t = w.add_template(tpl);
+    w.add_body(
+        t,
+        Vec3::new(0.0, 0.0, (R - delta) as f32),
+        Quat::IDENTITY,
+        Vec3::ZERO,
+        Vec3::ZERO,
+    );
+    while w.time < 0.01 {
+        w.step().expect("stable");
+    }
+    let v0 = 0.1f32;
+    w.bodies[0].vel = Vec3::new(v0, 0.0, 0.0);
+    w.bodies[0].w_body = w.bodies[0].q.inverse() * Vec3::new(0.0, v0 / R as f32, 0.0);
+    let t0 = w.time;
+    let (mut w1, mut t1) = (0.0f64, 0.0f64);
+    while w.time < t0 + 0.02 {
+        w.step().expect("stable");
+        if t1 == 0.0 && w.time >= t0 + 0.005 {
+            w1 = f64::from(w.bodies[0].w_world().y);
+            t1 = w.time;
+        }
+    }
+    let alpha = (w1 - f64::from(w.bodies[0].w_world().y)) / (w.time - t1);
+    let expected = 5.0 / 7.0 * mu_r * 9.81 / R;
+    relative_case(
+        "rolling sphere: angular deceleration (5/7) mu_r g / R",
+        alpha,
+        expected,
+        0.02,
+        "rad/s^2, CDT torque mu_r F_n R_i",
+    )
+}
+
+/// Case 6: torque-free asymmetric clump: energy and angular momentum; intermediate axis.
+pub fn free_rotation_cases() -> Vec<Case> {
+    let m = mats();
+    let tpl = custom_template(
+        &[
+            ([0.0, 0.0, 0.0], 0.002),
+            ([0.003, 0.0, 0.0], 0.0015),
+            ([0.0, 0.002, 0.0005], 0.001),
+        ],
+        m.seed.density,
+        64,
+    );
+    let inertia = tpl.inertia;
+    let pp = pair(&m.seed, &m.seed, 0.5, 0.5, 0.0);
+    let spin = |axis: usize, steps: u32| {
+        let mut w = World::new(Vec3::ZERO, 1e-3, pp, pp, options(false));
+        let t = w.add_template(tpl.clone());
+        let mut w0 = Vec3::splat(1e-3 * 10.0);
+        w0[axis] = 10.0;
+        w.add_body(t, Vec3::ZERO, Quat::IDENTITY, Vec3::ZERO, w0);
+        let l = |w: &World| {
+            let b = &w.bodies[0];
+            b.q * (b.inertia * b.w_body)
+        };
+        let (e0, l0) = (w.kinetic_energy(), l(&w));
+        let mut min_ratio = 1.0f32;
+        let mut max_de = 0.0f64;
+        let mut max_dl = 0.0f64;
+        for _ in 0..steps {
+            w.step().expect("stable");
+            min_ratio = min_ratio.min(w.bodies[0].w_body[axis] / 10.0);
+            max_de = max_de.max((w.kinetic_energy() - e0).abs() / e0);
+            max_dl = max_dl.max(f64::from((l(&w) - l0).length() / l0.length()));
+        }
+        (max_de, max_dl, min_ratio)
+    };
+    let (de, dl, _) = spin(1, 10_000);
+    let (_, _, flip) = spin(1, 10_000);
+    let (_, _, stable_min) = spin(0, 10_000);
+    let (_, _, stable_max) = spin(2, 10_000);
+    vec![
+        case(
+            "free asymmetric clump: max relative kinetic energy change, 1e4 steps",
+            de,
+            0.0,
+            1e-4,
+            &format!(
+                "relative; principal inertia {:.3e} {:.3e} {:.3e} kg m^2",
+                inertia[0], inertia[1], inertia[2]
+            ),
+        ),
+        case(
+            "free asymmetric clump: max relative angular momentum change, 1e4 steps",
+            dl,
+            0.0,
+            1e-4,
+            "relative, world frame",
+        ),
+        Case {
+            name: "spin about the intermediate axis flips (tennis-racket theorem)".into(),
+            measured: f64::from(flip),
+            expected: -1.0,
+            tolerance: 0.2,
+            pass: flip < -0.8,
+            detail: "min of w_mid(t)/w_mid(0); unstable axis: reaches about -1".into(),
+        },
+        Case {
+            name: "spin about the minor and major axes stays (stable axes)".into(),
+            measured: f64::from(stable_min.min(stable_max)),
+            expected: 1.0,
+            tolerance: 0.01,
+            pass: stable_min > 0.99 && stable_max > 0.99,
+            detail: "min of w_axis(t)/w_axis(0) over both axes".into(),
+        },
+    ]
+}
+
+/// Result of the 500-clump pour, for the case and for the throughput note.
+#[derive(Debug, Clone, Serialize)]
+pub struct PourStats {
+    /// Clumps placed.
+    pub placed: u32,
+    /// Not placed (no room).
+    pub not_placed: u32,
+    /// Spheres.
+    pub spheres: usize,
+    /// Steps.
+    pub steps: u64,
+    /// Mean kinetic energy per clump at the end, J.
+    pub final_ke_per_clump: f64,
+    /// Largest mean kinetic energy per clump seen, J.
+    pub peak_ke_per_clump: f64,
+    /// Lowest sphere bottom relative to the floor, m.
+    pub min_bottom: f64,
+    /// Sphere-steps per second of the CPU reference.
+    pub sphere_steps_per_s: f64,
+}
+
+/// The pour behind case 7: `n` clumps generated at 5000/s above a 40 mm square box, `time` s simulated.
+pub fn pour(n: u32, time: f64, seed: u64) -> PourStats {
+    let c = Config::embedded_default();
+    let s = c.scene();
+    let m = mats();
+    let pp = PairParams::new(&m.seed, &m.seed, &s.interactions.seed_seed, true);
+    let pw = PairParams::new(&m.seed, &m.al, &s.interactions.seed_aluminium, true);
+    let sizes = SizeSampler {
+        length: s.particles.length,
+        width: s.particles.width,
+        thickness: s.particles.thickness,
+        std_scale: 1.0,
+    };
+    let rmin = s.particles.thickness.min / 2.0;
+    let dt = 0.2
+        * rayleigh_time(
+            rmin,
+            m.seed.density,
+            m.seed.shear_modulus,
+            m.seed.poisson_ratio,
+        );
+    let mut w = World::new(
+        Vec3::new(0.0, 0.0, -9.81),
+        dt as f32,
+        pp,
+        pw,
+        options(false),
+    );
+    let (lo, hi) = (Vec3::new(-0.02, -0.02, 0.0), Vec3::new(0.02, 0.02, 0.2));
+    w.walls.push(Wall::Box { lo, hi });
+    // EDEM-style dynamic generation at the paper's 5000 seeds/s into a 40 x 40 x 60 mm
+    // region 40 mm above the floor, seeds leaving it downwards at 1 m/s.
+    let mut f = Factory::new(
+        Region::Box {
+            lo: Vec3::new(-0.02, -0.02, 0.04),
+            hi: Vec3::new(0.02, 0.02, 0.10),
+        },
+        5000.0,
+        n,
+        sizes,
+        5,
+        m.seed.density,
+        seed,
+    );
+    f.velocity = Vec3::new(0.0, 0.0, -1.0);
+    let start = std::time::Instant::now();
+    let mut peak = 0.0f64;
+    while w.time < time {
+        if !f.finished() {
+            f.update(&mut w).expect("factory");
+        }
+        w.step().expect("the pour must stay stable");
+        if w.steps % 200 == 0 {
+            peak = peak.max(w.kinetic_energy() / w.bodies.len() as f64);
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let min_bottom = w
+        .spheres()
+        .iter()
+        .map(|(p, r, _)| f64::from(p.z - r))
+        .fold(f64::INFINITY, f64::min);
+    PourStats {
+        placed: f.inserted,
+        not_placed: f.not_placed,
+        spheres: w.sphere_count(),
+        steps: w.steps,
+        final_ke_per_clump: w.kinetic_energy() / w.bodies.len() as f64,
+        peak_ke_per_clump: peak,
+        min_bottom,
+        sphere_steps_per_s: w.sphere_count() as f64 * w.steps as f64 / wall,
+    }
+}
+
+/// Mean kinetic energy per clump below which the poured bed counts as settled, J: a 62 mg
+/// seed at 1 mm/s has 3e-8 J; the bed starts the fall at ~1e-4 J per clump.
+pub const SETTLED_KE_PER_CLUMP: f64 = 3e-8;
+
+/// Case 7: 500 clumps poured into a box.
+pub fn pour_cases(n: u32, time: f64) -> (Vec<Case>, PourStats) {
+    let st = pour(n, time, 7);
+    let cases = vec![
+        Case {
+            name: format!("{n} clumps poured: mean kinetic energy per clump after {time} s (J)"),
+            measured: st.final_ke_per_clump,
+            expected: 0.0,
+            tolerance: SETTLED_KE_PER_CLUMP,
+            pass: st.final_ke_per_clump < SETTLED_KE_PER_CLUMP,
+            detail: format!("J; settled below {SETTLED_KE_PER_CLUMP:e} J (a seed at ~1 mm/s); peak {:.2e} J; {} placed, {} not placed", st.peak_ke_per_clump, st.placed, st.not_placed),
+        },
+        Case {
+            name: format!("{n} clumps poured: lowest sphere bottom above the floor (m)"),
+            measured: st.min_bottom,
+            expected: 0.0,
+            tolerance: 1e-4,
+            pass: st.min_bottom > -1e-4,
+            detail: "m; no clump below the floor (overlap < 0.1 mm allowed: Hertz overlap under the bed's weight)".into(),
+        },
+    ];
+    (cases, st)
+}
+
+/// Case 8: template mass properties.
+pub fn template_cases() -> Vec<Case> {
+    let rho = 878.0;
+    let s = sphere_template(R, rho, 64);
+    let m_exp = 4.0 / 3.0 * std::f64::consts::PI * R.powi(3) * rho;
+    let i_exp = 0.4 * m_exp * R * R;
+    let seed = seed_template(5.90e-3, 4.69e-3, 3.26e-3, 5, rho, 64).expect("template");
+    // Independent check of the seed union's volume: plain Monte Carlo with a fixed seed.
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(1);
+    let (ext, n) = (
+        [
+            seed.extents[0] / 2.0,
+            seed.extents[1] / 2.0,
+            seed.extents[2] / 2.0,
+        ],
+        400_000,
+    );
+    let mut hit = 0u32;
+    for _ in 0..n {
+        let p = [
+            rng.random_range(-ext[0]..ext[0]),
+            rng.random_range(-ext[1]..ext[1]),
+            rng.random_range(-ext[2]..ext[2]),
+        ];
+        if seed.elements.iter().any(|e| {
+            (0..3)
+                .map(|k| (p[k] - f64::from(e.offset[k])).powi(2))
+                .sum::<f64>()
+                <= f64::from(e.radius).powi(2)
+        }) {
+            hit += 1;
+        }
+    }
+    let mc = f64::from(hit) / f64::from(n) * 8.0 * ext[0] * ext[1] * ext[2];
+    vec![
+        relative_case(
+            "sphere template mass (kg)",
+            s.mass,
+            m_exp,
+            0.005,
+            "kg, 4/3 pi r^3 rho",
+        ),
+        relative_case(
+            "sphere template moment of inertia (kg m^2)",
+            s.inertia[0],
+            i_exp,
+            0.005,
+            "kg m^2, 2/5 m r^2",
+        ),
+        relative_case(
+            "5-sphere seed: union volume, voxel grid vs Monte Carlo (m^3)",
+            seed.volume,
+            mc,
+            0.01,
+            &format!(
+                "m^3; MC 4e5 points (1-sigma ~0.2 %); vs pi/4 L W T = {:.3e} m^3: {:+.1} % (spheres cannot fill flat faces; extents errors {:+.1} / {:+.1} / {:+.1} %); mass {:.1} mg vs measured 52.5 mg",
+                seed.shape_volume,
+                seed.volume_error * 100.0,
+                seed.extents_error[0] * 100.0,
+                seed.extents_error[1] * 100.0,
+                seed.extents_error[2] * 100.0,
+                seed.mass * 1e6
+            ),
+        ),
+    ]
+}
+
+/// The whole suite. `pour_clumps` and `pour_time` size case 7 (500 and 0.4 s by default).
+pub fn run_all(pour_clumps: u32, pour_time: f64) -> (Vec<Case>, PourStats) {
+    let mut cases = restitution_cases();
+    cases.push(hertz_duration_case());
+    cases.extend(head_on_cases());
+    cases.extend(incline_cases());
+    cases.push(rolling_case());
+    cases.extend(free_rotation_cases());
+    cases.extend(template_cases());
+    let (pc, st) = pour_cases(pour_clumps, pour_time);
+    cases.extend(pc);
+    (cases, st)
+}

@@ -1,0 +1,103 @@
+//! The analytic cases of `gpudem validate`, one test each (see src/validate.rs for the
+//! closed forms and the reason for every tolerance).
+
+use gpudem::validate::{self, Case};
+
+fn check(cases: &[Case]) {
+    for c in cases {
+        eprintln!(
+            "{}: measured {:.6e}, expected {:.6e}, tolerance {:.3e} ({})",
+            c.name, c.measured, c.expected, c.tolerance, c.detail
+        );
+    }
+    let failed: Vec<&Case> = cases.iter().filter(|c| !c.pass).collect();
+    assert!(failed.is_empty(), "{failed:#?}");
+}
+
+#[test]
+fn restitution_on_the_plate_matches_input_and_clamping_raises_it() {
+    check(&validate::restitution_cases());
+}
+
+#[test]
+fn undamped_impact_lasts_the_hertz_contact_time() {
+    check(&[validate::hertz_duration_case()]);
+}
+
+#[test]
+fn head_on_impact_conserves_momentum_and_recovers_restitution() {
+    check(&validate::head_on_cases());
+}
+
+#[test]
+fn clump_sticks_below_the_friction_angle_and_slides_at_g_sin_minus_mu_cos_above() {
+    check(&validate::incline_cases());
+}
+
+#[test]
+fn rolling_sphere_decelerates_at_the_constant_torque_rate() {
+    check(&[validate::rolling_case()]);
+}
+
+#[test]
+fn torque_free_clump_conserves_energy_and_momentum_and_flips_about_the_intermediate_axis() {
+    check(&validate::free_rotation_cases());
+}
+
+#[test]
+fn template_mass_properties_match_closed_forms() {
+    check(&validate::template_cases());
+}
+
+#[test]
+fn five_hundred_poured_clumps_settle_without_explosion_or_escape() {
+    let (cases, stats) = validate::pour_cases(500, 0.4);
+    eprintln!("{stats:?}");
+    assert_eq!(stats.placed, 500, "the factory must place every clump here");
+    check(&cases);
+}
+
+#[test]
+fn a_too_large_time_step_stops_with_step_body_and_cause() {
+    use gpudem::cpu::dem::{Wall, World};
+    use gpudem::physics::contact::{LawOptions, PairParams};
+    use gpudem::scene::template::sphere_template;
+    let cfg = gpudem::config::Config::embedded_default();
+    let s = cfg.scene();
+    let pw = PairParams::new(
+        &s.materials.seed,
+        &s.materials.aluminium,
+        &s.interactions.seed_aluminium,
+        true,
+    );
+    let opt = LawOptions {
+        rolling_radius: gpudem::config::RollingRadius::ContactDistance,
+        clamp_attractive: false,
+    };
+    let mut w = World::new(glam::Vec3::new(0.0, 0.0, -9.81), 2e-3, pw, pw, opt);
+    w.walls.push(Wall::Plane {
+        point: glam::Vec3::ZERO,
+        normal: glam::Vec3::Z,
+    });
+    let t = w.add_template(sphere_template(0.002, 878.0, 32));
+    // Start deep inside the plate: the first step's Hertz force at dt = 2 ms launches it.
+    w.add_body(
+        t,
+        glam::Vec3::new(0.0, 0.0, 0.0005),
+        glam::Quat::IDENTITY,
+        glam::Vec3::ZERO,
+        glam::Vec3::ZERO,
+    );
+    let mut err = None;
+    for _ in 0..100 {
+        if let Err(e) = w.step() {
+            err = Some(e.to_string());
+            break;
+        }
+    }
+    let msg = err.expect("the run must stop");
+    assert!(
+        msg.contains("step 1") && msg.contains("body 0") && msg.contains("time step too large"),
+        "{msg}"
+    );
+}

@@ -15,6 +15,7 @@ pub mod config;
 pub mod cpu;
 pub mod doe;
 pub mod gpu;
+pub mod measure;
 pub mod parity;
 pub mod physics;
 pub mod scene;

@@ -103,8 +103,17 @@ enum Command {
     },
     /// Measure a repose angle from a picture.
     Measure {
-        /// The image.
+        /// The image (PNG, JPEG...): a side view of the pile.
         image: PathBuf,
+        /// The pile is lighter than its background.
+        #[arg(long)]
+        light_pile: bool,
+        /// Height window of the fit, fractions of the pile height, "low:high".
+        #[arg(long, default_value = "0.2:0.8")]
+        window: String,
+        /// Write the pile with edge points and fitted lines to this PNG.
+        #[arg(long)]
+        overlay: Option<PathBuf>,
         /// Print one JSON document.
         #[arg(long)]
         json: bool,

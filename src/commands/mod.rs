@@ -231,6 +231,72 @@ pub fn validate(json: bool) -> CmdResult {
     }
 }
 
+/// Parse a height window "low:high".
+pub fn parse_window(s: &str) -> Result<(f64, f64), CmdError> {
+    let bad = || {
+        CmdError::BadInput(format!(
+            "--window {s:?}: expected low:high with 0 <= low < high <= 1, e.g. 0.2:0.8"
+        ))
+    };
+    let (a, b) = s.split_once(':').ok_or_else(bad)?;
+    let (a, b): (f64, f64) = (
+        a.trim().parse().map_err(|_| bad())?,
+        b.trim().parse().map_err(|_| bad())?,
+    );
+    if !(0.0..1.0).contains(&a) || b <= a || b > 1.0 {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+/// `gpudem measure <image>`: the repose angle of a pile in a picture.
+pub fn measure(
+    image: &Path,
+    light_pile: bool,
+    window: &str,
+    overlay: Option<&Path>,
+    json: bool,
+) -> CmdResult {
+    use crate::measure::repose::{MeasureError, MeasureOptions};
+    let (lo, hi) = parse_window(window)?;
+    let img = ::image::open(image)
+        .map_err(|e| CmdError::BadInput(format!("cannot read image {}: {e}", image.display())))?;
+    let opt = MeasureOptions {
+        window_low: lo,
+        window_high: hi,
+        dark_pile: !light_pile,
+        ..MeasureOptions::default()
+    };
+    let (m, ov) =
+        crate::measure::repose::measure(&img, &opt, overlay.is_some()).map_err(|e| match e {
+            MeasureError::Options(m) => CmdError::BadInput(m),
+            other => CmdError::CheckFailed(format!("{}: {other}", image.display())),
+        })?;
+    if let (Some(p), Some(ov)) = (overlay, ov) {
+        let rgba = ::image::DynamicImage::ImageRgb8(ov).to_rgba8();
+        crate::doe::charts::write_png_atomically(&rgba, p)
+            .map_err(|e| CmdError::Other(anyhow::anyhow!("{e}")))?;
+    }
+    if json {
+        return print_json(&m);
+    }
+    println!(
+        "{}: repose angle {:.2} deg (left {:.2}, right {:.2}); Otsu level {:.3}; fit window {:.0}-{:.0} % of the pile height; {} + {} edge points; {} plate rows removed, {} stray components ignored",
+        image.display(),
+        m.angle_deg,
+        m.left_deg,
+        m.right_deg,
+        m.threshold,
+        lo * 100.0,
+        hi * 100.0,
+        m.left.points,
+        m.right.points,
+        m.plate_rows,
+        m.dropped_components
+    );
+    Ok(())
+}
+
 /// A command that does not exist yet.
 pub fn unimplemented_command(command: &str, detail: &str) -> CmdResult {
     Err(not_implemented(command, detail))

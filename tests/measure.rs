@@ -1,0 +1,265 @@
+//! The repose-angle image pipeline on synthetic piles of known angle: clean, noisy, with an
+//! uneven background, a plate edge, stray seeds, and a light pile on a dark background.
+//! Tolerance 0.5 deg (the issue's): the edge is quantised to whole pixels, which the line
+//! fit over ~200 rows averages well below that.
+
+use gpudem::measure::repose::{MeasureOptions, measure};
+use image::{DynamicImage, GrayImage, Luma};
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, Normal};
+
+#[derive(Clone, Copy, Default)]
+struct Spoil {
+    noise: f64,
+    gradient: bool,
+    plate: bool,
+    strays: bool,
+    light_pile: bool,
+}
+
+/// A cone of `angle` degrees: base 500 px wide (at most 300 px high), on a 700 x 420 picture.
+fn pile(angle: f64, s: Spoil, seed: u64) -> DynamicImage {
+    let (w, h) = (700u32, 420u32);
+    let base_y = 360.0;
+    let half = 250.0f64.min(300.0 / angle.to_radians().tan());
+    let top = half * angle.to_radians().tan();
+    let cx = 350.0;
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
+    let noise = Normal::new(0.0, s.noise.max(1e-9)).unwrap();
+    let strays: Vec<(f64, f64)> = if s.strays {
+        vec![
+            (40.0, base_y - 8.0),
+            (660.0, base_y - 8.0),
+            (75.0, base_y - 6.0),
+        ]
+    } else {
+        vec![]
+    };
+    let img = GrayImage::from_fn(w, h, |x, y| {
+        let (xf, yf) = (x as f64 + 0.5, y as f64 + 0.5);
+        let height = base_y - yf;
+        let in_pile = height >= 0.0 && height <= top - (xf - cx).abs() * angle.to_radians().tan();
+        let in_plate = s.plate && yf >= base_y && yf < base_y + 25.0;
+        let in_stray = strays
+            .iter()
+            .any(|(sx, sy)| (xf - sx).powi(2) + (yf - sy).powi(2) <= 36.0);
+        let (fg, bg) = if s.light_pile {
+            (210.0, 50.0)
+        } else {
+            (40.0, 230.0)
+        };
+        let mut v = if in_pile || in_stray || in_plate {
+            fg
+        } else {
+            bg
+        };
+        if s.gradient {
+            v += if s.light_pile { 40.0 } else { -60.0 } * xf / f64::from(w)
+                + 20.0 * yf / f64::from(h);
+        }
+        if s.noise > 0.0 {
+            v += noise.sample(&mut rng);
+            if rng.random::<f64>() < 0.002 {
+                v = if rng.random::<bool>() { 0.0 } else { 255.0 };
+            }
+        }
+        Luma([v.round().clamp(0.0, 255.0) as u8])
+    });
+    DynamicImage::ImageLuma8(img)
+}
+
+fn check(angle: f64, s: Spoil, label: &str) {
+    let opt = MeasureOptions {
+        dark_pile: !s.light_pile,
+        ..MeasureOptions::default()
+    };
+    let (m, _) = measure(&pile(angle, s, angle as u64), &opt, false)
+        .unwrap_or_else(|e| panic!("{label} {angle}: {e}"));
+    eprintln!(
+        "{label} {angle}: left {:.3} right {:.3} mean {:.3}",
+        m.left_deg, m.right_deg, m.angle_deg
+    );
+    for (side, v) in [
+        ("left", m.left_deg),
+        ("right", m.right_deg),
+        ("mean", m.angle_deg),
+    ] {
+        assert!(
+            (v - angle).abs() <= 0.5,
+            "{label} {angle} deg: {side} reads {v:.3}"
+        );
+    }
+}
+
+const ANGLES: [f64; 4] = [25.0, 30.0, 38.52, 45.0];
+
+#[test]
+fn clean_cones_read_their_angle() {
+    for a in ANGLES {
+        check(a, Spoil::default(), "clean");
+    }
+}
+
+#[test]
+fn noisy_cones_on_an_uneven_background_read_their_angle() {
+    for a in ANGLES {
+        check(
+            a,
+            Spoil {
+                noise: 15.0,
+                gradient: true,
+                ..Default::default()
+            },
+            "noisy+gradient",
+        );
+    }
+}
+
+#[test]
+fn plate_edge_and_stray_seeds_do_not_bend_the_fit() {
+    for a in ANGLES {
+        check(
+            a,
+            Spoil {
+                plate: true,
+                strays: true,
+                noise: 8.0,
+                ..Default::default()
+            },
+            "plate+strays",
+        );
+    }
+}
+
+#[test]
+fn light_pile_on_dark_background_with_option() {
+    for a in ANGLES {
+        check(
+            a,
+            Spoil {
+                light_pile: true,
+                noise: 10.0,
+                gradient: true,
+                ..Default::default()
+            },
+            "light pile",
+        );
+    }
+}
+
+#[test]
+fn a_picture_without_a_pile_is_refused_clearly() {
+    let blank = DynamicImage::ImageLuma8(GrayImage::from_pixel(300, 200, Luma([200])));
+    let e = measure(&blank, &MeasureOptions::default(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("no pile found"), "{e}");
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(9);
+    let speckle = DynamicImage::ImageLuma8(GrayImage::from_fn(300, 200, |_, _| {
+        Luma([if rng.random::<f64>() < 0.5 { 30 } else { 220 }])
+    }));
+    let e = measure(&speckle, &MeasureOptions::default(), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.starts_with("no pile found"), "{e}");
+}
+
+#[test]
+fn rendered_sphere_cone_reads_near_its_angle() {
+    use gpudem::measure::silhouette::{RenderOptions, render};
+    // Spheres of 1.5 mm filling a 35 deg cone of 30 mm base radius, on the plate.
+    let (r, angle) = (0.0015f32, 35f32);
+    let mut spheres = Vec::new();
+    let rb = 0.03f32;
+    let mut z = r;
+    while z < rb * angle.to_radians().tan() {
+        let rho = rb - z / angle.to_radians().tan() - r;
+        let mut x = -rho;
+        while x <= rho {
+            let yr = (rho * rho - x * x).max(0.0).sqrt();
+            let mut y = -yr;
+            while y <= yr {
+                spheres.push((glam::Vec3::new(x, y, z), r));
+                y += 1.5 * r;
+            }
+            x += 1.5 * r;
+        }
+        z += 1.5 * r;
+    }
+    for az in [0.0f32, 0.7, 1.9] {
+        let img = render(&spheres, [0.0, 0.0], az, &RenderOptions::default());
+        let (m, _) = measure(
+            &DynamicImage::ImageLuma8(img),
+            &MeasureOptions::default(),
+            false,
+        )
+        .unwrap();
+        eprintln!(
+            "rendered cone az {az}: {:.2} (left {:.2}, right {:.2})",
+            m.angle_deg, m.left_deg, m.right_deg
+        );
+        // Tolerance 1.5 deg: sphere bumps of 1.5 mm on a 21 mm high flank.
+        assert!(
+            (m.angle_deg - f64::from(angle)).abs() < 1.5,
+            "az {az}: {:.2}",
+            m.angle_deg
+        );
+        assert!(
+            m.plate_rows > 0,
+            "the plate band must be recognised and removed"
+        );
+    }
+}
+
+#[test]
+fn measure_command_reads_a_png_prints_json_and_writes_the_overlay() {
+    let dir = std::env::temp_dir().join(format!("gpudem-measure-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("pile.png");
+    pile(
+        38.52,
+        Spoil {
+            noise: 10.0,
+            plate: true,
+            ..Default::default()
+        },
+        3,
+    )
+    .save(&png)
+    .unwrap();
+    let overlay = dir.join("overlay.png");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args([
+            "measure",
+            png.to_str().unwrap(),
+            "--json",
+            "--overlay",
+            overlay.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for k in ["angle_deg", "left_deg", "right_deg"] {
+        assert!(
+            (v[k].as_f64().unwrap() - 38.52).abs() <= 0.5,
+            "{k} = {}",
+            v[k]
+        );
+    }
+    assert!(image::open(&overlay).is_ok());
+    let blank = dir.join("blank.png");
+    GrayImage::from_pixel(200, 100, Luma([250]))
+        .save(&blank)
+        .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args(["measure", blank.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no pile found"));
+}

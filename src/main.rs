@@ -159,10 +159,13 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
         Command::Bench { .. } => {
             commands::unimplemented_command("bench", "the DEM step pipeline is not built yet")
         }
-        Command::Measure { .. } => commands::unimplemented_command(
-            "measure",
-            "the silhouette image pipeline is not built yet",
-        ),
+        Command::Measure {
+            image,
+            light_pile,
+            window,
+            overlay,
+            json,
+        } => commands::measure(&image, light_pile, &window, overlay.as_deref(), json),
         Command::Doe { command } => match command {
             DoeCommand::Design(a) => commands::doe::design_cmd(&a),
             DoeCommand::Analyze(a) => commands::doe::analyze_cmd(&a),

@@ -18,6 +18,7 @@ pub mod gpu;
 pub mod measure;
 pub mod parity;
 pub mod physics;
+pub mod run;
 pub mod scene;
 pub mod util;
 pub mod validate;

@@ -139,7 +139,13 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
     match cli.command {
         Command::Adapters { json } => commands::adapters(json),
         Command::Validate { json } => commands::validate(json),
-        Command::Run { config, sim, .. } => commands::run(&config, &sim.options()),
+        Command::Run {
+            config,
+            sim,
+            seed,
+            out,
+            json,
+        } => commands::run(&config, &sim.options(), seed, out.as_deref(), json),
         Command::Parity {
             stage: ParityStage::FreeFall,
             steps,

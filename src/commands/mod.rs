@@ -3,7 +3,7 @@
 //! Exit codes: 0 success; 1 a check failed or a run failed; 2 bad input (config, CSV,
 //! arguments) with nothing run; 3 the command is not implemented yet.
 
-use crate::backend::{self, BackendChoice};
+use crate::backend::BackendChoice;
 use crate::config::{Config, ConfigError};
 use crate::gpu::{GpuError, context};
 use serde::Serialize;
@@ -114,28 +114,59 @@ pub struct SimOptions {
     pub adapter: Option<String>,
 }
 
-/// `gpudem run <config>`: validates the config and picks the backend; the repose scene
-/// itself is not built yet.
-pub fn run(config: &Path, sim: &SimOptions) -> CmdResult {
+/// `gpudem run <config>`: the lifting-cylinder repose test. The WGSL DEM pipeline does not
+/// exist yet, so the CPU reference runs it (`--backend gpu` says so and exits 3).
+pub fn run(
+    config: &Path,
+    sim: &SimOptions,
+    seed: Option<u64>,
+    out: Option<&Path>,
+    json: bool,
+) -> CmdResult {
     let cfg = Config::load(config)?;
-    let engine = backend::select(sim.backend, sim.adapter.as_deref())?;
-    log::info!(
-        "config {} ok (hash {}); backend {} on {}",
-        cfg.source,
-        cfg.hash_hex(),
-        engine.name(),
-        engine.adapter()
+    if sim.backend == BackendChoice::Gpu {
+        return Err(not_implemented(
+            "run --backend gpu",
+            "the WGSL DEM step pipeline is not built yet; use --backend cpu (or auto)",
+        ));
+    }
+    if sim.backend == BackendChoice::Auto {
+        eprintln!(
+            "gpudem: the WGSL DEM step pipeline is not built yet: running on the CPU reference backend"
+        );
+    }
+    let seed = seed.unwrap_or(cfg.scene().simulation.seed);
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| crate::run::default_out(&cfg));
+    let r = crate::run::run_repose(&cfg, seed, &out, "cpu-reference")?;
+    if json {
+        return print_json(&r);
+    }
+    println!(
+        "{}: repose angle {:.2} +/- {:.2} deg over {} views (from positions {:.2} deg); bulk density {:.0} kg/m^3 (fill height {:.1} mm); {} seeds placed, {} not placed, {} spilled; {} steps of {:.3e} s = {:.3} s simulated ({}), wall {:.1} s, {:.3e} sphere-steps/s",
+        cfg.scene().name,
+        r.repose_angle_deg,
+        r.repose_angle_std_deg,
+        r.views.len(),
+        r.angle_from_positions_deg,
+        r.bulk_density_kg_m3,
+        r.fill_height_m * 1000.0,
+        r.seeds_placed,
+        r.seeds_not_placed,
+        r.seeds_spilled,
+        r.steps,
+        r.time_step_s,
+        r.simulated_time_s,
+        r.stop_reason,
+        r.wall_time_s,
+        r.sphere_steps_per_s
     );
-    Err(not_implemented(
-        "run",
-        &format!(
-            "config {} is valid and backend {} ({}) is ready, but the lifting-cylinder scene \
-             (clumps, contacts, walls, factory) is not built yet",
-            cfg.source,
-            engine.name(),
-            engine.adapter()
-        ),
-    ))
+    for w in &r.warnings {
+        println!("warning: {w}");
+    }
+    println!("results in {}", out.display());
+    Ok(())
 }
 
 /// `gpudem calibrate [config]`.

@@ -39,6 +39,8 @@ pub struct SceneFile {
     pub measured: Measured,
     /// Calibration factors and their ranges.
     pub calibration: Calibration,
+    /// How the pile is measured.
+    pub measurement: Measurement,
 }
 
 /// Time stepping, gravity and stop criteria.
@@ -377,4 +379,21 @@ impl Config {
         }
         format!("{h:016x}")
     }
+}
+
+/// How the repose angle is measured from the final pile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Measurement {
+    /// Side views rendered, evenly spaced in azimuth over 180 deg.
+    pub views: u32,
+    /// Image resolution, pixels per mm.
+    pub px_per_mm: f64,
+    /// Lower end of the fitted height window, fraction of the pile height.
+    pub window_low: f64,
+    /// Upper end of the fitted height window, fraction of the pile height.
+    pub window_high: f64,
+    /// Write particle snapshots (legacy VTK) every this many seconds of simulated time
+    /// (0 = none).
+    pub vtk_interval: f64,
 }

@@ -301,6 +301,31 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
         }
     }
 
+    let ms = &s.measurement;
+    if ms.views == 0 || ms.views > 36 {
+        c.fail("measurement.views", ms.views, "must be in 1..=36");
+    }
+    c.positive("measurement.px_per_mm", ms.px_per_mm);
+    if ms.px_per_mm.is_finite() && ms.px_per_mm > 100.0 {
+        c.fail(
+            "measurement.px_per_mm",
+            ms.px_per_mm,
+            "must be <= 100 (images would exceed memory)",
+        );
+    }
+    let (lo, hi) = (ms.window_low, ms.window_high);
+    if c.finite("measurement.window_low", lo)
+        && c.finite("measurement.window_high", hi)
+        && !(0.0 <= lo && lo < hi && hi <= 1.0)
+    {
+        c.fail(
+            "measurement.window_high",
+            hi,
+            &format!("need 0 <= window_low ({lo}) < window_high <= 1"),
+        );
+    }
+    c.non_negative("measurement.vtk_interval", ms.vtk_interval);
+
     if c.found.is_empty() {
         Ok(())
     } else {

@@ -1,7 +1,9 @@
 //! EDEM-style dynamic particle factory: a region, a rate (seeds per second), a total count,
 //! random orientation and size, an initial velocity, and no overlap at insertion: each seed
-//! gets up to `max_attempts` random positions; a seed that fits nowhere is counted as not
-//! placed (reported), never inserted overlapping.
+//! gets up to `max_attempts` random positions per step; a seed that fits nowhere waits
+//! and is retried at the next steps (the seeds below fall out of the way), and counts as
+//! not placed (reported) only once the factory is `patience` seconds past its schedule.
+//! A seed is never inserted overlapping.
 
 use super::template::{TemplateError, random_orientation, seed_template};
 use crate::config::SizeDistribution;
@@ -96,13 +98,18 @@ pub struct Factory {
     pub density: f64,
     /// Scale on every template's linear size (1 = match extents; < 1 to match a mass).
     pub size_scale: f64,
-    /// Attempts per seed.
+    /// Attempts per seed and step.
     pub max_attempts: u32,
+    /// How long past the end of its schedule (total / rate) the factory keeps retrying, s.
+    pub patience: f64,
+    /// Placement attempts that failed and were retried later.
+    pub deferred: u64,
     /// Seeds inserted so far.
     pub inserted: u32,
     /// Seeds that could not be placed.
     pub not_placed: u32,
     rng: rand::rngs::Xoshiro256PlusPlus,
+    pending: Option<super::template::ClumpTemplate>,
 }
 
 impl Factory {
@@ -127,9 +134,12 @@ impl Factory {
             density,
             size_scale: 1.0,
             max_attempts: 50,
+            patience: 2.0,
+            deferred: 0,
             inserted: 0,
             not_placed: 0,
             rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed),
+            pending: None,
         }
     }
 
@@ -180,9 +190,14 @@ impl Factory {
             .min(u64::from(self.total)) as u32;
         let mut now = 0;
         while self.inserted + self.not_placed < due {
-            let (l, w, t) = self.sizes.sample(&mut self.rng);
-            let s = self.size_scale;
-            let tpl = seed_template(l * s, w * s, t * s, self.spheres_per_seed, self.density, 32)?;
+            let tpl = match self.pending.take() {
+                Some(t) => t,
+                None => {
+                    let (l, w, t) = self.sizes.sample(&mut self.rng);
+                    let s = self.size_scale;
+                    seed_template(l * s, w * s, t * s, self.spheres_per_seed, self.density, 32)?
+                }
+            };
             let bound = tpl
                 .elements
                 .iter()
@@ -230,7 +245,16 @@ impl Factory {
                     self.inserted += 1;
                     now += 1;
                 }
-                None => self.not_placed += 1,
+                None => {
+                    let deadline = self.start + f64::from(self.total) / self.rate + self.patience;
+                    if world.time > deadline {
+                        self.not_placed = self.total - self.inserted;
+                    } else {
+                        self.deferred += 1;
+                        self.pending = Some(tpl);
+                    }
+                    break;
+                }
             }
         }
         Ok(now)

@@ -1,4 +1,5 @@
 //! Scene building: clump templates, the particle factory and the rigs.
 
 pub mod factory;
+pub mod rig;
 pub mod template;

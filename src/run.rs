@@ -1,0 +1,456 @@
+//! `gpudem run`: the lifting-cylinder repose test, phase by phase, and its measurements.
+//!
+//! Phases: (1) fill: the factory generates seeds just above the cylinder at the
+//! configured rate; then settle until at rest; (2) measure the fill: fill height, seeds
+//! spilled over the rim, bulk density; (3) lift the cylinder at the configured speed until
+//! its lower rim clears the highest seed by one seed thickness; (4) settle until at rest or
+//! the maximum simulated time; (5) measure the repose angle from side-view silhouettes
+//! (the paper's image pipeline) and directly from particle positions.
+//!
+//! "At rest": mean kinetic energy per seed below `simulation.rest_kinetic_energy_per_seed`,
+//! checked every 100 steps, and at least 0.05 s after the phase began.
+
+use crate::config::{Config, ShapeMatch};
+use crate::cpu::dem::{SimError, Wall, World};
+use crate::measure::repose::{MeasureOptions, measure};
+use crate::measure::silhouette::{RenderOptions, render};
+use crate::scene::rig::{self, Rig};
+use glam::Vec3;
+use serde::Serialize;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// One side view's measurement.
+#[derive(Debug, Clone, Serialize)]
+pub struct View {
+    /// Azimuth, degrees.
+    pub azimuth_deg: f64,
+    /// Mean of both flanks, degrees.
+    pub angle_deg: f64,
+    /// Left flank, degrees.
+    pub left_deg: f64,
+    /// Right flank, degrees.
+    pub right_deg: f64,
+    /// Picture with edge points and fitted lines.
+    pub image: String,
+}
+
+/// `result.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    /// Mean over views and flanks, degrees.
+    pub repose_angle_deg: f64,
+    /// Standard deviation over the views' angles, degrees.
+    pub repose_angle_std_deg: f64,
+    /// Angle from the radial surface profile of the particle positions, degrees.
+    pub angle_from_positions_deg: f64,
+    /// Bulk density of the fill before the lift, kg/m^3.
+    pub bulk_density_kg_m3: f64,
+    /// How the bulk density was measured.
+    pub bulk_density_method: String,
+    /// Fill height before the lift, m.
+    pub fill_height_m: f64,
+    /// The fill reached the rim (overflow), or seeds spilled / could not be placed.
+    pub overflow: bool,
+    /// Seeds placed by the factory.
+    pub seeds_placed: u32,
+    /// Seeds that could not be placed (no room in the factory region).
+    pub seeds_not_placed: u32,
+    /// Seeds outside the cylinder before the lift (spilled over the rim).
+    pub seeds_spilled: usize,
+    /// Per-view results.
+    pub views: Vec<View>,
+    /// Clumps.
+    pub particles: usize,
+    /// Spheres.
+    pub spheres: usize,
+    /// Time step, s.
+    pub time_step_s: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// Why the run stopped: "at rest" or "maximum simulated time".
+    pub stop_reason: String,
+    /// Wall-clock time, s.
+    pub wall_time_s: f64,
+    /// Sphere-steps per second.
+    pub sphere_steps_per_s: f64,
+    /// Engine.
+    pub backend: String,
+    /// Adapter (or cpu-reference).
+    pub adapter: String,
+    /// Config hash.
+    pub config_hash: String,
+    /// Config source.
+    pub config: String,
+    /// Seed.
+    pub seed: u64,
+    /// Template sizing rule and the mean seed's mass, kg.
+    pub template_match: String,
+    /// Mass of the mean-size seed template, kg (measured: 52.5 mg).
+    pub mean_seed_mass_kg: f64,
+    /// Warnings (overflow, not at rest...).
+    pub warnings: Vec<String>,
+}
+
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    fn new(total_time: f64) -> Progress {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let b = indicatif::ProgressBar::new((total_time * 1000.0) as u64);
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms simulated  {msg}  ETA {eta}")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            b
+        });
+        Progress { bar }
+    }
+    fn update(&self, w: &World, phase: &str) {
+        if let Some(b) = &self.bar {
+            b.set_position((w.time * 1000.0) as u64);
+            b.set_message(format!(
+                "{phase}, {} seeds, step {}",
+                w.bodies.len(),
+                w.steps
+            ));
+        }
+    }
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+fn mean_ke(w: &World) -> f64 {
+    if w.bodies.is_empty() {
+        0.0
+    } else {
+        w.kinetic_energy() / w.bodies.len() as f64
+    }
+}
+
+/// Legacy VTK polydata of every sphere (centres, radius and body id as point data).
+pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let s = w.spheres();
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# vtk DataFile Version 3.0\ngpudem spheres t = {:.6} s\nASCII\nDATASET POLYDATA\nPOINTS {} float",
+        w.time,
+        s.len()
+    );
+    for (p, _, _) in &s {
+        let _ = writeln!(t, "{} {} {}", p.x, p.y, p.z);
+    }
+    let _ = writeln!(t, "VERTICES {} {}", s.len(), 2 * s.len());
+    for i in 0..s.len() {
+        let _ = writeln!(t, "1 {i}");
+    }
+    let _ = writeln!(
+        t,
+        "POINT_DATA {}\nSCALARS radius float 1\nLOOKUP_TABLE default",
+        s.len()
+    );
+    for (_, r, _) in &s {
+        let _ = writeln!(t, "{r}");
+    }
+    let _ = writeln!(t, "SCALARS body int 1\nLOOKUP_TABLE default");
+    for (_, _, b) in &s {
+        let _ = writeln!(t, "{b}");
+    }
+    crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
+}
+
+/// Angle from particle positions: the highest sphere top in 1 mm radial bins around the
+/// axis, out to the first empty bin; a line fitted to the bins whose height lies in the
+/// window; angle = atan(|slope|).
+pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Option<f64> {
+    let bin = 0.001f64;
+    let mut top: Vec<f64> = Vec::new();
+    for (p, r, _) in w.spheres() {
+        let rho = f64::from(((p.x - axis[0]).powi(2) + (p.y - axis[1]).powi(2)).sqrt());
+        let k = (rho / bin) as usize;
+        if top.len() <= k {
+            top.resize(k + 1, 0.0);
+        }
+        top[k] = top[k].max(f64::from(p.z + r));
+    }
+    let hmax = top.iter().cloned().fold(0.0, f64::max);
+    // The pile ends at the first empty bin outward: seeds lying apart are not the flank.
+    let end = top.iter().position(|h| *h == 0.0).unwrap_or(top.len());
+    let pts: Vec<(f64, f64)> = top[..end]
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| **h >= lo * hmax && **h <= hi * hmax)
+        .map(|(k, h)| ((k as f64 + 0.5) * bin, *h))
+        .collect();
+    if pts.len() < 3 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    (sxx > 0.0).then(|| (sxy / sxx).abs().atan().to_degrees())
+}
+
+/// Run the rig on the CPU reference. Writes `result.json`, `pile_<view>.png` and optional
+/// VTK snapshots into `out`.
+pub fn run_repose(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    adapter_note: &str,
+) -> anyhow::Result<RunResult> {
+    let s = cfg.scene();
+    std::fs::create_dir_all(out)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
+    let Rig {
+        mut world,
+        mut factory,
+        cylinder,
+        inner_radius,
+        height,
+        size_scale,
+        mean_seed_mass,
+        shape_match,
+    } = rig::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
+    let rest = s.simulation.rest_kinetic_energy_per_seed;
+    let max_time = s.simulation.max_time;
+    let start = std::time::Instant::now();
+    let progress = Progress::new(max_time);
+    let mut warnings = Vec::new();
+    let vtk_dt = s.measurement.vtk_interval;
+    let mut next_vtk = 0.0;
+    let mut step = |w: &mut World, phase: &str| -> Result<(), SimError> {
+        w.step()?;
+        if w.steps % 200 == 0 {
+            progress.update(w, phase);
+        }
+        if vtk_dt > 0.0 && w.time >= next_vtk {
+            let _ = write_vtk(
+                w,
+                &out.join(format!(
+                    "snapshot_{:06}.vtk",
+                    (w.time * 1000.0).round() as u64
+                )),
+            );
+            next_vtk += vtk_dt;
+        }
+        Ok(())
+    };
+    let settle = |w: &mut World,
+                  step: &mut dyn FnMut(&mut World, &str) -> Result<(), SimError>,
+                  phase: &str|
+     -> Result<bool, SimError> {
+        let t0 = w.time;
+        loop {
+            if w.time >= max_time {
+                return Ok(false);
+            }
+            step(w, phase)?;
+            if w.steps % 1000 == 0 {
+                let fastest = w
+                    .bodies
+                    .iter()
+                    .map(|b| b.vel.length())
+                    .fold(0.0f32, f32::max);
+                log::debug!(
+                    "{phase}: t = {:.3} s, mean KE per seed {:.3e} J, fastest seed {fastest:.4} m/s, {} contacts",
+                    w.time,
+                    mean_ke(w),
+                    w.contacts
+                );
+            }
+            if w.steps % 100 == 0 && w.time - t0 >= 0.05 && mean_ke(w) < rest {
+                return Ok(true);
+            }
+        }
+    };
+    // (1) Fill.
+    while !factory.finished() && world.time < max_time {
+        factory
+            .update(&mut world)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        step(&mut world, "filling")?;
+    }
+    let mut at_rest = settle(&mut world, &mut step, "settling the fill")?;
+    // (2) Fill measurements.
+    let inside: Vec<&crate::cpu::dem::Body> = world
+        .bodies
+        .iter()
+        .filter(|b| {
+            (b.pos.x * b.pos.x + b.pos.y * b.pos.y).sqrt() < inner_radius && b.pos.z < height
+        })
+        .collect();
+    let spilled = world.bodies.len() - inside.len();
+    let mut zs: Vec<f32> = inside.iter().map(|b| b.pos.z).collect();
+    zs.sort_by(|a, b| b.total_cmp(a));
+    let top_n = zs.len().min(20);
+    let fill_height = if top_n == 0 {
+        0.0
+    } else {
+        f64::from(zs[..top_n].iter().sum::<f32>()) / top_n as f64
+    };
+    let mass_below: f64 = inside
+        .iter()
+        .filter(|b| f64::from(b.pos.z) < fill_height)
+        .map(|b| f64::from(b.mass))
+        .sum();
+    let bulk = mass_below
+        / (std::f64::consts::PI * f64::from(inner_radius).powi(2) * fill_height.max(1e-9));
+    let overflow = spilled > 0 || factory.not_placed > 0 || fill_height > f64::from(height) * 0.95;
+    if overflow {
+        warnings.push(format!(
+            "the fill overflows the cylinder: fill height {:.1} mm of {:.1} mm, {} seeds spilled over the rim, {} could not be placed",
+            fill_height * 1000.0,
+            height * 1000.0,
+            spilled,
+            factory.not_placed
+        ));
+    }
+    // (3) Lift until the lower rim clears the highest seed by one seed thickness.
+    let clearance = s.particles.thickness.max as f32;
+    if let Wall::Cylinder { start_time, .. } = &mut world.walls[cylinder] {
+        *start_time = world.time as f32;
+    }
+    let lift_start = world.time;
+    loop {
+        if world.time >= max_time {
+            warnings.push("maximum simulated time reached during the lift".into());
+            break;
+        }
+        step(&mut world, "lifting")?;
+        if world.steps % 50 == 0 {
+            let rim = (world.time - lift_start) as f32 * s.rig.lift_speed as f32;
+            // Seeds that spilled onto the top rim ride up with the cylinder: they are not
+            // the pile (they drop when the cylinder is removed).
+            let top = world
+                .spheres()
+                .iter()
+                .filter(|(p, _, _)| p.z < rim + height)
+                .map(|(p, r, _)| p.z + r)
+                .fold(0.0f32, f32::max);
+            if rim > top + clearance {
+                break;
+            }
+        }
+    }
+    world.walls.remove(cylinder);
+    // (4) Settle.
+    at_rest &= settle(&mut world, &mut step, "settling the pile")?;
+    let final_rest = mean_ke(&world) < rest;
+    let stop_reason = if final_rest {
+        "at rest"
+    } else {
+        "maximum simulated time"
+    }
+    .to_string();
+    if !at_rest {
+        warnings.push(format!(
+            "not at rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J) when a phase ended",
+            mean_ke(&world)
+        ));
+    }
+    progress.finish();
+    // (5) Repose angle.
+    let spheres: Vec<(Vec3, f32)> = world.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();
+    let ro = RenderOptions {
+        px_per_mm: s.measurement.px_per_mm as f32,
+        ..RenderOptions::default()
+    };
+    let mo = MeasureOptions {
+        window_low: s.measurement.window_low,
+        window_high: s.measurement.window_high,
+        ..MeasureOptions::default()
+    };
+    let mut views = Vec::new();
+    for v in 0..s.measurement.views {
+        let az = std::f64::consts::PI * f64::from(v) / f64::from(s.measurement.views);
+        let img = render(&spheres, [0.0, 0.0], az as f32, &ro);
+        let (m, ov) = measure(&image::DynamicImage::ImageLuma8(img), &mo, true)
+            .map_err(|e| anyhow::anyhow!("view {v}: {e}"))?;
+        let name = format!("pile_{v}.png");
+        let rgba = image::DynamicImage::ImageRgb8(ov.expect("overlay requested")).to_rgba8();
+        crate::doe::charts::write_png_atomically(&rgba, &out.join(&name))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        views.push(View {
+            azimuth_deg: az.to_degrees(),
+            angle_deg: m.angle_deg,
+            left_deg: m.left_deg,
+            right_deg: m.right_deg,
+            image: name,
+        });
+    }
+    let n = views.len() as f64;
+    let mean = views.iter().map(|v| v.angle_deg).sum::<f64>() / n;
+    let std = if views.len() > 1 {
+        (views
+            .iter()
+            .map(|v| (v.angle_deg - mean).powi(2))
+            .sum::<f64>()
+            / (n - 1.0))
+            .sqrt()
+    } else {
+        0.0
+    };
+    let from_pos = angle_from_positions(
+        &world,
+        [0.0, 0.0],
+        s.measurement.window_low,
+        s.measurement.window_high,
+    )
+    .unwrap_or(f64::NAN);
+    let wall = start.elapsed().as_secs_f64();
+    let result = RunResult {
+        repose_angle_deg: mean,
+        repose_angle_std_deg: std,
+        angle_from_positions_deg: from_pos,
+        bulk_density_kg_m3: bulk,
+        bulk_density_method: "mass of the seeds inside the cylinder whose centre of mass lies below the fill height / (pi r_in^2 x fill height), before the lift; fill height = mean centre height of the 20 highest seeds inside".into(),
+        fill_height_m: fill_height,
+        overflow,
+        seeds_placed: factory.inserted,
+        seeds_not_placed: factory.not_placed,
+        seeds_spilled: spilled,
+        views,
+        particles: world.bodies.len(),
+        spheres: world.sphere_count(),
+        time_step_s: f64::from(world.dt),
+        steps: world.steps,
+        simulated_time_s: world.time,
+        stop_reason,
+        wall_time_s: wall,
+        sphere_steps_per_s: world.sphere_count() as f64 * world.steps as f64 / wall,
+        backend: "cpu".into(),
+        adapter: adapter_note.into(),
+        config_hash: cfg.hash_hex(),
+        config: cfg.source.clone(),
+        seed,
+        template_match: match shape_match {
+            ShapeMatch::Extents => format!("extents (scale {size_scale:.4})"),
+            ShapeMatch::MeasuredMass => format!("measured_mass (scale {size_scale:.4})"),
+        },
+        mean_seed_mass_kg: mean_seed_mass,
+        warnings,
+    };
+    let text = serde_json::to_string_pretty(&result)?;
+    crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
+    Ok(result)
+}
+
+/// Default output folder of a run.
+pub fn default_out(cfg: &Config) -> PathBuf {
+    PathBuf::from("out").join(&cfg.scene().name)
+}

@@ -10,6 +10,7 @@
 
 pub mod backend;
 pub mod bench;
+pub mod calibrate;
 pub mod commands;
 pub mod config;
 pub mod cpu;

@@ -129,9 +129,18 @@ enum Command {
         config: Option<PathBuf>,
         #[command(flatten)]
         sim: SimArgs,
-        /// Output directory.
+        /// Scene size: quick (100 seeds) or paper (the config's scene).
+        #[arg(long, value_enum, default_value_t = commands::Profile::Quick)]
+        profile: commands::Profile,
+        /// Output directory (re-running into it resumes).
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Resume a killed calibration in --out (re-running into the same folder does the same).
+        #[arg(long)]
+        resume: bool,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
     },
 }
 
@@ -177,9 +186,20 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             DoeCommand::Analyze(a) => commands::doe::analyze_cmd(&a),
             DoeCommand::Optimize(a) => commands::doe::optimize_cmd(&a),
         },
-        Command::Calibrate { config, sim, .. } => {
-            commands::calibrate(config.as_deref(), &sim.options())
-        }
+        Command::Calibrate {
+            config,
+            sim,
+            profile,
+            out,
+            threads,
+            ..
+        } => commands::calibrate(
+            config.as_deref(),
+            &sim.options(),
+            profile,
+            out.as_deref(),
+            threads,
+        ),
     }
 }
 

@@ -169,17 +169,118 @@ pub fn run(
     Ok(())
 }
 
-/// `gpudem calibrate [config]`.
-pub fn calibrate(config: Option<&Path>, sim: &SimOptions) -> CmdResult {
+/// Calibration profiles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Profile {
+    /// 100 seeds in a proportionally smaller cylinder: the whole chain in ~15 min on 2 cores.
+    Quick,
+    /// The config's scene as written (the paper's 1400 seeds).
+    Paper,
+}
+
+/// `gpudem calibrate [config]`: the chain on the CPU reference (the WGSL pipeline is not
+/// built yet), resumable in `out`.
+pub fn calibrate(
+    config: Option<&Path>,
+    sim: &SimOptions,
+    profile: Profile,
+    out: Option<&Path>,
+    threads: Option<usize>,
+) -> CmdResult {
     let cfg = Config::load_or_default(config)?;
-    let _ = sim;
-    Err(not_implemented(
-        "calibrate",
-        &format!(
-            "config {} is valid, but the calibration chain needs the repose scene, which is not built yet",
-            cfg.source
-        ),
-    ))
+    if sim.backend == BackendChoice::Gpu {
+        return Err(not_implemented(
+            "calibrate --backend gpu",
+            "the WGSL DEM step pipeline is not built yet; use --backend cpu (or auto)",
+        ));
+    }
+    if cfg.scene().calibration.factors.len() < 2 {
+        return Err(CmdError::BadInput(format!(
+            "calibration.factors has {} factors: the chain needs at least 2",
+            cfg.scene().calibration.factors.len()
+        )));
+    }
+    if cfg.scene().calibration.factors.len() + cfg.scene().calibration.dummies.len() > 11 {
+        return Err(CmdError::BadInput("calibration: factors + dummies must fit the 12-run Plackett-Burman design (at most 11)".into()));
+    }
+    let run_cfg = match profile {
+        Profile::Quick => crate::calibrate::quick_scene(&cfg)?,
+        Profile::Paper => cfg.clone(),
+    };
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| std::path::PathBuf::from("out/calibration"));
+    std::fs::create_dir_all(&out)
+        .map_err(|e| CmdError::Other(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
+    let hash_file = out.join("config_hash");
+    let hash = format!("{} {:?}", run_cfg.hash_hex(), profile);
+    match std::fs::read_to_string(&hash_file) {
+        Ok(h) if h.trim() != hash => {
+            return Err(CmdError::BadInput(format!(
+                "{} holds a calibration of another config or profile ({}); use another --out folder",
+                out.display(),
+                h.trim()
+            )));
+        }
+        Ok(_) => eprintln!("gpudem: resuming the calibration in {}", out.display()),
+        Err(_) => {
+            crate::util::write_atomically(&hash_file, hash.as_bytes()).map_err(CmdError::Other)?
+        }
+    }
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    // Plan, with an estimate from a short throughput probe (300 steps of the filling rig).
+    let s = run_cfg.scene();
+    let mut rig =
+        crate::scene::rig::build(&run_cfg, 1).map_err(|e| CmdError::Other(anyhow::anyhow!(e)))?;
+    let t = std::time::Instant::now();
+    for _ in 0..300 {
+        rig.factory
+            .update(&mut rig.world)
+            .map_err(|e| CmdError::Other(anyhow::anyhow!("{e}")))?;
+        rig.world.step().map_err(|e| CmdError::Other(e.into()))?;
+    }
+    let per_sphere_step =
+        t.elapsed().as_secs_f64() / (300.0 * rig.world.sphere_count().max(1) as f64);
+    let spheres = (s.rig.factory.count * s.effects.shape.spheres_per_seed) as f64;
+    let sim_time = 0.4 + s.rig.cylinder_height / s.rig.lift_speed + 0.3;
+    let per_run = spheres * (sim_time / f64::from(rig.world.dt)) * per_sphere_step;
+    let runs = 13 + 5 + 23 + 4;
+    eprintln!(
+        "gpudem: the WGSL DEM step pipeline is not built yet: the chain runs on the CPU reference with {threads} threads\n\
+         plan ({profile:?} profile): screening 13 runs, steepest ascent 5, central composite 23, verification 4 = {runs} runs of {} seeds ({} spheres);\n\
+         estimate: ~{:.0} s per run, ~{:.0} min in all (probe: {:.2e} s per sphere-step)",
+        s.rig.factory.count,
+        spheres,
+        per_run,
+        per_run * runs as f64 / threads as f64 / 60.0,
+        per_sphere_step
+    );
+    let rep = crate::calibrate::calibrate(
+        &run_cfg,
+        &crate::calibrate::CalibrateOptions {
+            out: out.clone(),
+            threads,
+        },
+    )?;
+    println!(
+        "calibrated: {}\nverification: {:.2} +/- {:.2} deg ({:.2} % from the measured {:.2} deg); bulk density {:.0} kg/m^3 (measured 513)\nreport: {}",
+        rep.final_parameters
+            .iter()
+            .map(|(k, v)| format!("{k} = {v:.4}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        rep.verification.mean_angle_deg,
+        rep.verification.std_angle_deg,
+        rep.verification.relative_error_percent,
+        rep.target_angle_deg,
+        rep.verification.bulk_density_kg_m3,
+        out.join("report.md").display()
+    );
+    Ok(())
 }
 
 /// `gpudem parity --stage free-fall`: the stages that exist so far.

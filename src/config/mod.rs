@@ -318,6 +318,26 @@ pub const CALIBRATABLE_PARAMETERS: [&str; 10] = [
     "materials.aluminium.shear_modulus",
 ];
 
+fn parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
+    Some(match path {
+        "materials.seed.poisson_ratio" => &mut s.materials.seed.poisson_ratio,
+        "materials.seed.shear_modulus" => &mut s.materials.seed.shear_modulus,
+        "materials.aluminium.poisson_ratio" => &mut s.materials.aluminium.poisson_ratio,
+        "materials.aluminium.shear_modulus" => &mut s.materials.aluminium.shear_modulus,
+        "interactions.seed_seed.restitution" => &mut s.interactions.seed_seed.restitution,
+        "interactions.seed_seed.static_friction" => &mut s.interactions.seed_seed.static_friction,
+        "interactions.seed_seed.rolling_friction" => &mut s.interactions.seed_seed.rolling_friction,
+        "interactions.seed_aluminium.restitution" => &mut s.interactions.seed_aluminium.restitution,
+        "interactions.seed_aluminium.static_friction" => {
+            &mut s.interactions.seed_aluminium.static_friction
+        }
+        "interactions.seed_aluminium.rolling_friction" => {
+            &mut s.interactions.seed_aluminium.rolling_friction
+        }
+        _ => return None,
+    })
+}
+
 /// A scene file that passed every rule. Only [`Config::from_toml_str`] and
 /// [`Config::load`] make one.
 #[derive(Debug, Clone, PartialEq)]
@@ -367,6 +387,38 @@ impl Config {
     /// The validated scene.
     pub fn scene(&self) -> &SceneFile {
         &self.scene
+    }
+
+    /// A copy changed by `f`, validated again (a change that breaks a rule is refused).
+    pub fn modified(&self, f: impl FnOnce(&mut SceneFile)) -> Result<Config, ConfigError> {
+        let mut scene = self.scene.clone();
+        f(&mut scene);
+        validate::validate(&scene)?;
+        Ok(Config {
+            scene,
+            source: self.source.clone(),
+        })
+    }
+
+    /// A copy with one calibratable parameter (see [`CALIBRATABLE_PARAMETERS`]) set.
+    pub fn with_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
+        if !CALIBRATABLE_PARAMETERS.contains(&path) {
+            return Err(ConfigError::Invalid(vec![Violation {
+                path: path.to_string(),
+                value: value.to_string(),
+                rule: format!(
+                    "not a calibratable parameter ({})",
+                    CALIBRATABLE_PARAMETERS.join(", ")
+                ),
+            }]));
+        }
+        self.modified(|s| *parameter_mut(s, path).expect("listed") = value)
+    }
+
+    /// The current value of a calibratable parameter.
+    pub fn parameter(&self, path: &str) -> Option<f64> {
+        let mut s = self.scene.clone();
+        parameter_mut(&mut s, path).map(|v| *v)
     }
 
     /// A stable 64-bit FNV-1a hash of the canonical TOML form, to tie results to a config.

@@ -1,0 +1,688 @@
+//! `gpudem calibrate`: the paper's calibration chain as one headless, resumable job.
+//!
+//! 1. Screening: Plackett-Burman (12 runs + a centre run) over the config's factors, with
+//!    dummy factors; linear model; significant factors: p < 0.05 against the residual
+//!    (dummies and curvature pooled); if fewer than two pass, the three largest by sum of
+//!    squares; at most three (the CCD's size). The others stay at the config's values.
+//! 2. Steepest ascent: five points along the significant factors from coded -1 to +1,
+//!    each factor moving in the direction that brings the angle toward the target (its
+//!    effect's sign times the sign of target - centre angle); the best point's neighbours on
+//!    the path become the -1 / +1 levels of the next stage.
+//! 3. Rotatable central composite design (alpha = (2^k)^(1/4), 9 centre points with
+//!    different factory seeds, so pure error is real); quadratic model with ANOVA.
+//! 4. Optimisation of the fitted surface to the measured angle inside the cube (coded
+//!    +-1); rule: the point of the level set closest to the design centre.
+//! 5. Verification: 4 runs at the optimum with other seeds.
+//!
+//! Nothing lost: each finished run is appended (one JSON line, flushed and synced) to
+//! `runs.jsonl` as soon as it exists; re-running into the same folder skips the runs found
+//! there, so a killed job loses at most the runs in flight and resumes to the same answer.
+//! A failed run (NaN, explosion) is recorded with its error and rerun once with another
+//! seed; a second failure stops the job with the report of what failed.
+
+use crate::config::Config;
+use crate::doe::analysis::{AnalysisRequest, Table, Units, analyze};
+use crate::doe::design::{self, Alpha, coded_to_actual};
+use crate::doe::model::ModelSpec;
+use crate::doe::optimize::{Goal, OptimizeRequest, optimize};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// The quick profile's scene: the rig of `configs/ginseng_repose_quick.toml` with 100
+/// seeds in a proportionally smaller cylinder (16.3 mm x 48.5 mm), so that the 45 runs of
+/// the chain fit in ~15 minutes on 2 cores.
+pub fn quick_scene(cfg: &Config) -> Result<Config, crate::config::ConfigError> {
+    cfg.modified(|s| {
+        s.rig.factory.count = 100;
+        s.rig.cylinder_inner_diameter = 0.0163;
+        s.rig.cylinder_height = 0.0485;
+        s.rig.plate_size = 0.12;
+        s.simulation.max_time = 3.0;
+    })
+}
+
+/// One simulated run, as stored in `runs.jsonl`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// Stage name.
+    pub stage: String,
+    /// Run index within the stage.
+    pub index: usize,
+    /// Factor values (actual units), by symbol.
+    pub factors: BTreeMap<String, f64>,
+    /// Factory seed.
+    pub seed: u64,
+    /// Repose angle, degrees (None when the run failed).
+    pub angle_deg: Option<f64>,
+    /// Bulk density, kg/m^3.
+    pub bulk_density_kg_m3: Option<f64>,
+    /// Error of a failed run.
+    pub error: Option<String>,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+/// Options.
+#[derive(Debug, Clone)]
+pub struct CalibrateOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Worker threads.
+    pub threads: usize,
+}
+
+struct Store {
+    file: Mutex<std::fs::File>,
+    done: Mutex<Vec<RunRecord>>,
+}
+
+impl Store {
+    fn open(dir: &Path) -> anyhow::Result<Store> {
+        std::fs::create_dir_all(dir)?;
+        let path = dir.join("runs.jsonl");
+        let mut done = Vec::new();
+        if let Ok(text) = std::fs::read_to_string(&path) {
+            for line in text.lines() {
+                // A line cut by a kill mid-write is ignored (its run is redone).
+                if let Ok(r) = serde_json::from_str::<RunRecord>(line) {
+                    done.push(r);
+                }
+            }
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)?;
+        Ok(Store {
+            file: Mutex::new(file),
+            done: Mutex::new(done),
+        })
+    }
+
+    fn find(&self, stage: &str, index: usize, seed: u64) -> Option<RunRecord> {
+        self.done
+            .lock()
+            .expect("lock")
+            .iter()
+            .rev()
+            .find(|r| r.stage == stage && r.index == index && r.seed == seed)
+            .cloned()
+    }
+
+    fn append(&self, r: &RunRecord) -> anyhow::Result<()> {
+        let line = serde_json::to_string(r)? + "\n";
+        let mut f = self.file.lock().expect("lock");
+        f.write_all(line.as_bytes())?;
+        f.sync_data()?;
+        self.done.lock().expect("lock").push(r.clone());
+        Ok(())
+    }
+}
+
+/// A planned run: factor values and seed.
+#[derive(Debug, Clone)]
+struct Job {
+    index: usize,
+    factors: BTreeMap<String, f64>,
+    seed: u64,
+}
+
+fn simulate(
+    base: &Config,
+    factors: &BTreeMap<String, f64>,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<(f64, f64)> {
+    let mut cfg = base.clone();
+    for f in &base.scene().calibration.factors {
+        if let Some(v) = factors.get(&f.symbol) {
+            cfg = cfg
+                .with_parameter(&f.parameter, *v)
+                .map_err(|e| anyhow::anyhow!("factor {} = {v}: {e}", f.symbol))?;
+        }
+    }
+    let r = crate::run::run_repose(&cfg, seed, out, "cpu-reference")?;
+    Ok((r.repose_angle_deg, r.bulk_density_kg_m3))
+}
+
+/// Run the jobs of a stage (skipping stored ones) on `threads` workers.
+fn run_stage(
+    base: &Config,
+    stage: &str,
+    jobs: &[Job],
+    store: &Store,
+    opt: &CalibrateOptions,
+) -> anyhow::Result<Vec<RunRecord>> {
+    let todo: Vec<&Job> = jobs
+        .iter()
+        .filter(|j| {
+            store
+                .find(stage, j.index, j.seed)
+                .is_none_or(|r| r.angle_deg.is_none())
+        })
+        .collect();
+    eprintln!(
+        "gpudem: stage {stage}: {} runs, {} already done",
+        jobs.len(),
+        jobs.len() - todo.len()
+    );
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new(todo.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{elapsed_precise}] {bar:30} {pos}/{len} runs, ETA {eta}",
+            )
+            .expect("template"),
+        );
+        b.set_message(stage.to_string());
+        b
+    });
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    std::thread::scope(|sc| {
+        for _ in 0..opt.threads.max(1) {
+            sc.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    let Some(job) = todo.get(k) else { break };
+                    if failure.lock().expect("lock").is_some() {
+                        break;
+                    }
+                    let mut seed = job.seed;
+                    for attempt in 0..2 {
+                        let dir = opt
+                            .out
+                            .join("runs")
+                            .join(format!("{stage}_{:02}", job.index));
+                        let t = std::time::Instant::now();
+                        let res = simulate(base, &job.factors, seed, &dir);
+                        let rec = RunRecord {
+                            stage: stage.to_string(),
+                            index: job.index,
+                            factors: job.factors.clone(),
+                            seed: job.seed,
+                            angle_deg: res.as_ref().ok().map(|r| r.0),
+                            bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
+                            error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
+                            wall_s: t.elapsed().as_secs_f64(),
+                        };
+                        if let Err(e) = store.append(&rec) {
+                            *failure.lock().expect("lock") =
+                                Some(format!("cannot record a run: {e}"));
+                            return;
+                        }
+                        if rec.angle_deg.is_some() {
+                            break;
+                        }
+                        if attempt == 1 {
+                            *failure.lock().expect("lock") = Some(format!(
+                                "run {stage} #{} failed twice: {}",
+                                job.index,
+                                rec.error.unwrap_or_default()
+                            ));
+                        }
+                        seed += 1_000_000; // the rule: rerun once with another factory seed
+                    }
+                    if let Some(b) = &bar {
+                        b.inc(1);
+                    }
+                }
+            });
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if let Some(f) = failure.into_inner().expect("lock") {
+        anyhow::bail!("{f}");
+    }
+    Ok(jobs
+        .iter()
+        .map(|j| {
+            store
+                .find(stage, j.index, j.seed)
+                .filter(|r| r.angle_deg.is_some())
+                .expect("every run of the stage is done")
+        })
+        .collect())
+}
+
+fn table(records: &[RunRecord], names: &[String], coded: &[Vec<f64>]) -> Table {
+    let mut cols = names.to_vec();
+    cols.push("angle".into());
+    let rows = records
+        .iter()
+        .zip(coded)
+        .map(|(r, c)| {
+            c.iter()
+                .cloned()
+                .chain([r.angle_deg.expect("done")])
+                .collect()
+        })
+        .collect();
+    Table {
+        names: cols,
+        rows,
+        file: "calibration".into(),
+    }
+}
+
+/// Everything `calibration.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct CalibrationReport {
+    /// Final parameters (actual units), by config path.
+    pub final_parameters: BTreeMap<String, f64>,
+    /// Verification.
+    pub verification: Verification,
+    /// Stages, as JSON values (designs, responses, analyses, decisions).
+    pub stages: Vec<serde_json::Value>,
+    /// Target angle, degrees.
+    pub target_angle_deg: f64,
+    /// Wall time, s.
+    pub wall_time_s: f64,
+}
+
+/// Verification runs at the optimum.
+#[derive(Debug, Clone, Serialize)]
+pub struct Verification {
+    /// Mean angle, degrees.
+    pub mean_angle_deg: f64,
+    /// Standard deviation, degrees.
+    pub std_angle_deg: f64,
+    /// |mean - target| / target, %.
+    pub relative_error_percent: f64,
+    /// Mean bulk density, kg/m^3.
+    pub bulk_density_kg_m3: f64,
+    /// The angles.
+    pub angles_deg: Vec<f64>,
+}
+
+/// Run the chain.
+pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<CalibrationReport> {
+    let start = std::time::Instant::now();
+    let s = cfg.scene();
+    let target = s.measured.repose_angle_deg;
+    let factors = &s.calibration.factors;
+    let symbols: Vec<String> = factors.iter().map(|f| f.symbol.clone()).collect();
+    let base_seed = s.simulation.seed;
+    let store = Store::open(&opt.out)?;
+    let mut stages = Vec::new();
+    let mut md = String::new();
+    md.push_str(&format!("# gpudem calibration\n\nConfig `{}` (hash {}), target angle {target} deg (measured), backend cpu-reference.\n\n", cfg.source, cfg.hash_hex()));
+    let charts = opt.out.join("charts");
+    std::fs::create_dir_all(&charts)?;
+
+    // 1. Screening.
+    let k = factors.len();
+    let dummies = s.calibration.dummies.len();
+    let pb = design::plackett_burman(12, (k + dummies).min(11), false, 1)?;
+    let names: Vec<String> = symbols
+        .iter()
+        .cloned()
+        .chain(s.calibration.dummies.iter().cloned())
+        .collect();
+    let pb_runs: Vec<Vec<f64>> = pb
+        .runs
+        .iter()
+        .map(|r| r[..k + dummies.min(11 - k)].to_vec())
+        .collect();
+    let jobs: Vec<Job> = pb_runs
+        .iter()
+        .enumerate()
+        .map(|(i, r)| Job {
+            index: i,
+            factors: factors
+                .iter()
+                .zip(r)
+                .map(|(f, c)| (f.symbol.clone(), coded_to_actual(*c, f.low, f.high)))
+                .collect(),
+            seed: base_seed + i as u64,
+        })
+        .collect();
+    let recs = run_stage(cfg, "screening", &jobs, &store, opt)?;
+    let used_names: Vec<String> = names[..pb_runs[0].len()].to_vec();
+    let t = table(&recs, &used_names, &pb_runs);
+    let an = analyze(
+        &t,
+        &AnalysisRequest {
+            model: ModelSpec::Linear,
+            response: Some("angle".into()),
+            factors: Some(symbols.clone()),
+            dummies: used_names[k..].to_vec(),
+            units: Units::Coded,
+            ranges: BTreeMap::new(),
+            stepwise_alpha: None,
+        },
+    )?;
+    crate::doe::charts::pareto(&an, &charts.join("screening_pareto.png"))?;
+    let effects = an.effects.clone().unwrap_or_default();
+    let mut real: Vec<_> = effects.iter().filter(|e| !e.dummy).collect();
+    real.sort_by(|a, b| b.ss.total_cmp(&a.ss));
+    let mut chosen: Vec<String> = real
+        .iter()
+        .filter(|e| e.p.is_some_and(|p| p < 0.05))
+        .map(|e| e.factor.clone())
+        .collect();
+    let rule = if chosen.len() < 2 {
+        chosen = real.iter().take(3).map(|e| e.factor.clone()).collect();
+        "fewer than two factors had p < 0.05: the three largest by sum of squares"
+    } else {
+        chosen.truncate(3);
+        "factors with p < 0.05 against the residual (dummies and curvature pooled), at most the three largest"
+    };
+    md.push_str("## 1. Plackett-Burman screening\n\n| run | ");
+    md.push_str(&used_names.join(" | "));
+    md.push_str(" | angle (deg) |\n|");
+    md.push_str(&"---|".repeat(used_names.len() + 2));
+    md.push('\n');
+    for (i, (r, c)) in recs.iter().zip(&pb_runs).enumerate() {
+        md.push_str(&format!(
+            "| {} | {} | {:.2} |\n",
+            i + 1,
+            c.iter()
+                .map(|v| format!("{v:+.0}"))
+                .collect::<Vec<_>>()
+                .join(" | "),
+            r.angle_deg.unwrap_or(f64::NAN)
+        ));
+    }
+    md.push_str(
+        "\n| factor | effect | SS | contribution % | rank | p |\n|---|---|---|---|---|---|\n",
+    );
+    for e in &effects {
+        md.push_str(&format!(
+            "| {}{} | {:.3} | {:.3} | {:.1} | {} | {} |\n",
+            e.factor,
+            if e.dummy { " (dummy)" } else { "" },
+            e.effect,
+            e.ss,
+            e.contribution_percent,
+            e.rank.map(|r| r.to_string()).unwrap_or("-".into()),
+            e.p.map(|p| format!("{p:.4}")).unwrap_or("-".into())
+        ));
+    }
+    md.push_str(&format!("\nDecision: significant factors **{}** ({rule}). The others stay at the config's values (Table 14). Chart: `charts/screening_pareto.png`.\n\n", chosen.join(", ")));
+    let centre_angle = recs.last().and_then(|r| r.angle_deg).unwrap_or(an.mean);
+    stages.push(serde_json::json!({"stage": "screening", "runs": recs, "effects": effects, "anova": an.anova, "significant": chosen, "rule": rule}));
+
+    // 2. Steepest ascent.
+    let sel: Vec<&crate::config::Factor> = chosen
+        .iter()
+        .map(|c| factors.iter().find(|f| &f.symbol == c).expect("factor"))
+        .collect();
+    let dir: Vec<f64> = sel
+        .iter()
+        .map(|f| {
+            let e = effects
+                .iter()
+                .find(|e| e.factor == f.symbol)
+                .map(|e| e.effect)
+                .unwrap_or(1.0);
+            e.signum() * (target - centre_angle).signum()
+        })
+        .collect();
+    let path_coded: Vec<Vec<f64>> = (0..5)
+        .map(|i| dir.iter().map(|d| d * (-1.0 + 0.5 * i as f64)).collect())
+        .collect();
+    let jobs: Vec<Job> = path_coded
+        .iter()
+        .enumerate()
+        .map(|(i, c)| Job {
+            index: i,
+            factors: sel
+                .iter()
+                .zip(c)
+                .map(|(f, v)| (f.symbol.clone(), coded_to_actual(*v, f.low, f.high)))
+                .collect(),
+            seed: base_seed + 100 + i as u64,
+        })
+        .collect();
+    let recs = run_stage(cfg, "steepest", &jobs, &store, opt)?;
+    let errs: Vec<f64> = recs
+        .iter()
+        .map(|r| 100.0 * (r.angle_deg.unwrap_or(f64::NAN) - target).abs() / target)
+        .collect();
+    let best = (0..errs.len())
+        .min_by(|&a, &b| errs[a].total_cmp(&errs[b]))
+        .expect("five points");
+    let (lo_i, hi_i) = (best.saturating_sub(1), (best + 1).min(4));
+    let (lo_i, hi_i) = if lo_i == hi_i { (0, 1) } else { (lo_i, hi_i) };
+    let ranges: Vec<(f64, f64)> = sel
+        .iter()
+        .map(|f| {
+            let (a, b) = (jobs[lo_i].factors[&f.symbol], jobs[hi_i].factors[&f.symbol]);
+            (a.min(b), a.max(b))
+        })
+        .collect();
+    md.push_str("## 2. Steepest ascent\n\n| step | ");
+    md.push_str(&chosen.join(" | "));
+    md.push_str(" | angle (deg) | relative error % |\n|");
+    md.push_str(&"---|".repeat(chosen.len() + 3));
+    md.push('\n');
+    for (i, r) in recs.iter().enumerate() {
+        md.push_str(&format!(
+            "| {} | {} | {:.2} | {:.2} |\n",
+            i + 1,
+            sel.iter()
+                .map(|f| format!("{:.4}", r.factors[&f.symbol]))
+                .collect::<Vec<_>>()
+                .join(" | "),
+            r.angle_deg.unwrap_or(f64::NAN),
+            errs[i]
+        ));
+    }
+    md.push_str(&format!(
+        "\nDecision: step {} is closest to {target} deg; the next stage's range is steps {}-{}: {}.\n\n",
+        best + 1,
+        lo_i + 1,
+        hi_i + 1,
+        sel.iter().zip(&ranges).map(|(f, r)| format!("{} in [{:.4}, {:.4}]", f.symbol, r.0, r.1)).collect::<Vec<_>>().join(", ")
+    ));
+    steepest_chart(&errs, &charts.join("steepest_errors.png"))?;
+    stages.push(serde_json::json!({"stage": "steepest_ascent", "runs": recs, "relative_error_percent": errs, "best_step": best + 1, "ranges": ranges}));
+
+    // 3. Rotatable CCD.
+    let ccd = design::central_composite(sel.len(), Alpha::Rotatable, 9)?;
+    let jobs: Vec<Job> = ccd
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(i, c)| Job {
+            index: i,
+            factors: sel
+                .iter()
+                .zip(c)
+                .zip(&ranges)
+                .map(|((f, v), r)| (f.symbol.clone(), coded_to_actual(*v, r.0, r.1)))
+                .collect(),
+            seed: base_seed + 200 + i as u64,
+        })
+        .collect();
+    let recs = run_stage(cfg, "ccd", &jobs, &store, opt)?;
+    let t = table(&recs, &chosen, &ccd.runs);
+    let an = analyze(
+        &t,
+        &AnalysisRequest {
+            model: ModelSpec::Quadratic,
+            response: Some("angle".into()),
+            factors: Some(chosen.clone()),
+            dummies: vec![],
+            units: Units::Coded,
+            ranges: chosen.iter().cloned().zip(ranges.iter().cloned()).collect(),
+            stepwise_alpha: None,
+        },
+    )?;
+    crate::doe::charts::predicted_vs_actual(&an, &charts.join("ccd_predicted_vs_actual.png"))?;
+    for i in 0..chosen.len() {
+        for j in i + 1..chosen.len() {
+            crate::doe::charts::contour(
+                &an.model,
+                i,
+                j,
+                0.0,
+                &an.coded_runs,
+                &charts.join(format!("ccd_contour_{}_{}.png", chosen[i], chosen[j])),
+            )?;
+        }
+    }
+    md.push_str(&format!("## 3. Rotatable central composite design (alpha {:.4}, 9 centre points with different seeds)\n\n```\n{}```\n\n", ccd.alpha.unwrap_or(0.0), an.to_text()));
+    stages.push(serde_json::json!({"stage": "ccd", "runs": recs, "analysis": an}));
+
+    // 4. Optimisation.
+    let (ylo, yhi) = an.model.response_range;
+    let (glo, ghi) = (ylo.min(target - 1.0), yhi.max(target + 1.0));
+    let rep = optimize(
+        &an.model,
+        &OptimizeRequest {
+            goal: Goal::Target {
+                target,
+                low: glo,
+                high: ghi,
+                weight_low: 1.0,
+                weight_high: 1.0,
+            },
+            within: Some(1.0),
+            starts: 100,
+            seed: base_seed,
+            prefer: None,
+        },
+    )?;
+    let optimum: BTreeMap<String, f64> = sel
+        .iter()
+        .zip(&rep.chosen.coded)
+        .zip(&ranges)
+        .map(|((f, c), r)| (f.symbol.clone(), coded_to_actual(*c, r.0, r.1)))
+        .collect();
+    md.push_str(&format!(
+        "## 4. Optimisation\n\nPredicted {:.3} deg at {}; desirability {:.4}. Rule: {}.\n\n",
+        rep.chosen.predicted,
+        optimum
+            .iter()
+            .map(|(k, v)| format!("{k} = {v:.4}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        rep.chosen.desirability,
+        rep.rule
+    ));
+    stages.push(serde_json::json!({"stage": "optimisation", "report": rep, "optimum": optimum}));
+
+    // 5. Verification.
+    let jobs: Vec<Job> = (0..4)
+        .map(|i| Job {
+            index: i,
+            factors: optimum.clone(),
+            seed: base_seed + 300 + i as u64,
+        })
+        .collect();
+    let recs = run_stage(cfg, "verification", &jobs, &store, opt)?;
+    let angles: Vec<f64> = recs.iter().map(|r| r.angle_deg.expect("done")).collect();
+    let mean = angles.iter().sum::<f64>() / 4.0;
+    let std = (angles.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / 3.0).sqrt();
+    let bulk = recs
+        .iter()
+        .map(|r| r.bulk_density_kg_m3.unwrap_or(f64::NAN))
+        .sum::<f64>()
+        / 4.0;
+    let verification = Verification {
+        mean_angle_deg: mean,
+        std_angle_deg: std,
+        relative_error_percent: 100.0 * (mean - target).abs() / target,
+        bulk_density_kg_m3: bulk,
+        angles_deg: angles.clone(),
+    };
+    for i in 0..4 {
+        let src = opt
+            .out
+            .join("runs")
+            .join(format!("verification_{i:02}"))
+            .join("pile_0.png");
+        let _ = std::fs::copy(&src, charts.join(format!("verification_pile_{i}.png")));
+    }
+    let mut final_parameters = BTreeMap::new();
+    for f in factors {
+        let v = optimum
+            .get(&f.symbol)
+            .copied()
+            .or_else(|| cfg.parameter(&f.parameter))
+            .unwrap_or(f64::NAN);
+        final_parameters.insert(f.parameter.clone(), v);
+    }
+    md.push_str(&format!(
+        "## 5. Verification\n\nAngles {} deg: mean {mean:.2} +/- {std:.2} deg, relative error {:.2} % to the measured {target} deg (the paper: 38.80 deg simulated vs 38.52 deg measured). Bulk density {bulk:.0} kg/m^3 (measured 513).\n\n## Final parameters\n\n| parameter | calibrated | paper (Table 14) |\n|---|---|---|\n",
+        angles.iter().map(|a| format!("{a:.2}")).collect::<Vec<_>>().join(", "),
+        verification.relative_error_percent
+    ));
+    let paper: BTreeMap<&str, f64> = BTreeMap::from([
+        ("interactions.seed_seed.restitution", 0.346),
+        ("interactions.seed_seed.static_friction", 0.769),
+        ("interactions.seed_seed.rolling_friction", 0.490),
+    ]);
+    for (p, v) in &final_parameters {
+        md.push_str(&format!(
+            "| {p} | {v:.4} | {} |\n",
+            paper
+                .get(p.as_str())
+                .map(|x| format!("{x}"))
+                .unwrap_or_else(|| "(fixed)".into())
+        ));
+    }
+    stages.push(serde_json::json!({"stage": "verification", "runs": recs}));
+    let report = CalibrationReport {
+        final_parameters,
+        verification,
+        stages,
+        target_angle_deg: target,
+        wall_time_s: start.elapsed().as_secs_f64(),
+    };
+    md.push_str(&format!(
+        "\nWall time of this invocation: {:.0} s.\n",
+        report.wall_time_s
+    ));
+    crate::util::write_atomically(
+        &opt.out.join("calibration.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    crate::util::write_atomically(&opt.out.join("report.md"), md.as_bytes())?;
+    Ok(report)
+}
+
+fn steepest_chart(errs: &[f64], path: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (700, 450)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let ymax = errs.iter().cloned().fold(1.0, f64::max) * 1.1;
+        let mut ch = ChartBuilder::on(&root)
+            .caption(
+                "Steepest ascent: relative error to the measured angle",
+                ("sans-serif", 20),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.5..errs.len() as f64 + 0.5, 0.0..ymax)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        ch.configure_mesh()
+            .x_desc("step")
+            .y_desc("relative error (%)")
+            .draw()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        ch.draw_series(LineSeries::new(
+            errs.iter().enumerate().map(|(i, e)| (i as f64 + 1.0, *e)),
+            BLUE.stroke_width(2),
+        ))
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        ch.draw_series(
+            errs.iter()
+                .enumerate()
+                .map(|(i, e)| Circle::new((i as f64 + 1.0, *e), 5, BLUE.filled())),
+        )
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    crate::doe::charts::svg_to_png(&svg, path).map_err(|e| anyhow::anyhow!("{e}"))
+}

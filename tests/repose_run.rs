@@ -1,0 +1,73 @@
+//! The lifting-cylinder rig end to end on the quick profile (CPU reference).
+
+use std::process::Command;
+
+#[test]
+fn quick_repose_run_writes_result_json_and_pile_pictures() {
+    let out = std::env::temp_dir().join(format!("gpudem-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let cfg = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/ginseng_repose_quick.toml"
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args(["run", cfg, "--backend", "cpu", "--json", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    for k in [
+        "repose_angle_deg",
+        "repose_angle_std_deg",
+        "angle_from_positions_deg",
+        "bulk_density_kg_m3",
+        "fill_height_m",
+        "time_step_s",
+        "wall_time_s",
+        "sphere_steps_per_s",
+    ] {
+        assert!(r[k].as_f64().is_some_and(f64::is_finite), "{k} = {}", r[k]);
+    }
+    // A granular pile of frictional seeds stands between 15 and 60 deg; a bulk density below
+    // the particle density 878 kg/m^3 and above random loose packing of spheres (~0.55 x 878).
+    let a = r["repose_angle_deg"].as_f64().unwrap();
+    assert!((15.0..60.0).contains(&a), "angle {a}");
+    let rho = r["bulk_density_kg_m3"].as_f64().unwrap();
+    assert!(rho > 250.0 && rho < 878.0, "bulk density {rho}");
+    assert_eq!(
+        r["seeds_placed"].as_u64().unwrap() + r["seeds_not_placed"].as_u64().unwrap(),
+        150
+    );
+    assert_eq!(r["views"].as_array().unwrap().len(), 4);
+    for v in 0..4 {
+        assert!(
+            image::open(out.join(format!("pile_{v}.png"))).is_ok(),
+            "pile_{v}.png"
+        );
+    }
+    // Same seed, same result: the run is reproducible.
+    let o2 = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args(["run", cfg, "--backend", "cpu", "--json", "--out"])
+        .arg(out.join("again"))
+        .output()
+        .unwrap();
+    let r2: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
+    assert_eq!(r2["repose_angle_deg"], r["repose_angle_deg"]);
+}
+
+#[test]
+fn gpu_backend_for_run_says_it_is_not_built_yet() {
+    let cfg = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/ginseng_repose_quick.toml"
+    );
+    let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args(["run", cfg, "--backend", "gpu"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not built yet"));
+}

@@ -235,7 +235,7 @@ pub fn run_repose(
     let mut next_vtk = 0.0;
     let mut step = |w: &mut World, phase: &str| -> Result<(), SimError> {
         w.step()?;
-        if w.steps % 200 == 0 {
+        if w.steps.is_multiple_of(200) {
             progress.update(w, phase);
         }
         if vtk_dt > 0.0 && w.time >= next_vtk {
@@ -260,7 +260,7 @@ pub fn run_repose(
                 return Ok(false);
             }
             step(w, phase)?;
-            if w.steps % 1000 == 0 {
+            if w.steps.is_multiple_of(1000) {
                 let fastest = w
                     .bodies
                     .iter()
@@ -273,7 +273,7 @@ pub fn run_repose(
                     w.contacts
                 );
             }
-            if w.steps % 100 == 0 && w.time - t0 >= 0.05 && mean_ke(w) < rest {
+            if w.steps.is_multiple_of(100) && w.time - t0 >= 0.05 && mean_ke(w) < rest {
                 return Ok(true);
             }
         }
@@ -332,7 +332,7 @@ pub fn run_repose(
             break;
         }
         step(&mut world, "lifting")?;
-        if world.steps % 50 == 0 {
+        if world.steps.is_multiple_of(50) {
             let rim = (world.time - lift_start) as f32 * s.rig.lift_speed as f32;
             // Seeds that spilled onto the top rim ride up with the cylinder: they are not
             // the pile (they drop when the cylinder is removed).

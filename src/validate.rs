@@ -545,7 +545,7 @@ pub fn pour(n: u32, time: f64, seed: u64) -> PourStats {
             f.update(&mut w).expect("factory");
         }
         w.step().expect("the pour must stay stable");
-        if w.steps % 200 == 0 {
+        if w.steps.is_multiple_of(200) {
             peak = peak.max(w.kinetic_energy() / w.bodies.len() as f64);
         }
     }

@@ -143,12 +143,23 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
     for (i, g) in sim.gravity.iter().enumerate() {
         c.finite(&format!("simulation.gravity[{i}]"), *g);
     }
-    c.in_open_closed(
-        "simulation.time_step_rayleigh_fraction",
-        sim.time_step_rayleigh_fraction,
-        0.0,
-        1.0,
-    );
+    let f = sim.time_step_rayleigh_fraction;
+    if c.finite("simulation.time_step_rayleigh_fraction", f) && !(f > 0.0 && f <= 1.0) {
+        // The Rayleigh time of the smallest sphere (radius = half the smallest thickness) is
+        // the stability limit of the explicit integration.
+        let m = &s.materials.seed;
+        let r = s.particles.thickness.min / 2.0;
+        let t_r =
+            crate::physics::contact::rayleigh_time(r, m.density, m.shear_modulus, m.poisson_ratio);
+        c.fail(
+            "simulation.time_step_rayleigh_fraction",
+            f,
+            &format!(
+                "must be in (0, 1]: the time step {:.3e} s would exceed the stability limit, the Rayleigh time {t_r:.3e} s of the smallest sphere (EDEM advises 0.2-0.4)",
+                f * t_r
+            ),
+        );
+    }
     c.positive("simulation.max_time", sim.max_time);
     c.positive(
         "simulation.rest_kinetic_energy_per_seed",

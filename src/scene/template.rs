@@ -164,7 +164,7 @@ fn finish(
         })
         .collect();
     let mut ext = [0.0f64; 3];
-    for k in 0..3 {
+    for (k, x) in ext.iter_mut().enumerate() {
         let lo = elements
             .iter()
             .map(|e| f64::from(e.offset[k] - e.radius))
@@ -173,7 +173,7 @@ fn finish(
             .iter()
             .map(|e| f64::from(e.offset[k] + e.radius))
             .fold(f64::NEG_INFINITY, f64::max);
-        ext[k] = hi - lo;
+        *x = hi - lo;
     }
     ext.sort_by(|a, b| b.total_cmp(a));
     let mut se = shape_extents;

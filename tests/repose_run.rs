@@ -48,14 +48,41 @@ fn quick_repose_run_writes_result_json_and_pile_pictures() {
             "pile_{v}.png"
         );
     }
-    // Same seed, same result: the run is reproducible.
-    let o2 = Command::new(env!("CARGO_BIN_EXE_gpudem"))
-        .args(["run", cfg, "--backend", "cpu", "--json", "--out"])
-        .arg(out.join("again"))
-        .output()
-        .unwrap();
-    let r2: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
-    assert_eq!(r2["repose_angle_deg"], r["repose_angle_deg"]);
+}
+
+#[test]
+fn same_seed_gives_the_same_pile() {
+    // The 30-seed test fixture keeps this cheap; the quick profile behaves the same way.
+    let cfg = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/tiny_calibration.toml"
+    );
+    let out = std::env::temp_dir().join(format!("gpudem-run-repro-{}", std::process::id()));
+    let run = |dir: &str, seed: &str| {
+        let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+            .args([
+                "run",
+                cfg,
+                "--backend",
+                "cpu",
+                "--json",
+                "--seed",
+                seed,
+                "--out",
+            ])
+            .arg(out.join(dir))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (
+            v["repose_angle_deg"].clone(),
+            v["bulk_density_kg_m3"].clone(),
+        )
+    };
+    let a = run("a", "5");
+    assert_eq!(run("b", "5"), a, "same seed, same result");
+    assert_ne!(run("c", "6"), a, "another seed, another pile");
 }
 
 #[test]

@@ -324,11 +324,8 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
         .cloned()
         .chain(s.calibration.dummies.iter().cloned())
         .collect();
-    let pb_runs: Vec<Vec<f64>> = pb
-        .runs
-        .iter()
-        .map(|r| r[..k + dummies.min(11 - k)].to_vec())
-        .collect();
+    // The design holds the real factors and as many dummies as fit its 11 columns.
+    let pb_runs = pb.runs;
     let jobs: Vec<Job> = pb_runs
         .iter()
         .enumerate()

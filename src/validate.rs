@@ -3,8 +3,8 @@
 //!
 //! Materials are the paper's seed (G = 1.66 MPa, nu = 0.31, 878 kg/m^3) and aluminium. Time
 //! steps of the impact cases resolve the Hertz contact (dt = t_c / 200): the 20 % Rayleigh
-//! step of a 1 m/s impact would give only ~3 steps per contact, too coarse to test a 1 %
-//! restitution tolerance.
+//! step of the 2 mm sphere (3.1e-5 s) gives only ~10 steps in its 1 m/s impact (t_c =
+//! 3.25e-4 s, case 2), too coarse to test a 1 % restitution tolerance.
 
 use crate::config::{Config, PairCoefficients, RollingRadius};
 use crate::cpu::dem::{Wall, World};

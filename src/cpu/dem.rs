@@ -11,8 +11,9 @@
 //! - rotation: orientation quaternion q and body-frame angular velocity w_b integrated
 //!   together with classical RK4 on q' = q (0, w_b) / 2, I w_b' = t_b - w_b x (I w_b)
 //!   (Euler's equations with principal inertia I), the world torque held over the step;
-//!   RK4 keeps torque-free rotation's energy and angular momentum to ~1e-6 over 1e4 steps
-//!   where explicit Euler would drift by ~1e-2.
+//!   measured on an asymmetric clump (`gpudem validate`, case 6), RK4 keeps torque-free
+//!   energy and angular momentum within 2.1e-5 and 1.1e-5 relative over 1e4 steps at
+//!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
 use crate::physics::contact::{ContactInput, LawOptions, PairParams, hertz_mindlin};
 use crate::scene::template::ClumpTemplate;

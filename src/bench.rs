@@ -39,3 +39,239 @@ pub fn free_fall_gpu(ctx: &GpuContext, n: usize) -> impl FnMut(u32) + '_ {
             .expect("device lost");
     }
 }
+
+use crate::config::Config;
+use crate::cpu::dem::{Wall, World};
+use crate::gpu::dem::{Capacity, DemBatch, DemPipelines};
+use glam::{Quat, Vec3};
+use serde::Serialize;
+
+/// Overlap of touching clumps in [`dense_bed`], m: 8 um gives a Hertz force of about five
+/// seed weights per contact with the paper's seed moduli, the load in a bed ~5 seeds deep.
+pub const BED_OVERLAP: f32 = 8.0e-6;
+
+/// The benchmark bed: about `target_spheres` spheres as mean-size ginseng seed clumps
+/// (the embedded config's material, shape and contact law, rolling friction on), on a
+/// lattice where neighbours overlap by [`BED_OVERLAP`], inside a box, at rest under
+/// gravity. A dense, contact-rich bed built in O(N), not a poured one (pouring a million
+/// spheres on a CPU adapter would take hours).
+pub fn dense_bed(target_spheres: usize) -> World {
+    let cfg = Config::embedded_default();
+    let mut rig = crate::scene::rig::build(&cfg, 1).expect("embedded config builds");
+    let mut w = rig.take_world();
+    w.walls.clear();
+    let s = cfg.scene();
+    let p = &s.particles;
+    let tpl = crate::scene::template::seed_template(
+        p.length.mean,
+        p.width.mean,
+        p.thickness.mean,
+        s.effects.shape.spheres_per_seed,
+        s.materials.seed.density,
+        32,
+    )
+    .expect("mean seed template");
+    let per = tpl.elements.len().max(1);
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for e in &tpl.elements {
+        let c = Vec3::from_array(e.offset);
+        lo = lo.min(c - Vec3::splat(e.radius));
+        hi = hi.max(c + Vec3::splat(e.radius));
+    }
+    let ext = hi - lo;
+    let pitch = ext - Vec3::splat(BED_OVERLAP);
+    let n = target_spheres.div_ceil(per).max(1);
+    let side = (n as f32 * pitch.x * pitch.y * pitch.z).cbrt();
+    let nx = ((side / pitch.x).round() as usize).max(1);
+    let ny = ((side / pitch.y).round() as usize).max(1);
+    let nz = n.div_ceil(nx * ny);
+    let t = w.add_template(tpl);
+    let mut k = 0;
+    'fill: for iz in 0..nz {
+        for iy in 0..ny {
+            for ix in 0..nx {
+                if k == n {
+                    break 'fill;
+                }
+                let c = Vec3::new(ix as f32, iy as f32, iz as f32) * pitch
+                    - lo
+                    - Vec3::splat(BED_OVERLAP * 0.5);
+                w.add_body(t, c, Quat::IDENTITY, Vec3::ZERO, Vec3::ZERO);
+                k += 1;
+            }
+        }
+    }
+    let top = nz as f32 * pitch.z;
+    w.walls.push(Wall::Box {
+        lo: Vec3::new(0.0, 0.0, 0.0) + Vec3::splat(BED_OVERLAP * 0.5),
+        hi: Vec3::new(nx as f32 * pitch.x, ny as f32 * pitch.y, top + ext.z * 4.0)
+            - Vec3::splat(BED_OVERLAP * 0.5),
+    });
+    w
+}
+
+/// One row of `gpudem bench --json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchResult {
+    /// `gpu` or `cpu`.
+    pub backend: String,
+    /// Adapter, or `cpu-reference (1 thread)`.
+    pub adapter: String,
+    /// Spheres.
+    pub spheres: usize,
+    /// Clumps.
+    pub clumps: usize,
+    /// Steps timed (after the warm-up).
+    pub steps: u32,
+    /// Wall time of the timed steps, s.
+    pub seconds: f64,
+    /// Sphere-steps per second.
+    pub sphere_steps_per_s: f64,
+    /// Contacts per sphere at the end (each pair counted for both spheres, walls once).
+    pub contacts_per_sphere: f64,
+    /// Neighbour-list rebuilds during the timed steps (GPU).
+    pub rebuilds: Option<u64>,
+    /// Mean time per dispatch of each stage, ms (GPU: see `DemBatch::profile_stages`).
+    pub stage_ms: std::collections::BTreeMap<String, f64>,
+    /// What was measured, in words.
+    pub note: String,
+}
+
+/// Time `steps` steps of the CPU reference on the bed (one thread), after `warmup`.
+pub fn bench_cpu(spheres: usize, warmup: u32, steps: u32) -> BenchResult {
+    let mut w = dense_bed(spheres);
+    for _ in 0..warmup {
+        w.step().expect("bed stays stable");
+    }
+    let t0 = std::time::Instant::now();
+    for _ in 0..steps {
+        w.step().expect("bed stays stable");
+    }
+    let secs = t0.elapsed().as_secs_f64();
+    let n = w.sphere_count();
+    let mut stage_ms = std::collections::BTreeMap::new();
+    stage_ms.insert("step".into(), secs * 1000.0 / f64::from(steps.max(1)));
+    BenchResult {
+        backend: "cpu".into(),
+        adapter: "cpu-reference (1 thread)".into(),
+        spheres: n,
+        clumps: w.bodies.len(),
+        steps,
+        seconds: secs,
+        sphere_steps_per_s: n as f64 * f64::from(steps) / secs,
+        contacts_per_sphere: 2.0 * w.contacts as f64 / n as f64,
+        rebuilds: None,
+        stage_ms,
+        note: "CPU reference World::step (hash grid rebuilt every step, pair loop, history map)"
+            .into(),
+    }
+}
+
+/// Time `steps` steps of the GPU pipeline on the bed (`worlds` copies in one batch), after
+/// `warmup`; then time each stage.
+pub fn bench_gpu(
+    ctx: &GpuContext,
+    pipes: &DemPipelines,
+    spheres: usize,
+    worlds: usize,
+    warmup: u32,
+    steps: u32,
+) -> Result<BenchResult, crate::gpu::dem::DemError> {
+    let w = dense_bed(spheres);
+    let r = crate::gpu::dem::max_radius(&w);
+    let cap = Capacity {
+        clumps: w.bodies.len(),
+        spheres: w.sphere_count(),
+    };
+    let ws: Vec<World> = (0..worlds.max(1)).map(|_| w.clone()).collect();
+    let caps = vec![cap; ws.len()];
+    let mut batch = DemBatch::new(ctx, pipes, ws, &caps, r, crate::run::SKIN_FRACTION * r)?;
+    batch.push()?;
+    batch.run(warmup.max(1));
+    batch.finish();
+    let r0 = batch.read_status()[crate::gpu::dem::status::REBUILDS];
+    let t0 = std::time::Instant::now();
+    batch.run(steps);
+    batch.finish();
+    let secs = t0.elapsed().as_secs_f64();
+    let rebuilds = batch.read_status()[crate::gpu::dem::status::REBUILDS] - r0;
+    batch.pull(warmup.max(1) + steps)?;
+    let loads = batch.read_loads(0);
+    let n = batch.sphere_slots();
+    let stage_ms = batch.profile_stages(10).into_iter().collect();
+    Ok(BenchResult {
+        backend: "gpu".into(),
+        adapter: ctx.describe(),
+        spheres: n,
+        clumps: w.bodies.len() * worlds.max(1),
+        steps,
+        seconds: secs,
+        sphere_steps_per_s: n as f64 * f64::from(steps) / secs,
+        contacts_per_sphere: 2.0 * loads.contacts as f64 / w.sphere_count() as f64,
+        rebuilds: Some(u64::from(rebuilds)),
+        stage_ms,
+        note: format!(
+            "{} steps per submission, state on the GPU throughout, clock stopped after the queue drained; stage_ms: each stage alone, {} reps in one submission (includes the per-dispatch cost)",
+            crate::gpu::dem::STEPS_PER_SUBMIT,
+            10
+        ),
+    })
+}
+
+/// `gpudem bench --batch K`: K quick-profile repose runs (seeds 1..=K) as one batch of
+/// worlds against the same K runs as K separate single-world jobs, one after another.
+#[derive(Debug, Clone, Serialize)]
+pub struct BatchBench {
+    /// Worlds.
+    pub worlds: usize,
+    /// Wall time of the batch, s.
+    pub batched_s: f64,
+    /// Wall time of the separate jobs, s.
+    pub separate_s: f64,
+    /// separate / batched.
+    pub speedup: f64,
+    /// Mean repose angle of the batched runs, deg (sanity: same physics).
+    pub batched_mean_angle_deg: f64,
+    /// Mean repose angle of the separate runs, deg.
+    pub separate_mean_angle_deg: f64,
+}
+
+/// See [`BatchBench`].
+pub fn bench_batch(ctx: &GpuContext, pipes: &DemPipelines, k: usize) -> anyhow::Result<BatchBench> {
+    let cfg = crate::calibrate::quick_scene(&Config::embedded_default())?;
+    let dir = std::env::temp_dir().join(format!("gpudem_bench_batch_{}", std::process::id()));
+    let runs: Vec<(Config, u64, std::path::PathBuf)> = (0..k)
+        .map(|i| (cfg.clone(), i as u64 + 1, dir.join(format!("run_{i}"))))
+        .collect();
+    let t0 = std::time::Instant::now();
+    let batched = crate::run::run_repose_batch(ctx, pipes, &runs, &|_, _| {})?;
+    let batched_s = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    let mut separate = Vec::new();
+    for r in &runs {
+        separate.extend(crate::run::run_repose_batch(
+            ctx,
+            pipes,
+            std::slice::from_ref(r),
+            &|_, _| {},
+        )?);
+    }
+    let separate_s = t1.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&dir);
+    let mean = |v: &[anyhow::Result<crate::run::RunResult>]| {
+        let a: Vec<f64> = v
+            .iter()
+            .filter_map(|r| r.as_ref().ok())
+            .map(|r| r.repose_angle_deg)
+            .collect();
+        a.iter().sum::<f64>() / a.len().max(1) as f64
+    };
+    Ok(BatchBench {
+        worlds: k,
+        batched_s,
+        separate_s,
+        speedup: separate_s / batched_s,
+        batched_mean_angle_deg: mean(&batched),
+        separate_mean_angle_deg: mean(&separate),
+    })
+}

@@ -95,8 +95,26 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Throughput benchmarks.
+    /// Throughput benchmarks on a dense bed of seed clumps (sphere-steps per second).
     Bench {
+        /// Which engines to time.
+        #[arg(long, value_enum, default_value_t = commands::BenchBackend::Both)]
+        backend: commands::BenchBackend,
+        /// Bed sizes, spheres (comma separated).
+        #[arg(long, value_delimiter = ',', default_values_t = vec![1_000usize, 10_000, 20_000, 100_000])]
+        spheres: Vec<usize>,
+        /// Steps timed per size (after a warm-up of a tenth as many).
+        #[arg(long, default_value_t = 200)]
+        steps: u32,
+        /// CPU reference only up to this many spheres (it is slow).
+        #[arg(long, default_value_t = 100_000)]
+        cpu_max: usize,
+        /// Also time K quick-profile repose worlds in one batch against K separate jobs.
+        #[arg(long)]
+        batch: Option<usize>,
+        /// Adapter substring.
+        #[arg(long)]
+        adapter: Option<String>,
         /// Print one JSON document.
         #[arg(long)]
         json: bool,
@@ -171,9 +189,23 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             "parity",
             "the DEM step pipeline is not built yet; `--stage free-fall` compares the stages that exist",
         ),
-        Command::Bench { .. } => {
-            commands::unimplemented_command("bench", "the DEM step pipeline is not built yet")
-        }
+        Command::Bench {
+            backend,
+            spheres,
+            steps,
+            cpu_max,
+            batch,
+            adapter,
+            json,
+        } => commands::bench(
+            backend,
+            &spheres,
+            steps,
+            cpu_max,
+            batch,
+            adapter.as_deref(),
+            json,
+        ),
         Command::Measure {
             image,
             light_pile,

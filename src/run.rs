@@ -99,8 +99,8 @@ struct Progress {
 }
 
 impl Progress {
-    fn new(total_time: f64) -> Progress {
-        let bar = std::io::stderr().is_terminal().then(|| {
+    fn new(total_time: f64, show: bool) -> Progress {
+        let bar = (show && std::io::stderr().is_terminal()).then(|| {
             let b = indicatif::ProgressBar::new((total_time * 1000.0) as u64);
             b.set_style(
                 indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms simulated  {msg}  ETA {eta}")
@@ -205,6 +205,44 @@ pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Opti
     (sxx > 0.0).then(|| (sxy / sxx).abs().atan().to_degrees())
 }
 
+/// Steps between two looks of the host at a run (factory insertions, rest and lift
+/// tests, progress, snapshots): the GPU path syncs its mirror this often, and the CPU
+/// reference follows the same schedule so both backends run the same host logic.
+pub const CHUNK: u32 = 50;
+
+/// An engine that advances one world in chunks and exposes it as a CPU-reference
+/// [`World`] between chunks (the GPU path: a mirror refreshed after each chunk).
+pub trait Sim {
+    /// The world as of the last chunk; changes made here reach the engine before the next.
+    fn world(&mut self) -> &mut World;
+    /// Advance `steps` steps.
+    fn advance(&mut self, steps: u32) -> Result<(), SimError>;
+    /// `cpu` or `gpu`.
+    fn backend(&self) -> &'static str;
+    /// Whether this run draws its own progress bar (a batch draws one for all its runs).
+    fn own_progress(&self) -> bool {
+        true
+    }
+}
+
+/// The CPU reference as a [`Sim`].
+pub struct CpuSim(pub World);
+
+impl Sim for CpuSim {
+    fn world(&mut self) -> &mut World {
+        &mut self.0
+    }
+    fn advance(&mut self, steps: u32) -> Result<(), SimError> {
+        for _ in 0..steps {
+            self.0.step()?;
+        }
+        Ok(())
+    }
+    fn backend(&self) -> &'static str {
+        "cpu"
+    }
+}
+
 /// Run the rig on the CPU reference. Writes `result.json`, `pile_<view>.png` and optional
 /// VTK snapshots into `out`.
 pub fn run_repose(
@@ -213,11 +251,26 @@ pub fn run_repose(
     out: &Path,
     adapter_note: &str,
 ) -> anyhow::Result<RunResult> {
+    let mut rig = rig::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
+    let mut sim = CpuSim(rig.take_world());
+    run_repose_on(cfg, seed, out, adapter_note, &mut sim, rig)
+}
+
+/// Run the rig's phases on any [`Sim`]; `rig` supplies the factory and geometry (its own
+/// `world` field is ignored: the sim's world is the one stepped).
+pub fn run_repose_on<S: Sim>(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    adapter_note: &str,
+    sim: &mut S,
+    rig: Rig,
+) -> anyhow::Result<RunResult> {
     let s = cfg.scene();
     std::fs::create_dir_all(out)
         .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
     let Rig {
-        mut world,
+        world: _,
         mut factory,
         cylinder,
         inner_radius,
@@ -225,16 +278,19 @@ pub fn run_repose(
         size_scale,
         mean_seed_mass,
         shape_match,
-    } = rig::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
+        max_sphere_radius: _,
+    } = rig;
+    let sim_backend = sim.backend();
     let rest = s.simulation.rest_kinetic_energy_per_seed;
     let max_time = s.simulation.max_time;
     let start = std::time::Instant::now();
-    let progress = Progress::new(max_time);
+    let progress = Progress::new(max_time, sim.own_progress());
     let mut warnings = Vec::new();
     let vtk_dt = s.measurement.vtk_interval;
     let mut next_vtk = 0.0;
-    let mut step = |w: &mut World, phase: &str| -> Result<(), SimError> {
-        w.step()?;
+    let mut step = |sim: &mut S, phase: &str| -> Result<(), SimError> {
+        sim.advance(CHUNK)?;
+        let w = sim.world();
         if w.steps.is_multiple_of(200) {
             progress.update(w, phase);
         }
@@ -250,16 +306,17 @@ pub fn run_repose(
         }
         Ok(())
     };
-    let settle = |w: &mut World,
-                  step: &mut dyn FnMut(&mut World, &str) -> Result<(), SimError>,
+    let settle = |sim: &mut S,
+                  step: &mut dyn FnMut(&mut S, &str) -> Result<(), SimError>,
                   phase: &str|
      -> Result<bool, SimError> {
-        let t0 = w.time;
+        let t0 = sim.world().time;
         loop {
-            if w.time >= max_time {
+            if sim.world().time >= max_time {
                 return Ok(false);
             }
-            step(w, phase)?;
+            step(sim, phase)?;
+            let w = sim.world();
             if w.steps.is_multiple_of(1000) {
                 let fastest = w
                     .bodies
@@ -267,10 +324,9 @@ pub fn run_repose(
                     .map(|b| b.vel.length())
                     .fold(0.0f32, f32::max);
                 log::debug!(
-                    "{phase}: t = {:.3} s, mean KE per seed {:.3e} J, fastest seed {fastest:.4} m/s, {} contacts",
+                    "{phase}: t = {:.3} s, mean KE per seed {:.3e} J, fastest seed {fastest:.4} m/s",
                     w.time,
                     mean_ke(w),
-                    w.contacts
                 );
             }
             if w.steps.is_multiple_of(100) && w.time - t0 >= 0.05 && mean_ke(w) < rest {
@@ -279,13 +335,14 @@ pub fn run_repose(
         }
     };
     // (1) Fill.
-    while !factory.finished() && world.time < max_time {
+    while !factory.finished() && sim.world().time < max_time {
         factory
-            .update(&mut world)
+            .update(sim.world())
             .map_err(|e| anyhow::anyhow!("{e}"))?;
-        step(&mut world, "filling")?;
+        step(sim, "filling")?;
     }
-    let mut at_rest = settle(&mut world, &mut step, "settling the fill")?;
+    let mut at_rest = settle(sim, &mut step, "settling the fill")?;
+    let world = sim.world();
     // (2) Fill measurements.
     let inside: Vec<&crate::cpu::dem::Body> = world
         .bodies
@@ -327,30 +384,30 @@ pub fn run_repose(
     }
     let lift_start = world.time;
     loop {
-        if world.time >= max_time {
+        if sim.world().time >= max_time {
             warnings.push("maximum simulated time reached during the lift".into());
             break;
         }
-        step(&mut world, "lifting")?;
-        if world.steps.is_multiple_of(50) {
-            let rim = (world.time - lift_start) as f32 * s.rig.lift_speed as f32;
-            // Seeds that spilled onto the top rim ride up with the cylinder: they are not
-            // the pile (they drop when the cylinder is removed).
-            let top = world
-                .spheres()
-                .iter()
-                .filter(|(p, _, _)| p.z < rim + height)
-                .map(|(p, r, _)| p.z + r)
-                .fold(0.0f32, f32::max);
-            if rim > top + clearance {
-                break;
-            }
+        step(sim, "lifting")?;
+        let world = sim.world();
+        let rim = (world.time - lift_start) as f32 * s.rig.lift_speed as f32;
+        // Seeds that spilled onto the top rim ride up with the cylinder: they are not
+        // the pile (they drop when the cylinder is removed).
+        let top = world
+            .spheres()
+            .iter()
+            .filter(|(p, _, _)| p.z < rim + height)
+            .map(|(p, r, _)| p.z + r)
+            .fold(0.0f32, f32::max);
+        if rim > top + clearance {
+            break;
         }
     }
-    world.walls.remove(cylinder);
+    sim.world().walls.remove(cylinder);
     // (4) Settle.
-    at_rest &= settle(&mut world, &mut step, "settling the pile")?;
-    let final_rest = mean_ke(&world) < rest;
+    at_rest &= settle(sim, &mut step, "settling the pile")?;
+    let world = sim.world();
+    let final_rest = mean_ke(world) < rest;
     let stop_reason = if final_rest {
         "at rest"
     } else {
@@ -360,7 +417,7 @@ pub fn run_repose(
     if !at_rest {
         warnings.push(format!(
             "not at rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J) when a phase ended",
-            mean_ke(&world)
+            mean_ke(world)
         ));
     }
     progress.finish();
@@ -406,7 +463,7 @@ pub fn run_repose(
         0.0
     };
     let from_pos = angle_from_positions(
-        &world,
+        world,
         [0.0, 0.0],
         s.measurement.window_low,
         s.measurement.window_high,
@@ -433,7 +490,7 @@ pub fn run_repose(
         stop_reason,
         wall_time_s: wall,
         sphere_steps_per_s: world.sphere_count() as f64 * world.steps as f64 / wall,
-        backend: "cpu".into(),
+        backend: sim_backend.into(),
         adapter: adapter_note.into(),
         config_hash: cfg.hash_hex(),
         config: cfg.source.clone(),
@@ -453,4 +510,71 @@ pub fn run_repose(
 /// Default output folder of a run.
 pub fn default_out(cfg: &Config) -> PathBuf {
     PathBuf::from("out").join(&cfg.scene().name)
+}
+
+/// Verlet skin of the GPU neighbour lists as a fraction of the largest sphere radius: a
+/// list is rebuilt after some sphere moved skin/2 (10 % of a radius), every few tens of
+/// steps while seeds fall at ~1 m/s and rarely once the bed rests.
+pub const SKIN_FRACTION: f32 = 0.2;
+
+/// Several repose runs (config, seed, output folder) as one GPU batch of worlds. Each
+/// run's `result.json` is written as soon as it finishes, and `done(i, result)` is called
+/// then (from the run's thread). Results come back in input order.
+pub fn run_repose_batch(
+    ctx: &crate::gpu::GpuContext,
+    pipes: &crate::gpu::dem::DemPipelines,
+    runs: &[(Config, u64, PathBuf)],
+    done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
+) -> anyhow::Result<Vec<anyhow::Result<RunResult>>> {
+    use crate::gpu::batch::{BatchedSim, Job, run_batch};
+    use crate::gpu::dem::Capacity;
+    let adapter = ctx.describe();
+    let mut jobs: Vec<Job<'_, anyhow::Result<RunResult>>> = Vec::new();
+    let mut max_radius = 0.0f32;
+    let mut total_time = 0.0f64;
+    for (i, (cfg, seed, out)) in runs.iter().enumerate() {
+        let mut rig = rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!("run {i}: {e}"))?;
+        max_radius = max_radius.max(rig.max_sphere_radius);
+        total_time += cfg.scene().simulation.max_time;
+        let capacity = Capacity {
+            clumps: rig.factory.total as usize,
+            spheres: rig.factory.total as usize * rig.factory.spheres_per_seed as usize,
+        };
+        let world = rig.take_world();
+        let adapter = adapter.clone();
+        jobs.push(Job {
+            world,
+            capacity,
+            body: Box::new(move |sim: &mut BatchedSim| {
+                let r = run_repose_on(cfg, *seed, out, &adapter, sim, rig);
+                done(i, &r);
+                r
+            }),
+        });
+    }
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new_spinner();
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                .expect("template"),
+        );
+        b
+    });
+    let n = runs.len();
+    let progress = |live: usize, steps: u64| {
+        if let Some(b) = &bar {
+            b.set_message(format!(
+                "GPU batch: {live} of {n} runs still going, {steps} steps (up to {:.1} s simulated per run)",
+                total_time / n.max(1) as f64
+            ));
+            b.tick();
+        }
+    };
+    let skin = SKIN_FRACTION * max_radius;
+    let out = run_batch(ctx, pipes, jobs, max_radius, skin, &progress)
+        .map_err(|e| anyhow::anyhow!("GPU batch: {e}"))?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    Ok(out)
 }

@@ -5,7 +5,7 @@
 
 use crate::backend::BackendChoice;
 use crate::config::{Config, ConfigError};
-use crate::gpu::{GpuError, context};
+use crate::gpu::{GpuContext, GpuError, context};
 use serde::Serialize;
 use std::path::Path;
 
@@ -114,8 +114,8 @@ pub struct SimOptions {
     pub adapter: Option<String>,
 }
 
-/// `gpudem run <config>`: the lifting-cylinder repose test. The WGSL DEM pipeline does not
-/// exist yet, so the CPU reference runs it (`--backend gpu` says so and exits 3).
+/// `gpudem run <config>`: the lifting-cylinder repose test, on the WGSL pipeline (a
+/// batch of one world) or the CPU reference.
 pub fn run(
     config: &Path,
     sim: &SimOptions,
@@ -124,22 +124,24 @@ pub fn run(
     json: bool,
 ) -> CmdResult {
     let cfg = Config::load(config)?;
-    if sim.backend == BackendChoice::Gpu {
-        return Err(not_implemented(
-            "run --backend gpu",
-            "the WGSL DEM step pipeline is not built yet; use --backend cpu (or auto)",
-        ));
-    }
-    if sim.backend == BackendChoice::Auto {
-        eprintln!(
-            "gpudem: the WGSL DEM step pipeline is not built yet: running on the CPU reference backend"
-        );
-    }
     let seed = seed.unwrap_or(cfg.scene().simulation.seed);
     let out = out
         .map(Path::to_path_buf)
         .unwrap_or_else(|| crate::run::default_out(&cfg));
-    let r = crate::run::run_repose(&cfg, seed, &out, "cpu-reference")?;
+    let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
+    let r = match &backend {
+        crate::backend::Backend::Gpu(ctx) => {
+            let pipes =
+                crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?;
+            let runs = [(cfg.clone(), seed, out.clone())];
+            crate::run::run_repose_batch(ctx, &pipes, &runs, &|_, _| {})?
+                .pop()
+                .expect("one run")?
+        }
+        crate::backend::Backend::Cpu { .. } => {
+            crate::run::run_repose(&cfg, seed, &out, "cpu-reference")?
+        }
+    };
     if json {
         return print_json(&r);
     }
@@ -432,4 +434,122 @@ pub fn measure(
 /// A command that does not exist yet.
 pub fn unimplemented_command(command: &str, detail: &str) -> CmdResult {
     Err(not_implemented(command, detail))
+}
+
+/// Engines `gpudem bench` times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchBackend {
+    /// The WGSL pipeline.
+    Gpu,
+    /// The CPU reference.
+    Cpu,
+    /// Both, side by side.
+    Both,
+}
+
+/// `gpudem bench`: sphere-steps per second on the dense bed, per size and engine.
+pub fn bench(
+    backend: BenchBackend,
+    sizes: &[usize],
+    steps: u32,
+    cpu_max: usize,
+    batch: Option<usize>,
+    adapter: Option<&str>,
+    json: bool,
+) -> CmdResult {
+    if sizes.is_empty() || sizes.iter().any(|n| *n == 0) {
+        return Err(CmdError::BadInput(format!(
+            "--spheres = {sizes:?}: every size must be a positive number of spheres"
+        )));
+    }
+    if steps == 0 {
+        return Err(CmdError::BadInput("--steps = 0: must be at least 1".into()));
+    }
+    let ctx = if backend != BenchBackend::Cpu {
+        Some(GpuContext::new(adapter)?)
+    } else {
+        None
+    };
+    let pipes = match &ctx {
+        Some(c) => {
+            Some(crate::gpu::dem::DemPipelines::new(c).map_err(|e| CmdError::Other(e.into()))?)
+        }
+        None => None,
+    };
+    let mut results = Vec::new();
+    let mut skipped = Vec::new();
+    for &n in sizes {
+        if let (Some(c), Some(p)) = (&ctx, &pipes) {
+            match crate::bench::bench_gpu(c, p, n, 1, (steps / 10).max(10), steps) {
+                Ok(r) => {
+                    if !json {
+                        print_bench_row(&r);
+                    }
+                    results.push(r);
+                }
+                Err(e) => {
+                    let msg = format!("gpu, {n} spheres: {e}");
+                    if !json {
+                        println!("skipped: {msg}");
+                    }
+                    skipped.push(msg);
+                }
+            }
+        }
+        if backend != BenchBackend::Gpu && n <= cpu_max {
+            let r = crate::bench::bench_cpu(n, (steps / 10).max(10), steps);
+            if !json {
+                print_bench_row(&r);
+            }
+            results.push(r);
+        }
+    }
+    let batch_report = match (batch, &ctx, &pipes) {
+        (Some(k), Some(c), Some(p)) => {
+            let r = crate::bench::bench_batch(c, p, k).map_err(CmdError::Other)?;
+            if !json {
+                println!(
+                    "batch: {k} quick-profile repose worlds in one job {:.1} s vs {k} separate jobs {:.1} s: {:.2}x",
+                    r.batched_s, r.separate_s, r.speedup
+                );
+            }
+            Some(r)
+        }
+        (Some(_), _, _) => {
+            return Err(CmdError::BadInput(
+                "--batch needs the GPU backend (--backend gpu or both)".into(),
+            ));
+        }
+        _ => None,
+    };
+    if json {
+        return print_json(&serde_json::json!({
+            "results": results,
+            "skipped": skipped,
+            "batch": batch_report,
+        }));
+    }
+    Ok(())
+}
+
+fn print_bench_row(r: &crate::bench::BenchResult) {
+    let stages: Vec<String> = r
+        .stage_ms
+        .iter()
+        .map(|(k, v)| format!("{}={v:.2}", k.trim_start_matches("dem_")))
+        .collect();
+    println!(
+        "{:<4} {:>8} spheres {:>7} clumps: {:>10.3e} sphere-steps/s, {:.2} contacts/sphere, {} steps in {:.2} s{}; ms: {}",
+        r.backend,
+        r.spheres,
+        r.clumps,
+        r.sphere_steps_per_s,
+        r.contacts_per_sphere,
+        r.steps,
+        r.seconds,
+        r.rebuilds
+            .map(|k| format!(", {k} rebuilds"))
+            .unwrap_or_default(),
+        stages.join(" ")
+    );
 }

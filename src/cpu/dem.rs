@@ -86,14 +86,19 @@ pub enum Wall {
     },
 }
 
-/// Closest contact of a sphere (centre `c`, radius `r`) with a wall at time `t`:
-/// (unit normal from wall to sphere, overlap, contact point, wall velocity).
-pub fn wall_contacts(w: &Wall, c: Vec3, r: f32, t: f32, out: &mut Vec<(Vec3, f32, Vec3, Vec3)>) {
+/// One sphere-wall contact: (unit normal from wall to sphere, overlap (m), contact point
+/// (m), wall velocity (m/s), face id). Face ids: 0 for a plane or cylinder; 2k (lower) and
+/// 2k + 1 (upper) along axis k for a box. The history is keyed by face id, so a sphere in
+/// a box corner keeps each face's spring whatever else it touches.
+pub type WallHit = (Vec3, f32, Vec3, Vec3, u32);
+
+/// Contacts of a sphere (centre `c`, radius `r`) with a wall at time `t`, appended to `out`.
+pub fn wall_contacts(w: &Wall, c: Vec3, r: f32, t: f32, out: &mut Vec<WallHit>) {
     match *w {
         Wall::Plane { point, normal } => {
             let d = (c - point).dot(normal);
             if d < r {
-                out.push((normal, r - d, c - normal * d, Vec3::ZERO));
+                out.push((normal, r - d, c - normal * d, Vec3::ZERO, 0));
             }
         }
         Wall::Box { lo, hi } => {
@@ -104,13 +109,13 @@ pub fn wall_contacts(w: &Wall, c: Vec3, r: f32, t: f32, out: &mut Vec<(Vec3, f32
                 if d < r {
                     let mut p = c;
                     p[k] = lo[k];
-                    out.push((n, r - d, p, Vec3::ZERO));
+                    out.push((n, r - d, p, Vec3::ZERO, 2 * k as u32));
                 }
                 let d = hi[k] - c[k];
                 if d < r {
                     let mut p = c;
                     p[k] = hi[k];
-                    out.push((-n, r - d, p, Vec3::ZERO));
+                    out.push((-n, r - d, p, Vec3::ZERO, 2 * k as u32 + 1));
                 }
             }
         }
@@ -166,7 +171,7 @@ pub fn wall_contacts(w: &Wall, c: Vec3, r: f32, t: f32, out: &mut Vec<(Vec3, f32
             };
             if dist < r {
                 let p = c - n2 * dist;
-                out.push((n2, r - dist, p, vel));
+                out.push((n2, r - dist, p, vel, 0));
             }
         }
     }
@@ -229,12 +234,16 @@ pub enum SimError {
         /// Likely cause.
         cause: String,
     },
+    /// The engine itself failed (a GPU buffer overflowed, the device was lost).
+    #[error("{0}")]
+    Engine(String),
 }
 
 /// Speed above which a seed is taken to have exploded, m/s (free fall from 1 m is 4.4 m/s).
 pub const MAX_SPEED: f32 = 50.0;
 
 /// The reference world.
+#[derive(Clone)]
 pub struct World {
     /// Clump templates.
     pub templates: Vec<ClumpTemplate>,
@@ -441,10 +450,10 @@ impl World {
             for (wk, wall) in self.walls.iter().enumerate() {
                 wall_hits.clear();
                 wall_contacts(wall, pi, ri, t, &mut wall_hits);
-                for (face, &(nrm, overlap, cp, wv)) in wall_hits.iter().enumerate() {
+                for &(nrm, overlap, cp, wv, face) in wall_hits.iter() {
                     contacts += 1;
                     let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                    let k = (i as u32, WALL_KEY + (wk as u32) * 8 + face as u32);
+                    let k = (i as u32, WALL_KEY + (wk as u32) * 8 + face);
                     let mut hist = self.history.get(&k).copied().unwrap_or(Vec3::ZERO);
                     let out = hertz_mindlin(
                         &ContactInput {

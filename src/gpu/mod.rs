@@ -1,6 +1,8 @@
 //! The GPU side: device context, WGSL sources and stage runners.
 
+pub mod batch;
 pub mod context;
+pub mod dem;
 pub mod free_fall;
 pub mod shaders;
 

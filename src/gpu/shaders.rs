@@ -5,13 +5,63 @@
 //! `shaders/shared/` and are never pasted twice.
 
 /// Shared WGSL files, by path relative to `shaders/`.
-const SHARED: &[(&str, &str)] = &[(
-    "shared/index.wgsl",
-    include_str!("../../shaders/shared/index.wgsl"),
-)];
+const SHARED: &[(&str, &str)] = &[
+    (
+        "shared/index.wgsl",
+        include_str!("../../shaders/shared/index.wgsl"),
+    ),
+    (
+        "shared/dem.wgsl",
+        include_str!("../../shaders/shared/dem.wgsl"),
+    ),
+    (
+        "shared/quat.wgsl",
+        include_str!("../../shaders/shared/quat.wgsl"),
+    ),
+    (
+        "shared/contact.wgsl",
+        include_str!("../../shaders/shared/contact.wgsl"),
+    ),
+    (
+        "shared/walls.wgsl",
+        include_str!("../../shaders/shared/walls.wgsl"),
+    ),
+];
 
 /// Stage files, by stage name.
-pub const STAGES: &[(&str, &str)] = &[("free_fall", include_str!("../../shaders/free_fall.wgsl"))];
+pub const STAGES: &[(&str, &str)] = &[
+    ("free_fall", include_str!("../../shaders/free_fall.wgsl")),
+    ("dem_tick", include_str!("../../shaders/dem_tick.wgsl")),
+    (
+        "dem_clear_cells",
+        include_str!("../../shaders/dem_clear_cells.wgsl"),
+    ),
+    (
+        "dem_hash_count",
+        include_str!("../../shaders/dem_hash_count.wgsl"),
+    ),
+    (
+        "dem_scan_blocks",
+        include_str!("../../shaders/dem_scan_blocks.wgsl"),
+    ),
+    (
+        "dem_scan_sums",
+        include_str!("../../shaders/dem_scan_sums.wgsl"),
+    ),
+    (
+        "dem_scatter",
+        include_str!("../../shaders/dem_scatter.wgsl"),
+    ),
+    (
+        "dem_neighbors",
+        include_str!("../../shaders/dem_neighbors.wgsl"),
+    ),
+    ("dem_forces", include_str!("../../shaders/dem_forces.wgsl")),
+    (
+        "dem_integrate",
+        include_str!("../../shaders/dem_integrate.wgsl"),
+    ),
+];
 
 /// The assembled source of a stage, includes resolved. Panics on an unknown stage or
 /// include: both are fixed at compile time and covered by the shader validation test.

@@ -26,6 +26,9 @@ pub struct Rig {
     pub mean_seed_mass: f64,
     /// Which rule fixed the templates' size.
     pub shape_match: ShapeMatch,
+    /// Largest sphere radius any seed of this rig can have, m (the templates of the
+    /// extreme sizes; sizes the GPU grid cells).
+    pub max_sphere_radius: f32,
 }
 
 /// Build the rig from a config with `seed` for every random choice.
@@ -75,6 +78,21 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         .map(|e| f64::from(e.radius))
         .fold(f64::INFINITY, f64::min)
         * size_scale;
+    let mut max_sphere_radius = 0.0f64;
+    for l in [p.length.min, p.length.max] {
+        for wd in [p.width.min, p.width.max] {
+            for t in [p.thickness.min, p.thickness.max] {
+                let mut d = [l, wd, t];
+                d.sort_by(|a, b| b.total_cmp(a));
+                let tpl = seed_template(d[0], d[1], d[2], n, m.seed.density, 16)
+                    .map_err(|e| e.to_string())?;
+                for e in &tpl.elements {
+                    max_sphere_radius = max_sphere_radius.max(f64::from(e.radius));
+                }
+            }
+        }
+    }
+    let max_sphere_radius = (max_sphere_radius * size_scale * 1.02) as f32;
     let dt = s.simulation.time_step_rayleigh_fraction
         * rayleigh_time(
             rmin,
@@ -148,5 +166,16 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         size_scale,
         mean_seed_mass: mean.mass * size_scale.powi(3),
         shape_match: s.effects.shape.match_,
+        max_sphere_radius,
     })
+}
+
+impl Rig {
+    /// Move the world out (for an engine to step), leaving an empty one with the same
+    /// settings in its place.
+    pub fn take_world(&mut self) -> World {
+        let w = &self.world;
+        let empty = World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options);
+        std::mem::replace(&mut self.world, empty)
+    }
 }

@@ -1,0 +1,141 @@
+// Stage `dem_forces`: each active sphere evaluates every contact it takes part in and
+// writes its own force and torque (no scatter, no float atomics). A sphere pair is
+// evaluated by both spheres with the same arithmetic in canonical order (body 1 = the
+// smaller sphere id, as in the CPU reference), the larger id taking the opposite force
+// and rolling torque, so the two halves cancel exactly and both keep the same history.
+// Sums run in ascending partner id, then over walls and faces: deterministic.
+// Walls sit where they are at the world's time at the start of the step.
+// Which slots hold a non-zero history is kept as a bit mask in sphere_load[2i+1].w
+// (bits 0..NBR_CAP-1: neighbour slots, 24..31: wall slots) so that only springs that
+// were loaded are zeroed when their contact ends (a store per listed partner per step
+// otherwise; `dem_neighbors` remaps the mask with the list).
+//!include shared/index.wgsl
+//!include shared/dem.wgsl
+//!include shared/contact.wgsl
+//!include shared/walls.wgsl
+
+@compute @workgroup_size(64)
+fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = linear_index(gid, params.sphere_gx);
+    if (i >= params.n_spheres) {
+        return;
+    }
+    let info = sphere_info[i];
+    if (info.z == 0u || worlds[info.y].enabled == 0u) {
+        return;
+    }
+    let wi = info.y;
+    let dt = worlds[wi].dt;
+    let seed_seed = worlds[wi].seed_seed;
+    let mu_r_ss = worlds[wi].seed_seed_r.x;
+    let rolling_radius = worlds[wi].rolling_radius;
+    let clamp_att = worlds[wi].clamp_attractive;
+    let si = sphere_state[2u * i];
+    let ci_pos = clumps[info.x].pos;
+    let ci_vel = clumps[info.x].vel.xyz;
+    let ci_w = clumps[info.x].w_world.xyz;
+    let old_mask = bitcast<u32>(sphere_load[2u * i + 1u].w);
+    var mask = 0u;
+    var force = vec3<f32>(0.0);
+    var torque = vec3<f32>(0.0);
+    var pairs = 0u;
+    let base = i * NBR_CAP;
+    let cnt = nbr_count[i];
+    for (var k = 0u; k < cnt; k++) {
+        let j = nbr[base + k];
+        let i_is_a = i < j;
+        let sj = sphere_state[2u * j];
+        let sa = select(sj, si, i_is_a);
+        let sb = select(si, sj, i_is_a);
+        let d = sa.xyz - sb.xyz;
+        let dist = length(d);
+        let overlap = sa.w + sb.w - dist;
+        if (overlap <= 0.0 || dist <= 0.0) {
+            if ((old_mask & (1u << k)) != 0u) {
+                hist_set(base + k, vec3<f32>(0.0));
+            }
+            continue;
+        }
+        pairs++;
+        // The partner's clump; this sphere's own is already loaded.
+        let cj = sphere_info[j].x;
+        let cj_pos = clumps[cj].pos;
+        let cj_vel = clumps[cj].vel.xyz;
+        let cj_w = clumps[cj].w_world.xyz;
+        let pa = select(cj_pos, ci_pos, i_is_a);
+        let pb = select(ci_pos, cj_pos, i_is_a);
+        let wa = select(cj_w, ci_w, i_is_a);
+        let wb = select(ci_w, cj_w, i_is_a);
+        let vca = select(cj_vel, ci_vel, i_is_a);
+        let vcb = select(ci_vel, cj_vel, i_is_a);
+        let nrm = d / dist;
+        let cp = sa.xyz - nrm * (sa.w - overlap * 0.5);
+        let va = vca + cross(wa, cp - pa.xyz);
+        let vb = vcb + cross(wb, cp - pb.xyz);
+        let inp = ContactIn(
+            nrm, overlap, va - vb, sa.w * sb.w / (sa.w + sb.w),
+            wa - wb, pa.w * pb.w / (pa.w + pb.w),
+            length(cp - pa.xyz), sa.w, sb.w, dt);
+        var h = vec3<f32>(0.0);
+        if ((old_mask & (1u << k)) != 0u) {
+            h = hist_get(base + k);
+        }
+        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, rolling_radius, clamp_att, h);
+        hist_set(base + k, out.hist);
+        if (any(out.hist != vec3<f32>(0.0))) {
+            mask |= 1u << k;
+        }
+        if (i_is_a) {
+            force += out.force;
+            torque += cross(cp - ci_pos.xyz, out.force) + out.rolling;
+        } else {
+            force -= out.force;
+            torque += cross(cp - ci_pos.xyz, -out.force) - out.rolling;
+        }
+    }
+    // Walls.
+    let t = worlds[wi].t0 + f32(world_steps[wi] - 1u) * dt;
+    let seed_wall = worlds[wi].seed_wall;
+    let mu_r_sw = worlds[wi].seed_wall_r.x;
+    var walls = 0u;
+    let n_walls = min(worlds[wi].n_walls, MAX_WALLS);
+    for (var wk = 0u; wk < n_walls; wk++) {
+        let wall = worlds[wi].walls[wk];
+        let faces = wall_faces(wall);
+        let slot0 = u32(wall.b.w);
+        for (var f = 0u; f < faces; f++) {
+            let slot = slot0 + f;
+            if (slot >= WALL_SLOTS) {
+                atomicMax(&status[ST_WALL_SLOT], slot + 1u);
+                continue;
+            }
+            let hk = i * WALL_SLOTS + slot;
+            let bit = 1u << (NBR_CAP + slot);
+            let h = wall_face(wall, f, si.xyz, si.w, t);
+            if (!h.hit) {
+                if ((old_mask & bit) != 0u) {
+                    wall_hist_set(hk, vec3<f32>(0.0));
+                }
+                continue;
+            }
+            walls++;
+            let vi = ci_vel + cross(ci_w, h.point - ci_pos.xyz);
+            let inp = ContactIn(
+                h.normal, h.overlap, vi - h.vel, si.w, ci_w, ci_pos.w,
+                length(h.point - ci_pos.xyz), si.w, -1.0, dt);
+            var hold = vec3<f32>(0.0);
+            if ((old_mask & bit) != 0u) {
+                hold = wall_hist_get(hk);
+            }
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, rolling_radius, clamp_att, hold);
+            wall_hist_set(hk, out.hist);
+            if (any(out.hist != vec3<f32>(0.0))) {
+                mask |= bit;
+            }
+            force += out.force;
+            torque += cross(h.point - ci_pos.xyz, out.force) + out.rolling;
+        }
+    }
+    sphere_load[2u * i] = vec4<f32>(force, bitcast<f32>(pairs | (walls << 16u)));
+    sphere_load[2u * i + 1u] = vec4<f32>(torque, bitcast<f32>(mask));
+}

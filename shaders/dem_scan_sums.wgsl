@@ -1,0 +1,41 @@
+// Stage `dem_scan_sums` (rebuild only, one workgroup): exclusive prefix sum of the block
+// totals in place; each thread scans a contiguous run, then the runs' totals are scanned
+// in workgroup memory.
+//!include shared/index.wgsl
+//!include shared/dem.wgsl
+
+var<workgroup> sums: array<u32, 256>;
+
+@compute @workgroup_size(256)
+fn main(@builtin(local_invocation_index) li: u32) {
+    let n = params.n_blocks;
+    let chunk = (n + 255u) / 256u;
+    let start = li * chunk;
+    var s = 0u;
+    for (var k = 0u; k < chunk; k++) {
+        let idx = start + k;
+        if (idx < n) {
+            s += block_sums[idx];
+        }
+    }
+    sums[li] = s;
+    workgroupBarrier();
+    for (var off = 1u; off < 256u; off *= 2u) {
+        var t = 0u;
+        if (li >= off) {
+            t = sums[li - off];
+        }
+        workgroupBarrier();
+        sums[li] += t;
+        workgroupBarrier();
+    }
+    var run = sums[li] - s;
+    for (var k = 0u; k < chunk; k++) {
+        let idx = start + k;
+        if (idx < n) {
+            let c = block_sums[idx];
+            block_sums[idx] = run;
+            run += c;
+        }
+    }
+}

@@ -1,0 +1,86 @@
+// Shared: the contact law, a line-by-line translation of hertz_mindlin() in
+// src/physics/contact.rs (EDEM Hertz-Mindlin no-slip, Coulomb cap, CDT rolling friction;
+// formulas and sources are documented there). Contract: reads the geometry, the relative
+// motion, the pair parameters and the tangential history; returns the force and rolling
+// torque on body 1 and the updated history.
+
+struct ContactIn {
+    normal: vec3<f32>,   // unit, from body 2 to body 1
+    overlap: f32,        // m (> 0)
+    v_rel: vec3<f32>,    // velocity of body 1 relative to body 2 at the contact point, m/s
+    r_eff: f32,          // m
+    w_rel: vec3<f32>,    // w1 - w2, rad/s
+    m_eff: f32,          // kg
+    lever1: f32,         // m, body 1's centre of mass to the contact point
+    radius1: f32,        // m
+    radius2: f32,        // m; < 0 for a wall (infinite radius)
+    dt: f32,             // s
+}
+
+struct ContactOut {
+    force: vec3<f32>,
+    rolling: vec3<f32>,
+    hist: vec3<f32>,
+}
+
+// pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off).
+fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, rolling_radius: u32,
+                 clamp_attractive: u32, history: vec3<f32>) -> ContactOut {
+    let e_star = pair.x;
+    let g_star = pair.y;
+    let beta = pair.z;
+    let mu_s = pair.w;
+    let n = inp.normal;
+    let sqrt_rd = sqrt(inp.r_eff * inp.overlap);
+    let sqrt56 = sqrt(f32(5.0) / f32(6.0));
+    let fn_el = f32(4.0) / f32(3.0) * e_star * sqrt_rd * inp.overlap;
+    let s_n = 2.0 * e_star * sqrt_rd;
+    let v_n = dot(inp.v_rel, n);
+    let fn_damp = 2.0 * sqrt56 * beta * sqrt(s_n * inp.m_eff) * v_n;
+    var f_n = fn_el + fn_damp;
+    if (clamp_attractive != 0u) {
+        f_n = max(f_n, 0.0);
+    }
+    let v_t = inp.v_rel - v_n * n;
+    var dh = history - dot(history, n) * n;
+    dh += v_t * inp.dt;
+    let s_t = 8.0 * g_star * sqrt_rd;
+    let ft_spring = -s_t * dh;
+    let ft_damp = 2.0 * sqrt56 * beta * sqrt(s_t * inp.m_eff) * v_t;
+    var f_t = ft_spring + ft_damp;
+    let cap = mu_s * abs(f_n);
+    let ft_mag = length(f_t);
+    if (ft_mag > cap) {
+        if (ft_mag > 0.0) {
+            f_t *= cap / ft_mag;
+        }
+        if (s_t > 0.0) {
+            dh = -(f_t - ft_damp) / s_t;
+        } else {
+            dh = vec3<f32>(0.0);
+        }
+        let lim = cap / max(s_t, 1.17549435e-38);
+        let len = length(dh);
+        if (len > lim) {
+            var unit = vec3<f32>(0.0);
+            if (len > 0.0) {
+                unit = dh * (1.0 / len);
+            }
+            dh = unit * lim;
+        }
+    }
+    var rolling = vec3<f32>(0.0);
+    let w = length(inp.w_rel);
+    if (mu_r > 0.0 && w > 1e-12) {
+        var r = inp.lever1;
+        if (rolling_radius == 1u) {
+            if (inp.radius2 >= 0.0) {
+                r = inp.radius1 * inp.radius2 / (inp.radius1 + inp.radius2);
+            } else {
+                r = inp.radius1;
+            }
+        }
+        rolling = -mu_r * abs(f_n) * r * (inp.w_rel / w);
+    }
+    return ContactOut(f_n * n + f_t, rolling, dh);
+}

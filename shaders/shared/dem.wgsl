@@ -1,0 +1,152 @@
+// Shared: the DEM state layout and the bindings of every dem_* stage (one bind group, same
+// binding numbers everywhere). Host twins: gpudem::gpu::dem::{SimParams, WorldParams,
+// GpuWall, GpuClump} in src/gpu/dem.rs (sizes and offsets tested against naga in tests/).
+// Units: SI (m, s, kg, N). Nothing physical is a constant here: every material value,
+// the time step and gravity come from `worlds` (per world) or `params`.
+
+const NBR_CAP: u32 = 24u;      // neighbour slots per sphere (host: NBR_CAP)
+const WALL_SLOTS: u32 = 8u;    // wall-face history slots per sphere (host: WALL_SLOTS)
+const MAX_WALLS: u32 = 4u;     // walls per world (host: MAX_WALLS)
+const SCAN_BLOCK: u32 = 1024u; // cells per prefix-scan block: 256 threads x 4 (host: SCAN_BLOCK)
+const INVALID: u32 = 0xffffffffu;
+const MAX_SPEED: f32 = 50.0;   // m/s; host: cpu::dem::MAX_SPEED
+
+// status[] slots (host: STATUS_*)
+const ST_REBUILD: u32 = 0u;    // 1: some sphere moved more than skin/2 since the last rebuild
+const ST_NBR_NEED: u32 = 1u;   // largest neighbour count seen above NBR_CAP (0: no overflow)
+const ST_BAD_CLUMP: u32 = 2u;  // 1 + index of a clump with a non-finite or exploding state
+const ST_REBUILDS: u32 = 3u;   // neighbour-list rebuilds done (statistics)
+const ST_BAD_KIND: u32 = 4u;   // 1: non-finite, 2: faster than MAX_SPEED
+const ST_WALL_SLOT: u32 = 5u;  // 1 + a wall face slot >= WALL_SLOTS (config error)
+
+struct SimParams {
+    n_spheres: u32,      // sphere slots over all worlds
+    n_clumps: u32,       // clump slots over all worlds
+    n_worlds: u32,
+    table_mask: u32,     // hash table size - 1 (a power of two)
+    n_blocks: u32,       // prefix-scan blocks = table size / SCAN_BLOCK
+    sphere_gx: u32,      // dispatch grid (workgroups along x, y) over spheres
+    sphere_gy: u32,
+    clump_gx: u32,       // ... over clumps
+    clump_gy: u32,
+    cell_gx: u32,        // ... over hash cells
+    cell_gy: u32,
+    _pad0: u32,
+    cell_size: f32,      // m, >= largest sphere diameter + skin
+    skin: f32,           // m, Verlet margin of the neighbour lists
+    _pad1: f32,
+    _pad2: f32,
+}
+
+// A wall. a.w: kind (0 none, 1 plane, 2 cylinder, 3 box); b.w: first history slot.
+// plane: a.xyz point, b.xyz unit normal into the free side.
+// cylinder (vertical axis, hollow, finite): a.xyz (axis x, axis y, bottom z at t = 0),
+//   b.xyz (height, inner radius, thickness), c.xyz velocity, c.w start time of the motion.
+// box (seen from inside): a.xyz lower corner, b.xyz upper corner; faces -x,+x,-y,+y,-z,+z.
+struct Wall {
+    a: vec4<f32>,
+    b: vec4<f32>,
+    c: vec4<f32>,
+}
+
+struct WorldParams {
+    gravity: vec3<f32>,  // m/s^2
+    dt: f32,             // s, this world's time step
+    t0: f32,             // s, world time at the start of this submission batch
+    enabled: u32,        // 0: masked (finished) world
+    n_walls: u32,
+    rolling_radius: u32, // 0: contact distance (EDEM), 1: effective radius
+    clamp_attractive: u32,
+    _p0: u32,
+    _p1: u32,
+    _p2: u32,
+    seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
+    seed_seed_r: vec4<f32>, // mu_r
+    seed_wall: vec4<f32>,
+    seed_wall_r: vec4<f32>,
+    walls: array<Wall, 4>,
+}
+
+struct Clump {
+    pos: vec4<f32>,      // xyz centre of mass, m; w mass, kg
+    vel: vec4<f32>,      // xyz velocity, m/s
+    q: vec4<f32>,        // orientation quaternion (x, y, z, w), body -> world
+    w_body: vec4<f32>,   // xyz angular velocity in the body frame, rad/s
+    inertia: vec4<f32>,  // xyz principal inertia, kg m^2
+    w_world: vec4<f32>,  // xyz angular velocity in the world frame (derived), rad/s
+}
+
+@group(0) @binding(0) var<uniform> params: SimParams;
+@group(0) @binding(1) var<storage, read_write> worlds: array<WorldParams>;
+@group(0) @binding(2) var<storage, read_write> world_steps: array<u32>;
+@group(0) @binding(3) var<storage, read_write> status: array<atomic<u32>>;
+@group(0) @binding(4) var<storage, read_write> clumps: array<Clump>;
+// (world, first sphere, sphere count, active)
+@group(0) @binding(5) var<storage, read_write> clump_info: array<vec4<u32>>;
+// body-frame offset xyz (m), radius w (m)
+@group(0) @binding(6) var<storage, read_write> sphere_local: array<vec4<f32>>;
+// (clump, world, active, 0)
+@group(0) @binding(7) var<storage, read_write> sphere_info: array<vec4<u32>>;
+// [2i]: world position xyz, radius w; [2i+1]: velocity of the centre xyz
+@group(0) @binding(8) var<storage, read_write> sphere_state: array<vec4<f32>>;
+// [2i]: force xyz (N), w = bitcast(pair contacts | wall contacts << 16); [2i+1]: torque about the clump centre (N m)
+@group(0) @binding(9) var<storage, read_write> sphere_load: array<vec4<f32>>;
+// sphere position at the last neighbour-list rebuild
+@group(0) @binding(10) var<storage, read_write> ref_pos: array<vec4<f32>>;
+// neighbour lists: NBR_CAP partner sphere ids per sphere, ascending
+@group(0) @binding(11) var<storage, read_write> nbr: array<u32>;
+@group(0) @binding(12) var<storage, read_write> nbr_count: array<u32>;
+// tangential spring displacement per neighbour slot, 3 f32 (m)
+@group(0) @binding(13) var<storage, read_write> hist: array<f32>;
+// tangential spring displacement per wall-face slot, 3 f32 (m)
+@group(0) @binding(14) var<storage, read_write> wall_hist: array<f32>;
+@group(0) @binding(15) var<storage, read_write> cell_count: array<atomic<u32>>;
+// exclusive prefix of cell_count within its scan block
+@group(0) @binding(16) var<storage, read_write> cell_start: array<u32>;
+// exclusive prefix of the block totals
+@group(0) @binding(17) var<storage, read_write> block_sums: array<u32>;
+// sphere ids sorted by cell
+@group(0) @binding(18) var<storage, read_write> sorted: array<u32>;
+// (cell, slot within the cell) of each sphere; cell = INVALID for inactive spheres
+@group(0) @binding(19) var<storage, read_write> sphere_cell: array<vec2<u32>>;
+
+fn cell_coord(p: vec3<f32>) -> vec3<i32> {
+    return vec3<i32>(floor(p / params.cell_size));
+}
+
+// Hashed grid: cell coordinates and the world id into a table of 2^k buckets. Two cells
+// sharing a bucket only add candidates, which the distance test removes.
+fn cell_hash(c: vec3<i32>, world: u32) -> u32 {
+    let h = (bitcast<u32>(c.x) * 73856093u) ^ (bitcast<u32>(c.y) * 19349663u)
+        ^ (bitcast<u32>(c.z) * 83492791u) ^ (world * 2654435761u);
+    return h & params.table_mask;
+}
+
+fn cell_begin(c: u32) -> u32 {
+    return cell_start[c] + block_sums[c / SCAN_BLOCK];
+}
+
+fn is_finite3(v: vec3<f32>) -> bool {
+    let b = bitcast<vec3<u32>>(v) & vec3<u32>(0x7f800000u);
+    return all(b != vec3<u32>(0x7f800000u));
+}
+
+fn hist_get(k: u32) -> vec3<f32> {
+    return vec3<f32>(hist[3u * k], hist[3u * k + 1u], hist[3u * k + 2u]);
+}
+
+fn hist_set(k: u32, v: vec3<f32>) {
+    hist[3u * k] = v.x;
+    hist[3u * k + 1u] = v.y;
+    hist[3u * k + 2u] = v.z;
+}
+
+fn wall_hist_get(k: u32) -> vec3<f32> {
+    return vec3<f32>(wall_hist[3u * k], wall_hist[3u * k + 1u], wall_hist[3u * k + 2u]);
+}
+
+fn wall_hist_set(k: u32, v: vec3<f32>) {
+    wall_hist[3u * k] = v.x;
+    wall_hist[3u * k + 1u] = v.y;
+    wall_hist[3u * k + 2u] = v.z;
+}

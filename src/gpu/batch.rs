@@ -1,0 +1,207 @@
+//! Many runs as one GPU job. Each run keeps its own sequential host logic (particle
+//! factory, rest and lift tests, measurements: `run::run_repose_on`) in its own thread,
+//! on its own mirror [`World`]; a driver advances all runs' worlds together in one
+//! [`DemBatch`], chunk by chunk. A run that finishes leaves the batch and its world is
+//! masked; one whose state blows up gets the error and is masked, the others go on.
+
+use super::context::GpuContext;
+use super::dem::{Capacity, DemBatch, DemError, DemPipelines};
+use crate::cpu::dem::{SimError, World};
+use crate::run::{CHUNK, Sim};
+use std::sync::mpsc::{Receiver, Sender, channel};
+
+enum Msg {
+    Advance(usize, World),
+    Leave(usize),
+}
+
+type Reply = Result<World, (World, SimError)>;
+
+/// One run's handle on the batch: a [`Sim`] whose `advance` waits for the whole batch.
+pub struct BatchedSim {
+    index: usize,
+    world: Option<World>,
+    tx: Sender<Msg>,
+    rx: Receiver<Reply>,
+}
+
+impl Sim for BatchedSim {
+    fn world(&mut self) -> &mut World {
+        self.world
+            .as_mut()
+            .expect("the world is back between chunks")
+    }
+
+    fn advance(&mut self, steps: u32) -> Result<(), SimError> {
+        assert_eq!(
+            steps, CHUNK,
+            "batched runs advance in chunks of CHUNK steps"
+        );
+        let w = self.world.take().expect("world present");
+        let lost = || SimError::Engine("the GPU batch driver stopped".into());
+        // Keep a copy only if the driver is gone (then nothing else can be done anyway).
+        if self.tx.send(Msg::Advance(self.index, w)).is_err() {
+            return Err(lost());
+        }
+        match self.rx.recv() {
+            Ok(Ok(w)) => {
+                self.world = Some(w);
+                Ok(())
+            }
+            Ok(Err((w, e))) => {
+                self.world = Some(w);
+                Err(e)
+            }
+            Err(_) => Err(lost()),
+        }
+    }
+
+    fn backend(&self) -> &'static str {
+        "gpu"
+    }
+
+    fn own_progress(&self) -> bool {
+        false
+    }
+}
+
+impl Drop for BatchedSim {
+    fn drop(&mut self) {
+        let _ = self.tx.send(Msg::Leave(self.index));
+    }
+}
+
+/// One run of a batch: its world (with the capacity to reserve) and the host logic that
+/// drives it through a [`BatchedSim`].
+pub struct Job<'f, R> {
+    /// The initial world.
+    pub world: World,
+    /// Slots to reserve (e.g. every seed the factory will insert).
+    pub capacity: Capacity,
+    /// The host logic; its result is returned in job order.
+    pub body: Box<dyn FnOnce(&mut BatchedSim) -> R + Send + 'f>,
+}
+
+/// Run `jobs` as one batch on `ctx`. `max_radius` (m) bounds every sphere any job will
+/// add; `skin` (m) is the Verlet margin. `progress(live, steps)` is called after each chunk.
+pub fn run_batch<'f, R: Send>(
+    ctx: &GpuContext,
+    pipes: &DemPipelines,
+    jobs: Vec<Job<'f, R>>,
+    max_radius: f32,
+    skin: f32,
+    progress: &(dyn Fn(usize, u64) + Sync),
+) -> Result<Vec<R>, DemError> {
+    let k = jobs.len();
+    let mut worlds = Vec::with_capacity(k);
+    let mut caps = Vec::with_capacity(k);
+    let mut bodies = Vec::with_capacity(k);
+    for j in jobs {
+        caps.push(j.capacity);
+        worlds.push(j.world);
+        bodies.push(j.body);
+    }
+    let placeholders: Vec<World> = worlds.iter().map(empty_like).collect();
+    let mut batch = DemBatch::new(ctx, pipes, worlds, &caps, max_radius, skin)?;
+    // The clients own their worlds between chunks; the batch keeps placeholders.
+    let mut owned: Vec<Option<World>> = batch
+        .worlds
+        .iter_mut()
+        .zip(placeholders)
+        .map(|(w, p)| Some(std::mem::replace(w, p)))
+        .collect();
+    let (tx, rx) = channel::<Msg>();
+    let mut replies = Vec::with_capacity(k);
+    let mut sims = Vec::with_capacity(k);
+    for (i, w) in owned.iter_mut().enumerate() {
+        let (rtx, rrx) = channel::<Reply>();
+        replies.push(rtx);
+        sims.push(BatchedSim {
+            index: i,
+            world: w.take(),
+            tx: tx.clone(),
+            rx: rrx,
+        });
+    }
+    drop(tx);
+    let mut fatal: Option<DemError> = None;
+    let results = std::thread::scope(|sc| {
+        let handles: Vec<_> = bodies
+            .into_iter()
+            .zip(sims)
+            .map(|(body, mut sim)| {
+                sc.spawn(move || {
+                    let r = body(&mut sim);
+                    drop(sim);
+                    r
+                })
+            })
+            .collect();
+        let mut live = vec![true; k];
+        let mut pending: Vec<Option<World>> = (0..k).map(|_| None).collect();
+        'driver: loop {
+            // Wait until every live run has asked for the next chunk or left.
+            while (0..k).any(|i| live[i] && pending[i].is_none()) {
+                match rx.recv() {
+                    Ok(Msg::Advance(i, w)) => pending[i] = Some(w),
+                    Ok(Msg::Leave(i)) => live[i] = false,
+                    Err(_) => break 'driver,
+                }
+            }
+            if !live.iter().any(|l| *l) {
+                break;
+            }
+            for i in 0..k {
+                batch.active[i] = live[i];
+                if let Some(w) = pending[i].take() {
+                    batch.worlds[i] = w;
+                }
+            }
+            let res = batch.advance(CHUNK);
+            let bad = match &res {
+                Err(DemError::Unstable { world, .. }) => Some(*world),
+                _ => None,
+            };
+            let (bad_err, global_err) = match res {
+                Ok(()) => (None, None),
+                Err(DemError::Unstable { source, .. }) => (Some(source), None),
+                Err(e) => (None, Some(e)),
+            };
+            let mut bad_err = bad_err;
+            for i in 0..k {
+                if !live[i] {
+                    continue;
+                }
+                let empty = empty_like(&batch.worlds[i]);
+                let w = std::mem::replace(&mut batch.worlds[i], empty);
+                let reply = if let Some(e) = &global_err {
+                    Err((w, SimError::Engine(e.to_string())))
+                } else if bad == Some(i) {
+                    batch.active[i] = false;
+                    Err((w, bad_err.take().expect("one error")))
+                } else {
+                    Ok(w)
+                };
+                let _ = replies[i].send(reply);
+            }
+            if let Some(e) = global_err {
+                fatal = Some(e);
+                break;
+            }
+            progress(live.iter().filter(|l| **l).count(), batch.steps);
+        }
+        drop(replies);
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("a run thread panicked"))
+            .collect::<Vec<R>>()
+    });
+    match fatal {
+        Some(e) if results.is_empty() => Err(e),
+        _ => Ok(results),
+    }
+}
+
+fn empty_like(w: &World) -> World {
+    World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options)
+}

@@ -1,0 +1,1095 @@
+//! GPU runner of the DEM step pipeline (`shaders/dem_*.wgsl`): a batch of independent
+//! worlds in one set of storage buffers, advanced by the same dispatches.
+//!
+//! One step is this list of named dispatches (recorded once per step, many steps per
+//! submission, no readback in between):
+//!
+//! | stage | over | does |
+//! |---|---|---|
+//! | `dem_tick` | worlds | step counters; turns the rebuild flag into indirect dispatch sizes |
+//! | `dem_clear_cells` | cells (indirect) | zero the hashed grid's counters |
+//! | `dem_hash_count` | spheres (indirect) | cell key of each sphere, count per cell |
+//! | `dem_scan_blocks` | scan blocks (indirect) | exclusive prefix sum within blocks of 1024 cells |
+//! | `dem_scan_sums` | one workgroup (indirect) | prefix sum of the block totals |
+//! | `dem_scatter` | spheres (indirect) | counting-sort scatter: sphere ids by cell |
+//! | `dem_neighbors` | spheres (indirect) | sorted neighbour lists within the skin; history carried over |
+//! | `dem_forces` | spheres | Hertz-Mindlin + Coulomb + rolling torque per sphere, pairs and walls |
+//! | `dem_integrate` | clumps | reduce sphere loads to the clump, integrate, place spheres, skin test |
+//!
+//! The neighbour-list stages run only on the steps after some sphere moved more than half
+//! the skin (a Verlet list: contacts are re-tested for real overlap every step).
+//!
+//! Each world has its own time step, time, walls, gravity and material pairs; its clumps
+//! and spheres occupy a fixed range of slots (capacity reserved up front, e.g. for every
+//! seed a particle factory will insert). Worlds never interact: the world id is part of the
+//! hash key and every pair test. A finished world is masked (`active = 0`) and costs one
+//! early return per slot.
+//!
+//! The host keeps a mirror [`World`] per world (the CPU reference's own state type): it is
+//! refreshed after every [`DemBatch::advance`], and whatever the host changed in it
+//! (inserted bodies, moved or removed walls) is uploaded before the next one. The mirror
+//! is also what the measurement and particle-factory code read, so the CPU reference and
+//! the GPU path share every line above the step.
+
+use super::context::GpuContext;
+use super::shaders::stage_source;
+use crate::config::RollingRadius;
+use crate::cpu::dem::{SimError, Wall, World};
+use bytemuck::{Pod, Zeroable};
+use glam::{Quat, Vec3};
+
+/// Neighbour slots per sphere. WGSL twin: `NBR_CAP` in `shaders/shared/dem.wgsl`.
+pub const NBR_CAP: u32 = 24;
+/// Wall-face history slots per sphere (a box takes 6, a plane or cylinder 1). WGSL: `WALL_SLOTS`.
+pub const WALL_SLOTS: u32 = 8;
+/// Walls per world. WGSL: `MAX_WALLS`.
+pub const MAX_WALLS: usize = 4;
+/// Cells per prefix-scan block. WGSL: `SCAN_BLOCK`.
+pub const SCAN_BLOCK: u32 = 1024;
+/// Largest hash table, cells (the scan of block totals runs in one workgroup).
+pub const MAX_TABLE: u32 = 1 << 25;
+/// Steps encoded per queue submission (the submit costs ~130 us on lavapipe).
+pub const STEPS_PER_SUBMIT: u32 = 100;
+/// Storage buffers one stage binds (the pipeline's single bind group).
+pub const STORAGE_BUFFERS: u32 = 19;
+/// Start time standing for "never" (a finite number: shader compilers may assume no inf).
+pub const NEVER: f32 = 1.0e30;
+
+/// Status words. WGSL twins: `ST_*` in `shaders/shared/dem.wgsl`.
+pub mod status {
+    /// Rebuild requested.
+    pub const REBUILD: usize = 0;
+    /// Largest neighbour count above capacity.
+    pub const NBR_NEED: usize = 1;
+    /// 1 + index of a bad clump.
+    pub const BAD_CLUMP: usize = 2;
+    /// Rebuilds done.
+    pub const REBUILDS: usize = 3;
+    /// 1 non-finite, 2 too fast.
+    pub const BAD_KIND: usize = 4;
+    /// 1 + wall slot beyond capacity.
+    pub const WALL_SLOT: usize = 5;
+    /// Words.
+    pub const WORDS: usize = 8;
+}
+
+/// Global parameters of a batch. WGSL twin: `SimParams` in `shaders/shared/dem.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct SimParams {
+    /// Sphere slots over all worlds.
+    pub n_spheres: u32,
+    /// Clump slots over all worlds.
+    pub n_clumps: u32,
+    /// Worlds.
+    pub n_worlds: u32,
+    /// Hash table size - 1 (power of two).
+    pub table_mask: u32,
+    /// Prefix-scan blocks.
+    pub n_blocks: u32,
+    /// Dispatch grid over spheres (workgroups along x).
+    pub sphere_gx: u32,
+    /// ... along y.
+    pub sphere_gy: u32,
+    /// Dispatch grid over clumps, x.
+    pub clump_gx: u32,
+    /// ... y.
+    pub clump_gy: u32,
+    /// Dispatch grid over cells, x.
+    pub cell_gx: u32,
+    /// ... y.
+    pub cell_gy: u32,
+    /// Padding.
+    pub _pad0: u32,
+    /// Cell edge, m (>= largest sphere diameter + skin).
+    pub cell_size: f32,
+    /// Verlet skin, m.
+    pub skin: f32,
+    /// Padding.
+    pub _pad1: [f32; 2],
+}
+
+/// A wall in the shader's encoding. WGSL twin: `Wall`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq, Default)]
+pub struct GpuWall {
+    /// See `shaders/shared/dem.wgsl`.
+    pub a: [f32; 4],
+    /// See `shaders/shared/dem.wgsl`.
+    pub b: [f32; 4],
+    /// See `shaders/shared/dem.wgsl`.
+    pub c: [f32; 4],
+}
+
+/// Per-world parameters. WGSL twin: `WorldParams`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct WorldParams {
+    /// Gravity, m/s^2.
+    pub gravity: [f32; 3],
+    /// Time step, s.
+    pub dt: f32,
+    /// World time at the start of the submission batch, s.
+    pub t0: f32,
+    /// 0: masked (WGSL `enabled`; `active` is reserved there).
+    pub enabled: u32,
+    /// Walls used.
+    pub n_walls: u32,
+    /// 0 contact distance, 1 effective radius.
+    pub rolling_radius: u32,
+    /// Clamp attractive normal forces.
+    pub clamp_attractive: u32,
+    /// Padding.
+    pub _pad: [u32; 3],
+    /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
+    pub seed_seed: [f32; 4],
+    /// Seed-seed (mu_r, 0, 0, 0).
+    pub seed_seed_r: [f32; 4],
+    /// Seed-wall (E* Pa, G* Pa, beta, mu_s).
+    pub seed_wall: [f32; 4],
+    /// Seed-wall (mu_r, 0, 0, 0).
+    pub seed_wall_r: [f32; 4],
+    /// Walls.
+    pub walls: [GpuWall; MAX_WALLS],
+}
+
+/// A clump's state. WGSL twin: `Clump`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable, PartialEq)]
+pub struct GpuClump {
+    /// Centre of mass xyz (m), mass w (kg).
+    pub pos: [f32; 4],
+    /// Velocity, m/s.
+    pub vel: [f32; 4],
+    /// Orientation (x, y, z, w).
+    pub q: [f32; 4],
+    /// Body-frame angular velocity, rad/s.
+    pub w_body: [f32; 4],
+    /// Principal inertia, kg m^2.
+    pub inertia: [f32; 4],
+    /// World-frame angular velocity (derived on the GPU), rad/s.
+    pub w_world: [f32; 4],
+}
+
+/// Why a batch cannot be built or advanced.
+#[derive(Debug, thiserror::Error)]
+pub enum DemError {
+    /// The adapter cannot hold or run the batch.
+    #[error("{what}: needs {needed}, the adapter allows {allowed}")]
+    Limit {
+        /// Which buffer or limit.
+        what: String,
+        /// Needed.
+        needed: u64,
+        /// Allowed.
+        allowed: u64,
+    },
+    /// A fixed-capacity buffer overflowed.
+    #[error("buffer {buffer} overflowed: capacity {capacity}, needed at least {needed}{hint}")]
+    Overflow {
+        /// Buffer name.
+        buffer: &'static str,
+        /// Its capacity.
+        capacity: u64,
+        /// What would have fitted.
+        needed: u64,
+        /// What to do.
+        hint: &'static str,
+    },
+    /// A world's state blew up.
+    #[error("world {world}: {source}")]
+    Unstable {
+        /// World index in the batch.
+        world: usize,
+        /// What happened.
+        source: SimError,
+    },
+}
+
+/// Slots reserved for one world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Capacity {
+    /// Clumps.
+    pub clumps: usize,
+    /// Spheres.
+    pub spheres: usize,
+}
+
+/// The compiled pipelines, apart from any simulation state (one set per device).
+pub struct DemPipelines {
+    layout0: wgpu::BindGroupLayout,
+    layout1: wgpu::BindGroupLayout,
+    tick: wgpu::ComputePipeline,
+    clear_cells: wgpu::ComputePipeline,
+    hash_count: wgpu::ComputePipeline,
+    scan_blocks: wgpu::ComputePipeline,
+    scan_sums: wgpu::ComputePipeline,
+    scatter: wgpu::ComputePipeline,
+    neighbors: wgpu::ComputePipeline,
+    forces: wgpu::ComputePipeline,
+    integrate: wgpu::ComputePipeline,
+    pose: wgpu::ComputePipeline,
+}
+
+/// Stages of a step, in dispatch order (names of their WGSL files).
+pub const STEP_STAGES: [&str; 9] = [
+    "dem_tick",
+    "dem_clear_cells",
+    "dem_hash_count",
+    "dem_scan_blocks",
+    "dem_scan_sums",
+    "dem_scatter",
+    "dem_neighbors",
+    "dem_forces",
+    "dem_integrate",
+];
+
+impl DemPipelines {
+    /// Compile every stage.
+    pub fn new(ctx: &GpuContext) -> Result<DemPipelines, DemError> {
+        let has = ctx.limits.max_storage_buffers_per_shader_stage;
+        if has < STORAGE_BUFFERS {
+            return Err(DemError::Limit {
+                what: "max_storage_buffers_per_shader_stage".into(),
+                needed: u64::from(STORAGE_BUFFERS),
+                allowed: u64::from(has),
+            });
+        }
+        let device = &ctx.device;
+        let storage = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only: false },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let mut entries = vec![wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        }];
+        entries.extend((1..=STORAGE_BUFFERS).map(storage));
+        let layout0 = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("dem.state"),
+            entries: &entries,
+        });
+        let layout1 = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("dem.indirect"),
+            entries: &[storage(0)],
+        });
+        let pl0 = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("dem"),
+            bind_group_layouts: &[Some(&layout0)],
+            immediate_size: 0,
+        });
+        let pl1 = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("dem_tick"),
+            bind_group_layouts: &[Some(&layout0), Some(&layout1)],
+            immediate_size: 0,
+        });
+        let make = |stage: &str, entry: &str, layout: &wgpu::PipelineLayout| {
+            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                label: Some(stage),
+                source: wgpu::ShaderSource::Wgsl(stage_source(stage).into()),
+            });
+            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(stage),
+                layout: Some(layout),
+                module: &module,
+                entry_point: Some(entry),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        Ok(DemPipelines {
+            tick: make("dem_tick", "main", &pl1),
+            clear_cells: make("dem_clear_cells", "main", &pl0),
+            hash_count: make("dem_hash_count", "main", &pl0),
+            scan_blocks: make("dem_scan_blocks", "main", &pl0),
+            scan_sums: make("dem_scan_sums", "main", &pl0),
+            scatter: make("dem_scatter", "main", &pl0),
+            neighbors: make("dem_neighbors", "main", &pl0),
+            forces: make("dem_forces", "main", &pl0),
+            integrate: make("dem_integrate", "main", &pl0),
+            pose: make("dem_integrate", "pose", &pl0),
+            layout0,
+            layout1,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    clump_base: usize,
+    cap: Capacity,
+    sphere_base: usize,
+    /// Bodies whose static data (info, sphere offsets) is on the GPU.
+    uploaded: usize,
+    uploaded_spheres: usize,
+}
+
+struct Buffers {
+    params: wgpu::Buffer,
+    worlds: wgpu::Buffer,
+    world_steps: wgpu::Buffer,
+    status: wgpu::Buffer,
+    clumps: wgpu::Buffer,
+    clump_info: wgpu::Buffer,
+    sphere_local: wgpu::Buffer,
+    sphere_info: wgpu::Buffer,
+    sphere_state: wgpu::Buffer,
+    sphere_load: wgpu::Buffer,
+    ref_pos: wgpu::Buffer,
+    nbr: wgpu::Buffer,
+    nbr_count: wgpu::Buffer,
+    hist: wgpu::Buffer,
+    wall_hist: wgpu::Buffer,
+    cell_count: wgpu::Buffer,
+    cell_start: wgpu::Buffer,
+    block_sums: wgpu::Buffer,
+    sorted: wgpu::Buffer,
+    sphere_cell: wgpu::Buffer,
+    indirect: wgpu::Buffer,
+}
+
+/// Per-body loads of the last step, read back for parity checks.
+#[derive(Debug, Clone, Default)]
+pub struct Loads {
+    /// Force on each body including gravity (world frame), N.
+    pub forces: Vec<Vec3>,
+    /// Torque on each body about its centre of mass (world frame), N m.
+    pub torques: Vec<Vec3>,
+    /// Contacts (each pair once, plus wall contacts).
+    pub contacts: usize,
+}
+
+/// K worlds on the GPU. See the module docs.
+pub struct DemBatch<'a> {
+    ctx: &'a GpuContext,
+    pipes: &'a DemPipelines,
+    /// Host mirrors, one per world (valid after each `advance`).
+    pub worlds: Vec<World>,
+    /// Worlds still stepped (false: masked).
+    pub active: Vec<bool>,
+    slots: Vec<Slot>,
+    params: SimParams,
+    bufs: Buffers,
+    bg0: wgpu::BindGroup,
+    bg1: wgpu::BindGroup,
+    max_radius: f32,
+    /// Neighbour-list rebuilds so far.
+    pub rebuilds: u64,
+    /// Steps so far.
+    pub steps: u64,
+}
+
+fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {
+    ctx.dispatch_grid(n.max(1) as u32)
+}
+
+/// The shader encoding of a wall list; history slots assigned in order.
+fn encode_walls(walls: &[Wall]) -> Result<([GpuWall; MAX_WALLS], u32), String> {
+    if walls.len() > MAX_WALLS {
+        return Err(format!(
+            "{} walls in one world; the GPU pipeline takes at most {MAX_WALLS}",
+            walls.len()
+        ));
+    }
+    let mut out = [GpuWall::default(); MAX_WALLS];
+    let mut slot = 0u32;
+    for (k, w) in walls.iter().enumerate() {
+        let (g, faces) = match *w {
+            Wall::Plane { point, normal } => (
+                GpuWall {
+                    a: [point.x, point.y, point.z, 1.0],
+                    b: [normal.x, normal.y, normal.z, slot as f32],
+                    c: [0.0; 4],
+                },
+                1,
+            ),
+            Wall::Cylinder {
+                axis,
+                z0,
+                height,
+                inner_radius,
+                thickness,
+                velocity,
+                start_time,
+            } => (
+                GpuWall {
+                    a: [axis[0], axis[1], z0, 2.0],
+                    b: [height, inner_radius, thickness, slot as f32],
+                    c: [
+                        velocity.x,
+                        velocity.y,
+                        velocity.z,
+                        if start_time.is_finite() {
+                            start_time
+                        } else {
+                            NEVER
+                        },
+                    ],
+                },
+                1,
+            ),
+            Wall::Box { lo, hi } => (
+                GpuWall {
+                    a: [lo.x, lo.y, lo.z, 3.0],
+                    b: [hi.x, hi.y, hi.z, slot as f32],
+                    c: [0.0; 4],
+                },
+                6,
+            ),
+        };
+        out[k] = g;
+        slot += faces;
+    }
+    if slot > WALL_SLOTS {
+        return Err(format!(
+            "the walls need {slot} history slots per sphere; the GPU pipeline has {WALL_SLOTS}"
+        ));
+    }
+    Ok((out, walls.len() as u32))
+}
+
+fn world_params(w: &World, active: bool) -> Result<WorldParams, String> {
+    let (walls, n_walls) = encode_walls(&w.walls)?;
+    let pair = |p: &crate::physics::contact::PairParams| [p.e_star, p.g_star, p.beta, p.mu_s];
+    Ok(WorldParams {
+        gravity: w.gravity.to_array(),
+        dt: w.dt,
+        t0: w.time as f32,
+        enabled: u32::from(active),
+        n_walls,
+        rolling_radius: match w.options.rolling_radius {
+            RollingRadius::ContactDistance => 0,
+            RollingRadius::EffectiveRadius => 1,
+        },
+        clamp_attractive: u32::from(w.options.clamp_attractive),
+        _pad: [0; 3],
+        seed_seed: pair(&w.seed_seed),
+        seed_seed_r: [w.seed_seed.mu_r, 0.0, 0.0, 0.0],
+        seed_wall: pair(&w.seed_wall),
+        seed_wall_r: [w.seed_wall.mu_r, 0.0, 0.0, 0.0],
+        walls,
+    })
+}
+
+/// Largest sphere radius in a world, m.
+pub fn max_radius(w: &World) -> f32 {
+    w.templates
+        .iter()
+        .flat_map(|t| t.elements.iter().map(|e| e.radius))
+        .fold(0.0f32, f32::max)
+}
+
+impl<'a> DemBatch<'a> {
+    /// Allocate the buffers for `worlds` with the capacities given (at least their current
+    /// bodies) and upload them. `max_radius` bounds every sphere that will ever be added
+    /// (m; sizes the grid cells); `skin` is the Verlet margin (m).
+    pub fn new(
+        ctx: &'a GpuContext,
+        pipes: &'a DemPipelines,
+        worlds: Vec<World>,
+        caps: &[Capacity],
+        max_radius: f32,
+        skin: f32,
+    ) -> Result<DemBatch<'a>, DemError> {
+        assert_eq!(worlds.len(), caps.len());
+        let mut slots = Vec::with_capacity(worlds.len());
+        let (mut nc, mut ns) = (0usize, 0usize);
+        for (w, cap) in worlds.iter().zip(caps) {
+            let cap = Capacity {
+                clumps: cap.clumps.max(w.bodies.len()).max(1),
+                spheres: cap.spheres.max(w.sphere_count()).max(1),
+            };
+            slots.push(Slot {
+                clump_base: nc,
+                cap,
+                sphere_base: ns,
+                uploaded: 0,
+                uploaded_spheres: 0,
+            });
+            nc += cap.clumps;
+            ns += cap.spheres;
+        }
+        let table = ((2 * ns).next_power_of_two() as u32).clamp(SCAN_BLOCK, MAX_TABLE);
+        let n_blocks = table / SCAN_BLOCK;
+        let (sgx, sgy) = grid(ctx, ns);
+        let (cgx, cgy) = grid(ctx, nc);
+        let (tgx, tgy) = grid(ctx, table as usize);
+        let params = SimParams {
+            n_spheres: ns as u32,
+            n_clumps: nc as u32,
+            n_worlds: worlds.len() as u32,
+            table_mask: table - 1,
+            n_blocks,
+            sphere_gx: sgx,
+            sphere_gy: sgy,
+            clump_gx: cgx,
+            clump_gy: cgy,
+            cell_gx: tgx,
+            cell_gy: tgy,
+            _pad0: 0,
+            cell_size: 2.0 * max_radius + skin,
+            skin,
+            _pad1: [0.0; 2],
+        };
+        let limit = ctx
+            .limits
+            .max_storage_buffer_binding_size
+            .min(ctx.limits.max_buffer_size);
+        let device = &ctx.device;
+        let make = |label: &'static str, bytes: usize| -> Result<wgpu::Buffer, DemError> {
+            let size = (bytes.max(16) as u64).next_multiple_of(16);
+            if size > limit {
+                return Err(DemError::Limit {
+                    what: format!("storage buffer {label} (bytes)"),
+                    needed: size,
+                    allowed: limit,
+                });
+            }
+            Ok(device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::COPY_DST
+                    | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            }))
+        };
+        let cap = NBR_CAP as usize;
+        let bufs = Buffers {
+            params: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("params"),
+                size: std::mem::size_of::<SimParams>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+            worlds: make("worlds", worlds.len() * std::mem::size_of::<WorldParams>())?,
+            world_steps: make("world_steps", worlds.len() * 4)?,
+            status: make("status", status::WORDS * 4)?,
+            clumps: make("clumps", nc * std::mem::size_of::<GpuClump>())?,
+            clump_info: make("clump_info", nc * 16)?,
+            sphere_local: make("sphere_local", ns * 16)?,
+            sphere_info: make("sphere_info", ns * 16)?,
+            sphere_state: make("sphere_state", ns * 32)?,
+            sphere_load: make("sphere_load", ns * 32)?,
+            ref_pos: make("ref_pos", ns * 16)?,
+            nbr: make("nbr", ns * cap * 4)?,
+            nbr_count: make("nbr_count", ns * 4)?,
+            hist: make("hist", ns * cap * 12)?,
+            wall_hist: make("wall_hist", ns * WALL_SLOTS as usize * 12)?,
+            cell_count: make("cell_count", table as usize * 4)?,
+            cell_start: make("cell_start", table as usize * 4)?,
+            block_sums: make("block_sums", n_blocks as usize * 4)?,
+            sorted: make("sorted", ns * 4)?,
+            sphere_cell: make("sphere_cell", ns * 8)?,
+            indirect: device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("indirect"),
+                size: 48,
+                usage: wgpu::BufferUsages::STORAGE
+                    | wgpu::BufferUsages::INDIRECT
+                    | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+        };
+        ctx.queue
+            .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
+        let b = &bufs;
+        let order = [
+            &b.params,
+            &b.worlds,
+            &b.world_steps,
+            &b.status,
+            &b.clumps,
+            &b.clump_info,
+            &b.sphere_local,
+            &b.sphere_info,
+            &b.sphere_state,
+            &b.sphere_load,
+            &b.ref_pos,
+            &b.nbr,
+            &b.nbr_count,
+            &b.hist,
+            &b.wall_hist,
+            &b.cell_count,
+            &b.cell_start,
+            &b.block_sums,
+            &b.sorted,
+            &b.sphere_cell,
+        ];
+        let entries: Vec<wgpu::BindGroupEntry> = order
+            .iter()
+            .enumerate()
+            .map(|(i, buf)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: buf.as_entire_binding(),
+            })
+            .collect();
+        let bg0 = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("dem.state"),
+            layout: &pipes.layout0,
+            entries: &entries,
+        });
+        let bg1 = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("dem.indirect"),
+            layout: &pipes.layout1,
+            entries: &[wgpu::BindGroupEntry {
+                binding: 0,
+                resource: bufs.indirect.as_entire_binding(),
+            }],
+        });
+        let n = worlds.len();
+        Ok(DemBatch {
+            ctx,
+            pipes,
+            worlds,
+            active: vec![true; n],
+            slots,
+            params,
+            bufs,
+            bg0,
+            bg1,
+            max_radius,
+            rebuilds: 0,
+            steps: 0,
+        })
+    }
+
+    /// Spheres over all worlds (slots).
+    pub fn sphere_slots(&self) -> usize {
+        self.params.n_spheres as usize
+    }
+
+    /// The batch's parameters.
+    pub fn params(&self) -> &SimParams {
+        &self.params
+    }
+
+    /// Upload what the host changed in the mirrors; request a neighbour-list rebuild.
+    pub fn push(&mut self) -> Result<(), DemError> {
+        let q = &self.ctx.queue;
+        let mut wp = Vec::with_capacity(self.worlds.len());
+        for (wi, w) in self.worlds.iter().enumerate() {
+            let slot = &mut self.slots[wi];
+            if w.bodies.len() > slot.cap.clumps {
+                return Err(DemError::Overflow {
+                    buffer: "clumps",
+                    capacity: slot.cap.clumps as u64,
+                    needed: w.bodies.len() as u64,
+                    hint: " (world capacity reserved at batch creation)",
+                });
+            }
+            let ns = w.sphere_count();
+            if ns > slot.cap.spheres {
+                return Err(DemError::Overflow {
+                    buffer: "spheres",
+                    capacity: slot.cap.spheres as u64,
+                    needed: ns as u64,
+                    hint: " (world capacity reserved at batch creation)",
+                });
+            }
+            if slot.uploaded > w.bodies.len() {
+                // Bodies were removed: re-send everything of this world.
+                slot.uploaded = 0;
+                slot.uploaded_spheres = 0;
+            }
+            if slot.uploaded < w.bodies.len() {
+                let first = slot.uploaded;
+                let mut info = Vec::new();
+                let mut local = Vec::new();
+                let mut sinfo = Vec::new();
+                let s0 = w.bodies[first].first_sphere as usize;
+                for (bi, b) in w.bodies.iter().enumerate().skip(first) {
+                    let t = &w.templates[b.template as usize];
+                    info.push([
+                        wi as u32,
+                        (slot.sphere_base + b.first_sphere as usize) as u32,
+                        t.elements.len() as u32,
+                        1,
+                    ]);
+                    for e in &t.elements {
+                        if e.radius > self.max_radius * 1.0001 {
+                            return Err(DemError::Limit {
+                                what: format!(
+                                    "sphere radius of world {wi} body {bi} (um; the batch's grid was sized for the largest radius given)"
+                                ),
+                                needed: (e.radius * 1e6) as u64,
+                                allowed: (self.max_radius * 1e6) as u64,
+                            });
+                        }
+                        local.push([e.offset[0], e.offset[1], e.offset[2], e.radius]);
+                        sinfo.push([(slot.clump_base + bi) as u32, wi as u32, 1, 0]);
+                    }
+                }
+                q.write_buffer(
+                    &self.bufs.clump_info,
+                    ((slot.clump_base + first) * 16) as u64,
+                    bytemuck::cast_slice(&info),
+                );
+                q.write_buffer(
+                    &self.bufs.sphere_local,
+                    ((slot.sphere_base + s0) * 16) as u64,
+                    bytemuck::cast_slice(&local),
+                );
+                q.write_buffer(
+                    &self.bufs.sphere_info,
+                    ((slot.sphere_base + s0) * 16) as u64,
+                    bytemuck::cast_slice(&sinfo),
+                );
+                slot.uploaded = w.bodies.len();
+                slot.uploaded_spheres = ns;
+            }
+            let clumps: Vec<GpuClump> = w
+                .bodies
+                .iter()
+                .map(|b| GpuClump {
+                    pos: [b.pos.x, b.pos.y, b.pos.z, b.mass],
+                    vel: [b.vel.x, b.vel.y, b.vel.z, 0.0],
+                    q: b.q.to_array(),
+                    w_body: [b.w_body.x, b.w_body.y, b.w_body.z, 0.0],
+                    inertia: [b.inertia.x, b.inertia.y, b.inertia.z, 0.0],
+                    w_world: [0.0; 4],
+                })
+                .collect();
+            if !clumps.is_empty() {
+                q.write_buffer(
+                    &self.bufs.clumps,
+                    (slot.clump_base * std::mem::size_of::<GpuClump>()) as u64,
+                    bytemuck::cast_slice(&clumps),
+                );
+            }
+            wp.push(
+                world_params(w, self.active[wi]).map_err(|e| DemError::Limit {
+                    what: format!("world {wi}: {e}"),
+                    needed: 0,
+                    allowed: 0,
+                })?,
+            );
+        }
+        q.write_buffer(&self.bufs.worlds, 0, bytemuck::cast_slice(&wp));
+        q.write_buffer(
+            &self.bufs.world_steps,
+            0,
+            bytemuck::cast_slice(&vec![0u32; self.worlds.len()]),
+        );
+        let mut st = [0u32; status::WORDS];
+        st[status::REBUILD] = 1;
+        q.write_buffer(&self.bufs.status, 0, bytemuck::cast_slice(&st));
+        Ok(())
+    }
+
+    fn dispatch(&self, pass: &mut wgpu::ComputePass, p: &wgpu::ComputePipeline, g: (u32, u32)) {
+        pass.set_pipeline(p);
+        pass.dispatch_workgroups(g.0, g.1, 1);
+    }
+
+    /// Record one step. `direct`: run the neighbour-list stages unconditionally (for
+    /// timing them), instead of through the indirect sizes written by `dem_tick`.
+    fn record_step(&self, pass: &mut wgpu::ComputePass, direct: bool) {
+        let p = &self.params;
+        let pp = self.pipes;
+        pass.set_bind_group(0, &self.bg0, &[]);
+        pass.set_bind_group(1, &self.bg1, &[]);
+        self.dispatch(pass, &pp.tick, (1, 1));
+        let rebuild: [(&wgpu::ComputePipeline, u64, (u32, u32)); 6] = [
+            (&pp.clear_cells, 12, (p.cell_gx, p.cell_gy)),
+            (&pp.hash_count, 0, (p.sphere_gx, p.sphere_gy)),
+            (&pp.scan_blocks, 24, (p.n_blocks, 1)),
+            (&pp.scan_sums, 36, (1, 1)),
+            (&pp.scatter, 0, (p.sphere_gx, p.sphere_gy)),
+            (&pp.neighbors, 0, (p.sphere_gx, p.sphere_gy)),
+        ];
+        for (pipe, offset, g) in rebuild {
+            pass.set_pipeline(pipe);
+            if direct {
+                pass.dispatch_workgroups(g.0, g.1, 1);
+            } else {
+                pass.dispatch_workgroups_indirect(&self.bufs.indirect, offset);
+            }
+        }
+        self.dispatch(pass, &pp.forces, (p.sphere_gx, p.sphere_gy));
+        self.dispatch(pass, &pp.integrate, (p.clump_gx, p.clump_gy));
+    }
+
+    /// Run `steps` steps on the GPU without any readback (call [`push`](Self::push) first
+    /// when the mirrors changed).
+    pub fn run(&mut self, steps: u32) {
+        let mut left = steps;
+        let mut first = true;
+        while left > 0 {
+            let n = left.min(STEPS_PER_SUBMIT);
+            let mut enc = self
+                .ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("dem.steps"),
+                });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("dem.step"),
+                    timestamp_writes: None,
+                });
+                if first {
+                    pass.set_bind_group(0, &self.bg0, &[]);
+                    self.dispatch(
+                        &mut pass,
+                        &self.pipes.pose,
+                        (self.params.clump_gx, self.params.clump_gy),
+                    );
+                    first = false;
+                }
+                for _ in 0..n {
+                    self.record_step(&mut pass, false);
+                }
+            }
+            self.ctx.queue.submit([enc.finish()]);
+            left -= n;
+        }
+        self.steps += u64::from(steps);
+    }
+
+    /// Wait until the GPU has finished everything submitted.
+    pub fn finish(&self) {
+        self.ctx
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .expect("device lost");
+    }
+
+    /// Read the status words.
+    pub fn read_status(&self) -> [u32; status::WORDS] {
+        let v = super::read_buffer::<u32>(self.ctx, &self.bufs.status, status::WORDS);
+        let mut out = [0u32; status::WORDS];
+        out.copy_from_slice(&v);
+        out
+    }
+
+    /// Read the GPU state into the mirrors (bodies, time, steps) after `steps` steps and
+    /// turn the status words into errors.
+    pub fn pull(&mut self, steps: u32) -> Result<(), DemError> {
+        let st = self.read_status();
+        self.rebuilds += u64::from(st[status::REBUILDS]);
+        let clumps = super::read_buffer::<GpuClump>(
+            self.ctx,
+            &self.bufs.clumps,
+            self.params.n_clumps as usize,
+        );
+        for (wi, w) in self.worlds.iter_mut().enumerate() {
+            if !self.active[wi] {
+                continue;
+            }
+            let base = self.slots[wi].clump_base;
+            for (k, b) in w.bodies.iter_mut().enumerate() {
+                let c = &clumps[base + k];
+                b.pos = Vec3::new(c.pos[0], c.pos[1], c.pos[2]);
+                b.vel = Vec3::new(c.vel[0], c.vel[1], c.vel[2]);
+                b.q = Quat::from_array(c.q);
+                b.w_body = Vec3::new(c.w_body[0], c.w_body[1], c.w_body[2]);
+            }
+            for _ in 0..steps {
+                w.time += f64::from(w.dt);
+            }
+            w.steps += u64::from(steps);
+        }
+        if st[status::WALL_SLOT] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "wall_hist",
+                capacity: u64::from(WALL_SLOTS),
+                needed: u64::from(st[status::WALL_SLOT]),
+                hint: " (slots per sphere; fewer walls or box faces per world)",
+            });
+        }
+        if st[status::NBR_NEED] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "nbr",
+                capacity: u64::from(NBR_CAP),
+                needed: u64::from(st[status::NBR_NEED]),
+                hint: " (neighbours per sphere within the skin: spheres overlap far more than a granular packing does, or NBR_CAP must grow)",
+            });
+        }
+        if st[status::BAD_CLUMP] != 0 {
+            let c = (st[status::BAD_CLUMP] - 1) as usize;
+            let wi = self
+                .slots
+                .iter()
+                .position(|s| c >= s.clump_base && c < s.clump_base + s.cap.clumps)
+                .unwrap_or(0);
+            let w = &self.worlds[wi];
+            let body = c - self.slots[wi].clump_base;
+            let what = if st[status::BAD_KIND] == 1 {
+                "has a non-finite state (NaN or inf)".to_string()
+            } else {
+                format!("moves faster than {} m/s", crate::cpu::dem::MAX_SPEED)
+            };
+            return Err(DemError::Unstable {
+                world: wi,
+                source: SimError::Unstable {
+                    step: w.steps,
+                    time: w.time,
+                    body,
+                    what: format!("{what} (within the last {steps} steps)"),
+                    cause: "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping".into(),
+                },
+            });
+        }
+        Ok(())
+    }
+
+    /// Upload, run `steps` steps, read back into the mirrors.
+    pub fn advance(&mut self, steps: u32) -> Result<(), DemError> {
+        self.push()?;
+        self.run(steps);
+        self.pull(steps)
+    }
+
+    /// Per-body loads of the last step of world `wi` (sums of the sphere loads in sphere
+    /// order, as `dem_integrate` does, plus gravity).
+    pub fn read_loads(&self, wi: usize) -> Loads {
+        let slot = self.slots[wi];
+        let w = &self.worlds[wi];
+        let ns = w.sphere_count();
+        let raw = self.read_range::<[f32; 4]>(&self.bufs.sphere_load, slot.sphere_base * 2, ns * 2);
+        let mut out = Loads::default();
+        for b in &w.bodies {
+            let n = w.templates[b.template as usize].elements.len();
+            let (mut f, mut t) = (Vec3::ZERO, Vec3::ZERO);
+            for s in b.first_sphere as usize..b.first_sphere as usize + n {
+                f += Vec3::from_slice(&raw[2 * s][..3]);
+                t += Vec3::from_slice(&raw[2 * s + 1][..3]);
+                let bits = raw[2 * s][3].to_bits();
+                out.contacts += (bits & 0xffff) as usize; // pairs, counted from both sides
+                out.contacts += 2 * (bits >> 16) as usize; // walls (doubled, halved below)
+            }
+            out.forces.push(f + w.gravity * b.mass);
+            out.torques.push(t);
+        }
+        out.contacts /= 2;
+        out
+    }
+
+    /// Contact history of world `wi` keyed like the CPU reference's (`World::history`):
+    /// (sphere a, sphere b), a < b, world-local sphere ids; walls as
+    /// (sphere, WALL_KEY + wall * 8 + face). Only non-zero entries.
+    pub fn read_history(&self, wi: usize) -> Vec<((u32, u32), Vec3)> {
+        let slot = self.slots[wi];
+        let w = &self.worlds[wi];
+        let ns = w.sphere_count();
+        let cap = NBR_CAP as usize;
+        let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
+        let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
+        let h = self.read_range::<f32>(&self.bufs.hist, slot.sphere_base * cap * 3, ns * cap * 3);
+        let ws = WALL_SLOTS as usize;
+        let wh =
+            self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
+        let mut out = Vec::new();
+        for i in 0..ns {
+            for k in 0..counts[i] as usize {
+                let j = ids[i * cap + k] as usize - slot.sphere_base;
+                let v = Vec3::from_slice(&h[(i * cap + k) * 3..(i * cap + k) * 3 + 3]);
+                if i < j && v != Vec3::ZERO {
+                    out.push(((i as u32, j as u32), v));
+                }
+            }
+            let mut s0 = 0;
+            for (wk, wall) in w.walls.iter().enumerate() {
+                let faces = match wall {
+                    Wall::Box { .. } => 6,
+                    _ => 1,
+                };
+                for f in 0..faces {
+                    let k = (i * ws + s0 + f) * 3;
+                    let v = Vec3::from_slice(&wh[k..k + 3]);
+                    if v != Vec3::ZERO {
+                        out.push((
+                            (
+                                i as u32,
+                                crate::cpu::dem::WALL_KEY + wk as u32 * 8 + f as u32,
+                            ),
+                            v,
+                        ));
+                    }
+                }
+                s0 += faces;
+            }
+        }
+        out.sort_by_key(|e| e.0);
+        out
+    }
+
+    fn read_range<T: Pod>(&self, buf: &wgpu::Buffer, first: usize, count: usize) -> Vec<T> {
+        let size = std::mem::size_of::<T>();
+        let all = super::read_buffer::<u8>(self.ctx, buf, (first + count) * size);
+        bytemuck::cast_slice::<u8, T>(&all[first * size..]).to_vec()
+    }
+
+    /// Mean wall time of each step stage, ms per dispatch: `reps` repetitions recorded in
+    /// one submission and timed with the GPU drained before and after. The neighbour-list
+    /// stages are timed as growing prefixes (clear; clear + hash; ...) run unconditionally,
+    /// each stage's time being the difference, so every repetition is a consistent rebuild;
+    /// `dem_forces` and `dem_integrate` alone. The figure includes the per-dispatch cost
+    /// (~50 us on lavapipe); the adapter's timestamp queries are not used, so it is the same
+    /// kind on every adapter. Advances the state (use on benchmark worlds only).
+    pub fn profile_stages(&mut self, reps: u32) -> Vec<(String, f64)> {
+        let p = self.params;
+        let pp = self.pipes;
+        let rebuild: [(&str, &wgpu::ComputePipeline, (u32, u32)); 6] = [
+            ("dem_clear_cells", &pp.clear_cells, (p.cell_gx, p.cell_gy)),
+            ("dem_hash_count", &pp.hash_count, (p.sphere_gx, p.sphere_gy)),
+            ("dem_scan_blocks", &pp.scan_blocks, (p.n_blocks, 1)),
+            ("dem_scan_sums", &pp.scan_sums, (1, 1)),
+            ("dem_scatter", &pp.scatter, (p.sphere_gx, p.sphere_gy)),
+            ("dem_neighbors", &pp.neighbors, (p.sphere_gx, p.sphere_gy)),
+        ];
+        let time = |seq: &[(&str, &wgpu::ComputePipeline, (u32, u32))]| -> f64 {
+            self.finish();
+            let t0 = std::time::Instant::now();
+            let mut enc = self
+                .ctx
+                .device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("profile"),
+                });
+            {
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("profile"),
+                    timestamp_writes: None,
+                });
+                pass.set_bind_group(0, &self.bg0, &[]);
+                for _ in 0..reps {
+                    for (_, pipe, g) in seq {
+                        self.dispatch(&mut pass, pipe, *g);
+                    }
+                }
+            }
+            self.ctx.queue.submit([enc.finish()]);
+            self.finish();
+            t0.elapsed().as_secs_f64() * 1000.0 / f64::from(reps.max(1))
+        };
+        let mut out = Vec::new();
+        let mut prev = 0.0;
+        for k in 1..=rebuild.len() {
+            let t = time(&rebuild[..k]);
+            out.push((rebuild[k - 1].0.to_string(), (t - prev).max(0.0)));
+            prev = t;
+        }
+        out.push((
+            "dem_forces".into(),
+            time(&[("dem_forces", &pp.forces, (p.sphere_gx, p.sphere_gy))]),
+        ));
+        out.push((
+            "dem_integrate".into(),
+            time(&[("dem_integrate", &pp.integrate, (p.clump_gx, p.clump_gy))]),
+        ));
+        out
+    }
+}

@@ -79,9 +79,21 @@ enum Command {
         /// What to compare.
         #[arg(long, value_enum, default_value_t = ParityStage::Pipeline)]
         stage: ParityStage,
-        /// Steps.
-        #[arg(long, default_value_t = 1000)]
-        steps: u32,
+        /// Steps (free fall: 1000 if not given; pipeline trajectory: 300).
+        #[arg(long)]
+        steps: Option<u32>,
+        /// Clumps poured (pipeline stage).
+        #[arg(long, default_value_t = 500)]
+        clumps: usize,
+        /// CPU steps that load contacts before the one-step check (pipeline stage).
+        #[arg(long, default_value_t = 300)]
+        warmup: u32,
+        /// Statistical parity: repose angles over replicate seeds on both engines.
+        #[arg(long)]
+        statistical: bool,
+        /// Replicates per engine for --statistical.
+        #[arg(long, default_value_t = 8)]
+        replicates: usize,
         /// Spheres (free-fall stage).
         #[arg(long, default_value_t = 10_000)]
         count: usize,
@@ -181,13 +193,33 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             adapter,
             json,
             ..
-        } => commands::parity_free_fall(count, steps, seed, adapter.as_deref(), json),
+        } => {
+            commands::parity_free_fall(count, steps.unwrap_or(1000), seed, adapter.as_deref(), json)
+        }
         Command::Parity {
             stage: ParityStage::Pipeline,
+            config,
+            steps,
+            clumps,
+            warmup,
+            statistical,
+            replicates,
+            seed,
+            adapter,
+            json,
             ..
-        } => commands::unimplemented_command(
-            "parity",
-            "the DEM step pipeline is not built yet; `--stage free-fall` compares the stages that exist",
+        } => commands::parity_pipeline(
+            config.as_deref(),
+            &commands::PipelineParityArgs {
+                steps: steps.unwrap_or(300),
+                clumps,
+                warmup,
+                statistical,
+                replicates,
+                seed,
+            },
+            adapter.as_deref(),
+            json,
         ),
         Command::Bench {
             backend,

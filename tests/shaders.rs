@@ -61,3 +61,86 @@ fn free_fall_params_layout_matches_wgsl_twin() {
         assert_eq!(wgsl.1 as usize, off, "offset of {name}");
     }
 }
+
+fn assert_layout(stage: &str, wgsl_name: &str, size: usize, host: &[(&str, usize)]) {
+    let (wsize, fields) = wgsl_layout(stage, wgsl_name);
+    assert_eq!(wsize as usize, size, "size of {wgsl_name}");
+    for (name, off) in host {
+        let wgsl = fields
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| panic!("{name} missing in WGSL {wgsl_name}"));
+        assert_eq!(wgsl.1 as usize, *off, "offset of {wgsl_name}.{name}");
+    }
+}
+
+#[test]
+fn dem_structs_match_their_wgsl_twins() {
+    use gpudem::gpu::dem::{GpuClump, GpuWall, SimParams, WorldParams};
+    use std::mem::{offset_of, size_of};
+    assert_layout(
+        "dem_forces",
+        "SimParams",
+        size_of::<SimParams>(),
+        &[
+            ("n_spheres", offset_of!(SimParams, n_spheres)),
+            ("table_mask", offset_of!(SimParams, table_mask)),
+            ("n_blocks", offset_of!(SimParams, n_blocks)),
+            ("cell_gy", offset_of!(SimParams, cell_gy)),
+            ("cell_size", offset_of!(SimParams, cell_size)),
+            ("skin", offset_of!(SimParams, skin)),
+        ],
+    );
+    assert_layout(
+        "dem_forces",
+        "Wall",
+        size_of::<GpuWall>(),
+        &[("a", 0), ("b", 16), ("c", 32)],
+    );
+    assert_layout(
+        "dem_forces",
+        "WorldParams",
+        size_of::<WorldParams>(),
+        &[
+            ("gravity", offset_of!(WorldParams, gravity)),
+            ("dt", offset_of!(WorldParams, dt)),
+            ("t0", offset_of!(WorldParams, t0)),
+            ("enabled", offset_of!(WorldParams, enabled)),
+            ("n_walls", offset_of!(WorldParams, n_walls)),
+            ("rolling_radius", offset_of!(WorldParams, rolling_radius)),
+            (
+                "clamp_attractive",
+                offset_of!(WorldParams, clamp_attractive),
+            ),
+            ("seed_seed", offset_of!(WorldParams, seed_seed)),
+            ("seed_wall_r", offset_of!(WorldParams, seed_wall_r)),
+            ("walls", offset_of!(WorldParams, walls)),
+        ],
+    );
+    assert_layout(
+        "dem_integrate",
+        "Clump",
+        size_of::<GpuClump>(),
+        &[
+            ("pos", offset_of!(GpuClump, pos)),
+            ("q", offset_of!(GpuClump, q)),
+            ("w_world", offset_of!(GpuClump, w_world)),
+        ],
+    );
+}
+
+#[test]
+fn wgsl_capacity_constants_match_the_host() {
+    let src = gpudem::gpu::shaders::stage_source("dem_forces");
+    for (name, v) in [
+        ("NBR_CAP", gpudem::gpu::dem::NBR_CAP),
+        ("WALL_SLOTS", gpudem::gpu::dem::WALL_SLOTS),
+        ("MAX_WALLS", gpudem::gpu::dem::MAX_WALLS as u32),
+        ("SCAN_BLOCK", gpudem::gpu::dem::SCAN_BLOCK),
+    ] {
+        assert!(
+            src.contains(&format!("const {name}: u32 = {v}u;")),
+            "{name} differs between WGSL and host"
+        );
+    }
+}

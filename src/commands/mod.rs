@@ -553,3 +553,86 @@ fn print_bench_row(r: &crate::bench::BenchResult) {
         stages.join(" ")
     );
 }
+
+/// Arguments of `gpudem parity <config>`.
+#[derive(Debug, Clone)]
+pub struct PipelineParityArgs {
+    /// Trajectory steps.
+    pub steps: u32,
+    /// Clumps poured.
+    pub clumps: usize,
+    /// CPU warm-up steps before the one-step check.
+    pub warmup: u32,
+    /// Run the statistical check instead.
+    pub statistical: bool,
+    /// Replicates per engine (statistical).
+    pub replicates: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// `gpudem parity [config]`: the WGSL step pipeline against the CPU reference.
+pub fn parity_pipeline(
+    config: Option<&Path>,
+    a: &PipelineParityArgs,
+    adapter: Option<&str>,
+    json: bool,
+) -> CmdResult {
+    let cfg = Config::load_or_default(config)?;
+    if a.clumps == 0 || a.steps == 0 {
+        return Err(CmdError::BadInput(format!(
+            "--clumps = {}, --steps = {}: both must be at least 1",
+            a.clumps, a.steps
+        )));
+    }
+    if a.statistical && a.replicates < 2 {
+        return Err(CmdError::BadInput(format!(
+            "--replicates = {}: a two-sample test needs at least 2 per engine",
+            a.replicates
+        )));
+    }
+    let ctx = GpuContext::new(adapter)?;
+    let pipes = crate::gpu::dem::DemPipelines::new(&ctx).map_err(|e| CmdError::Other(e.into()))?;
+    let report = if a.statistical {
+        let quick = crate::calibrate::quick_scene(&cfg)?;
+        crate::parity::statistical(&ctx, &pipes, &quick, a.replicates, a.seed)
+            .map_err(CmdError::Other)?
+    } else {
+        crate::parity::dem(
+            &ctx,
+            &pipes,
+            &cfg,
+            &crate::parity::DemParityOptions {
+                clumps: a.clumps,
+                warmup: a.warmup,
+                steps: a.steps,
+                seed: a.seed,
+            },
+        )
+        .map_err(|e| CmdError::Other(anyhow::anyhow!(e)))?
+    };
+    if json {
+        print_json(&report)?;
+    } else {
+        println!(
+            "parity of {} on {}: {} spheres, {} steps",
+            report.stage, report.adapter, report.count, report.steps
+        );
+        for c in &report.checks {
+            println!(
+                "  {:<4} {:<62} max_abs {:.3e}  max_rel {:.3e}  tol {:.3e}  ({})",
+                if c.pass { "ok" } else { "FAIL" },
+                c.quantity,
+                c.max_abs,
+                c.max_rel,
+                c.tolerance,
+                c.reason
+            );
+        }
+    }
+    if report.pass {
+        Ok(())
+    } else {
+        Err(CmdError::CheckFailed("parity failed".into()))
+    }
+}

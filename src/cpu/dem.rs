@@ -274,6 +274,11 @@ pub struct World {
     pub forces: Vec<Vec3>,
     /// Torques on bodies in the last step (world), N m.
     pub torques: Vec<Vec3>,
+    /// Per body, the sum of its contact forces' magnitudes in the last step, N: the scale
+    /// of the rounding in `forces` (parity tolerances are relative to it).
+    pub force_scale: Vec<f32>,
+    /// Per body, the sum of its contact torques' magnitudes (|lever x f| + |rolling|), N m.
+    pub torque_scale: Vec<f32>,
 }
 
 /// Offset of wall keys in the history map.
@@ -303,6 +308,8 @@ impl World {
             contacts: 0,
             forces: Vec::new(),
             torques: Vec::new(),
+            force_scale: Vec::new(),
+            torque_scale: Vec::new(),
         }
     }
 
@@ -367,6 +374,8 @@ impl World {
         let n = self.bodies.len();
         let mut force = vec![Vec3::ZERO; n];
         let mut torque = vec![Vec3::ZERO; n];
+        let mut fscale = vec![0.0f32; n];
+        let mut tscale = vec![0.0f32; n];
         let spheres = self.spheres();
         let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
         let cell = (2.0 * max_r).max(1e-6);
@@ -443,6 +452,12 @@ impl World {
                             torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
                             force[bj] -= out.force;
                             torque[bj] += (cp - body_j.pos).cross(-out.force) - out.rolling_torque;
+                            let fl = out.force.length();
+                            let rl = out.rolling_torque.length();
+                            fscale[bi] += fl;
+                            fscale[bj] += fl;
+                            tscale[bi] += (cp - body_i.pos).length() * fl + rl;
+                            tscale[bj] += (cp - body_j.pos).length() * fl + rl;
                         }
                     }
                 }
@@ -475,6 +490,9 @@ impl World {
                     new_history.insert(k, hist);
                     force[bi] += out.force;
                     torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
+                    let fl = out.force.length();
+                    fscale[bi] += fl;
+                    tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
                 }
             }
         }
@@ -485,6 +503,8 @@ impl World {
         self.contacts = contacts;
         self.forces = force;
         self.torques = torque;
+        self.force_scale = fscale;
+        self.torque_scale = tscale;
     }
 
     /// Advance one step. Stops with an error on a non-finite or exploding state.

@@ -1092,4 +1092,111 @@ impl<'a> DemBatch<'a> {
         ));
         out
     }
+
+    /// Rebuild the neighbour lists now (the six list stages, no step), then load world
+    /// `wi`'s tangential history from a CPU-reference map (`World::history` keys) into
+    /// the slots, so a GPU step can start from a CPU state with loaded springs. Entries
+    /// without a listed partner are reported back (none are expected: every contact is
+    /// within the skin).
+    pub fn load_history(
+        &mut self,
+        wi: usize,
+        history: &crate::cpu::dem::IntMap<(u32, u32), Vec3>,
+    ) -> Result<usize, DemError> {
+        self.push()?;
+        let p = self.params;
+        let pp = self.pipes;
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("rebuild"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("rebuild"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.bg0, &[]);
+            self.dispatch(&mut pass, &pp.pose, (p.clump_gx, p.clump_gy));
+            for (pipe, g) in [
+                (&pp.clear_cells, (p.cell_gx, p.cell_gy)),
+                (&pp.hash_count, (p.sphere_gx, p.sphere_gy)),
+                (&pp.scan_blocks, (p.n_blocks, 1)),
+                (&pp.scan_sums, (1, 1)),
+                (&pp.scatter, (p.sphere_gx, p.sphere_gy)),
+                (&pp.neighbors, (p.sphere_gx, p.sphere_gy)),
+            ] {
+                self.dispatch(&mut pass, pipe, g);
+            }
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        let slot = self.slots[wi];
+        let w = &self.worlds[wi];
+        let ns = w.sphere_count();
+        let cap = NBR_CAP as usize;
+        let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
+        let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
+        let mut hist = vec![0.0f32; ns * cap * 3];
+        let ws = WALL_SLOTS as usize;
+        let mut wall_hist = vec![0.0f32; ns * ws * 3];
+        let mut masks = vec![0u32; ns];
+        let mut slot_of_wall = Vec::new();
+        let mut s0 = 0usize;
+        for wall in &w.walls {
+            slot_of_wall.push(s0);
+            s0 += match wall {
+                Wall::Box { .. } => 6,
+                _ => 1,
+            };
+        }
+        let mut missing = 0;
+        for (&(a, b), v) in history {
+            if *v == Vec3::ZERO {
+                continue;
+            }
+            let a = a as usize;
+            if b >= crate::cpu::dem::WALL_KEY {
+                let wk = ((b - crate::cpu::dem::WALL_KEY) / 8) as usize;
+                let f = ((b - crate::cpu::dem::WALL_KEY) % 8) as usize;
+                let s = slot_of_wall[wk] + f;
+                wall_hist[(a * ws + s) * 3..(a * ws + s) * 3 + 3].copy_from_slice(&v.to_array());
+                masks[a] |= 1 << (NBR_CAP as usize + s);
+                continue;
+            }
+            for (i, j) in [(a, b as usize), (b as usize, a)] {
+                let gj = (slot.sphere_base + j) as u32;
+                match (0..counts[i] as usize).find(|&k| ids[i * cap + k] == gj) {
+                    Some(k) => {
+                        hist[(i * cap + k) * 3..(i * cap + k) * 3 + 3]
+                            .copy_from_slice(&v.to_array());
+                        masks[i] |= 1 << k;
+                    }
+                    None => missing += 1,
+                }
+            }
+        }
+        let q = &self.ctx.queue;
+        q.write_buffer(
+            &self.bufs.hist,
+            (slot.sphere_base * cap * 12) as u64,
+            bytemuck::cast_slice(&hist),
+        );
+        q.write_buffer(
+            &self.bufs.wall_hist,
+            (slot.sphere_base * ws * 12) as u64,
+            bytemuck::cast_slice(&wall_hist),
+        );
+        let loads: Vec<[f32; 4]> = masks
+            .iter()
+            .flat_map(|m| [[0.0; 4], [0.0, 0.0, 0.0, f32::from_bits(*m)]])
+            .collect();
+        q.write_buffer(
+            &self.bufs.sphere_load,
+            (slot.sphere_base * 32) as u64,
+            bytemuck::cast_slice(&loads),
+        );
+        self.finish();
+        Ok(missing)
+    }
 }

@@ -1,0 +1,115 @@
+//! The WGSL step pipeline against the CPU reference: one step from a loaded state,
+//! a trajectory, batch isolation and determinism, and the repose statistics.
+
+mod common;
+
+use gpudem::config::Config;
+use gpudem::gpu::dem::{Capacity, DemBatch, DemPipelines, max_radius};
+use gpudem::parity::{self, DemParityOptions};
+use std::path::Path;
+
+fn paper() -> Config {
+    Config::load(Path::new("configs/ginseng_repose.toml")).expect("paper config")
+}
+
+#[test]
+fn pipeline_matches_cpu_reference_for_one_step_and_a_300_step_pour() {
+    let Some(ctx) = common::gpu_or_skip("pipeline_matches_cpu_reference") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let r = parity::dem(
+        &ctx,
+        &pipes,
+        &paper(),
+        &DemParityOptions {
+            clumps: 500,
+            warmup: 300,
+            steps: 300,
+            seed: 3,
+        },
+    )
+    .expect("parity runs");
+    for c in &r.checks {
+        eprintln!(
+            "{} {}: max_abs {:.3e} tol {:.3e}",
+            if c.pass { "ok" } else { "FAIL" },
+            c.quantity,
+            c.max_abs,
+            c.tolerance
+        );
+    }
+    assert!(r.pass, "parity failed");
+    // The one-step check must have seen loaded contacts, or it proves nothing.
+    let springs = r
+        .checks
+        .iter()
+        .find(|c| c.quantity.starts_with("one step: tangential spring"))
+        .expect("spring check");
+    assert!(springs.max_rel > 0.0 || springs.tolerance > 0.0);
+}
+
+#[test]
+fn worlds_of_a_batch_never_interact_and_runs_are_deterministic() {
+    let Some(ctx) = common::gpu_or_skip("worlds_of_a_batch_never_interact") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper();
+    // Two different pours occupying the same space, alone and together in one batch.
+    let a = parity::pour_state(&cfg, 120, 1).expect("pour a");
+    let b = parity::pour_state(&cfg, 120, 2).expect("pour b");
+    let r = max_radius(&a).max(max_radius(&b));
+    let cap = |w: &gpudem::cpu::dem::World| Capacity {
+        clumps: w.bodies.len(),
+        spheres: w.sphere_count(),
+    };
+    let run = |worlds: Vec<gpudem::cpu::dem::World>| {
+        let caps: Vec<Capacity> = worlds.iter().map(cap).collect();
+        let mut batch = DemBatch::new(&ctx, &pipes, worlds, &caps, r, 0.2 * r).expect("batch");
+        for _ in 0..8 {
+            batch.advance(50).expect("stable");
+        }
+        batch.worlds
+    };
+    let alone_a = run(vec![a.clone()]);
+    let alone_b = run(vec![b.clone()]);
+    let together = run(vec![a.clone(), b.clone()]);
+    let again = run(vec![a.clone(), b.clone()]);
+    for (x, y) in [
+        (&alone_a[0], &together[0]),
+        (&alone_b[0], &together[1]),
+        (&together[0], &again[0]),
+    ] {
+        assert_eq!(x.bodies.len(), y.bodies.len());
+        for (p, q) in x.bodies.iter().zip(&y.bodies) {
+            // Bitwise: the sums run in a fixed order, and the other world is never seen.
+            assert_eq!(p.pos.to_array(), q.pos.to_array());
+            assert_eq!(p.q.to_array(), q.q.to_array());
+        }
+    }
+    // And the pours did move (the test would be empty otherwise).
+    assert!(
+        together[0].bodies[0].pos != a.bodies[0].pos,
+        "the bodies moved"
+    );
+}
+
+#[test]
+fn gpu_and_cpu_repose_angles_agree_statistically_on_the_tiny_rig() {
+    let Some(ctx) = common::gpu_or_skip("gpu_and_cpu_repose_angles_agree") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    // Reduced for CI: the 30-seed fixture, 3 replicates per engine (the full check is
+    // `gpudem parity --statistical`, quick profile, 8 each).
+    let cfg = Config::load(Path::new("tests/data/tiny_calibration.toml")).expect("fixture");
+    let r = parity::statistical(&ctx, &pipes, &cfg, 3, 11).expect("runs");
+    for c in &r.checks {
+        eprintln!(
+            "{}: {:.3} (tol {:.3}) {}",
+            c.quantity, c.max_abs, c.tolerance, c.reason
+        );
+    }
+    assert!(r.pass);
+}

@@ -5,10 +5,9 @@
 // and rolling torque, so the two halves cancel exactly and both keep the same history.
 // Sums run in ascending partner id, then over walls and faces: deterministic.
 // Walls sit where they are at the world's time at the start of the step.
-// Which slots hold a non-zero history is kept as a bit mask in sphere_load[2i+1].w
-// (bits 0..NBR_CAP-1: neighbour slots, 24..31: wall slots) so that only springs that
-// were loaded are zeroed when their contact ends (a store per listed partner per step
-// otherwise; `dem_neighbors` remaps the mask with the list).
+// Which slots hold a non-zero history is kept as bit masks in sphere_aux, so that only
+// springs that were loaded are read, or zeroed when their contact ends (a store per
+// listed partner per step otherwise); `dem_neighbors` remaps the mask with the list.
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
 //!include shared/contact.wgsl
@@ -34,8 +33,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ci_pos = clumps[info.x].pos;
     let ci_vel = clumps[info.x].vel.xyz;
     let ci_w = clumps[info.x].w_world.xyz;
-    let old_mask = bitcast<u32>(sphere_load[2u * i + 1u].w);
-    var mask = 0u;
+    let aux = sphere_aux[i];
+    let old_nm = aux.xy;
+    let old_wm = aux.z;
+    var nm = vec2<u32>(0u);
+    var wm = 0u;
     var force = vec3<f32>(0.0);
     var torque = vec3<f32>(0.0);
     var pairs = 0u;
@@ -51,7 +53,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let dist = length(d);
         let overlap = sa.w + sb.w - dist;
         if (overlap <= 0.0 || dist <= 0.0) {
-            if ((old_mask & (1u << k)) != 0u) {
+            if (mask_has(old_nm, k)) {
                 hist_set(base + k, vec3<f32>(0.0));
             }
             continue;
@@ -77,13 +79,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             wa - wb, pa.w * pb.w / (pa.w + pb.w),
             length(cp - pa.xyz), sa.w, sb.w, dt);
         var h = vec3<f32>(0.0);
-        if ((old_mask & (1u << k)) != 0u) {
+        if (mask_has(old_nm, k)) {
             h = hist_get(base + k);
         }
         let out = hertz_mindlin(inp, seed_seed, mu_r_ss, rolling_radius, clamp_att, h);
         hist_set(base + k, out.hist);
         if (any(out.hist != vec3<f32>(0.0))) {
-            mask |= 1u << k;
+            nm = mask_with(nm, k);
         }
         if (i_is_a) {
             force += out.force;
@@ -110,10 +112,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 continue;
             }
             let hk = i * WALL_SLOTS + slot;
-            let bit = 1u << (NBR_CAP + slot);
+            let bit = 1u << slot;
             let h = wall_face(wall, f, si.xyz, si.w, t);
             if (!h.hit) {
-                if ((old_mask & bit) != 0u) {
+                if ((old_wm & bit) != 0u) {
                     wall_hist_set(hk, vec3<f32>(0.0));
                 }
                 continue;
@@ -124,18 +126,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 h.normal, h.overlap, vi - h.vel, si.w, ci_w, ci_pos.w,
                 length(h.point - ci_pos.xyz), si.w, -1.0, dt);
             var hold = vec3<f32>(0.0);
-            if ((old_mask & bit) != 0u) {
+            if ((old_wm & bit) != 0u) {
                 hold = wall_hist_get(hk);
             }
             let out = hertz_mindlin(inp, seed_wall, mu_r_sw, rolling_radius, clamp_att, hold);
             wall_hist_set(hk, out.hist);
             if (any(out.hist != vec3<f32>(0.0))) {
-                mask |= bit;
+                wm |= bit;
             }
             force += out.force;
             torque += cross(h.point - ci_pos.xyz, out.force) + out.rolling;
         }
     }
-    sphere_load[2u * i] = vec4<f32>(force, bitcast<f32>(pairs | (walls << 16u)));
-    sphere_load[2u * i + 1u] = vec4<f32>(torque, bitcast<f32>(mask));
+    sphere_load[2u * i] = vec4<f32>(force, 0.0);
+    sphere_load[2u * i + 1u] = vec4<f32>(torque, 0.0);
+    sphere_aux[i] = vec4<u32>(nm, wm, pairs | (walls << 16u));
 }

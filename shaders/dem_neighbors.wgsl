@@ -67,6 +67,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if (need > NBR_CAP) {
         atomicMax(&status[ST_NBR_NEED], need);
+        atomicMax(&status[ST_WORLDS + 2u * info.y], need);
     }
     // Carry the history over: both lists ascending.
     let old_n = min(nbr_count[i], NBR_CAP);
@@ -76,8 +77,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         old_ids[k] = nbr[base + k];
         old_h[k] = hist_get(base + k);
     }
-    let old_mask = bitcast<u32>(sphere_load[2u * i + 1u].w);
-    var mask = old_mask & ~((1u << NBR_CAP) - 1u); // wall bits unchanged
+    let aux = sphere_aux[i];
+    var nm = vec2<u32>(0u);
     var o = 0u;
     for (var k = 0u; k < n; k++) {
         let j = list[k];
@@ -85,13 +86,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             o++;
         }
         var h = vec3<f32>(0.0);
-        if (o < old_n && old_ids[o] == j && (old_mask & (1u << o)) != 0u) {
+        if (o < old_n && old_ids[o] == j && mask_has(aux.xy, o)) {
             h = old_h[o];
-            mask |= 1u << k;
+            nm = mask_with(nm, k);
         }
         nbr[base + k] = j;
         hist_set(base + k, h);
     }
     nbr_count[i] = n;
-    sphere_load[2u * i + 1u].w = bitcast<f32>(mask);
+    sphere_aux[i] = vec4<u32>(nm, aux.z, aux.w);
 }

@@ -131,6 +131,8 @@ pub struct BenchResult {
     pub contacts_per_sphere: f64,
     /// Neighbour-list rebuilds during the timed steps (GPU).
     pub rebuilds: Option<u64>,
+    /// Mean neighbour-list length (partners within the skin) per sphere (GPU).
+    pub list_length: Option<f64>,
     /// Mean time per dispatch of each stage, ms (GPU: see `DemBatch::profile_stages`).
     pub stage_ms: std::collections::BTreeMap<String, f64>,
     /// What was measured, in words.
@@ -161,6 +163,7 @@ pub fn bench_cpu(spheres: usize, warmup: u32, steps: u32) -> BenchResult {
         sphere_steps_per_s: n as f64 * f64::from(steps) / secs,
         contacts_per_sphere: 2.0 * w.contacts as f64 / n as f64,
         rebuilds: None,
+        list_length: None,
         stage_ms,
         note: "CPU reference World::step (hash grid rebuilt every step, pair loop, history map)"
             .into(),
@@ -198,6 +201,7 @@ pub fn bench_gpu(
     batch.pull(warmup.max(1) + steps)?;
     let loads = batch.read_loads(0);
     let n = batch.sphere_slots();
+    let list = batch.mean_list_length();
     let stage_ms = batch.profile_stages(10).into_iter().collect();
     Ok(BenchResult {
         backend: "gpu".into(),
@@ -209,6 +213,7 @@ pub fn bench_gpu(
         sphere_steps_per_s: n as f64 * f64::from(steps) / secs,
         contacts_per_sphere: 2.0 * loads.contacts as f64 / w.sphere_count() as f64,
         rebuilds: Some(u64::from(rebuilds)),
+        list_length: Some(list),
         stage_ms,
         note: format!(
             "{} steps per submission, state on the GPU throughout, clock stopped after the queue drained; stage_ms: each stage alone, {} reps in one submission (includes the per-dispatch cost)",

@@ -65,14 +65,35 @@ pub struct RunRecord {
     pub wall_s: f64,
 }
 
+/// The GPU engine a calibration batches its stages on.
+#[derive(Clone, Copy)]
+pub struct GpuEngine<'a> {
+    /// Device.
+    pub ctx: &'a crate::gpu::GpuContext,
+    /// Compiled step pipeline.
+    pub pipes: &'a crate::gpu::dem::DemPipelines,
+}
+
+impl std::fmt::Debug for GpuEngine<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "GpuEngine({})", self.ctx.describe())
+    }
+}
+
 /// Options.
 #[derive(Debug, Clone)]
-pub struct CalibrateOptions {
+pub struct CalibrateOptions<'a> {
     /// Output folder.
     pub out: PathBuf,
-    /// Worker threads.
+    /// Worker threads (CPU reference backend).
     pub threads: usize,
+    /// Run each stage as batches of GPU worlds instead (None: CPU reference).
+    pub gpu: Option<GpuEngine<'a>>,
 }
+
+/// Most spheres in one GPU batch: the neighbour history (NBR_CAP x 12 = 672 bytes per
+/// sphere) must fit one storage binding; lavapipe's 128 MiB holds ~199k spheres.
+pub const MAX_BATCH_SPHERES: usize = 180_000;
 
 struct Store {
     file: Mutex<std::fs::File>,
@@ -130,12 +151,7 @@ struct Job {
     seed: u64,
 }
 
-fn simulate(
-    base: &Config,
-    factors: &BTreeMap<String, f64>,
-    seed: u64,
-    out: &Path,
-) -> anyhow::Result<(f64, f64)> {
+fn config_for(base: &Config, factors: &BTreeMap<String, f64>) -> anyhow::Result<Config> {
     let mut cfg = base.clone();
     for f in &base.scene().calibration.factors {
         if let Some(v) = factors.get(&f.symbol) {
@@ -144,8 +160,91 @@ fn simulate(
                 .map_err(|e| anyhow::anyhow!("factor {} = {v}: {e}", f.symbol))?;
         }
     }
+    Ok(cfg)
+}
+
+fn simulate(
+    base: &Config,
+    factors: &BTreeMap<String, f64>,
+    seed: u64,
+    out: &Path,
+) -> anyhow::Result<(f64, f64)> {
+    let cfg = config_for(base, factors)?;
     let r = crate::run::run_repose(&cfg, seed, out, "cpu-reference")?;
     Ok((r.repose_angle_deg, r.bulk_density_kg_m3))
+}
+
+/// The GPU side of [`run_stage`]: the stage's runs as batches of worlds (split to fit
+/// [`MAX_BATCH_SPHERES`]); each run is recorded the moment it finishes. A failed run is
+/// rerun once with another factory seed, in a second batch.
+fn run_stage_gpu(
+    base: &Config,
+    stage: &str,
+    todo: &[&Job],
+    store: &Store,
+    opt: &CalibrateOptions,
+    gpu: GpuEngine,
+) -> anyhow::Result<()> {
+    let per_run = (base.scene().rig.factory.count * base.scene().effects.shape.spheres_per_seed)
+        .max(1) as usize;
+    let per_batch = (MAX_BATCH_SPHERES / per_run).max(1);
+    let mut pending: Vec<(&Job, u64)> = todo.iter().map(|j| (*j, j.seed)).collect();
+    for attempt in 0..2 {
+        let mut failed = Vec::new();
+        for chunk in pending.chunks(per_batch) {
+            let mut runs = Vec::new();
+            for (job, seed) in chunk {
+                let dir = opt
+                    .out
+                    .join("runs")
+                    .join(format!("{stage}_{:02}", job.index));
+                runs.push((config_for(base, &job.factors)?, *seed, dir));
+            }
+            eprintln!(
+                "gpudem: stage {stage}: {} runs as one GPU batch of worlds{}",
+                runs.len(),
+                if attempt > 0 {
+                    " (reruns with new seeds)"
+                } else {
+                    ""
+                }
+            );
+            let t = std::time::Instant::now();
+            let record_err: Mutex<Option<String>> = Mutex::new(None);
+            let results = crate::run::run_repose_batch(gpu.ctx, gpu.pipes, &runs, &|i, res| {
+                let (job, seed) = chunk[i];
+                let rec = RunRecord {
+                    stage: stage.to_string(),
+                    index: job.index,
+                    factors: job.factors.clone(),
+                    seed: job.seed,
+                    angle_deg: res.as_ref().ok().map(|r| r.repose_angle_deg),
+                    bulk_density_kg_m3: res.as_ref().ok().map(|r| r.bulk_density_kg_m3),
+                    error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
+                    wall_s: t.elapsed().as_secs_f64(),
+                };
+                if let Err(e) = store.append(&rec) {
+                    *record_err.lock().expect("lock") = Some(format!("cannot record a run: {e}"));
+                }
+            })?;
+            if let Some(e) = record_err.into_inner().expect("lock") {
+                anyhow::bail!("{e}");
+            }
+            for ((job, seed), r) in chunk.iter().zip(results) {
+                if let Err(e) = r {
+                    if attempt == 1 {
+                        anyhow::bail!("run {stage} #{} failed twice: seed {seed}: {e}", job.index);
+                    }
+                    failed.push((*job, seed + 1_000_000)); // the rule: rerun once with another factory seed
+                }
+            }
+        }
+        pending = failed;
+        if pending.is_empty() {
+            break;
+        }
+    }
+    Ok(())
 }
 
 /// Run the jobs of a stage (skipping stored ones) on `threads` workers.
@@ -180,6 +279,18 @@ fn run_stage(
         b.set_message(stage.to_string());
         b
     });
+    if let Some(gpu) = opt.gpu {
+        run_stage_gpu(base, stage, &todo, store, opt, gpu)?;
+        return Ok(jobs
+            .iter()
+            .map(|j| {
+                store
+                    .find(stage, j.index, j.seed)
+                    .filter(|r| r.angle_deg.is_some())
+                    .expect("every run of the stage is done")
+            })
+            .collect());
+    }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let failure: Mutex<Option<String>> = Mutex::new(None);
     std::thread::scope(|sc| {
@@ -311,7 +422,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
     let store = Store::open(&opt.out)?;
     let mut stages = Vec::new();
     let mut md = String::new();
-    md.push_str(&format!("# gpudem calibration\n\nConfig `{}` (hash {}), target angle {target} deg (measured), backend cpu-reference.\n\n", cfg.source, cfg.hash_hex()));
+    md.push_str(&format!("# gpudem calibration\n\nConfig `{}` (hash {}), target angle {target} deg (measured), backend {}.\n\n", cfg.source, cfg.hash_hex(), match &opt.gpu { Some(g) => format!("GPU step pipeline on {}, each stage batched as worlds", g.ctx.describe()), None => format!("CPU reference, {} threads", opt.threads) }));
     let charts = opt.out.join("charts");
     std::fs::create_dir_all(&charts)?;
 

@@ -4,7 +4,7 @@
 // Units: SI (m, s, kg, N). Nothing physical is a constant here: every material value,
 // the time step and gravity come from `worlds` (per world) or `params`.
 
-const NBR_CAP: u32 = 24u;      // neighbour slots per sphere (host: NBR_CAP)
+const NBR_CAP: u32 = 56u;      // neighbour slots per sphere (host: NBR_CAP)
 const WALL_SLOTS: u32 = 8u;    // wall-face history slots per sphere (host: WALL_SLOTS)
 const MAX_WALLS: u32 = 4u;     // walls per world (host: MAX_WALLS)
 const SCAN_BLOCK: u32 = 1024u; // cells per prefix-scan block: 256 threads x 4 (host: SCAN_BLOCK)
@@ -18,6 +18,8 @@ const ST_BAD_CLUMP: u32 = 2u;  // 1 + index of a clump with a non-finite or expl
 const ST_REBUILDS: u32 = 3u;   // neighbour-list rebuilds done (statistics)
 const ST_BAD_KIND: u32 = 4u;   // 1: non-finite, 2: faster than MAX_SPEED
 const ST_WALL_SLOT: u32 = 5u;  // 1 + a wall face slot >= WALL_SLOTS (config error)
+const ST_WORLDS: u32 = 8u;     // then per world w: [8 + 2w] neighbour count needed above
+                               // NBR_CAP, [8 + 2w + 1] bad-state kind (as ST_BAD_KIND)
 
 struct SimParams {
     n_spheres: u32,      // sphere slots over all worlds
@@ -109,6 +111,22 @@ struct Clump {
 @group(0) @binding(18) var<storage, read_write> sorted: array<u32>;
 // (cell, slot within the cell) of each sphere; cell = INVALID for inactive spheres
 @group(0) @binding(19) var<storage, read_write> sphere_cell: array<vec2<u32>>;
+// (neighbour slots 0..31 with a loaded spring, slots 32..63, wall slots, contacts:
+// pairs | walls << 16): which springs are non-zero, so only those are read or zeroed
+@group(0) @binding(20) var<storage, read_write> sphere_aux: array<vec4<u32>>;
+
+fn mask_has(m: vec2<u32>, k: u32) -> bool {
+    let word = select(m.y, m.x, k < 32u);
+    return ((word >> (k & 31u)) & 1u) != 0u;
+}
+
+fn mask_with(m: vec2<u32>, k: u32) -> vec2<u32> {
+    let b = 1u << (k & 31u);
+    if (k < 32u) {
+        return vec2<u32>(m.x | b, m.y);
+    }
+    return vec2<u32>(m.x, m.y | b);
+}
 
 fn cell_coord(p: vec3<f32>) -> vec3<i32> {
     return vec3<i32>(floor(p / params.cell_size));

@@ -31,22 +31,22 @@ fn wall_face(w: Wall, face: u32, c: vec3<f32>, r: f32, t: f32) -> WallHit {
             out = WallHit(true, normal, r - d, c - normal * d, vec3<f32>(0.0));
         }
     } else if (kind == 3u) {
+        // Axis k = face / 2 as a unit vector (no dynamic component indexing: it spills
+        // to memory on SIMD CPU drivers).
         let k = face / 2u;
-        var n = vec3<f32>(0.0);
-        n[k] = 1.0;
+        let e = vec3<f32>(select(0.0, 1.0, k == 0u), select(0.0, 1.0, k == 1u), select(0.0, 1.0, k == 2u));
+        let ck = dot(c, e);
         if (face % 2u == 0u) {
-            let d = c[k] - w.a[k];
+            let lo = dot(w.a.xyz, e);
+            let d = ck - lo;
             if (d < r) {
-                var p = c;
-                p[k] = w.a[k];
-                out = WallHit(true, n, r - d, p, vec3<f32>(0.0));
+                out = WallHit(true, e, r - d, c + e * (lo - ck), vec3<f32>(0.0));
             }
         } else {
-            let d = w.b[k] - c[k];
+            let hi = dot(w.b.xyz, e);
+            let d = hi - ck;
             if (d < r) {
-                var p = c;
-                p[k] = w.b[k];
-                out = WallHit(true, -n, r - d, p, vec3<f32>(0.0));
+                out = WallHit(true, -e, r - d, c + e * (hi - ck), vec3<f32>(0.0));
             }
         }
     } else if (kind == 2u) {

@@ -180,8 +180,8 @@ pub enum Profile {
     Paper,
 }
 
-/// `gpudem calibrate [config]`: the chain on the CPU reference (the WGSL pipeline is not
-/// built yet), resumable in `out`.
+/// `gpudem calibrate [config]`: the chain, each stage batched as GPU worlds (or on the
+/// CPU reference's threads), resumable in `out`.
 pub fn calibrate(
     config: Option<&Path>,
     sim: &SimOptions,
@@ -190,12 +190,6 @@ pub fn calibrate(
     threads: Option<usize>,
 ) -> CmdResult {
     let cfg = Config::load_or_default(config)?;
-    if sim.backend == BackendChoice::Gpu {
-        return Err(not_implemented(
-            "calibrate --backend gpu",
-            "the WGSL DEM step pipeline is not built yet; use --backend cpu (or auto)",
-        ));
-    }
     if cfg.scene().calibration.factors.len() < 2 {
         return Err(CmdError::BadInput(format!(
             "calibration.factors has {} factors: the chain needs at least 2",
@@ -215,11 +209,27 @@ pub fn calibrate(
     std::fs::create_dir_all(&out)
         .map_err(|e| CmdError::Other(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
     let hash_file = out.join("config_hash");
-    let hash = format!("{} {:?}", run_cfg.hash_hex(), profile);
+    let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
+    let pipes = match &backend {
+        crate::backend::Backend::Gpu(ctx) => {
+            Some(crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?)
+        }
+        crate::backend::Backend::Cpu { .. } => None,
+    };
+    let gpu = match (&backend, &pipes) {
+        (crate::backend::Backend::Gpu(ctx), Some(p)) => Some(crate::calibrate::GpuEngine {
+            ctx: ctx.as_ref(),
+            pipes: p,
+        }),
+        _ => None,
+    };
+    // The backend is part of the identity: GPU and CPU runs are the same physics but not
+    // the same bits, and one calibration must not mix them.
+    let hash = format!("{} {:?} {}", run_cfg.hash_hex(), profile, backend.name());
     match std::fs::read_to_string(&hash_file) {
         Ok(h) if h.trim() != hash => {
             return Err(CmdError::BadInput(format!(
-                "{} holds a calibration of another config or profile ({}); use another --out folder",
+                "{} holds a calibration of another config, profile or backend ({}); use another --out folder",
                 out.display(),
                 h.trim()
             )));
@@ -251,10 +261,17 @@ pub fn calibrate(
     let sim_time = 0.4 + s.rig.cylinder_height / s.rig.lift_speed + 0.3;
     let per_run = spheres * (sim_time / f64::from(rig.world.dt)) * per_sphere_step;
     let runs = 13 + 5 + 23 + 4;
+    let engine = match &gpu {
+        Some(g) => format!(
+            "each stage as one GPU batch of worlds on {} (the CPU probe below is an upper bound for lavapipe, a loose one for a real GPU)",
+            g.ctx.describe()
+        ),
+        None => format!("the CPU reference with {threads} threads"),
+    };
     eprintln!(
-        "gpudem: the WGSL DEM step pipeline is not built yet: the chain runs on the CPU reference with {threads} threads\n\
+        "gpudem: the chain runs on {engine}\n\
          plan ({profile:?} profile): screening 13 runs, steepest ascent 5, central composite 23, verification 4 = {runs} runs of {} seeds ({} spheres);\n\
-         estimate: ~{:.0} s per run, ~{:.0} min in all (probe: {:.2e} s per sphere-step)",
+         estimate (CPU reference probe): ~{:.0} s per run, ~{:.0} min in all on {threads} threads ({:.2e} s per sphere-step)",
         s.rig.factory.count,
         spheres,
         per_run,
@@ -266,6 +283,7 @@ pub fn calibrate(
         &crate::calibrate::CalibrateOptions {
             out: out.clone(),
             threads,
+            gpu,
         },
     )?;
     println!(

@@ -158,16 +158,11 @@ pub fn run_batch<'f, R: Send>(
                 }
             }
             let res = batch.advance(CHUNK);
-            let bad = match &res {
-                Err(DemError::Unstable { world, .. }) => Some(*world),
-                _ => None,
+            let mut bad: Vec<(usize, SimError)> = std::mem::take(&mut batch.failed);
+            let global_err = match res {
+                Ok(()) | Err(DemError::Unstable { .. }) => None,
+                Err(e) => Some(e),
             };
-            let (bad_err, global_err) = match res {
-                Ok(()) => (None, None),
-                Err(DemError::Unstable { source, .. }) => (Some(source), None),
-                Err(e) => (None, Some(e)),
-            };
-            let mut bad_err = bad_err;
             for i in 0..k {
                 if !live[i] {
                     continue;
@@ -176,9 +171,9 @@ pub fn run_batch<'f, R: Send>(
                 let w = std::mem::replace(&mut batch.worlds[i], empty);
                 let reply = if let Some(e) = &global_err {
                     Err((w, SimError::Engine(e.to_string())))
-                } else if bad == Some(i) {
+                } else if let Some(pos) = bad.iter().position(|(wi, _)| *wi == i) {
                     batch.active[i] = false;
-                    Err((w, bad_err.take().expect("one error")))
+                    Err((w, bad.swap_remove(pos).1))
                 } else {
                     Ok(w)
                 };

@@ -39,7 +39,9 @@ use bytemuck::{Pod, Zeroable};
 use glam::{Quat, Vec3};
 
 /// Neighbour slots per sphere. WGSL twin: `NBR_CAP` in `shaders/shared/dem.wgsl`.
-pub const NBR_CAP: u32 = 24;
+/// Measured: a filling bed of 5-sphere seed clumps needs up to ~35 partners within the
+/// skin (a clump's spheres overlap, so a neighbouring clump brings 3-4 of them).
+pub const NBR_CAP: u32 = 56;
 /// Wall-face history slots per sphere (a box takes 6, a plane or cylinder 1). WGSL: `WALL_SLOTS`.
 pub const WALL_SLOTS: u32 = 8;
 /// Walls per world. WGSL: `MAX_WALLS`.
@@ -51,7 +53,7 @@ pub const MAX_TABLE: u32 = 1 << 25;
 /// Steps encoded per queue submission (the submit costs ~130 us on lavapipe).
 pub const STEPS_PER_SUBMIT: u32 = 100;
 /// Storage buffers one stage binds (the pipeline's single bind group).
-pub const STORAGE_BUFFERS: u32 = 19;
+pub const STORAGE_BUFFERS: u32 = 20;
 /// Start time standing for "never" (a finite number: shader compilers may assume no inf).
 pub const NEVER: f32 = 1.0e30;
 
@@ -69,7 +71,7 @@ pub mod status {
     pub const BAD_KIND: usize = 4;
     /// 1 + wall slot beyond capacity.
     pub const WALL_SLOT: usize = 5;
-    /// Words.
+    /// Global words; then two per world: neighbour count needed, bad-state kind.
     pub const WORDS: usize = 8;
 }
 
@@ -357,6 +359,7 @@ struct Buffers {
     block_sums: wgpu::Buffer,
     sorted: wgpu::Buffer,
     sphere_cell: wgpu::Buffer,
+    sphere_aux: wgpu::Buffer,
     indirect: wgpu::Buffer,
 }
 
@@ -389,6 +392,8 @@ pub struct DemBatch<'a> {
     pub rebuilds: u64,
     /// Steps so far.
     pub steps: u64,
+    /// Worlds that failed at the last pull, with why (all of them; `pull` returns the first).
+    pub failed: Vec<(usize, SimError)>,
 }
 
 fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {
@@ -576,7 +581,7 @@ impl<'a> DemBatch<'a> {
             }),
             worlds: make("worlds", worlds.len() * std::mem::size_of::<WorldParams>())?,
             world_steps: make("world_steps", worlds.len() * 4)?,
-            status: make("status", status::WORDS * 4)?,
+            status: make("status", (status::WORDS + 2 * worlds.len()) * 4)?,
             clumps: make("clumps", nc * std::mem::size_of::<GpuClump>())?,
             clump_info: make("clump_info", nc * 16)?,
             sphere_local: make("sphere_local", ns * 16)?,
@@ -593,6 +598,7 @@ impl<'a> DemBatch<'a> {
             block_sums: make("block_sums", n_blocks as usize * 4)?,
             sorted: make("sorted", ns * 4)?,
             sphere_cell: make("sphere_cell", ns * 8)?,
+            sphere_aux: make("sphere_aux", ns * 16)?,
             indirect: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("indirect"),
                 size: 48,
@@ -626,6 +632,7 @@ impl<'a> DemBatch<'a> {
             &b.block_sums,
             &b.sorted,
             &b.sphere_cell,
+            &b.sphere_aux,
         ];
         let entries: Vec<wgpu::BindGroupEntry> = order
             .iter()
@@ -662,6 +669,7 @@ impl<'a> DemBatch<'a> {
             max_radius,
             rebuilds: 0,
             steps: 0,
+            failed: Vec::new(),
         })
     }
 
@@ -782,7 +790,7 @@ impl<'a> DemBatch<'a> {
             0,
             bytemuck::cast_slice(&vec![0u32; self.worlds.len()]),
         );
-        let mut st = [0u32; status::WORDS];
+        let mut st = vec![0u32; status::WORDS + 2 * self.worlds.len()];
         st[status::REBUILD] = 1;
         q.write_buffer(&self.bufs.status, 0, bytemuck::cast_slice(&st));
         Ok(())
@@ -866,12 +874,13 @@ impl<'a> DemBatch<'a> {
             .expect("device lost");
     }
 
-    /// Read the status words.
-    pub fn read_status(&self) -> [u32; status::WORDS] {
-        let v = super::read_buffer::<u32>(self.ctx, &self.bufs.status, status::WORDS);
-        let mut out = [0u32; status::WORDS];
-        out.copy_from_slice(&v);
-        out
+    /// Read the status words (global ones, then two per world).
+    pub fn read_status(&self) -> Vec<u32> {
+        super::read_buffer::<u32>(
+            self.ctx,
+            &self.bufs.status,
+            status::WORDS + 2 * self.worlds.len(),
+        )
     }
 
     /// Read the GPU state into the mirrors (bodies, time, steps) after `steps` steps and
@@ -909,36 +918,65 @@ impl<'a> DemBatch<'a> {
                 hint: " (slots per sphere; fewer walls or box faces per world)",
             });
         }
-        if st[status::NBR_NEED] != 0 {
-            return Err(DemError::Overflow {
-                buffer: "nbr",
-                capacity: u64::from(NBR_CAP),
-                needed: u64::from(st[status::NBR_NEED]),
-                hint: " (neighbours per sphere within the skin: spheres overlap far more than a granular packing does, or NBR_CAP must grow)",
-            });
+        // Per-world failures: the first world with one is reported (and should be
+        // masked by the caller); every other one is reported at the next pull, since
+        // its flag is set again by its next step or rebuild only if the cause persists,
+        // so report all of them through `failed_worlds` too.
+        self.failed.clear();
+        for wi in 0..self.worlds.len() {
+            let need = st[status::WORDS + 2 * wi];
+            let bad = st[status::WORDS + 2 * wi + 1];
+            if need != 0 {
+                self.failed.push((
+                    wi,
+                    SimError::Engine(format!(
+                        "buffer nbr overflowed: capacity {NBR_CAP} partners per sphere, needed at least {need} (spheres of other clumps within r_i + r_j + skin; NBR_CAP must grow for this shape)"
+                    )),
+                ));
+            } else if bad != 0 {
+                let w = &self.worlds[wi];
+                let what = if bad == 1 {
+                    "has a non-finite state (NaN or inf)".to_string()
+                } else {
+                    format!("moves faster than {} m/s", crate::cpu::dem::MAX_SPEED)
+                };
+                let c = st[status::BAD_CLUMP] as usize;
+                let slot = self.slots[wi];
+                let body = if c >= 1 + slot.clump_base && c <= slot.clump_base + slot.cap.clumps {
+                    c - 1 - slot.clump_base
+                } else {
+                    0
+                };
+                self.failed.push((
+                    wi,
+                    SimError::Unstable {
+                        step: w.steps,
+                        time: w.time,
+                        body,
+                        what: format!("{what} (within the last {steps} steps)"),
+                        cause: "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping".into(),
+                    },
+                ));
+            }
         }
-        if st[status::BAD_CLUMP] != 0 {
-            let c = (st[status::BAD_CLUMP] - 1) as usize;
-            let wi = self
-                .slots
-                .iter()
-                .position(|s| c >= s.clump_base && c < s.clump_base + s.cap.clumps)
-                .unwrap_or(0);
-            let w = &self.worlds[wi];
-            let body = c - self.slots[wi].clump_base;
-            let what = if st[status::BAD_KIND] == 1 {
-                "has a non-finite state (NaN or inf)".to_string()
-            } else {
-                format!("moves faster than {} m/s", crate::cpu::dem::MAX_SPEED)
-            };
+        if let Some((wi, e)) = self.failed.first() {
             return Err(DemError::Unstable {
-                world: wi,
-                source: SimError::Unstable {
-                    step: w.steps,
-                    time: w.time,
-                    body,
-                    what: format!("{what} (within the last {steps} steps)"),
-                    cause: "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping".into(),
+                world: *wi,
+                source: match e {
+                    SimError::Engine(m) => SimError::Engine(m.clone()),
+                    SimError::Unstable {
+                        step,
+                        time,
+                        body,
+                        what,
+                        cause,
+                    } => SimError::Unstable {
+                        step: *step,
+                        time: *time,
+                        body: *body,
+                        what: what.clone(),
+                        cause: cause.clone(),
+                    },
                 },
             });
         }
@@ -959,6 +997,7 @@ impl<'a> DemBatch<'a> {
         let w = &self.worlds[wi];
         let ns = w.sphere_count();
         let raw = self.read_range::<[f32; 4]>(&self.bufs.sphere_load, slot.sphere_base * 2, ns * 2);
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         let mut out = Loads::default();
         for b in &w.bodies {
             let n = w.templates[b.template as usize].elements.len();
@@ -966,7 +1005,7 @@ impl<'a> DemBatch<'a> {
             for s in b.first_sphere as usize..b.first_sphere as usize + n {
                 f += Vec3::from_slice(&raw[2 * s][..3]);
                 t += Vec3::from_slice(&raw[2 * s + 1][..3]);
-                let bits = raw[2 * s][3].to_bits();
+                let bits = aux[s][3];
                 out.contacts += (bits & 0xffff) as usize; // pairs, counted from both sides
                 out.contacts += 2 * (bits >> 16) as usize; // walls (doubled, halved below)
             }
@@ -1140,7 +1179,7 @@ impl<'a> DemBatch<'a> {
         let mut hist = vec![0.0f32; ns * cap * 3];
         let ws = WALL_SLOTS as usize;
         let mut wall_hist = vec![0.0f32; ns * ws * 3];
-        let mut masks = vec![0u32; ns];
+        let mut masks = vec![[0u32; 4]; ns];
         let mut slot_of_wall = Vec::new();
         let mut s0 = 0usize;
         for wall in &w.walls {
@@ -1161,7 +1200,7 @@ impl<'a> DemBatch<'a> {
                 let f = ((b - crate::cpu::dem::WALL_KEY) % 8) as usize;
                 let s = slot_of_wall[wk] + f;
                 wall_hist[(a * ws + s) * 3..(a * ws + s) * 3 + 3].copy_from_slice(&v.to_array());
-                masks[a] |= 1 << (NBR_CAP as usize + s);
+                masks[a][2] |= 1 << s;
                 continue;
             }
             for (i, j) in [(a, b as usize), (b as usize, a)] {
@@ -1170,7 +1209,7 @@ impl<'a> DemBatch<'a> {
                     Some(k) => {
                         hist[(i * cap + k) * 3..(i * cap + k) * 3 + 3]
                             .copy_from_slice(&v.to_array());
-                        masks[i] |= 1 << k;
+                        masks[i][k / 32] |= 1 << (k % 32);
                     }
                     None => missing += 1,
                 }
@@ -1187,16 +1226,21 @@ impl<'a> DemBatch<'a> {
             (slot.sphere_base * ws * 12) as u64,
             bytemuck::cast_slice(&wall_hist),
         );
-        let loads: Vec<[f32; 4]> = masks
-            .iter()
-            .flat_map(|m| [[0.0; 4], [0.0, 0.0, 0.0, f32::from_bits(*m)]])
-            .collect();
         q.write_buffer(
-            &self.bufs.sphere_load,
-            (slot.sphere_base * 32) as u64,
-            bytemuck::cast_slice(&loads),
+            &self.bufs.sphere_aux,
+            (slot.sphere_base * 16) as u64,
+            bytemuck::cast_slice(&masks),
         );
         self.finish();
         Ok(missing)
+    }
+
+    /// Mean length of the neighbour lists (partners within r_i + r_j + skin) over the
+    /// active spheres of all worlds.
+    pub fn mean_list_length(&self) -> f64 {
+        let counts =
+            self.read_range::<u32>(&self.bufs.nbr_count, 0, self.params.n_spheres as usize);
+        let active: Vec<u32> = counts.into_iter().filter(|c| *c > 0).collect();
+        active.iter().map(|c| f64::from(*c)).sum::<f64>() / active.len().max(1) as f64
     }
 }

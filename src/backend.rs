@@ -1,8 +1,12 @@
 //! Which engine runs a simulation: the WGSL pipeline on a GPU adapter, or the CPU reference.
 //!
-//! `auto` takes the GPU when any adapter exists and otherwise falls back to the CPU
-//! reference, saying so once per process; `gpu` fails with a clear message when there is
-//! no adapter; `cpu` never touches the GPU.
+//! `auto` takes the GPU when a hardware adapter exists and otherwise the CPU reference,
+//! saying so once per process: with only a software adapter (Mesa's lavapipe) the CPU
+//! reference is the faster engine (measured on 2 cores: ~1e6 sphere-steps/s for both on
+//! a dense bed, and the pipeline's ~9 dispatches per step cost ~1-2 ms on lavapipe, which
+//! dominates small scenes), so `auto` does not pick it; `gpu` runs the WGSL pipeline on
+//! whatever adapter there is (and fails with a clear message when there is none); `cpu`
+//! never touches the GPU.
 
 use crate::gpu::{GpuContext, GpuError};
 use serde::Serialize;
@@ -60,6 +64,18 @@ pub fn select(choice: BackendChoice, adapter: Option<&str>) -> Result<Backend, G
         }),
         BackendChoice::Gpu => Ok(Backend::Gpu(Box::new(GpuContext::new(adapter)?))),
         BackendChoice::Auto => match GpuContext::new(adapter) {
+            Ok(ctx) if ctx.info.device_type == wgpu::DeviceType::Cpu && adapter.is_none() => {
+                let reason = format!(
+                    "only a software adapter ({}): the CPU reference is faster there",
+                    ctx.describe()
+                );
+                FALLBACK_NOTICE.call_once(|| {
+                    eprintln!("gpudem: {reason}; running on the CPU reference (--backend gpu runs the WGSL pipeline anyway)");
+                });
+                Ok(Backend::Cpu {
+                    fallback_reason: Some(reason),
+                })
+            }
             Ok(ctx) => Ok(Backend::Gpu(Box::new(ctx))),
             // An explicit selector that matches nothing is a user error, not a reason to fall back.
             Err(e @ GpuError::NoMatch { .. }) => Err(e),

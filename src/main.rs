@@ -131,6 +131,12 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Find the physical effect a calibrated model is missing (not implemented yet).
+    Diagnose {
+        /// Any arguments (the command is not built yet).
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
     /// Measure a repose angle from a picture.
     Measure {
         /// The image (PNG, JPEG...): a side view of the pile.
@@ -237,6 +243,10 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             batch,
             adapter.as_deref(),
             json,
+        ),
+        Command::Diagnose { .. } => commands::unimplemented_command(
+            "diagnose",
+            "the model-diagnosis workflow (issue 8) is not built: the effects it would switch are config parts already (effects.shape, effects.size_distribution, effects.rolling_friction; interactions.seed_aluminium for wall friction), but no cohesion law exists and the residual analysis and candidate comparison are not written",
         ),
         Command::Measure {
             image,

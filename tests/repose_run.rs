@@ -1,5 +1,7 @@
 //! The lifting-cylinder rig end to end on the quick profile (CPU reference).
 
+mod common;
+
 use std::process::Command;
 
 #[test]
@@ -86,15 +88,27 @@ fn same_seed_gives_the_same_pile() {
 }
 
 #[test]
-fn gpu_backend_for_run_says_it_is_not_built_yet() {
+fn gpu_backend_runs_the_repose_rig_on_the_wgsl_pipeline() {
+    if common::gpu_or_skip("gpu_backend_runs_the_repose_rig").is_none() {
+        return;
+    }
     let cfg = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/configs/ginseng_repose_quick.toml"
+        "/tests/data/tiny_calibration.toml"
     );
+    let out = std::env::temp_dir().join(format!("gpudem-run-gpu-{}", std::process::id()));
     let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
-        .args(["run", cfg, "--backend", "gpu"])
+        .args(["run", cfg, "--backend", "gpu", "--json", "--out"])
+        .arg(&out)
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(3));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("not built yet"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["backend"], "gpu");
+    let angle = v["repose_angle_deg"].as_f64().unwrap();
+    // The fixture's pile on the CPU reference: 19.3 deg (seed 1); replicates spread by
+    // several degrees, so only a physical range is asserted here (statistical parity is
+    // tests/dem_parity.rs).
+    assert!((5.0..45.0).contains(&angle), "angle {angle}");
+    assert!(out.join("pile_0.png").exists());
 }

@@ -241,9 +241,18 @@ pub struct BatchBench {
     pub separate_mean_angle_deg: f64,
 }
 
-/// See [`BatchBench`].
-pub fn bench_batch(ctx: &GpuContext, pipes: &DemPipelines, k: usize) -> anyhow::Result<BatchBench> {
-    let cfg = crate::calibrate::quick_scene(&Config::embedded_default())?;
+/// See [`BatchBench`]. `scene`: the run config (default: the quick profile of the
+/// embedded config).
+pub fn bench_batch(
+    ctx: &GpuContext,
+    pipes: &DemPipelines,
+    k: usize,
+    scene: Option<&Config>,
+) -> anyhow::Result<BatchBench> {
+    let cfg = match scene {
+        Some(c) => c.clone(),
+        None => crate::calibrate::quick_scene(&Config::embedded_default())?,
+    };
     let dir = std::env::temp_dir().join(format!("gpudem_bench_batch_{}", std::process::id()));
     let runs: Vec<(Config, u64, std::path::PathBuf)> = (0..k)
         .map(|i| (cfg.clone(), i as u64 + 1, dir.join(format!("run_{i}"))))

@@ -124,6 +124,9 @@ enum Command {
         /// Also time K quick-profile repose worlds in one batch against K separate jobs.
         #[arg(long)]
         batch: Option<usize>,
+        /// Scene of the --batch benchmark (default: the quick profile of the embedded config).
+        #[arg(long)]
+        batch_config: Option<PathBuf>,
         /// Adapter substring.
         #[arg(long)]
         adapter: Option<String>,
@@ -233,6 +236,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             steps,
             cpu_max,
             batch,
+            batch_config,
             adapter,
             json,
         } => commands::bench(
@@ -241,6 +245,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             steps,
             cpu_max,
             batch,
+            batch_config.as_deref(),
             adapter.as_deref(),
             json,
         ),

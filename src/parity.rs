@@ -606,7 +606,19 @@ pub fn statistical(
             )
         })
         .collect();
-    let g = crate::run::run_repose_batch(ctx, pipes, &runs, &|_, _| {})?;
+    // A run that blows up is rerun once with another factory seed (the calibrate rule).
+    let mut g = crate::run::run_repose_batch(ctx, pipes, &runs, &|_, _| {})?;
+    let retry: Vec<usize> = (0..g.len()).filter(|i| g[*i].is_err()).collect();
+    if !retry.is_empty() {
+        let again: Vec<(Config, u64, std::path::PathBuf)> = retry
+            .iter()
+            .map(|&i| (runs[i].0.clone(), runs[i].1 + 1_000_000, runs[i].2.clone()))
+            .collect();
+        let r = crate::run::run_repose_batch(ctx, pipes, &again, &|_, _| {})?;
+        for (i, res) in retry.into_iter().zip(r) {
+            g[i] = res;
+        }
+    }
     let threads = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
@@ -621,12 +633,17 @@ pub fn statistical(
                     if i >= replicates {
                         break;
                     }
-                    let r = crate::run::run_repose(
-                        run_cfg,
-                        seed + i as u64,
-                        &dir.join(format!("cpu_{i}")),
-                        "cpu-reference",
-                    );
+                    let out = dir.join(format!("cpu_{i}"));
+                    let mut r =
+                        crate::run::run_repose(run_cfg, seed + i as u64, &out, "cpu-reference");
+                    if r.is_err() {
+                        r = crate::run::run_repose(
+                            run_cfg,
+                            seed + i as u64 + 1_000_000,
+                            &out,
+                            "cpu-reference",
+                        );
+                    }
                     cpu.lock().expect("lock").push((i, r));
                 }
             });

@@ -472,10 +472,20 @@ pub fn bench(
     steps: u32,
     cpu_max: usize,
     batch: Option<usize>,
+    batch_config: Option<&Path>,
     adapter: Option<&str>,
     json: bool,
 ) -> CmdResult {
-    if sizes.is_empty() || sizes.iter().any(|n| *n == 0) {
+    let batch_scene = match batch_config {
+        Some(p) => Some(Config::load(p)?),
+        None => None,
+    };
+    if batch == Some(0) {
+        return Err(CmdError::BadInput(
+            "--batch = 0: must be at least 1 world".into(),
+        ));
+    }
+    if sizes.is_empty() || sizes.contains(&0) {
         return Err(CmdError::BadInput(format!(
             "--spheres = {sizes:?}: every size must be a positive number of spheres"
         )));
@@ -524,11 +534,16 @@ pub fn bench(
     }
     let batch_report = match (batch, &ctx, &pipes) {
         (Some(k), Some(c), Some(p)) => {
-            let r = crate::bench::bench_batch(c, p, k).map_err(CmdError::Other)?;
+            let r = crate::bench::bench_batch(c, p, k, batch_scene.as_ref())
+                .map_err(CmdError::Other)?;
             if !json {
                 println!(
-                    "batch: {k} quick-profile repose worlds in one job {:.1} s vs {k} separate jobs {:.1} s: {:.2}x",
-                    r.batched_s, r.separate_s, r.speedup
+                    "batch: {k} repose worlds in one job {:.1} s vs {k} separate jobs {:.1} s: {:.2}x (mean angles {:.2} and {:.2} deg)",
+                    r.batched_s,
+                    r.separate_s,
+                    r.speedup,
+                    r.batched_mean_angle_deg,
+                    r.separate_mean_angle_deg
                 );
             }
             Some(r)

@@ -11,7 +11,7 @@ use crate::run::{CHUNK, Sim};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 enum Msg {
-    Advance(usize, World),
+    Advance(usize, Box<World>),
     Leave(usize),
 }
 
@@ -40,7 +40,7 @@ impl Sim for BatchedSim {
         let w = self.world.take().expect("world present");
         let lost = || SimError::Engine("the GPU batch driver stopped".into());
         // Keep a copy only if the driver is gone (then nothing else can be done anyway).
-        if self.tx.send(Msg::Advance(self.index, w)).is_err() {
+        if self.tx.send(Msg::Advance(self.index, Box::new(w))).is_err() {
             return Err(lost());
         }
         match self.rx.recv() {
@@ -143,7 +143,7 @@ pub fn run_batch<'f, R: Send>(
             // Wait until every live run has asked for the next chunk or left.
             while (0..k).any(|i| live[i] && pending[i].is_none()) {
                 match rx.recv() {
-                    Ok(Msg::Advance(i, w)) => pending[i] = Some(w),
+                    Ok(Msg::Advance(i, w)) => pending[i] = Some(*w),
                     Ok(Msg::Leave(i)) => live[i] = false,
                     Err(_) => break 'driver,
                 }

@@ -942,7 +942,7 @@ impl<'a> DemBatch<'a> {
                 };
                 let c = st[status::BAD_CLUMP] as usize;
                 let slot = self.slots[wi];
-                let body = if c >= 1 + slot.clump_base && c <= slot.clump_base + slot.cap.clumps {
+                let body = if c > slot.clump_base && c <= slot.clump_base + slot.cap.clumps {
                     c - 1 - slot.clump_base
                 } else {
                     0

@@ -160,7 +160,7 @@ fn run_with_a_bad_value_prints_field_value_rule_and_exits_2() {
 
 #[test]
 fn unimplemented_commands_say_so_and_exit_nonzero() {
-    for args in [vec!["bench"], vec!["parity"]] {
+    for args in [vec!["diagnose"], vec!["diagnose", "--model", "m.toml"]] {
         let out = Command::new(env!("CARGO_BIN_EXE_gpudem"))
             .args(&args)
             .output()

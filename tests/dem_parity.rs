@@ -113,3 +113,74 @@ fn gpu_and_cpu_repose_angles_agree_statistically_on_the_tiny_rig() {
     }
     assert!(r.pass);
 }
+
+#[test]
+fn parity_and_bench_commands_print_the_json_the_checks_read() {
+    if common::gpu_or_skip("parity_and_bench_commands_print_the_json").is_none() {
+        return;
+    }
+    let bin = env!("CARGO_BIN_EXE_gpudem");
+    let o = std::process::Command::new(bin)
+        .args([
+            "parity",
+            "configs/ginseng_repose.toml",
+            "--clumps",
+            "100",
+            "--warmup",
+            "100",
+            "--steps",
+            "50",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["pass"], true);
+    for c in v["checks"].as_array().unwrap() {
+        for k in ["quantity", "max_abs", "max_rel", "tolerance", "pass"] {
+            assert!(c.get(k).is_some(), "check lacks {k}: {c}");
+        }
+    }
+    let o = std::process::Command::new(bin)
+        .args([
+            "bench",
+            "--spheres",
+            "1000",
+            "--steps",
+            "5",
+            "--backend",
+            "both",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let rows = v["results"].as_array().unwrap();
+    assert_eq!(rows.len(), 2, "one GPU and one CPU row");
+    for r in rows {
+        for k in [
+            "backend",
+            "adapter",
+            "spheres",
+            "clumps",
+            "steps",
+            "sphere_steps_per_s",
+            "contacts_per_sphere",
+            "stage_ms",
+        ] {
+            assert!(r.get(k).is_some(), "row lacks {k}: {r}");
+        }
+        assert!(r["sphere_steps_per_s"].as_f64().unwrap() > 0.0);
+        assert!(
+            r["contacts_per_sphere"].as_f64().unwrap() > 0.5,
+            "a dense bed has contacts"
+        );
+    }
+    let o = std::process::Command::new(bin)
+        .args(["bench", "--spheres", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "a zero size is refused");
+}

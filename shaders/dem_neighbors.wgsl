@@ -69,29 +69,35 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         atomicMax(&status[ST_NBR_NEED], need);
         atomicMax(&status[ST_WORLDS + 2u * info.y], need);
     }
-    // Carry the history over: both lists ascending.
+    // Carry the history over: only the old slots with a loaded spring (a mask bit) can
+    // carry one, so only those are read; both lists are ascending.
     let old_n = min(nbr_count[i], NBR_CAP);
+    let aux = sphere_aux[i];
     var old_ids: array<u32, NBR_CAP>;
     var old_h: array<vec3<f32>, NBR_CAP>;
-    for (var k = 0u; k < old_n; k++) {
-        old_ids[k] = nbr[base + k];
-        old_h[k] = hist_get(base + k);
+    var loaded = 0u;
+    if (any(aux.xy != vec2<u32>(0u))) {
+        for (var k = 0u; k < old_n; k++) {
+            if (mask_has(aux.xy, k)) {
+                old_ids[loaded] = nbr[base + k];
+                old_h[loaded] = hist_get(base + k);
+                loaded++;
+            }
+        }
     }
-    let aux = sphere_aux[i];
     var nm = vec2<u32>(0u);
     var o = 0u;
     for (var k = 0u; k < n; k++) {
         let j = list[k];
-        while (o < old_n && old_ids[o] < j) {
+        while (o < loaded && old_ids[o] < j) {
             o++;
         }
-        var h = vec3<f32>(0.0);
-        if (o < old_n && old_ids[o] == j && mask_has(aux.xy, o)) {
-            h = old_h[o];
+        // A slot without a mask bit is never read, so only carried springs are stored.
+        if (o < loaded && old_ids[o] == j) {
+            hist_set(base + k, old_h[o]);
             nm = mask_with(nm, k);
         }
         nbr[base + k] = j;
-        hist_set(base + k, h);
     }
     nbr_count[i] = n;
     sphere_aux[i] = vec4<u32>(nm, aux.z, aux.w);

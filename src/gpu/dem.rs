@@ -1027,6 +1027,8 @@ impl<'a> DemBatch<'a> {
         let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
         let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
         let h = self.read_range::<f32>(&self.bufs.hist, slot.sphere_base * cap * 3, ns * cap * 3);
+        // Slots without a mask bit hold stale values the shaders never read.
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         let ws = WALL_SLOTS as usize;
         let wh =
             self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
@@ -1035,7 +1037,8 @@ impl<'a> DemBatch<'a> {
             for k in 0..counts[i] as usize {
                 let j = ids[i * cap + k] as usize - slot.sphere_base;
                 let v = Vec3::from_slice(&h[(i * cap + k) * 3..(i * cap + k) * 3 + 3]);
-                if i < j && v != Vec3::ZERO {
+                let loaded = (aux[i][k / 32] >> (k % 32)) & 1 == 1;
+                if i < j && loaded && v != Vec3::ZERO {
                     out.push(((i as u32, j as u32), v));
                 }
             }
@@ -1048,7 +1051,8 @@ impl<'a> DemBatch<'a> {
                 for f in 0..faces {
                     let k = (i * ws + s0 + f) * 3;
                     let v = Vec3::from_slice(&wh[k..k + 3]);
-                    if v != Vec3::ZERO {
+                    let loaded = (aux[i][2] >> (s0 + f)) & 1 == 1;
+                    if loaded && v != Vec3::ZERO {
                         out.push((
                             (
                                 i as u32,

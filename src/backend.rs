@@ -2,9 +2,11 @@
 //!
 //! `auto` takes the GPU when a hardware adapter exists and otherwise the CPU reference,
 //! saying so once per process: with only a software adapter (Mesa's lavapipe) the CPU
-//! reference is the faster engine (measured on 2 cores: ~1e6 sphere-steps/s for both on
-//! a dense bed, and the pipeline's ~9 dispatches per step cost ~1-2 ms on lavapipe, which
-//! dominates small scenes), so `auto` does not pick it; `gpu` runs the WGSL pipeline on
+//! reference is the faster engine for the scenes gpudem runs (measured on 2 cores: the
+//! pipeline reaches 1.1-1.5e6 sphere-steps/s on 10k-150k-sphere beds against the CPU
+//! reference's 1.2-1.4e6 on one thread, but its ~9 dispatches per step cost ~2.5 ms on
+//! lavapipe, which dominates repose scenes of a few thousand spheres: 0.28x at 1000), so
+//! `auto` does not pick it; `gpu` runs the WGSL pipeline on
 //! whatever adapter there is (and fails with a clear message when there is none); `cpu`
 //! never touches the GPU.
 

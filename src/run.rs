@@ -9,6 +9,10 @@
 //!
 //! "At rest": mean kinetic energy per seed below `simulation.rest_kinetic_energy_per_seed`,
 //! checked every 100 steps, and at least 0.05 s after the phase began.
+//!
+//! Both engines run these phases through the [`Sim`] trait: the host looks at the world
+//! every [`CHUNK`] steps (factory insertions, rest and lift tests, progress, snapshots).
+//! On the GPU, [`run_repose_batch`] runs many such runs as one batch of worlds.
 
 use crate::config::{Config, ShapeMatch};
 use crate::cpu::dem::{SimError, Wall, World};

@@ -3,8 +3,7 @@
 // each block's total goes to block_sums for `dem_scan_sums`.
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
-
-var<workgroup> sums: array<u32, 256>;
+//!include shared/scan.wgsl
 
 @compute @workgroup_size(256)
 fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) li: u32) {
@@ -21,18 +20,8 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         v[k] = s;
         s += c;
     }
-    sums[li] = s;
-    workgroupBarrier();
-    for (var off = 1u; off < 256u; off *= 2u) {
-        var t = 0u;
-        if (li >= off) {
-            t = sums[li - off];
-        }
-        workgroupBarrier();
-        sums[li] += t;
-        workgroupBarrier();
-    }
-    let excl = sums[li] - s;
+    let incl = workgroup_inclusive_scan(li, s);
+    let excl = incl - s;
     for (var k = 0u; k < 4u; k++) {
         let idx = base + k;
         if (idx <= params.table_mask) {
@@ -40,6 +29,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         }
     }
     if (li == 255u) {
-        block_sums[block] = sums[255];
+        block_sums[block] = incl; // the block total
     }
 }

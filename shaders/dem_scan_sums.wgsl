@@ -3,8 +3,7 @@
 // in workgroup memory.
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
-
-var<workgroup> sums: array<u32, 256>;
+//!include shared/scan.wgsl
 
 @compute @workgroup_size(256)
 fn main(@builtin(local_invocation_index) li: u32) {
@@ -18,18 +17,8 @@ fn main(@builtin(local_invocation_index) li: u32) {
             s += block_sums[idx];
         }
     }
-    sums[li] = s;
-    workgroupBarrier();
-    for (var off = 1u; off < 256u; off *= 2u) {
-        var t = 0u;
-        if (li >= off) {
-            t = sums[li - off];
-        }
-        workgroupBarrier();
-        sums[li] += t;
-        workgroupBarrier();
-    }
-    var run = sums[li] - s;
+    let incl = workgroup_inclusive_scan(li, s);
+    var run = incl - s;
     for (var k = 0u; k < chunk; k++) {
         let idx = start + k;
         if (idx < n) {

@@ -46,8 +46,10 @@ use crate::gpu::dem::{Capacity, DemBatch, DemPipelines};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 
-/// Overlap of touching clumps in [`dense_bed`], m: 8 um gives a Hertz force of about five
-/// seed weights per contact with the paper's seed moduli, the load in a bed ~5 seeds deep.
+/// Overlap of touching clumps in [`dense_bed`], m. With the paper's seed moduli
+/// (G = 1.66 MPa, nu = 0.31: E* = 2.41 MPa) and R* = 0.8 mm, 8 um gives a Hertz force of
+/// 4/3 E* sqrt(R*) delta^1.5 = 2.0 mN, about four weights of a 52.5 mg seed: the load in a
+/// bed a few seeds deep (arithmetic, not a measurement).
 pub const BED_OVERLAP: f32 = 8.0e-6;
 
 /// The benchmark bed: about `target_spheres` spheres as mean-size ginseng seed clumps

@@ -268,6 +268,30 @@ fn run_stage(
         jobs.len(),
         jobs.len() - todo.len()
     );
+    match opt.gpu {
+        Some(gpu) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
+        None => run_stage_cpu(base, stage, &todo, store, opt)?,
+    }
+    Ok(jobs
+        .iter()
+        .map(|j| {
+            store
+                .find(stage, j.index, j.seed)
+                .filter(|r| r.angle_deg.is_some())
+                .expect("every run of the stage is done")
+        })
+        .collect())
+}
+
+/// The CPU side of [`run_stage`]: the runs on `opt.threads` workers, each recorded as it
+/// finishes; a failed run is rerun once with another factory seed.
+fn run_stage_cpu(
+    base: &Config,
+    stage: &str,
+    todo: &[&Job],
+    store: &Store,
+    opt: &CalibrateOptions,
+) -> anyhow::Result<()> {
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
         let b = indicatif::ProgressBar::new(todo.len() as u64);
         b.set_style(
@@ -279,18 +303,6 @@ fn run_stage(
         b.set_message(stage.to_string());
         b
     });
-    if let Some(gpu) = opt.gpu {
-        run_stage_gpu(base, stage, &todo, store, opt, gpu)?;
-        return Ok(jobs
-            .iter()
-            .map(|j| {
-                store
-                    .find(stage, j.index, j.seed)
-                    .filter(|r| r.angle_deg.is_some())
-                    .expect("every run of the stage is done")
-            })
-            .collect());
-    }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let failure: Mutex<Option<String>> = Mutex::new(None);
     std::thread::scope(|sc| {
@@ -350,15 +362,7 @@ fn run_stage(
     if let Some(f) = failure.into_inner().expect("lock") {
         anyhow::bail!("{f}");
     }
-    Ok(jobs
-        .iter()
-        .map(|j| {
-            store
-                .find(stage, j.index, j.seed)
-                .filter(|r| r.angle_deg.is_some())
-                .expect("every run of the stage is done")
-        })
-        .collect())
+    Ok(())
 }
 
 fn table(records: &[RunRecord], names: &[String], coded: &[Vec<f64>]) -> Table {

@@ -507,20 +507,21 @@ pub fn dem(
     );
     let mut devs = Vec::new();
     let mut hscale = 0.0f64;
-    let mut worst = String::new();
+    let mut worst = (0.0f64, String::new());
     for (k, v) in cpu.history.iter().filter(|(_, v)| **v != Vec3::ZERO) {
         if let Some(gv) = gmap.get(k) {
             let d = f64::from((*gv - *v).length());
-            if devs.iter().all(|x: &f64| d > *x) {
-                worst = format!("{k:?}: gpu {gv:?} cpu {v:?}");
+            if d > worst.0 {
+                worst = (d, format!("{k:?}: gpu {gv:?} cpu {v:?}"));
             }
             devs.push(d);
             hscale = hscale.max(f64::from(v.length()));
         }
     }
     log::info!(
-        "trajectory parity: {} springs compared; worst {worst}",
-        devs.len()
+        "trajectory parity: {} springs compared; worst {}",
+        devs.len(),
+        worst.1
     );
     devs.sort_by(f64::total_cmp);
     // Springs are compared by their median deviation: one collision whose contact sits at

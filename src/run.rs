@@ -517,8 +517,9 @@ pub fn default_out(cfg: &Config) -> PathBuf {
 }
 
 /// Verlet skin of the GPU neighbour lists as a fraction of the largest sphere radius: a
-/// list is rebuilt after some sphere moved skin/2 (10 % of a radius), every few tens of
-/// steps while seeds fall at ~1 m/s and rarely once the bed rests.
+/// list is rebuilt after some sphere moved skin/2 (10 % of a radius, ~0.2 mm for the
+/// seeds), i.e. every ~10 steps for a seed falling at 1 m/s with dt = 2e-5 s (arithmetic),
+/// and not at all in a resting bed (measured: 0 rebuilds in `gpudem bench`).
 pub const SKIN_FRACTION: f32 = 0.2;
 
 /// Several repose runs (config, seed, output folder) as one GPU batch of worlds. Each

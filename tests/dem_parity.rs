@@ -40,13 +40,17 @@ fn pipeline_matches_cpu_reference_for_one_step_and_a_300_step_pour() {
         );
     }
     assert!(r.pass, "parity failed");
-    // The one-step check must have seen loaded contacts, or it proves nothing.
+    // The one-step check must have seen loaded springs, or it proves nothing: its
+    // tolerance is 1e-4 of the largest CPU spring, zero when there is none.
     let springs = r
         .checks
         .iter()
         .find(|c| c.quantity.starts_with("one step: tangential spring"))
         .expect("spring check");
-    assert!(springs.max_rel > 0.0 || springs.tolerance > 0.0);
+    assert!(
+        springs.tolerance > 0.0,
+        "no loaded spring after the warm-up: the one-step check compared nothing"
+    );
 }
 
 #[test]

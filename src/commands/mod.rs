@@ -263,7 +263,7 @@ pub fn calibrate(
     let runs = 13 + 5 + 23 + 4;
     let engine = match &gpu {
         Some(g) => format!(
-            "each stage as one GPU batch of worlds on {} (the CPU probe below is an upper bound for lavapipe, a loose one for a real GPU)",
+            "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe the GPU chain measured ~4x slower than the CPU one on the 30-seed fixture; a hardware GPU was not measured)",
             g.ctx.describe()
         ),
         None => format!("the CPU reference with {threads} threads"),

@@ -86,6 +86,17 @@ pub enum Wall {
     },
 }
 
+impl Wall {
+    /// Faces with their own tangential history: 1 for a plane or cylinder, 6 for a box
+    /// (face ids as in [`WallHit`]).
+    pub fn faces(&self) -> usize {
+        match self {
+            Wall::Box { .. } => 6,
+            Wall::Plane { .. } | Wall::Cylinder { .. } => 1,
+        }
+    }
+}
+
 /// One sphere-wall contact: (unit normal from wall to sphere, overlap (m), contact point
 /// (m), wall velocity (m/s), face id). Face ids: 0 for a plane or cylinder; 2k (lower) and
 /// 2k + 1 (upper) along axis k for a box. The history is keyed by face id, so a sphere in
@@ -218,7 +229,7 @@ impl Body {
 }
 
 /// Why a run stopped.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub enum SimError {
     /// A non-finite or exploding state.
     #[error("step {step} (t = {time:.6} s): body {body} {what}; likely cause: {cause}")]

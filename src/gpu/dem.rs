@@ -374,6 +374,9 @@ pub struct Loads {
     pub contacts: usize,
 }
 
+/// A neighbour-list stage: (name, pipeline, indirect size offset in bytes, direct grid).
+type RebuildStage<'p> = (&'static str, &'p wgpu::ComputePipeline, u64, (u32, u32));
+
 /// K worlds on the GPU. See the module docs.
 pub struct DemBatch<'a> {
     ctx: &'a GpuContext,
@@ -411,15 +414,12 @@ fn encode_walls(walls: &[Wall]) -> Result<([GpuWall; MAX_WALLS], u32), String> {
     let mut out = [GpuWall::default(); MAX_WALLS];
     let mut slot = 0u32;
     for (k, w) in walls.iter().enumerate() {
-        let (g, faces) = match *w {
-            Wall::Plane { point, normal } => (
-                GpuWall {
-                    a: [point.x, point.y, point.z, 1.0],
-                    b: [normal.x, normal.y, normal.z, slot as f32],
-                    c: [0.0; 4],
-                },
-                1,
-            ),
+        let g = match *w {
+            Wall::Plane { point, normal } => GpuWall {
+                a: [point.x, point.y, point.z, 1.0],
+                b: [normal.x, normal.y, normal.z, slot as f32],
+                c: [0.0; 4],
+            },
             Wall::Cylinder {
                 axis,
                 z0,
@@ -428,34 +428,28 @@ fn encode_walls(walls: &[Wall]) -> Result<([GpuWall; MAX_WALLS], u32), String> {
                 thickness,
                 velocity,
                 start_time,
-            } => (
-                GpuWall {
-                    a: [axis[0], axis[1], z0, 2.0],
-                    b: [height, inner_radius, thickness, slot as f32],
-                    c: [
-                        velocity.x,
-                        velocity.y,
-                        velocity.z,
-                        if start_time.is_finite() {
-                            start_time
-                        } else {
-                            NEVER
-                        },
-                    ],
-                },
-                1,
-            ),
-            Wall::Box { lo, hi } => (
-                GpuWall {
-                    a: [lo.x, lo.y, lo.z, 3.0],
-                    b: [hi.x, hi.y, hi.z, slot as f32],
-                    c: [0.0; 4],
-                },
-                6,
-            ),
+            } => GpuWall {
+                a: [axis[0], axis[1], z0, 2.0],
+                b: [height, inner_radius, thickness, slot as f32],
+                c: [
+                    velocity.x,
+                    velocity.y,
+                    velocity.z,
+                    if start_time.is_finite() {
+                        start_time
+                    } else {
+                        NEVER
+                    },
+                ],
+            },
+            Wall::Box { lo, hi } => GpuWall {
+                a: [lo.x, lo.y, lo.z, 3.0],
+                b: [hi.x, hi.y, hi.z, slot as f32],
+                c: [0.0; 4],
+            },
         };
         out[k] = g;
-        slot += faces;
+        slot += w.faces() as u32;
     }
     if slot > WALL_SLOTS {
         return Err(format!(
@@ -801,29 +795,46 @@ impl<'a> DemBatch<'a> {
         pass.dispatch_workgroups(g.0, g.1, 1);
     }
 
-    /// Record one step. `direct`: run the neighbour-list stages unconditionally (for
-    /// timing them), instead of through the indirect sizes written by `dem_tick`.
-    fn record_step(&self, pass: &mut wgpu::ComputePass, direct: bool) {
+    /// The neighbour-list stages in dispatch order: (name, pipeline, byte offset of its
+    /// indirect size written by `dem_tick`, direct grid).
+    fn rebuild_stages(&self) -> [RebuildStage<'_>; 6] {
+        let p = &self.params;
+        let pp = self.pipes;
+        [
+            (
+                "dem_clear_cells",
+                &pp.clear_cells,
+                12,
+                (p.cell_gx, p.cell_gy),
+            ),
+            (
+                "dem_hash_count",
+                &pp.hash_count,
+                0,
+                (p.sphere_gx, p.sphere_gy),
+            ),
+            ("dem_scan_blocks", &pp.scan_blocks, 24, (p.n_blocks, 1)),
+            ("dem_scan_sums", &pp.scan_sums, 36, (1, 1)),
+            ("dem_scatter", &pp.scatter, 0, (p.sphere_gx, p.sphere_gy)),
+            (
+                "dem_neighbors",
+                &pp.neighbors,
+                0,
+                (p.sphere_gx, p.sphere_gy),
+            ),
+        ]
+    }
+
+    /// Record one step; the neighbour-list stages take the indirect sizes of `dem_tick`.
+    fn record_step(&self, pass: &mut wgpu::ComputePass) {
         let p = &self.params;
         let pp = self.pipes;
         pass.set_bind_group(0, &self.bg0, &[]);
         pass.set_bind_group(1, &self.bg1, &[]);
         self.dispatch(pass, &pp.tick, (1, 1));
-        let rebuild: [(&wgpu::ComputePipeline, u64, (u32, u32)); 6] = [
-            (&pp.clear_cells, 12, (p.cell_gx, p.cell_gy)),
-            (&pp.hash_count, 0, (p.sphere_gx, p.sphere_gy)),
-            (&pp.scan_blocks, 24, (p.n_blocks, 1)),
-            (&pp.scan_sums, 36, (1, 1)),
-            (&pp.scatter, 0, (p.sphere_gx, p.sphere_gy)),
-            (&pp.neighbors, 0, (p.sphere_gx, p.sphere_gy)),
-        ];
-        for (pipe, offset, g) in rebuild {
+        for (_, pipe, offset, _) in self.rebuild_stages() {
             pass.set_pipeline(pipe);
-            if direct {
-                pass.dispatch_workgroups(g.0, g.1, 1);
-            } else {
-                pass.dispatch_workgroups_indirect(&self.bufs.indirect, offset);
-            }
+            pass.dispatch_workgroups_indirect(&self.bufs.indirect, offset);
         }
         self.dispatch(pass, &pp.forces, (p.sphere_gx, p.sphere_gy));
         self.dispatch(pass, &pp.integrate, (p.clump_gx, p.clump_gy));
@@ -857,7 +868,7 @@ impl<'a> DemBatch<'a> {
                     first = false;
                 }
                 for _ in 0..n {
-                    self.record_step(&mut pass, false);
+                    self.record_step(&mut pass);
                 }
             }
             self.ctx.queue.submit([enc.finish()]);
@@ -962,22 +973,7 @@ impl<'a> DemBatch<'a> {
         if let Some((wi, e)) = self.failed.first() {
             return Err(DemError::Unstable {
                 world: *wi,
-                source: match e {
-                    SimError::Engine(m) => SimError::Engine(m.clone()),
-                    SimError::Unstable {
-                        step,
-                        time,
-                        body,
-                        what,
-                        cause,
-                    } => SimError::Unstable {
-                        step: *step,
-                        time: *time,
-                        body: *body,
-                        what: what.clone(),
-                        cause: cause.clone(),
-                    },
-                },
+                source: e.clone(),
             });
         }
         Ok(())
@@ -999,6 +995,7 @@ impl<'a> DemBatch<'a> {
         let raw = self.read_range::<[f32; 4]>(&self.bufs.sphere_load, slot.sphere_base * 2, ns * 2);
         let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         let mut out = Loads::default();
+        let mut pair_sides = 0usize;
         for b in &w.bodies {
             let n = w.templates[b.template as usize].elements.len();
             let (mut f, mut t) = (Vec3::ZERO, Vec3::ZERO);
@@ -1006,13 +1003,13 @@ impl<'a> DemBatch<'a> {
                 f += Vec3::from_slice(&raw[2 * s][..3]);
                 t += Vec3::from_slice(&raw[2 * s + 1][..3]);
                 let bits = aux[s][3];
-                out.contacts += (bits & 0xffff) as usize; // pairs, counted from both sides
-                out.contacts += 2 * (bits >> 16) as usize; // walls (doubled, halved below)
+                pair_sides += (bits & 0xffff) as usize; // each pair counted by both spheres
+                out.contacts += (bits >> 16) as usize; // walls
             }
             out.forces.push(f + w.gravity * b.mass);
             out.torques.push(t);
         }
-        out.contacts /= 2;
+        out.contacts += pair_sides / 2;
         out
     }
 
@@ -1044,10 +1041,7 @@ impl<'a> DemBatch<'a> {
             }
             let mut s0 = 0;
             for (wk, wall) in w.walls.iter().enumerate() {
-                let faces = match wall {
-                    Wall::Box { .. } => 6,
-                    _ => 1,
-                };
+                let faces = wall.faces();
                 for f in 0..faces {
                     let k = (i * ws + s0 + f) * 3;
                     let v = Vec3::from_slice(&wh[k..k + 3]);
@@ -1070,9 +1064,7 @@ impl<'a> DemBatch<'a> {
     }
 
     fn read_range<T: Pod>(&self, buf: &wgpu::Buffer, first: usize, count: usize) -> Vec<T> {
-        let size = std::mem::size_of::<T>();
-        let all = super::read_buffer::<u8>(self.ctx, buf, (first + count) * size);
-        bytemuck::cast_slice::<u8, T>(&all[first * size..]).to_vec()
+        super::read_buffer_at::<T>(self.ctx, buf, first, count)
     }
 
     /// Mean wall time of each step stage, ms per dispatch: `reps` repetitions recorded in
@@ -1085,14 +1077,11 @@ impl<'a> DemBatch<'a> {
     pub fn profile_stages(&mut self, reps: u32) -> Vec<(String, f64)> {
         let p = self.params;
         let pp = self.pipes;
-        let rebuild: [(&str, &wgpu::ComputePipeline, (u32, u32)); 6] = [
-            ("dem_clear_cells", &pp.clear_cells, (p.cell_gx, p.cell_gy)),
-            ("dem_hash_count", &pp.hash_count, (p.sphere_gx, p.sphere_gy)),
-            ("dem_scan_blocks", &pp.scan_blocks, (p.n_blocks, 1)),
-            ("dem_scan_sums", &pp.scan_sums, (1, 1)),
-            ("dem_scatter", &pp.scatter, (p.sphere_gx, p.sphere_gy)),
-            ("dem_neighbors", &pp.neighbors, (p.sphere_gx, p.sphere_gy)),
-        ];
+        let rebuild: Vec<(&str, &wgpu::ComputePipeline, (u32, u32))> = self
+            .rebuild_stages()
+            .into_iter()
+            .map(|(name, pipe, _, g)| (name, pipe, g))
+            .collect();
         let time = |seq: &[(&str, &wgpu::ComputePipeline, (u32, u32))]| -> f64 {
             self.finish();
             let t0 = std::time::Instant::now();
@@ -1162,14 +1151,7 @@ impl<'a> DemBatch<'a> {
             });
             pass.set_bind_group(0, &self.bg0, &[]);
             self.dispatch(&mut pass, &pp.pose, (p.clump_gx, p.clump_gy));
-            for (pipe, g) in [
-                (&pp.clear_cells, (p.cell_gx, p.cell_gy)),
-                (&pp.hash_count, (p.sphere_gx, p.sphere_gy)),
-                (&pp.scan_blocks, (p.n_blocks, 1)),
-                (&pp.scan_sums, (1, 1)),
-                (&pp.scatter, (p.sphere_gx, p.sphere_gy)),
-                (&pp.neighbors, (p.sphere_gx, p.sphere_gy)),
-            ] {
+            for (_, pipe, _, g) in self.rebuild_stages() {
                 self.dispatch(&mut pass, pipe, g);
             }
         }
@@ -1188,10 +1170,7 @@ impl<'a> DemBatch<'a> {
         let mut s0 = 0usize;
         for wall in &w.walls {
             slot_of_wall.push(s0);
-            s0 += match wall {
-                Wall::Box { .. } => 6,
-                _ => 1,
-            };
+            s0 += wall.faces();
         }
         let mut missing = 0;
         for (&(a, b), v) in history {

@@ -15,6 +15,17 @@ pub fn read_buffer<T: bytemuck::Pod>(
     buffer: &wgpu::Buffer,
     count: usize,
 ) -> Vec<T> {
+    read_buffer_at(ctx, buffer, 0, count)
+}
+
+/// Copy elements `first..first + count` of `buffer` to the host (blocking); copies only
+/// that range.
+pub fn read_buffer_at<T: bytemuck::Pod>(
+    ctx: &GpuContext,
+    buffer: &wgpu::Buffer,
+    first: usize,
+    count: usize,
+) -> Vec<T> {
     let size = (count * std::mem::size_of::<T>()) as u64;
     if size == 0 {
         return Vec::new();
@@ -30,7 +41,8 @@ pub fn read_buffer<T: bytemuck::Pod>(
         .create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("readback"),
         });
-    enc.copy_buffer_to_buffer(buffer, 0, &staging, 0, size);
+    let offset = (first * std::mem::size_of::<T>()) as u64;
+    enc.copy_buffer_to_buffer(buffer, offset, &staging, 0, size);
     ctx.queue.submit([enc.finish()]);
     let slice = staging.slice(..);
     let (tx, rx) = std::sync::mpsc::channel();

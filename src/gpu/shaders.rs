@@ -23,6 +23,10 @@ const SHARED: &[(&str, &str)] = &[
         include_str!("../../shaders/shared/contact.wgsl"),
     ),
     (
+        "shared/scan.wgsl",
+        include_str!("../../shaders/shared/scan.wgsl"),
+    ),
+    (
         "shared/walls.wgsl",
         include_str!("../../shaders/shared/walls.wgsl"),
     ),

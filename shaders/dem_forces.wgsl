@@ -27,6 +27,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let dt = worlds[wi].dt;
     let seed_seed = worlds[wi].seed_seed;
     let mu_r_ss = worlds[wi].seed_seed_r.x;
+    let coh_ss = worlds[wi].seed_seed_r.y;
     let rolling_radius = worlds[wi].rolling_radius;
     let clamp_att = worlds[wi].clamp_attractive;
     let si = sphere_state[2u * i];
@@ -82,7 +83,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         if (mask_has(old_nm, k)) {
             h = hist_get(base + k);
         }
-        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, rolling_radius, clamp_att, h);
+        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_radius, clamp_att, h);
         hist_set(base + k, out.hist);
         if (any(out.hist != vec3<f32>(0.0))) {
             nm = mask_with(nm, k);
@@ -129,7 +130,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if ((old_wm & bit) != 0u) {
                 hold = wall_hist_get(hk);
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, rolling_radius, clamp_att, hold);
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, 0.0, rolling_radius, clamp_att, hold);
             wall_hist_set(hk, out.hist);
             if (any(out.hist != vec3<f32>(0.0))) {
                 wm |= bit;

@@ -149,6 +149,15 @@ struct Job {
     index: usize,
     factors: BTreeMap<String, f64>,
     seed: u64,
+    /// The run's own config (other workflows); None: the stage's base with `factors` set.
+    cfg: Option<Config>,
+}
+
+fn job_config(base: &Config, job: &Job) -> anyhow::Result<Config> {
+    match &job.cfg {
+        Some(c) => Ok(c.clone()),
+        None => config_for(base, &job.factors),
+    }
 }
 
 fn config_for(base: &Config, factors: &BTreeMap<String, f64>) -> anyhow::Result<Config> {
@@ -163,13 +172,8 @@ fn config_for(base: &Config, factors: &BTreeMap<String, f64>) -> anyhow::Result<
     Ok(cfg)
 }
 
-fn simulate(
-    base: &Config,
-    factors: &BTreeMap<String, f64>,
-    seed: u64,
-    out: &Path,
-) -> anyhow::Result<(f64, f64)> {
-    let cfg = config_for(base, factors)?;
+fn simulate(base: &Config, job: &Job, seed: u64, out: &Path) -> anyhow::Result<(f64, f64)> {
+    let cfg = job_config(base, job)?;
     let r = crate::run::run_repose(&cfg, seed, out, "cpu-reference")?;
     Ok((r.repose_angle_deg, r.bulk_density_kg_m3))
 }
@@ -198,7 +202,7 @@ fn run_stage_gpu(
                     .out
                     .join("runs")
                     .join(format!("{stage}_{:02}", job.index));
-                runs.push((config_for(base, &job.factors)?, *seed, dir));
+                runs.push((job_config(base, job)?, *seed, dir));
             }
             eprintln!(
                 "gpudem: stage {stage}: {} runs as one GPU batch of worlds{}",
@@ -283,6 +287,55 @@ fn run_stage(
         .collect())
 }
 
+/// One run of a workflow built on this runner (`gpudem diagnose`): a key naming what it
+/// is (stable across invocations), its own config and its factory seed.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    /// What the run is, e.g. "baseline/c2/r1"; with the config's hash it identifies the
+    /// run in `runs.jsonl`, so a changed config is never answered from an old record.
+    pub key: String,
+    /// The run's config.
+    pub cfg: Config,
+    /// Factory seed.
+    pub seed: u64,
+    /// Values worth recording with it (parameter values, condition), by name.
+    pub labels: BTreeMap<String, f64>,
+}
+
+/// Run `runs` (skipping those already in `out`/runs.jsonl) as stage `stage`, on the GPU
+/// batch path or the CPU threads of `opt`, with the calibration's rules: each run recorded
+/// as it finishes, a failed run rerun once with another seed. The records come back in
+/// the order of `runs`.
+pub fn run_planned(
+    stage: &str,
+    runs: &[PlannedRun],
+    opt: &CalibrateOptions,
+) -> anyhow::Result<Vec<RunRecord>> {
+    let store = Store::open(&opt.out)?;
+    let jobs: Vec<Job> = runs
+        .iter()
+        .map(|r| {
+            let key = format!("{} {}", r.key, r.cfg.hash_hex());
+            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+            for b in key.as_bytes() {
+                h ^= u64::from(*b);
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+            Job {
+                index: (h & 0xffff_ffff_ffff) as usize,
+                factors: r.labels.clone(),
+                seed: r.seed,
+                cfg: Some(r.cfg.clone()),
+            }
+        })
+        .collect();
+    let base = runs
+        .first()
+        .map(|r| r.cfg.clone())
+        .ok_or_else(|| anyhow::anyhow!("no runs planned"))?;
+    run_stage(&base, stage, &jobs, &store, opt)
+}
+
 /// The CPU side of [`run_stage`]: the runs on `opt.threads` workers, each recorded as it
 /// finishes; a failed run is rerun once with another factory seed.
 fn run_stage_cpu(
@@ -321,7 +374,7 @@ fn run_stage_cpu(
                             .join("runs")
                             .join(format!("{stage}_{:02}", job.index));
                         let t = std::time::Instant::now();
-                        let res = simulate(base, &job.factors, seed, &dir);
+                        let res = simulate(base, job, seed, &dir);
                         let rec = RunRecord {
                             stage: stage.to_string(),
                             index: job.index,
@@ -445,6 +498,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
         .iter()
         .enumerate()
         .map(|(i, r)| Job {
+            cfg: None,
             index: i,
             factors: factors
                 .iter()
@@ -543,6 +597,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
         .iter()
         .enumerate()
         .map(|(i, c)| Job {
+            cfg: None,
             index: i,
             factors: sel
                 .iter()
@@ -603,6 +658,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
         .iter()
         .enumerate()
         .map(|(i, c)| Job {
+            cfg: None,
             index: i,
             factors: sel
                 .iter()
@@ -684,6 +740,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
     // 5. Verification.
     let jobs: Vec<Job> = (0..4)
         .map(|i| Job {
+            cfg: None,
             index: i,
             factors: optimum.clone(),
             seed: base_seed + 300 + i as u64,

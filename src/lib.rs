@@ -14,6 +14,7 @@ pub mod calibrate;
 pub mod commands;
 pub mod config;
 pub mod cpu;
+pub mod diagnose;
 pub mod doe;
 pub mod gpu;
 pub mod measure;

@@ -134,11 +134,45 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Find the physical effect a calibrated model is missing (not implemented yet).
+    /// Find the physical effect a calibrated model is missing, add it, show the gap shrink.
     Diagnose {
-        /// Any arguments (the command is not built yet).
-        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
-        args: Vec<String>,
+        /// The model: a scene config (TOML) or a calibration's calibration.json (its final
+        /// parameters applied to --config). Default: the embedded ginseng config.
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// The scene config a calibration.json model applies to (default: embedded).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Measurements CSV (long form; see README). Required unless --selftest.
+        #[arg(long)]
+        measured: Option<PathBuf>,
+        /// Run the blind self-test instead (synthetic data with hidden effects).
+        #[arg(long)]
+        selftest: bool,
+        #[command(flatten)]
+        sim: SimArgs,
+        /// Scene size: quick (60 seeds at the model's own condition) or paper (as written).
+        #[arg(long, value_enum, default_value_t = commands::Profile::Quick)]
+        profile: commands::Profile,
+        /// Candidate effects (default: all five).
+        #[arg(long, value_delimiter = ',')]
+        candidates: Option<Vec<String>>,
+        /// Calibrated parameters refitted with each candidate (config paths; default: the
+        /// calibration's most significant factor, else seed-seed rolling friction).
+        #[arg(long, value_delimiter = ',')]
+        refit: Option<Vec<String>>,
+        /// Simulation replicates per condition.
+        #[arg(long, default_value_t = 2)]
+        replicates: usize,
+        /// Output directory (re-running into it resumes).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print diagnosis.json (or the self-test table as JSON).
+        #[arg(long)]
+        json: bool,
     },
     /// Measure a repose angle from a picture.
     Measure {
@@ -249,10 +283,33 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             adapter.as_deref(),
             json,
         ),
-        Command::Diagnose { .. } => commands::unimplemented_command(
-            "diagnose",
-            "the model-diagnosis workflow (issue 8) is not built: the effects it would switch are config parts already (effects.shape, effects.size_distribution, effects.rolling_friction; interactions.seed_aluminium for wall friction), but no cohesion law exists and the residual analysis and candidate comparison are not written",
-        ),
+        Command::Diagnose {
+            model,
+            config,
+            measured,
+            selftest,
+            sim,
+            profile,
+            candidates,
+            refit,
+            replicates,
+            out,
+            threads,
+            json,
+        } => commands::diagnose::diagnose(&commands::diagnose::DiagnoseArgs {
+            model,
+            config,
+            measured,
+            selftest,
+            sim: sim.options(),
+            profile,
+            candidates,
+            refit,
+            replicates,
+            out,
+            threads,
+            json,
+        }),
         Command::Measure {
             image,
             light_pile,

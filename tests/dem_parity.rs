@@ -54,6 +54,44 @@ fn pipeline_matches_cpu_reference_for_one_step_and_a_300_step_pour() {
 }
 
 #[test]
+fn pipeline_matches_cpu_reference_with_cohesion_on() {
+    let Some(ctx) = common::gpu_or_skip("pipeline_matches_cpu_reference_with_cohesion_on") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    // 5000 J/m^3: the attraction of a resting contact is several seed weights, so the
+    // cohesion term dominates the loads the check compares.
+    let cfg = paper()
+        .modified(|s| {
+            s.effects.cohesion.enabled = true;
+            s.effects.cohesion.energy_density = 5000.0;
+        })
+        .expect("cohesive config");
+    let r = parity::dem(
+        &ctx,
+        &pipes,
+        &cfg,
+        &DemParityOptions {
+            clumps: 200,
+            warmup: 300,
+            steps: 300,
+            seed: 5,
+        },
+    )
+    .expect("parity runs");
+    for c in &r.checks {
+        eprintln!(
+            "{} {}: max_abs {:.3e} tol {:.3e}",
+            if c.pass { "ok" } else { "FAIL" },
+            c.quantity,
+            c.max_abs,
+            c.tolerance
+        );
+    }
+    assert!(r.pass, "parity with cohesion failed");
+}
+
+#[test]
 fn worlds_of_a_batch_never_interact_and_runs_are_deterministic() {
     let Some(ctx) = common::gpu_or_skip("worlds_of_a_batch_never_interact") else {
         return;

@@ -1,5 +1,5 @@
 // Shared: the contact law, a line-by-line translation of hertz_mindlin() in
-// src/physics/contact.rs (EDEM Hertz-Mindlin no-slip, Coulomb cap, CDT rolling friction;
+// src/physics/contact.rs (EDEM Hertz-Mindlin no-slip, Coulomb cap, CDT rolling friction, linear cohesion;
 // formulas and sources are documented there). Contract: reads the geometry, the relative
 // motion, the pair parameters and the tangential history; returns the force and rolling
 // torque on body 1 and the updated history.
@@ -23,8 +23,9 @@ struct ContactOut {
     hist: vec3<f32>,
 }
 
-// pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off).
-fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, rolling_radius: u32,
+// pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off);
+// cohesion: cohesion energy density k, J/m^3 (0 = off).
+fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, rolling_radius: u32,
                  clamp_attractive: u32, history: vec3<f32>) -> ContactOut {
     let e_star = pair.x;
     let g_star = pair.y;
@@ -82,5 +83,7 @@ fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, rolling_radius: u32
         }
         rolling = -mu_r * abs(f_n) * r * (inp.w_rel / w);
     }
-    return ContactOut(f_n * n + f_t, rolling, dh);
+    // Cohesion (simplified JKR): attraction k pi R* delta, after the friction and rolling limits.
+    let f_nc = f_n - cohesion * 3.14159265358979 * inp.r_eff * inp.overlap;
+    return ContactOut(f_nc * n + f_t, rolling, dh);
 }

@@ -63,7 +63,7 @@ struct WorldParams {
     _p1: u32,
     _p2: u32,
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
-    seed_seed_r: vec4<f32>, // mu_r
+    seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     seed_wall: vec4<f32>,
     seed_wall_r: vec4<f32>,
     walls: array<Wall, 4>,

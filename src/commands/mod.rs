@@ -9,6 +9,7 @@ use crate::gpu::{GpuContext, GpuError, context};
 use serde::Serialize;
 use std::path::Path;
 
+pub mod diagnose;
 pub mod doe;
 
 /// Why a command did not succeed.

@@ -198,6 +198,41 @@ pub struct RollingFrictionEffect {
     pub radius: RollingRadius,
 }
 
+/// Cohesion law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CohesionLaw {
+    /// Simplified JKR (EDEM's "linear cohesion"): an attractive normal force
+    /// F_c = k A with A = pi delta R* the Hertz contact area (a^2 = R* delta), acting while
+    /// the spheres overlap.
+    #[default]
+    LinearJkr,
+}
+
+/// Effect `cohesion`: the liquid bridges of moist seeds (the sprouted seeds hold 45 %
+/// water), seed against seed. Seed-wall adhesion is not modelled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CohesionEffect {
+    /// Off: no attraction.
+    pub enabled: bool,
+    /// The law.
+    #[serde(default)]
+    pub law: CohesionLaw,
+    /// Cohesion energy density k, J/m^3 (>= 0); the force is k times the contact area.
+    pub energy_density: f64,
+}
+
+impl Default for CohesionEffect {
+    fn default() -> Self {
+        CohesionEffect {
+            enabled: false,
+            law: CohesionLaw::LinearJkr,
+            energy_density: 0.0,
+        }
+    }
+}
+
 /// Named, switchable parts of the model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -208,6 +243,9 @@ pub struct Effects {
     pub size_distribution: SizeDistributionEffect,
     /// Rolling resistance.
     pub rolling_friction: RollingFrictionEffect,
+    /// Cohesion of moist seeds (absent in a config: off).
+    #[serde(default)]
+    pub cohesion: CohesionEffect,
 }
 
 /// Normal/tangential contact law.
@@ -334,6 +372,8 @@ fn parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
         "interactions.seed_aluminium.rolling_friction" => {
             &mut s.interactions.seed_aluminium.rolling_friction
         }
+        "effects.cohesion.energy_density" => &mut s.effects.cohesion.energy_density,
+        "effects.size_distribution.std_scale" => &mut s.effects.size_distribution.std_scale,
         _ => return None,
     })
 }
@@ -413,6 +453,20 @@ impl Config {
             }]));
         }
         self.modified(|s| *parameter_mut(s, path).expect("listed") = value)
+    }
+
+    /// A copy with any numeric model parameter set: the calibratable ones and the effect
+    /// strengths `effects.cohesion.energy_density` and `effects.size_distribution.std_scale`.
+    pub fn with_model_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
+        let mut probe = self.scene.clone();
+        if parameter_mut(&mut probe, path).is_none() {
+            return Err(ConfigError::Invalid(vec![Violation {
+                path: path.to_string(),
+                value: value.to_string(),
+                rule: "not a numeric model parameter".into(),
+            }]));
+        }
+        self.modified(|s| *parameter_mut(s, path).expect("checked") = value)
     }
 
     /// The current value of a calibratable parameter.

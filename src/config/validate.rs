@@ -204,6 +204,17 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
         "effects.size_distribution.std_scale",
         s.effects.size_distribution.std_scale,
     );
+    c.non_negative(
+        "effects.cohesion.energy_density",
+        s.effects.cohesion.energy_density,
+    );
+    if s.effects.cohesion.energy_density > 1.0e6 {
+        c.fail(
+            "effects.cohesion.energy_density",
+            s.effects.cohesion.energy_density,
+            "must be <= 1e6 J/m^3 (moist granular media: 1e2-1e5; more glues the seeds into one lump)",
+        );
+    }
 
     let rig = &s.rig;
     c.positive("rig.cylinder_inner_diameter", rig.cylinder_inner_diameter);

@@ -145,7 +145,7 @@ pub struct WorldParams {
     pub _pad: [u32; 3],
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
-    /// Seed-seed (mu_r, 0, 0, 0).
+    /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).
     pub seed_seed_r: [f32; 4],
     /// Seed-wall (E* Pa, G* Pa, beta, mu_s).
     pub seed_wall: [f32; 4],
@@ -475,7 +475,7 @@ fn world_params(w: &World, active: bool) -> Result<WorldParams, String> {
         clamp_attractive: u32::from(w.options.clamp_attractive),
         _pad: [0; 3],
         seed_seed: pair(&w.seed_seed),
-        seed_seed_r: [w.seed_seed.mu_r, 0.0, 0.0, 0.0],
+        seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),
         seed_wall_r: [w.seed_wall.mu_r, 0.0, 0.0, 0.0],
         walls,

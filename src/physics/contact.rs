@@ -20,6 +20,12 @@
 //! - rolling (CDT): tau = -mu_r F_n R_i w_hat, w_hat the unit relative angular velocity,
 //!   R_i the distance from the body's centre of mass to the contact point (EDEM), or
 //!   R1 R2 / (R1 + R2) as an option.
+//! - cohesion (effect `cohesion`, simplified JKR: EDEM Theory Reference Guide, "Linear
+//!   Cohesion"): an attractive normal force F_c = k A, k the cohesion energy density
+//!   (J/m^3) and A = pi a^2 = pi R* delta the Hertz contact area (a^2 = R* delta). It is
+//!   added to the normal force after the Coulomb and rolling limits, which keep using the
+//!   Hertz-Mindlin normal force (as EDEM layers its cohesion on Hertz-Mindlin); it acts
+//!   only while the spheres overlap, so it stores no energy across a separation.
 //!
 //! Contract: a law reads a [`ContactInput`] (geometry, relative velocities, pair
 //! parameters), reads and writes the contact's tangential history, and writes a
@@ -50,6 +56,8 @@ pub struct PairParams {
     pub mu_s: f32,
     /// Rolling friction coefficient (0 when rolling friction is off).
     pub mu_r: f32,
+    /// Cohesion energy density k, J/m^3 (0 = no cohesion).
+    pub cohesion: f32,
 }
 
 impl PairParams {
@@ -76,6 +84,15 @@ impl PairParams {
             } else {
                 0.0
             },
+            cohesion: 0.0,
+        }
+    }
+
+    /// The same pair with cohesion energy density `k`, J/m^3.
+    pub fn with_cohesion(self, k: f64) -> PairParams {
+        PairParams {
+            cohesion: k as f32,
+            ..self
         }
     }
 }
@@ -125,7 +142,7 @@ pub struct ContactOutput {
     pub normal_force: f32,
 }
 
-/// Hertz-Mindlin (no slip) + CDT rolling friction. `history` is the tangential
+/// Hertz-Mindlin (no slip) + CDT rolling friction + linear (simplified JKR) cohesion. `history` is the tangential
 /// displacement delta_t (m), read and updated.
 pub fn hertz_mindlin(
     inp: &ContactInput,
@@ -190,6 +207,8 @@ pub fn hertz_mindlin(
         };
         rolling_torque = -p.mu_r * f_n.abs() * r * (inp.w_rel / w);
     }
+    // Cohesion: attraction k pi R* delta along -n, after the friction and rolling limits.
+    let f_n = f_n - p.cohesion * std::f32::consts::PI * inp.r_eff * inp.overlap;
     ContactOutput {
         force: f_n * n + f_t,
         rolling_torque,
@@ -207,4 +226,52 @@ pub fn rayleigh_time(radius: f64, density: f64, shear_modulus: f64, poisson: f64
 /// t_c = 2.868 (m*^2 / (R* E*^2 v0))^(1/5) (Johnson, Contact Mechanics, 1985, eq. 11.24).
 pub fn hertz_contact_time(m_eff: f64, r_eff: f64, e_star: f64, v0: f64) -> f64 {
     2.868 * (m_eff * m_eff / (r_eff * e_star * e_star * v0)).powf(0.2)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A static contact (no relative motion, no history): the normal force is the Hertz
+    /// force minus the cohesion k pi R* delta, to f32 rounding.
+    #[test]
+    fn cohesion_subtracts_k_times_the_hertz_contact_area() {
+        let p = PairParams {
+            e_star: 2.4e6,
+            g_star: 0.9e6,
+            beta: beta(0.3),
+            mu_s: 0.7,
+            mu_r: 0.0,
+            cohesion: 0.0,
+        };
+        let inp = ContactInput {
+            normal: Vec3::Z,
+            overlap: 2.0e-4,
+            r_eff: 1.2e-3,
+            m_eff: 3.0e-5,
+            v_rel: Vec3::ZERO,
+            w_rel: Vec3::ZERO,
+            lever1: 2.3e-3,
+            radius1: 2.4e-3,
+            radius2: 2.4e-3,
+            dt: 1e-5,
+        };
+        let opt = LawOptions {
+            rolling_radius: RollingRadius::ContactDistance,
+            clamp_attractive: false,
+        };
+        let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f64).sqrt() * (2.0e-4f64).powf(1.5);
+        let k = 8000.0;
+        let attraction = k * std::f64::consts::PI * 1.2e-3 * 2.0e-4;
+        let plain = hertz_mindlin(&inp, &p, &opt, &mut Vec3::ZERO);
+        let moist = hertz_mindlin(&inp, &p.with_cohesion(k), &opt, &mut Vec3::ZERO);
+        assert!((f64::from(plain.normal_force) - hertz).abs() < 1e-5 * hertz);
+        let want = hertz - attraction;
+        assert!(
+            (f64::from(moist.normal_force) - want).abs() < 1e-5 * hertz,
+            "{} vs {want}",
+            moist.normal_force
+        );
+        assert!((f64::from(moist.force.z) - want).abs() < 1e-5 * hertz);
+    }
 }

@@ -36,7 +36,9 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     let s = cfg.scene();
     let m = &s.materials;
     let rolling = s.effects.rolling_friction.enabled;
-    let pp = PairParams::new(&m.seed, &m.seed, &s.interactions.seed_seed, rolling);
+    let coh = &s.effects.cohesion;
+    let pp = PairParams::new(&m.seed, &m.seed, &s.interactions.seed_seed, rolling)
+        .with_cohesion(if coh.enabled { coh.energy_density } else { 0.0 });
     let pw = PairParams::new(
         &m.seed,
         &m.aluminium,

@@ -1,0 +1,258 @@
+//! `gpudem diagnose`: the command around [`crate::diagnose`].
+
+use super::{CmdError, CmdResult, Profile, SimOptions, print_json};
+use crate::config::Config;
+use crate::diagnose::{DiagnoseOptions, SceneProfile, effects, measurements::Measurements};
+use std::path::PathBuf;
+
+/// The command's arguments.
+#[derive(Debug, Clone)]
+pub struct DiagnoseArgs {
+    /// Model: a config TOML or a calibration.json.
+    pub model: Option<PathBuf>,
+    /// The config a calibration.json applies to.
+    pub config: Option<PathBuf>,
+    /// Measurements CSV.
+    pub measured: Option<PathBuf>,
+    /// Run the blind self-test.
+    pub selftest: bool,
+    /// Engine choice.
+    pub sim: SimOptions,
+    /// Scene profile.
+    pub profile: Profile,
+    /// Candidate effects.
+    pub candidates: Option<Vec<String>>,
+    /// Refitted calibrated parameters.
+    pub refit: Option<Vec<String>>,
+    /// Replicates per condition.
+    pub replicates: usize,
+    /// Output directory.
+    pub out: Option<PathBuf>,
+    /// Worker threads.
+    pub threads: Option<usize>,
+    /// Print JSON.
+    pub json: bool,
+}
+
+/// Load the model: a TOML config, or a calibration.json whose final parameters are applied
+/// to `config`. Returns the model and the calibration's significant factors' parameters
+/// (most significant first) when it was a calibration.
+pub fn load_model(
+    model: Option<&std::path::Path>,
+    config: Option<&std::path::Path>,
+) -> Result<(Config, Vec<String>), CmdError> {
+    let Some(path) = model else {
+        return Ok((Config::load_or_default(config)?, Vec::new()));
+    };
+    if path.extension().is_some_and(|e| e == "json") {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CmdError::BadInput(format!("--model {}: {e}", path.display())))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            CmdError::BadInput(format!("--model {}: not JSON: {e}", path.display()))
+        })?;
+        let finals = v["final_parameters"].as_object().ok_or_else(|| {
+            CmdError::BadInput(format!(
+                "--model {}: no `final_parameters` object (is it a calibration.json?)",
+                path.display()
+            ))
+        })?;
+        let mut cfg = Config::load_or_default(config)?;
+        for (k, val) in finals {
+            let x = val.as_f64().ok_or_else(|| {
+                CmdError::BadInput(format!(
+                    "--model {}: final_parameters.{k} = {val} is not a number",
+                    path.display()
+                ))
+            })?;
+            cfg = cfg.with_parameter(k, x)?;
+        }
+        let mut significant = Vec::new();
+        if let Some(stages) = v["stages"].as_array() {
+            for s in stages {
+                if s["stage"] == "screening"
+                    && let Some(sig) = s["significant"].as_array()
+                {
+                    for sym in sig.iter().filter_map(|x| x.as_str()) {
+                        if let Some(f) = cfg
+                            .scene()
+                            .calibration
+                            .factors
+                            .iter()
+                            .find(|f| f.symbol == sym)
+                        {
+                            significant.push(f.parameter.clone());
+                        }
+                    }
+                }
+            }
+        }
+        cfg.source = path.display().to_string();
+        Ok((cfg, significant))
+    } else {
+        Ok((Config::load(path)?, Vec::new()))
+    }
+}
+
+/// The probe step of a refitted parameter: half its calibration range, toward the
+/// range's interior (10 % of the value when the config has no factor for it).
+pub fn refit_step(cfg: &Config, path: &str) -> Result<f64, CmdError> {
+    let cur = cfg.parameter(path).ok_or_else(|| {
+        CmdError::BadInput(format!(
+            "--refit: `{path}` is not a model parameter (one of {})",
+            crate::config::CALIBRATABLE_PARAMETERS.join(", ")
+        ))
+    })?;
+    Ok(
+        match cfg
+            .scene()
+            .calibration
+            .factors
+            .iter()
+            .find(|f| f.parameter == path)
+        {
+            Some(f) => {
+                let h = 0.5 * (f.high - f.low);
+                if cur + h <= f.high { h } else { -h }
+            }
+            None => 0.1 * cur.abs().max(1e-6),
+        },
+    )
+}
+
+/// `gpudem diagnose`.
+pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
+    let (model, significant) = load_model(a.model.as_deref(), a.config.as_deref())?;
+    if !a.selftest && a.measured.is_none() {
+        return Err(CmdError::BadInput(
+            "diagnose needs --measured FILE (a measurements CSV), or --selftest".into(),
+        ));
+    }
+    if a.replicates < 2 {
+        return Err(CmdError::BadInput(format!(
+            "--replicates {}: at least 2 (the simulation spread is estimated from them)",
+            a.replicates
+        )));
+    }
+    let candidates = a
+        .candidates
+        .clone()
+        .unwrap_or_else(|| effects::all().iter().map(|e| e.name.to_string()).collect());
+    for c in &candidates {
+        if effects::by_name(c).is_none() {
+            return Err(CmdError::BadInput(format!(
+                "--candidates: unknown effect `{c}` (known: {})",
+                effects::all()
+                    .iter()
+                    .map(|e| e.name)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+    }
+    let refit_paths = a.refit.clone().unwrap_or_else(|| {
+        vec![
+            significant
+                .first()
+                .cloned()
+                .unwrap_or_else(|| "interactions.seed_seed.rolling_friction".into()),
+        ]
+    });
+    let mut refit = Vec::new();
+    for p in &refit_paths {
+        refit.push((p.clone(), refit_step(&model, p)?));
+    }
+    let meas = match &a.measured {
+        Some(p) => Some(Measurements::load(p).map_err(|e| CmdError::BadInput(e.to_string()))?),
+        None => None,
+    };
+    let out = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from(if a.selftest {
+            "out/diagnose_selftest"
+        } else {
+            "out/diagnosis"
+        })
+    });
+    std::fs::create_dir_all(&out)
+        .map_err(|e| CmdError::Other(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
+    let backend = crate::backend::select(a.sim.backend, a.sim.adapter.as_deref())?;
+    let pipes = match &backend {
+        crate::backend::Backend::Gpu(ctx) => {
+            Some(crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?)
+        }
+        crate::backend::Backend::Cpu { .. } => None,
+    };
+    let gpu = match (&backend, &pipes) {
+        (crate::backend::Backend::Gpu(ctx), Some(p)) => Some(crate::calibrate::GpuEngine {
+            ctx: ctx.as_ref(),
+            pipes: p,
+        }),
+        _ => None,
+    };
+    let threads = a.threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let opt = DiagnoseOptions {
+        runner: crate::calibrate::CalibrateOptions {
+            out: out.clone(),
+            threads,
+            gpu,
+        },
+        report_dir: out.clone(),
+        profile: match a.profile {
+            Profile::Quick => SceneProfile::Quick,
+            Profile::Paper => SceneProfile::AsWritten,
+        },
+        replicates: a.replicates,
+        candidates,
+        refit,
+        seed_base: 0,
+        engine: backend.name().to_string(),
+    };
+    eprintln!(
+        "gpudem: diagnose on {} ({} threads); a quick-profile run takes ~15-50 s of one core (60 seeds; cohesive runs are the slow ones)",
+        backend.name(),
+        threads
+    );
+    if a.selftest {
+        let plan = crate::diagnose::selftest::SelftestPlan::standard();
+        let res = crate::diagnose::selftest::run(&model, &plan, &opt)?;
+        if a.json {
+            print_json(&res)?;
+        } else {
+            for c in &res {
+                println!(
+                    "truth {:<18} named {:<18} chi2/dof {:>6} -> {:>6}  {}",
+                    c.truth.effect.as_deref().unwrap_or("none"),
+                    c.named.as_deref().unwrap_or("none"),
+                    crate::diagnose::fmt_opt(c.chi2_per_dof_before, 2),
+                    crate::diagnose::fmt_opt(c.chi2_per_dof_after, 2),
+                    c.outcome
+                );
+            }
+            println!("table: {}", out.join("selftest.md").display());
+        }
+        let failed = res.iter().filter(|c| !c.pass).count();
+        if failed > 0 {
+            return Err(CmdError::CheckFailed(format!(
+                "selftest: {failed} of {} cases failed (see {})",
+                res.len(),
+                out.join("selftest.md").display()
+            )));
+        }
+        return Ok(());
+    }
+    let meas = meas.expect("checked");
+    let d = crate::diagnose::diagnose(&model, &meas, &opt)?;
+    if a.json {
+        print_json(&d)?;
+    } else {
+        println!(
+            "{}\nreport: {}",
+            d.verdict,
+            out.join("diagnosis.md").display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,180 @@
+//! The named, switchable effects `gpudem diagnose` can add to a model. Each has a name, a
+//! physical description, its parameter with unit, physical range and "off" value (or a
+//! discrete variant), and exists on both engines (the config parts it sets are read by the
+//! CPU reference and the WGSL pipeline alike; see `tests/dem_parity.rs`).
+
+use crate::config::{Config, ConfigError, RollingRadius};
+use serde::Serialize;
+
+/// One candidate effect.
+#[derive(Debug, Clone, Serialize)]
+pub struct Effect {
+    /// Name (`cohesion`, `size_distribution`, `shape`, `rolling_model`, `wall_friction`).
+    pub name: &'static str,
+    /// What it is, physically.
+    pub description: &'static str,
+    /// Its continuous parameter, or None for a discrete variant.
+    pub parameter: Option<EffectParameter>,
+}
+
+/// The continuous parameter of an effect.
+#[derive(Debug, Clone, Serialize)]
+pub struct EffectParameter {
+    /// Name in reports.
+    pub name: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Physical range [low, high].
+    pub range: [f64; 2],
+    /// The "off" value.
+    pub off: f64,
+}
+
+/// Every effect, in report order.
+pub fn all() -> Vec<Effect> {
+    vec![
+        Effect {
+            name: "cohesion",
+            description: "cohesion of moist seeds (45 % water): simplified JKR, an attractive normal force k A, A = pi R* delta the Hertz contact area (EDEM linear cohesion), seed against seed",
+            parameter: Some(EffectParameter {
+                name: "effects.cohesion.energy_density",
+                unit: "J/m^3",
+                range: [0.0, 3.0e5],
+                off: 0.0,
+            }),
+        },
+        Effect {
+            name: "size_distribution",
+            description: "the measured size spread of Table 1 (truncated normals of L, W, T); the parameter scales the standard deviations",
+            parameter: Some(EffectParameter {
+                name: "effects.size_distribution.std_scale",
+                unit: "-",
+                range: [0.0, 2.0],
+                off: 0.0,
+            }),
+        },
+        Effect {
+            name: "wall_friction",
+            description: "seed-aluminium static and rolling friction fitted apart from seed-seed: one scale on both coefficients",
+            parameter: Some(EffectParameter {
+                name: "wall_friction_scale",
+                unit: "-",
+                range: [0.2, 2.0],
+                off: 1.0,
+            }),
+        },
+        Effect {
+            name: "shape",
+            description: "clump resolution: the other multi-sphere approximation of the seed (5 <-> 3 spheres; 1 -> 3)",
+            parameter: None,
+        },
+        Effect {
+            name: "rolling_model",
+            description: "rolling-resistance form: the radius of the constant directional torque switched between EDEM's contact distance and the effective radius R1 R2/(R1+R2) (the elastic-plastic spring-dashpot and viscous rolling laws are not implemented)",
+            parameter: None,
+        },
+    ]
+}
+
+/// The effect called `name`.
+pub fn by_name(name: &str) -> Option<Effect> {
+    all().into_iter().find(|e| e.name == name)
+}
+
+impl Effect {
+    /// The parameter's value in `cfg` (its baseline), None for a discrete effect.
+    pub fn current(&self, cfg: &Config) -> Option<f64> {
+        let s = cfg.scene();
+        match self.name {
+            "cohesion" => Some(if s.effects.cohesion.enabled {
+                s.effects.cohesion.energy_density
+            } else {
+                0.0
+            }),
+            "size_distribution" => Some(if s.effects.size_distribution.enabled {
+                s.effects.size_distribution.std_scale
+            } else {
+                0.0
+            }),
+            "wall_friction" => Some(1.0),
+            _ => None,
+        }
+    }
+
+    /// The probe value simulated to measure the effect's signature: a strong but physical
+    /// setting away from the baseline (the fit interpolates linearly between the two).
+    pub fn probe(&self, cfg: &Config) -> Option<f64> {
+        let cur = self.current(cfg)?;
+        Some(match self.name {
+            "cohesion" => {
+                if cur < 5.0e4 {
+                    1.0e5
+                } else {
+                    0.0
+                }
+            }
+            "size_distribution" => {
+                if cur < 0.5 {
+                    1.0
+                } else {
+                    0.0
+                }
+            }
+            _ => 0.5, // wall friction halved
+        })
+    }
+
+    /// `cfg` with the effect's parameter at `value` (continuous) or switched to its other
+    /// variant (discrete; `value` ignored).
+    pub fn apply(&self, cfg: &Config, value: f64) -> Result<Config, ConfigError> {
+        match self.name {
+            "cohesion" => cfg.modified(|s| {
+                s.effects.cohesion.enabled = value > 0.0;
+                s.effects.cohesion.energy_density = value;
+            }),
+            "size_distribution" => cfg.modified(|s| {
+                s.effects.size_distribution.enabled = value > 0.0;
+                s.effects.size_distribution.std_scale = value;
+            }),
+            "wall_friction" => cfg.modified(|s| {
+                s.interactions.seed_aluminium.static_friction *= value;
+                s.interactions.seed_aluminium.rolling_friction *= value;
+            }),
+            "shape" => cfg.modified(|s| {
+                let n = s.effects.shape.spheres_per_seed;
+                s.effects.shape.spheres_per_seed = if n == 3 { 5 } else { 3 };
+            }),
+            "rolling_model" => cfg.modified(|s| {
+                let r = &mut s.effects.rolling_friction.radius;
+                *r = match *r {
+                    RollingRadius::ContactDistance => RollingRadius::EffectiveRadius,
+                    RollingRadius::EffectiveRadius => RollingRadius::ContactDistance,
+                };
+            }),
+            other => unreachable!("unknown effect {other}"),
+        }
+    }
+
+    /// What the discrete variant is, in words, for `cfg`.
+    pub fn variant_label(&self, cfg: &Config) -> String {
+        let s = cfg.scene();
+        match self.name {
+            "shape" => {
+                let n = s.effects.shape.spheres_per_seed;
+                format!(
+                    "{} spheres per seed instead of {n}",
+                    if n == 3 { 5 } else { 3 }
+                )
+            }
+            "rolling_model" => match s.effects.rolling_friction.radius {
+                RollingRadius::ContactDistance => {
+                    "rolling radius R1 R2/(R1+R2) instead of the contact distance".into()
+                }
+                RollingRadius::EffectiveRadius => {
+                    "rolling radius = contact distance instead of R1 R2/(R1+R2)".into()
+                }
+            },
+            _ => String::new(),
+        }
+    }
+}

@@ -1,0 +1,1159 @@
+//! `gpudem diagnose`: where a calibrated model and measurements disagree, which named
+//! physical effect the model is missing, the model with it added, and the gap before and
+//! after.
+//!
+//! The workflow (every simulation goes through the calibration's resumable runner, so a
+//! killed diagnosis resumes without redoing finished runs):
+//!
+//! 1. **Gap.** Every measured condition is simulated with `replicates` factory seeds.
+//!    Per point (condition x response) the residual m - y has the combined variance
+//!    s_m^2 / n_m + s_sim^2 / n_sim: s_m the measurement replicate spread (pooled over the
+//!    conditions with two or more replicates; with one replicate everywhere, the stated
+//!    default of [`Response::default_sd`]), s_sim the simulation replicate spread pooled
+//!    over every simulated condition of the diagnosis. chi^2 = sum z^2 over N points
+//!    against chi^2(N): p > 0.05 means "no missing effect detected", and the diagnosis
+//!    stops there.
+//! 2. **Candidates.** Each candidate's signature is simulated (its probe setting, or its
+//!    other discrete variant, at every condition with the same seeds), and so is a step of
+//!    each refitted calibrated parameter. The response is taken as linear between the
+//!    simulated settings (a local design in coded units x: 0 baseline, 1 probe) and the
+//!    coded values are fitted by weighted least squares, bounded to the physical ranges:
+//!    M0 refits only the calibrated parameters (a re-calibration), M1 = M0 + one effect.
+//!    Nested models are compared by the likelihood-ratio test (known variances):
+//!    chi^2_M0 - chi^2_M1 ~ chi^2(1), and by Akaike's criterion dAIC = dchi^2 + 2 dk,
+//!    which charges each extra parameter 2.
+//! 3. **Name.** A candidate is significant when its p < 0.05 / (number of candidates)
+//!    (Bonferroni) and its dAIC < 0; the named effect is the significant one with the
+//!    smallest chi^2. Significant candidates within 2 of its AIC are reported as
+//!    ambiguous, with the point (condition and response) where the two fitted models'
+//!    predictions differ most in units of their simulation uncertainty: the measurement
+//!    to make next.
+//! 4. **Add.** `model_augmented.toml`: the model with the effect at its fitted value and
+//!    the refitted calibrated parameters (the re-calibration with the effect in).
+//! 5. **Gap after.** The augmented model is simulated at every condition (new runs, not
+//!    the linear prediction); a leave-one-condition-out check fits on the other
+//!    conditions and predicts the held-out one, for M0 and for the named model.
+
+pub mod effects;
+pub mod measurements;
+pub mod selftest;
+
+use crate::calibrate::{CalibrateOptions, PlannedRun, RunRecord};
+use crate::config::Config;
+use faer::linalg::solvers::DenseSolveCore;
+use measurements::{Condition, Measurements, Response};
+use serde::Serialize;
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// How the scene of a condition is built.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneProfile {
+    /// The model's rig scaled so that its own condition is 60 seeds in a 16.3 mm cylinder,
+    /// 35 mm tall (about 15 s per run on one core); other diameters scale the same way,
+    /// with the seed count growing as the diameter squared (same fill height).
+    Quick,
+    /// The model's rig as written; conditions set the diameter and lift speed directly.
+    AsWritten,
+}
+
+/// Options of a diagnosis.
+#[derive(Debug, Clone)]
+pub struct DiagnoseOptions<'a> {
+    /// Runner (runs.jsonl folder, threads, GPU engine).
+    pub runner: CalibrateOptions<'a>,
+    /// Where the report goes (may equal `runner.out`).
+    pub report_dir: PathBuf,
+    /// Scene profile.
+    pub profile: SceneProfile,
+    /// Simulation replicates per condition.
+    pub replicates: usize,
+    /// Candidate effects, by name.
+    pub candidates: Vec<String>,
+    /// Calibrated parameters refitted with every candidate (config paths), with the
+    /// step of their probe.
+    pub refit: Vec<(String, f64)>,
+    /// Seeds of the runs start here (replicate r of condition c: base + 1000 c + r + 1).
+    pub seed_base: u64,
+    /// The engine's name, part of each run's identity (CPU and GPU runs are the same
+    /// physics, not the same bits; one diagnosis never mixes them).
+    pub engine: String,
+}
+
+/// Gap summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct Gap {
+    /// Weighted RMSE of the relative residuals (m - y) / m, %, weights 1 / sigma_rel^2.
+    pub rmse: f64,
+    /// chi^2 / degrees of freedom (N minus fitted parameters).
+    pub chi2_per_dof: Option<f64>,
+    /// chi^2.
+    pub chi2: f64,
+    /// Degrees of freedom.
+    pub dof: i64,
+    /// p-value of chi^2 against chi^2(dof).
+    pub p_value: Option<f64>,
+}
+
+/// One compared point.
+#[derive(Debug, Clone, Serialize)]
+pub struct PointResidual {
+    /// Condition index.
+    pub condition: usize,
+    /// Condition label.
+    pub label: String,
+    /// Response.
+    pub response: Response,
+    /// Measured mean.
+    pub measured: f64,
+    /// Simulated (or fitted) mean.
+    pub simulated: f64,
+    /// Combined standard uncertainty of the difference.
+    pub sigma: f64,
+    /// (measured - simulated) / sigma.
+    pub z: f64,
+}
+
+/// A fitted candidate.
+#[derive(Debug, Clone, Serialize)]
+pub struct CandidateResult {
+    /// Effect name.
+    pub effect: String,
+    /// Fitted values: the effect's parameter (or variant) and the refitted calibrated ones.
+    pub parameters: BTreeMap<String, serde_json::Value>,
+    /// chi^2 / dof of M1.
+    pub chi2_per_dof: Option<f64>,
+    /// chi^2 of M1.
+    pub chi2: f64,
+    /// AIC(M1) - AIC(M0).
+    pub delta_ic: f64,
+    /// Likelihood-ratio p-value of M1 against M0.
+    pub p_value: Option<f64>,
+    /// Significant by the rule of step 3.
+    pub significant: bool,
+    /// Signature: probe - baseline simulated means, per condition and response.
+    pub signature: Vec<(usize, Response, f64)>,
+    /// Leave-one-condition-out chi^2 per held-out point.
+    pub held_out_chi2_per_point: Option<f64>,
+}
+
+/// Everything `diagnosis.json` holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct Diagnosis {
+    /// The named effect, or None.
+    pub named_effect: Option<String>,
+    /// Candidates that explain the data about as well as the named one.
+    pub ambiguous_with: Vec<String>,
+    /// Gap of the model as given.
+    pub gap_before: Gap,
+    /// Gap of the augmented model (simulated), or of the model as given when nothing was
+    /// added.
+    pub gap_after: Gap,
+    /// Verdict in one sentence.
+    pub verdict: String,
+    /// The re-calibration alone (M0).
+    pub recalibration: CandidateResult,
+    /// Every candidate.
+    pub candidates: Vec<CandidateResult>,
+    /// The measurement to make next (condition and response) when candidates tie.
+    pub suggested_measurement: Option<serde_json::Value>,
+    /// Residuals of the model as given.
+    pub residuals_before: Vec<PointResidual>,
+    /// Residuals of the augmented model.
+    pub residuals_after: Vec<PointResidual>,
+    /// Measurement uncertainty used, per response, and whether it is the stated default.
+    pub measurement_sd: BTreeMap<String, (f64, bool)>,
+    /// Pooled simulation replicate standard deviation per response.
+    pub simulation_sd: BTreeMap<String, f64>,
+    /// Simulations run or reused.
+    pub simulations: usize,
+    /// Wall time of this invocation, s.
+    pub wall_time_s: f64,
+}
+
+/// The config of one measured condition.
+pub fn condition_config(
+    model: &Config,
+    profile: SceneProfile,
+    c: &Condition,
+) -> anyhow::Result<Config> {
+    let s = model.scene();
+    let d_model_mm = s.rig.cylinder_inner_diameter * 1000.0;
+    let d_mm = c.cylinder_diameter_mm.unwrap_or(d_model_mm);
+    let ratio = d_mm / d_model_mm;
+    let (g, count_ref, height) = match profile {
+        SceneProfile::Quick => (0.0163 / s.rig.cylinder_inner_diameter, 60.0, 0.035),
+        SceneProfile::AsWritten => (1.0, f64::from(s.rig.factory.count), s.rig.cylinder_height),
+    };
+    let count = match c.fill_count {
+        Some(n) => n * count_ref / f64::from(s.rig.factory.count),
+        None => count_ref * ratio * ratio,
+    };
+    let speed = c.lift_speed_mm_s.map_or(s.rig.lift_speed, |v| v / 1000.0);
+    let plate = s.rig.plate_size.min(0.12 / g.max(1e-9)).max(0.12) * ratio.max(1.0);
+    Ok(model.modified(|s| {
+        s.rig.cylinder_inner_diameter = g * d_mm / 1000.0;
+        s.rig.factory.count = count.round().max(10.0) as u32;
+        s.rig.cylinder_height = height;
+        s.rig.lift_speed = speed;
+        if profile == SceneProfile::Quick {
+            s.rig.plate_size = plate;
+            s.simulation.max_time = s.simulation.max_time.min(3.0);
+        }
+    })?)
+}
+
+/// Simulated means and replicate lists of one model variant, per condition and response.
+#[derive(Debug, Clone)]
+struct VariantRuns {
+    values: Vec<BTreeMap<Response, Vec<f64>>>,
+}
+
+impl VariantRuns {
+    fn mean(&self, c: usize, r: Response) -> f64 {
+        let v = &self.values[c][&r];
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
+fn record_values(recs: &[RunRecord], conds: usize, reps: usize) -> VariantRuns {
+    let mut values = vec![BTreeMap::new(); conds];
+    for (k, r) in recs.iter().enumerate() {
+        let c = k / reps;
+        let m: &mut BTreeMap<Response, Vec<f64>> = &mut values[c];
+        m.entry(Response::ReposeAngleDeg)
+            .or_default()
+            .push(r.angle_deg.expect("finished run"));
+        m.entry(Response::BulkDensityKgM3)
+            .or_default()
+            .push(r.bulk_density_kg_m3.expect("finished run"));
+    }
+    VariantRuns { values }
+}
+
+/// Simulate `model` at every condition with the options' replicates (through the
+/// resumable runner). `label` names the variant in runs.jsonl.
+fn simulate_variant(
+    label: &str,
+    model: &Config,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+) -> anyhow::Result<VariantRuns> {
+    let mut runs = Vec::new();
+    for (ci, mc) in meas.conditions.iter().enumerate() {
+        let cfg = condition_config(model, opt.profile, &mc.condition)?;
+        for r in 0..opt.replicates {
+            let mut labels = BTreeMap::new();
+            labels.insert("condition".into(), ci as f64);
+            labels.insert("replicate".into(), r as f64);
+            runs.push(PlannedRun {
+                key: format!("{}:{label}/c{ci}/r{r}", opt.engine),
+                cfg: cfg.clone(),
+                seed: opt.seed_base + 1000 * ci as u64 + r as u64 + 1,
+                labels,
+            });
+        }
+    }
+    eprintln!(
+        "gpudem: diagnose: {label}: {} runs ({} conditions x {} replicates)",
+        runs.len(),
+        meas.conditions.len(),
+        opt.replicates
+    );
+    let recs = crate::calibrate::run_planned("diagnose", &runs, &opt.runner)?;
+    Ok(record_values(&recs, meas.conditions.len(), opt.replicates))
+}
+
+/// A compared point: condition, response, measured mean, measurement variance of the
+/// mean.
+#[derive(Debug, Clone, Copy)]
+struct Point {
+    c: usize,
+    r: Response,
+    m: f64,
+    var_m: f64,
+}
+
+fn pooled_sd(groups: &[&Vec<f64>]) -> Option<(f64, usize)> {
+    let (mut ss, mut dof) = (0.0, 0usize);
+    for g in groups {
+        if g.len() >= 2 {
+            let mean = g.iter().sum::<f64>() / g.len() as f64;
+            ss += g.iter().map(|x| (x - mean).powi(2)).sum::<f64>();
+            dof += g.len() - 1;
+        }
+    }
+    (dof > 0).then(|| ((ss / dof as f64).sqrt(), dof))
+}
+
+fn chi2_p(chi2: f64, dof: i64) -> Option<f64> {
+    (dof > 0).then(|| {
+        ChiSquared::new(dof as f64)
+            .map(|d| 1.0 - d.cdf(chi2))
+            .unwrap_or(f64::NAN)
+    })
+}
+
+fn gap(res: &[PointResidual], fitted: usize) -> Gap {
+    let chi2: f64 = res.iter().map(|p| p.z * p.z).sum();
+    let dof = res.len() as i64 - fitted as i64;
+    let (mut num, mut den) = (0.0, 0.0);
+    for p in res {
+        let rel = (p.measured - p.simulated) / p.measured;
+        let w = (p.measured / p.sigma).powi(2);
+        num += w * rel * rel;
+        den += w;
+    }
+    Gap {
+        rmse: 100.0 * (num / den.max(f64::MIN_POSITIVE)).sqrt(),
+        chi2_per_dof: (dof > 0).then(|| chi2 / dof as f64),
+        chi2,
+        dof,
+        p_value: chi2_p(chi2, dof),
+    }
+}
+
+/// The linear surrogate: baseline means plus coded steps times each direction's
+/// signature; the fit minimises chi^2 over the free coded values within bounds.
+struct Surrogate<'a> {
+    points: &'a [Point],
+    base: Vec<f64>,
+    var_sim: Vec<f64>,
+    /// Per direction: the signature at each point.
+    dirs: Vec<Vec<f64>>,
+}
+
+impl Surrogate<'_> {
+    fn sigma(&self, i: usize) -> f64 {
+        (self.points[i].var_m + self.var_sim[i]).sqrt()
+    }
+
+    fn predict(&self, i: usize, x: &[f64]) -> f64 {
+        self.base[i]
+            + x.iter()
+                .zip(&self.dirs)
+                .map(|(xj, d)| xj * d[i])
+                .sum::<f64>()
+    }
+
+    fn chi2(&self, x: &[f64], use_point: &dyn Fn(usize) -> bool) -> f64 {
+        (0..self.points.len())
+            .filter(|i| use_point(*i))
+            .map(|i| ((self.points[i].m - self.predict(i, x)) / self.sigma(i)).powi(2))
+            .sum()
+    }
+
+    /// Bounded weighted least squares: `bounds[j]` = None fixes x_j at its start value.
+    fn fit(
+        &self,
+        start: &[f64],
+        bounds: &[Option<(f64, f64)>],
+        use_point: &dyn Fn(usize) -> bool,
+    ) -> Vec<f64> {
+        let mut x = start.to_vec();
+        let mut free: Vec<usize> = (0..x.len()).filter(|j| bounds[*j].is_some()).collect();
+        for _ in 0..=x.len() {
+            if free.is_empty() {
+                break;
+            }
+            let k = free.len();
+            let mut a = faer::Mat::<f64>::zeros(k, k);
+            let mut b = faer::Mat::<f64>::zeros(k, 1);
+            for i in (0..self.points.len()).filter(|i| use_point(*i)) {
+                let w = 1.0 / self.sigma(i).powi(2);
+                let mut fixed = self.base[i];
+                for j in 0..x.len() {
+                    if !free.contains(&j) {
+                        fixed += x[j] * self.dirs[j][i];
+                    }
+                }
+                let r = self.points[i].m - fixed;
+                for (p, &jp) in free.iter().enumerate() {
+                    b[(p, 0)] += w * self.dirs[jp][i] * r;
+                    for (q, &jq) in free.iter().enumerate() {
+                        a[(p, q)] += w * self.dirs[jp][i] * self.dirs[jq][i];
+                    }
+                }
+            }
+            // Ridge of 1e-9 of the diagonal keeps a direction with no signature at 0.
+            let tr = (0..k).map(|p| a[(p, p)]).fold(0.0, f64::max).max(1e-300);
+            for p in 0..k {
+                a[(p, p)] += 1e-9 * tr;
+            }
+            let sol = a.partial_piv_lu().inverse() * &b;
+            let mut clamped = None;
+            for (p, &j) in free.iter().enumerate() {
+                x[j] = sol[(p, 0)];
+                let (lo, hi) = bounds[j].expect("free");
+                if x[j] < lo || x[j] > hi {
+                    x[j] = x[j].clamp(lo, hi);
+                    clamped = Some(j);
+                }
+            }
+            match clamped {
+                Some(j) => free.retain(|f| *f != j),
+                None => break,
+            }
+        }
+        x
+    }
+}
+
+/// Run a diagnosis of `model` against `meas`.
+pub fn diagnose(
+    model: &Config,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+) -> anyhow::Result<Diagnosis> {
+    let start = std::time::Instant::now();
+    std::fs::create_dir_all(&opt.report_dir)?;
+    let cands: Vec<effects::Effect> = opt
+        .candidates
+        .iter()
+        .map(|n| {
+            effects::by_name(n).ok_or_else(|| {
+                anyhow::anyhow!(
+                    "--candidates: unknown effect `{n}` (known: {})",
+                    effects::all()
+                        .iter()
+                        .map(|e| e.name)
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
+        })
+        .collect::<anyhow::Result<_>>()?;
+    if opt.replicates < 2 {
+        anyhow::bail!(
+            "replicates = {}: at least 2 are needed to estimate the simulation spread",
+            opt.replicates
+        );
+    }
+    let nc = meas.conditions.len();
+    let per_variant = nc * opt.replicates;
+    eprintln!(
+        "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
+         variants: the model, then (if a gap is found) {} refitted-parameter step(s), {} candidate(s), \
+         and the augmented model: at most {} runs",
+        opt.replicates,
+        opt.refit.len(),
+        cands.len(),
+        per_variant * (2 + opt.refit.len() + cands.len())
+    );
+
+    // The measured points and their uncertainties.
+    let mut measurement_sd = BTreeMap::new();
+    let mut points = Vec::new();
+    for r in Response::ALL {
+        let groups: Vec<&Vec<f64>> = meas
+            .conditions
+            .iter()
+            .filter_map(|c| c.values.get(&r))
+            .collect();
+        if groups.is_empty() {
+            continue;
+        }
+        let pooled = pooled_sd(&groups);
+        for (ci, mc) in meas.conditions.iter().enumerate() {
+            let Some(v) = mc.values.get(&r) else { continue };
+            let m = v.iter().sum::<f64>() / v.len() as f64;
+            let (sd, default) = match (v.len(), pooled) {
+                (1, _) | (_, None) => (r.default_sd(m), true),
+                (_, Some((sd, _))) => (sd, false),
+            };
+            measurement_sd
+                .entry(r.column().to_string())
+                .or_insert((sd, default));
+            points.push(Point {
+                c: ci,
+                r,
+                m,
+                var_m: sd * sd / v.len() as f64,
+            });
+        }
+    }
+
+    let base = simulate_variant("model", model, meas, opt)?;
+    let mut variants: Vec<&VariantRuns> = vec![&base];
+    let sim_sd = |vs: &[&VariantRuns], r: Response| -> f64 {
+        let groups: Vec<&Vec<f64>> = vs
+            .iter()
+            .flat_map(|v| v.values.iter().map(move |m| &m[&r]))
+            .collect();
+        pooled_sd(&groups).map_or(0.0, |p| p.0)
+    };
+    let residuals = |vr: &VariantRuns, var_sim: &dyn Fn(Response) -> f64| -> Vec<PointResidual> {
+        points
+            .iter()
+            .map(|p| {
+                let y = vr.mean(p.c, p.r);
+                let sigma = (p.var_m + var_sim(p.r)).sqrt();
+                PointResidual {
+                    condition: p.c,
+                    label: meas.conditions[p.c].condition.label(),
+                    response: p.r,
+                    measured: p.m,
+                    simulated: y,
+                    sigma,
+                    z: (p.m - y) / sigma,
+                }
+            })
+            .collect()
+    };
+    let n_sim = opt.replicates as f64;
+    let sd0: BTreeMap<Response, f64> = Response::ALL
+        .iter()
+        .map(|r| (*r, sim_sd(&variants, *r)))
+        .collect();
+    let res_before = residuals(&base, &|r| sd0[&r].powi(2) / n_sim);
+    let gap_before = gap(&res_before, 0);
+    let mut simulations = per_variant;
+
+    let finish = |d: Diagnosis| -> anyhow::Result<Diagnosis> {
+        write_report(&d, meas, opt, &cands)?;
+        Ok(d)
+    };
+    let (before_cpd, before_chi2) = (gap_before.chi2_per_dof, gap_before.chi2);
+    let empty_candidate = |name: &str| CandidateResult {
+        effect: name.into(),
+        parameters: BTreeMap::new(),
+        chi2_per_dof: before_cpd,
+        chi2: before_chi2,
+        delta_ic: 0.0,
+        p_value: None,
+        significant: false,
+        signature: Vec::new(),
+        held_out_chi2_per_point: None,
+    };
+    if gap_before.p_value.is_some_and(|p| p > 0.05) {
+        let d = Diagnosis {
+            named_effect: None,
+            ambiguous_with: Vec::new(),
+            gap_after: gap_before.clone(),
+            verdict: format!(
+                "no missing effect detected: the model is consistent with the measurements (chi^2/dof = {:.2}, p = {:.3} > 0.05)",
+                gap_before.chi2_per_dof.unwrap_or(f64::NAN),
+                gap_before.p_value.unwrap_or(f64::NAN)
+            ),
+            gap_before,
+            recalibration: empty_candidate("recalibration"),
+            candidates: Vec::new(),
+            suggested_measurement: None,
+            residuals_after: res_before.clone(),
+            residuals_before: res_before,
+            measurement_sd,
+            simulation_sd: sd0.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
+            simulations,
+            wall_time_s: start.elapsed().as_secs_f64(),
+        };
+        return finish(d);
+    }
+
+    // Signatures: refitted calibrated parameters, then the candidates.
+    let mut dir_runs: Vec<VariantRuns> = Vec::new();
+    let mut dir_values: Vec<(f64, f64)> = Vec::new(); // (current, probe) per refit direction
+    for (path, step) in &opt.refit {
+        let cur = model
+            .parameter(path)
+            .ok_or_else(|| anyhow::anyhow!("--refit: `{path}` is not a model parameter"))?;
+        let probe = cur + step;
+        let cfg = model
+            .with_model_parameter(path, probe)
+            .map_err(|e| anyhow::anyhow!("--refit {path}: a step to {probe}: {e}"))?;
+        dir_runs.push(simulate_variant(
+            &format!("refit:{path}={probe}"),
+            &cfg,
+            meas,
+            opt,
+        )?);
+        dir_values.push((cur, probe));
+        simulations += per_variant;
+    }
+    let mut cand_runs = Vec::new();
+    for e in &cands {
+        let (cfg, label) = match e.probe(model) {
+            Some(p) => (e.apply(model, p)?, format!("{}={p}", e.name)),
+            None => (e.apply(model, 0.0)?, format!("{}:variant", e.name)),
+        };
+        cand_runs.push(simulate_variant(&label, &cfg, meas, opt)?);
+        simulations += per_variant;
+    }
+    variants.extend(dir_runs.iter());
+    variants.extend(cand_runs.iter());
+    let sd: BTreeMap<Response, f64> = Response::ALL
+        .iter()
+        .map(|r| (*r, sim_sd(&variants, *r)))
+        .collect();
+    let var_sim: Vec<f64> = points.iter().map(|p| sd[&p.r].powi(2) / n_sim).collect();
+    let sig = |v: &VariantRuns| -> Vec<f64> {
+        points
+            .iter()
+            .map(|p| v.mean(p.c, p.r) - base.mean(p.c, p.r))
+            .collect()
+    };
+    let nref = opt.refit.len();
+    let refit_bounds: Vec<Option<(f64, f64)>> = opt
+        .refit
+        .iter()
+        .zip(&dir_values)
+        .map(|((path, _), (cur, probe))| {
+            // Keep the refitted parameter inside its calibration range (the config's factor
+            // range when it has one, else +-50 % of the value).
+            let (lo, hi) = model
+                .scene()
+                .calibration
+                .factors
+                .iter()
+                .find(|f| &f.parameter == path)
+                .map_or((cur * 0.5, cur * 1.5), |f| (f.low, f.high));
+            let a = (lo - cur) / (probe - cur);
+            let b = (hi - cur) / (probe - cur);
+            Some((a.min(b), a.max(b)))
+        })
+        .collect();
+    let all_points = |_: usize| true;
+    let mut dirs0: Vec<Vec<f64>> = dir_runs.iter().map(sig).collect();
+    let s0 = Surrogate {
+        points: &points,
+        base: points.iter().map(|p| base.mean(p.c, p.r)).collect(),
+        var_sim: var_sim.clone(),
+        dirs: dirs0.clone(),
+    };
+    let x0 = s0.fit(&vec![0.0; nref], &refit_bounds, &all_points);
+    let chi2_m0 = s0.chi2(&x0, &all_points);
+    let dof0 = points.len() as i64 - nref as i64;
+    let held_out = |s: &Surrogate, start: &[f64], bounds: &[Option<(f64, f64)>]| -> Option<f64> {
+        if nc < 2 {
+            return None;
+        }
+        let mut total = 0.0;
+        for c in 0..nc {
+            let train = |i: usize| points[i].c != c;
+            let test = |i: usize| points[i].c == c;
+            let x = s.fit(start, bounds, &train);
+            total += s.chi2(&x, &test);
+        }
+        Some(total / points.len() as f64)
+    };
+    let refit_params = |x: &[f64]| -> BTreeMap<String, serde_json::Value> {
+        opt.refit
+            .iter()
+            .zip(&dir_values)
+            .zip(x)
+            .map(|(((path, _), (cur, probe)), xj)| {
+                (path.clone(), serde_json::json!(cur + xj * (probe - cur)))
+            })
+            .collect()
+    };
+    let recalibration = CandidateResult {
+        effect: "recalibration".into(),
+        parameters: refit_params(&x0),
+        chi2_per_dof: (dof0 > 0).then(|| chi2_m0 / dof0 as f64),
+        chi2: chi2_m0,
+        delta_ic: 2.0 * nref as f64 + chi2_m0 - gap_before.chi2,
+        p_value: chi2_p(chi2_m0, dof0),
+        significant: false,
+        signature: Vec::new(),
+        held_out_chi2_per_point: held_out(&s0, &vec![0.0; nref], &refit_bounds),
+    };
+    let alpha = 0.05 / cands.len().max(1) as f64;
+    let mut results = Vec::new();
+    let mut fits = Vec::new();
+    for (e, runs) in cands.iter().zip(&cand_runs) {
+        let mut dirs = dirs0.clone();
+        dirs.push(sig(runs));
+        let s1 = Surrogate {
+            points: &points,
+            base: s0.base.clone(),
+            var_sim: var_sim.clone(),
+            dirs,
+        };
+        let mut bounds = refit_bounds.clone();
+        let mut start1 = vec![0.0; nref];
+        match (&e.parameter, e.current(model), e.probe(model)) {
+            (Some(p), Some(cur), Some(probe)) => {
+                let a = (p.range[0] - cur) / (probe - cur);
+                let b = (p.range[1] - cur) / (probe - cur);
+                bounds.push(Some((a.min(b), a.max(b))));
+                start1.push(0.0);
+            }
+            _ => {
+                bounds.push(None); // a discrete variant is on (x = 1) or not at all
+                start1.push(1.0);
+            }
+        }
+        let x1 = s1.fit(&start1, &bounds, &all_points);
+        let chi2_1 = s1.chi2(&x1, &all_points);
+        let dof1 = dof0 - 1;
+        let drop = (chi2_m0 - chi2_1).max(0.0);
+        let p = (dof1 >= 0).then(|| 1.0 - ChiSquared::new(1.0).expect("dof 1").cdf(drop));
+        let delta_ic = chi2_1 - chi2_m0 + 2.0;
+        let mut params = refit_params(&x1[..nref]);
+        let xe = x1[nref];
+        match (e.current(model), e.probe(model)) {
+            (Some(cur), Some(probe)) => {
+                params.insert(
+                    e.parameter.as_ref().expect("continuous").name.into(),
+                    serde_json::json!(cur + xe * (probe - cur)),
+                );
+            }
+            _ => {
+                params.insert("variant".into(), serde_json::json!(e.variant_label(model)));
+            }
+        }
+        let signature = points
+            .iter()
+            .zip(s1.dirs.last().expect("effect direction"))
+            .map(|(pt, d)| (pt.c, pt.r, *d))
+            .collect();
+        results.push(CandidateResult {
+            effect: e.name.into(),
+            parameters: params,
+            chi2_per_dof: (dof1 > 0).then(|| chi2_1 / dof1 as f64),
+            chi2: chi2_1,
+            delta_ic,
+            p_value: p,
+            significant: dof1 > 0 && p.is_some_and(|p| p < alpha) && delta_ic < 0.0,
+            signature,
+            held_out_chi2_per_point: held_out(&s1, &start1, &bounds),
+        });
+        fits.push((x1, s1.dirs.clone()));
+    }
+    dirs0.clear();
+
+    // Name.
+    let best = results
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| r.significant)
+        .min_by(|a, b| a.1.chi2.total_cmp(&b.1.chi2))
+        .map(|(i, _)| i);
+    let ambiguous: Vec<usize> = match best {
+        Some(b) => (0..results.len())
+            .filter(|&i| {
+                i != b && results[i].significant && results[i].chi2 - results[b].chi2 < 2.0
+            })
+            .collect(),
+        None => Vec::new(),
+    };
+    // The discriminating measurement: where two tied models' fitted predictions differ most
+    // in units of the simulation uncertainty of a difference of two means.
+    let suggest = |a: usize, b: usize| -> serde_json::Value {
+        let pred = |k: usize, c: usize, r: Response| -> f64 {
+            let (x, _) = &fits[k];
+            let mut y = base.mean(c, r);
+            for (j, xj) in x.iter().enumerate() {
+                let v: &VariantRuns = if j < nref {
+                    &dir_runs[j]
+                } else {
+                    &cand_runs[k]
+                };
+                y += xj * (v.mean(c, r) - base.mean(c, r));
+            }
+            y
+        };
+        let mut bestp = (0usize, Response::ReposeAngleDeg, -1.0, 0.0, 0.0);
+        for c in 0..nc {
+            for r in Response::ALL {
+                let (ya, yb) = (pred(a, c, r), pred(b, c, r));
+                let s = (2.0 * sd[&r].powi(2) / n_sim).sqrt().max(1e-12);
+                let score = (ya - yb).abs() / s;
+                if score > bestp.2 {
+                    bestp = (c, r, score, ya, yb);
+                }
+            }
+        }
+        let (c, r, score, ya, yb) = bestp;
+        let cond = &meas.conditions[c].condition;
+        serde_json::json!({
+            "test": "repose_lift",
+            "lift_speed_mm_s": cond.lift_speed_mm_s,
+            "cylinder_diameter_mm": cond.cylinder_diameter_mm,
+            "fill_count": cond.fill_count,
+            "response": r.column(),
+            "predictions": { results[a].effect.clone(): ya, results[b].effect.clone(): yb },
+            "difference_in_sigma": score,
+            "why": format!("the fitted {} and {} models differ most here: measure {} at {} with more replicates", results[a].effect, results[b].effect, r.column(), cond.label()),
+        })
+    };
+    let suggested = match (best, ambiguous.first()) {
+        (Some(b), Some(&o)) => Some(suggest(b, o)),
+        (None, _) if results.len() >= 2 => {
+            // Nothing significant: the two best candidates, to tell what would separate them.
+            let mut order: Vec<usize> = (0..results.len()).collect();
+            order.sort_by(|a, b| results[*a].chi2.total_cmp(&results[*b].chi2));
+            Some(suggest(order[0], order[1]))
+        }
+        _ => None,
+    };
+
+    // Add and show the gap shrink.
+    let (augmented, named) = match best {
+        Some(b) => {
+            let e = &cands[b];
+            let (x1, _) = &fits[b];
+            let mut cfg = model.clone();
+            for (((path, _), (cur, probe)), xj) in opt.refit.iter().zip(&dir_values).zip(x1) {
+                cfg = cfg.with_model_parameter(path, cur + xj * (probe - cur))?;
+            }
+            cfg = match (e.current(model), e.probe(model)) {
+                (Some(cur), Some(probe)) => e.apply(&cfg, cur + x1[nref] * (probe - cur))?,
+                _ => e.apply(&cfg, 0.0)?,
+            };
+            (Some(cfg), Some(e.name.to_string()))
+        }
+        None => (None, None),
+    };
+    let (gap_after, res_after) = match &augmented {
+        Some(cfg) => {
+            crate::util::write_atomically(
+                &opt.report_dir.join("model_augmented.toml"),
+                format!(
+                    "# gpudem diagnose: the model of {} with the effect `{}` added (fitted) and the calibrated parameters refitted with it.\n{}",
+                    model.source,
+                    named.as_deref().unwrap_or(""),
+                    toml::to_string(cfg.scene())?
+                )
+                .as_bytes(),
+            )?;
+            let after = simulate_variant("augmented", cfg, meas, opt)?;
+            simulations += per_variant;
+            let ra = residuals(&after, &|r| sd[&r].powi(2) / n_sim);
+            (gap(&ra, nref + 1), ra)
+        }
+        None => (gap_before.clone(), res_before.clone()),
+    };
+    let verdict = match (&named, ambiguous.is_empty()) {
+        (Some(n), true) => format!(
+            "missing effect: {n} (likelihood-ratio p = {:.2e}, dAIC = {:.1}); chi^2/dof {:.2} -> {:.2} with it added",
+            results[best.expect("named")].p_value.unwrap_or(f64::NAN),
+            results[best.expect("named")].delta_ic,
+            gap_before.chi2_per_dof.unwrap_or(f64::NAN),
+            gap_after.chi2_per_dof.unwrap_or(f64::NAN)
+        ),
+        (Some(n), false) => format!(
+            "ambiguous: {n} explains the gap best, but {} explain(s) it about as well; the suggested measurement tells them apart",
+            ambiguous.iter().map(|i| results[*i].effect.clone()).collect::<Vec<_>>().join(", ")
+        ),
+        (None, _) if recalibration.p_value.is_some_and(|p| p > 0.05) => format!(
+            "no missing effect detected: re-calibrating {} alone makes the model consistent (chi^2/dof {:.2}, p = {:.3}); no candidate improves it significantly",
+            opt.refit.iter().map(|r| r.0.clone()).collect::<Vec<_>>().join(", "),
+            recalibration.chi2_per_dof.unwrap_or(f64::NAN),
+            recalibration.p_value.unwrap_or(f64::NAN)
+        ),
+        (None, _) if dof0 <= 1 => format!(
+            "not identifiable: {} measured point(s) leave no degrees of freedom to test a candidate beside {} refitted parameter(s); measure more conditions (see the suggested measurement)",
+            points.len(), nref
+        ),
+        (None, _) => "a gap remains that no candidate explains significantly: the missing physics is not among the candidates, or the data cannot separate them".into(),
+    };
+    let d = Diagnosis {
+        named_effect: named,
+        ambiguous_with: ambiguous
+            .iter()
+            .map(|i| results[*i].effect.clone())
+            .collect(),
+        gap_before,
+        gap_after,
+        verdict,
+        recalibration,
+        candidates: results,
+        suggested_measurement: suggested,
+        residuals_before: res_before,
+        residuals_after: res_after,
+        measurement_sd,
+        simulation_sd: sd.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
+        simulations,
+        wall_time_s: start.elapsed().as_secs_f64(),
+    };
+    finish(d)
+}
+
+pub(crate) fn fmt_opt(v: Option<f64>, prec: usize) -> String {
+    v.map_or("n/a".into(), |x| format!("{x:.prec$}"))
+}
+
+/// diagnosis.json, diagnosis.md and the charts.
+fn write_report(
+    d: &Diagnosis,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+    cands: &[effects::Effect],
+) -> anyhow::Result<()> {
+    let dir = &opt.report_dir;
+    crate::util::write_atomically(
+        &dir.join("diagnosis.json"),
+        serde_json::to_string_pretty(d)?.as_bytes(),
+    )?;
+    let mut md = String::new();
+    md.push_str("# gpudem diagnose\n\n");
+    md.push_str(&format!("**Verdict:** {}\n\n", d.verdict));
+    md.push_str(&format!(
+        "Measurements: `{}`, {} condition(s); {} replicate simulation(s) per condition, profile {:?}; {} simulations.\n\n",
+        meas.source,
+        meas.conditions.len(),
+        opt.replicates,
+        opt.profile,
+        d.simulations
+    ));
+    md.push_str("## 1. Where the model and the measurements disagree\n\n");
+    for (k, (sd, default)) in &d.measurement_sd {
+        md.push_str(&format!(
+            "- measurement uncertainty of `{k}`: {sd:.3} per replicate{}\n",
+            if *default {
+                " (**stated default**: a condition with one replicate carries no spread of its own)"
+            } else {
+                " (pooled replicate spread)"
+            }
+        ));
+    }
+    for (k, sd) in &d.simulation_sd {
+        md.push_str(&format!(
+            "- simulation replicate spread of `{k}`: {sd:.3} (pooled)\n"
+        ));
+    }
+    md.push_str("\n| condition | response | measured | simulated | sigma | z |\n|---|---|---|---|---|---|\n");
+    for p in &d.residuals_before {
+        md.push_str(&format!(
+            "| {} | {} | {:.2} | {:.2} | {:.2} | {:+.2} |\n",
+            p.label,
+            p.response.column(),
+            p.measured,
+            p.simulated,
+            p.sigma,
+            p.z
+        ));
+    }
+    md.push_str(&format!(
+        "\nchi^2 = {:.2} on {} points, chi^2/dof = {}, p = {}; weighted RMSE of relative residuals {:.2} %.\n\n",
+        d.gap_before.chi2,
+        d.gap_before.dof,
+        fmt_opt(d.gap_before.chi2_per_dof, 2),
+        fmt_opt(d.gap_before.p_value, 4),
+        d.gap_before.rmse
+    ));
+    if !d.candidates.is_empty() {
+        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: likelihood ratio against the re-calibration alone (chi^2(1)), Bonferroni over the candidates; dAIC charges the extra parameter 2.\n\n");
+        md.push_str("| model | fitted parameters | chi^2 | chi^2/dof | dAIC | p | held-out chi^2/point | significant |\n|---|---|---|---|---|---|---|---|\n");
+        for c in std::iter::once(&d.recalibration).chain(&d.candidates) {
+            md.push_str(&format!(
+                "| {} | {} | {:.2} | {} | {:.2} | {} | {} | {} |\n",
+                c.effect,
+                c.parameters
+                    .iter()
+                    .map(|(k, v)| format!(
+                        "{k} = {}",
+                        match v.as_f64() {
+                            Some(x) => format!("{x:.4}"),
+                            None => v.to_string(),
+                        }
+                    ))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                c.chi2,
+                fmt_opt(c.chi2_per_dof, 2),
+                c.delta_ic,
+                c.p_value.map_or("n/a".into(), |p| format!("{p:.2e}")),
+                fmt_opt(c.held_out_chi2_per_point, 2),
+                if c.significant { "yes" } else { "no" }
+            ));
+        }
+        md.push_str("\nCandidates: ");
+        md.push_str(
+            &cands
+                .iter()
+                .map(|e| format!("`{}` ({})", e.name, e.description))
+                .collect::<Vec<_>>()
+                .join("; "),
+        );
+        md.push_str("\n\n");
+    }
+    md.push_str("## 3. Name it\n\n");
+    md.push_str(&format!(
+        "Named: **{}**{}.\n\n",
+        d.named_effect.as_deref().unwrap_or("none"),
+        if d.ambiguous_with.is_empty() {
+            String::new()
+        } else {
+            format!(" (ambiguous with {})", d.ambiguous_with.join(", "))
+        }
+    ));
+    if let Some(s) = &d.suggested_measurement {
+        md.push_str(&format!(
+            "Suggested measurement: {}\n\n",
+            s["why"].as_str().unwrap_or("")
+        ));
+    }
+    md.push_str("## 4-5. The augmented model and the gap after\n\n");
+    if d.named_effect.is_some() {
+        md.push_str("`model_augmented.toml` holds the model with the effect added and the calibrated parameters refitted; it was simulated again at every condition:\n\n| condition | response | measured | simulated after | z before | z after |\n|---|---|---|---|---|---|\n");
+        for (a, b) in d.residuals_before.iter().zip(&d.residuals_after) {
+            md.push_str(&format!(
+                "| {} | {} | {:.2} | {:.2} | {:+.2} | {:+.2} |\n",
+                a.label,
+                a.response.column(),
+                a.measured,
+                b.simulated,
+                a.z,
+                b.z
+            ));
+        }
+        md.push_str(&format!(
+            "\nchi^2/dof {} -> {}, weighted RMSE {:.2} % -> {:.2} %.\n\n",
+            fmt_opt(d.gap_before.chi2_per_dof, 2),
+            fmt_opt(d.gap_after.chi2_per_dof, 2),
+            d.gap_before.rmse,
+            d.gap_after.rmse
+        ));
+    } else {
+        md.push_str("Nothing was added.\n\n");
+    }
+    md.push_str(&format!(
+        "Charts: `residuals.png` (z per condition before and after){}.\n\nWall time of this invocation: {:.0} s.\n",
+        if d.candidates.is_empty() {
+            ""
+        } else {
+            ", `signatures.png` (each candidate's simulated signature per condition)"
+        },
+        d.wall_time_s
+    ));
+    crate::util::write_atomically(&dir.join("diagnosis.md"), md.as_bytes())?;
+    charts(d, dir)?;
+    Ok(())
+}
+
+fn charts(d: &Diagnosis, dir: &Path) -> anyhow::Result<()> {
+    use plotters::prelude::*;
+    let e = |e: &dyn std::fmt::Display| anyhow::anyhow!("chart: {e}");
+    let nc = d
+        .residuals_before
+        .iter()
+        .map(|p| p.condition + 1)
+        .max()
+        .unwrap_or(1);
+    // Residuals before/after.
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 460)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let zmax = d
+            .residuals_before
+            .iter()
+            .chain(&d.residuals_after)
+            .map(|p| p.z.abs())
+            .fold(3.0, f64::max)
+            * 1.1;
+        let mut ch = ChartBuilder::on(&root)
+            .caption(
+                "Standardised residuals per condition (o angle, x density; blue before, red after)",
+                ("sans-serif", 16),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(-0.5..nc as f64 - 0.5, -zmax..zmax)
+            .map_err(|x| e(&x))?;
+        ch.configure_mesh()
+            .x_desc("condition index")
+            .y_desc("z = (measured - simulated) / sigma")
+            .draw()
+            .map_err(|x| e(&x))?;
+        for (set, color, dx) in [
+            (&d.residuals_before, BLUE, -0.1),
+            (&d.residuals_after, RED, 0.1),
+        ] {
+            for p in set {
+                let x = p.condition as f64 + dx;
+                match p.response {
+                    Response::ReposeAngleDeg => {
+                        ch.draw_series(std::iter::once(Circle::new((x, p.z), 5, color.filled())))
+                            .map_err(|x| e(&x))?;
+                    }
+                    Response::BulkDensityKgM3 => {
+                        ch.draw_series(std::iter::once(Cross::new(
+                            (x, p.z),
+                            6,
+                            color.stroke_width(2),
+                        )))
+                        .map_err(|x| e(&x))?;
+                    }
+                }
+            }
+        }
+        for z in [-2.0, 0.0, 2.0] {
+            ch.draw_series(LineSeries::new(
+                [(-0.5, z), (nc as f64 - 0.5, z)],
+                BLACK.mix(if z == 0.0 { 0.6 } else { 0.25 }),
+            ))
+            .map_err(|x| e(&x))?;
+        }
+        root.present().map_err(|x| e(&x))?;
+    }
+    crate::doe::charts::svg_to_png(&svg, &dir.join("residuals.png")).map_err(|x| e(&x))?;
+    if d.candidates.is_empty() {
+        return Ok(());
+    }
+    // Signatures, relative to the baseline value (%), per candidate.
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (760, 460)).into_drawing_area();
+        root.fill(&WHITE).map_err(|x| e(&x))?;
+        let rel = |c: usize, r: Response, v: f64| -> f64 {
+            let base = d
+                .residuals_before
+                .iter()
+                .find(|p| p.condition == c && p.response == r)
+                .map_or(1.0, |p| p.simulated);
+            100.0 * v / base
+        };
+        let vmax = d
+            .candidates
+            .iter()
+            .flat_map(|c| c.signature.iter().map(|(ci, r, v)| rel(*ci, *r, *v).abs()))
+            .fold(5.0, f64::max)
+            * 1.1;
+        let mut ch = ChartBuilder::on(&root)
+            .caption(
+                "Candidate signatures: probe - model, % of the model (o angle, x density)",
+                ("sans-serif", 16),
+            )
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(-0.5..nc as f64 - 0.5, -vmax..vmax)
+            .map_err(|x| e(&x))?;
+        ch.configure_mesh()
+            .x_desc("condition index")
+            .y_desc("change, %")
+            .draw()
+            .map_err(|x| e(&x))?;
+        let colors = [BLUE, RED, GREEN, MAGENTA, CYAN, BLACK];
+        for (k, c) in d.candidates.iter().enumerate() {
+            let color = colors[k % colors.len()];
+            let dx = -0.3 + 0.6 * k as f64 / d.candidates.len().max(1) as f64;
+            for (ci, r, v) in &c.signature {
+                let pt = (*ci as f64 + dx, rel(*ci, *r, *v));
+                match r {
+                    Response::ReposeAngleDeg => ch
+                        .draw_series(std::iter::once(Circle::new(pt, 5, color.filled())))
+                        .map_err(|x| e(&x))?,
+                    Response::BulkDensityKgM3 => ch
+                        .draw_series(std::iter::once(Cross::new(pt, 6, color.stroke_width(2))))
+                        .map_err(|x| e(&x))?,
+                }
+                .label(c.effect.clone())
+                .legend(move |(x, y)| Circle::new((x, y), 5, color.filled()));
+            }
+        }
+        ch.configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|x| e(&x))?;
+        root.present().map_err(|x| e(&x))?;
+    }
+    crate::doe::charts::svg_to_png(&svg, &dir.join("signatures.png")).map_err(|x| e(&x))?;
+    Ok(())
+}

@@ -1,0 +1,268 @@
+//! The blind self-test of `gpudem diagnose`: synthetic measurements made by gpudem itself
+//! from the baseline model plus one hidden effect at a stated strength (or none), at a set
+//! of conditions, with replicates and realistic measurement noise; `diagnose`, started
+//! from the baseline, must name the hidden effect (or, where the conditions cannot
+//! identify it, say that it is ambiguous and name the discriminating measurement), and
+//! must name none in the null case.
+//!
+//! The measurements file written for each case holds only what a lab would have (test,
+//! conditions, responses, replicate): no hint of the truth. The truth runs use factory
+//! seeds disjoint from the diagnosis runs.
+
+use super::measurements::{Condition, MeasuredCondition, Measurements, Response};
+use super::{DiagnoseOptions, Diagnosis, condition_config, diagnose};
+use crate::config::Config;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use serde::Serialize;
+use std::collections::BTreeMap;
+
+/// One hidden truth.
+#[derive(Debug, Clone, Serialize)]
+pub struct Truth {
+    /// The hidden effect (None: the null case).
+    pub effect: Option<String>,
+    /// Its strength (the effect's parameter), when continuous.
+    pub value: f64,
+}
+
+/// The self-test plan.
+#[derive(Debug, Clone)]
+pub struct SelftestPlan {
+    /// Conditions (lift speed mm/s, cylinder diameter mm).
+    pub conditions: Vec<(f64, f64)>,
+    /// Measured replicates per condition (each a truth simulation plus noise).
+    pub measured_replicates: usize,
+    /// Measurement noise: angle standard deviation, deg.
+    pub angle_noise_deg: f64,
+    /// Measurement noise: bulk density, relative standard deviation.
+    pub density_noise_rel: f64,
+    /// The truths.
+    pub truths: Vec<Truth>,
+}
+
+impl SelftestPlan {
+    /// The standard blind suite: lift speeds 20, 50, 100 mm/s at 33 mm and diameters 25 and
+    /// 45 mm at 50 mm/s; two measured replicates; noise 0.75 deg and 2 %; truths: none,
+    /// cohesion 8e4 J/m^3, the measured size spread (std scale 1) and seed-wall friction
+    /// at 0.4 of its value.
+    pub fn standard() -> SelftestPlan {
+        SelftestPlan {
+            conditions: vec![
+                (50.0, 33.0),
+                (20.0, 33.0),
+                (100.0, 33.0),
+                (50.0, 25.0),
+                (50.0, 45.0),
+            ],
+            measured_replicates: 2,
+            angle_noise_deg: 0.75,
+            density_noise_rel: 0.02,
+            truths: vec![
+                Truth {
+                    effect: None,
+                    value: 0.0,
+                },
+                Truth {
+                    effect: Some("cohesion".into()),
+                    value: 8.0e4,
+                },
+                Truth {
+                    effect: Some("size_distribution".into()),
+                    value: 1.0,
+                },
+                Truth {
+                    effect: Some("wall_friction".into()),
+                    value: 0.4,
+                },
+            ],
+        }
+    }
+}
+
+/// One case's outcome.
+#[derive(Debug, Clone, Serialize)]
+pub struct CaseResult {
+    /// The truth.
+    pub truth: Truth,
+    /// What diagnose named.
+    pub named: Option<String>,
+    /// Reported ties.
+    pub ambiguous_with: Vec<String>,
+    /// Whether a discriminating measurement was named.
+    pub suggested_measurement: bool,
+    /// chi^2/dof before and after.
+    pub chi2_per_dof_before: Option<f64>,
+    /// See `chi2_per_dof_before`.
+    pub chi2_per_dof_after: Option<f64>,
+    /// Weighted RMSE before and after, %.
+    pub rmse_before: f64,
+    /// See `rmse_before`.
+    pub rmse_after: f64,
+    /// "named", "null: none named", "ambiguous, reported", or the failure.
+    pub outcome: String,
+    /// Whether the case passes its rule.
+    pub pass: bool,
+    /// Wall time of the case (truth runs + diagnosis), s.
+    pub wall_s: f64,
+}
+
+/// The baseline of the self-test: the model with the size spread off (so that the
+/// measured size spread is a hidden effect like the others).
+pub fn baseline(model: &Config) -> anyhow::Result<Config> {
+    Ok(model.modified(|s| {
+        s.effects.size_distribution.enabled = false;
+        s.effects.size_distribution.std_scale = 0.0;
+        s.effects.cohesion.enabled = false;
+        s.effects.cohesion.energy_density = 0.0;
+    })?)
+}
+
+/// Build the synthetic measurements of `truth` (simulated with seeds from 90 000 up).
+pub fn synthesize(
+    truth_cfg: &Config,
+    plan: &SelftestPlan,
+    opt: &DiagnoseOptions,
+    noise_seed: u64,
+    label: &str,
+) -> anyhow::Result<Measurements> {
+    let mut runs = Vec::new();
+    for (ci, (v, d)) in plan.conditions.iter().enumerate() {
+        let cond = Condition {
+            lift_speed_mm_s: Some(*v),
+            cylinder_diameter_mm: Some(*d),
+            fill_count: None,
+        };
+        let cfg = condition_config(truth_cfg, opt.profile, &cond)?;
+        for r in 0..plan.measured_replicates {
+            runs.push(crate::calibrate::PlannedRun {
+                key: format!("{}:truth:{label}/c{ci}/r{r}", opt.engine),
+                cfg: cfg.clone(),
+                seed: 90_000 + 1000 * ci as u64 + r as u64 + 1,
+                labels: BTreeMap::new(),
+            });
+        }
+    }
+    eprintln!("gpudem: selftest: truth {label}: {} runs", runs.len());
+    let recs = crate::calibrate::run_planned("selftest_truth", &runs, &opt.runner)?;
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(noise_seed);
+    let unit = Normal::new(0.0, 1.0).expect("unit normal");
+    let mut conditions = Vec::new();
+    for (ci, (v, d)) in plan.conditions.iter().enumerate() {
+        let mut values = BTreeMap::new();
+        for r in 0..plan.measured_replicates {
+            let rec = &recs[ci * plan.measured_replicates + r];
+            let a = rec.angle_deg.expect("finished") + plan.angle_noise_deg * unit.sample(&mut rng);
+            let b = rec.bulk_density_kg_m3.expect("finished")
+                * (1.0 + plan.density_noise_rel * unit.sample(&mut rng));
+            values
+                .entry(Response::ReposeAngleDeg)
+                .or_insert_with(Vec::new)
+                .push(a);
+            values
+                .entry(Response::BulkDensityKgM3)
+                .or_insert_with(Vec::new)
+                .push(b);
+        }
+        conditions.push(MeasuredCondition {
+            test: "repose_lift".into(),
+            condition: Condition {
+                lift_speed_mm_s: Some(*v),
+                cylinder_diameter_mm: Some(*d),
+                fill_count: None,
+            },
+            values,
+        });
+    }
+    Ok(Measurements {
+        source: format!("measured.csv (synthetic, case {label})"),
+        conditions,
+    })
+}
+
+/// Run every case of `plan` from `model`'s self-test baseline. All cases share one
+/// runs.jsonl (`opt.runner.out`), so the diagnosis runs common to the cases (the
+/// baseline and the candidate signatures at the same conditions and seeds) run once.
+pub fn run(
+    model: &Config,
+    plan: &SelftestPlan,
+    opt: &DiagnoseOptions,
+) -> anyhow::Result<Vec<CaseResult>> {
+    let base = baseline(model)?;
+    let mut out = Vec::new();
+    for (k, truth) in plan.truths.iter().enumerate() {
+        let t = std::time::Instant::now();
+        let label = truth.effect.clone().unwrap_or_else(|| "none".into());
+        let truth_cfg = match &truth.effect {
+            None => base.clone(),
+            Some(name) => {
+                let e = super::effects::by_name(name)
+                    .ok_or_else(|| anyhow::anyhow!("selftest: unknown effect {name}"))?;
+                e.apply(&base, truth.value)?
+            }
+        };
+        let meas = synthesize(&truth_cfg, plan, opt, 7 + k as u64, &label)?;
+        let dir = opt.report_dir.join(&label);
+        std::fs::create_dir_all(&dir)?;
+        crate::util::write_atomically(&dir.join("measured.csv"), meas.to_csv().as_bytes())?;
+        let case_opt = DiagnoseOptions {
+            report_dir: dir,
+            ..opt.clone()
+        };
+        let d: Diagnosis = diagnose(&base, &meas, &case_opt)?;
+        let truth_name = truth.effect.clone();
+        let (outcome, pass) = match (&truth_name, &d.named_effect) {
+            (None, None) => ("null: none named".to_string(), true),
+            (None, Some(n)) => (format!("FALSE POSITIVE: named {n}"), false),
+            (Some(t), Some(n)) if t == n && d.ambiguous_with.is_empty() => ("named".into(), true),
+            (Some(t), Some(n))
+                if (t == n || d.ambiguous_with.contains(t))
+                    && d.suggested_measurement.is_some() =>
+            {
+                (
+                    "ambiguous, reported with the discriminating measurement".into(),
+                    true,
+                )
+            }
+            (Some(_), Some(n)) => (format!("WRONG: named {n}"), false),
+            (Some(_), None) => (format!("MISSED: {}", d.verdict), false),
+        };
+        out.push(CaseResult {
+            truth: truth.clone(),
+            named: d.named_effect.clone(),
+            ambiguous_with: d.ambiguous_with.clone(),
+            suggested_measurement: d.suggested_measurement.is_some(),
+            chi2_per_dof_before: d.gap_before.chi2_per_dof,
+            chi2_per_dof_after: d.gap_after.chi2_per_dof,
+            rmse_before: d.gap_before.rmse,
+            rmse_after: d.gap_after.rmse,
+            outcome,
+            pass,
+            wall_s: t.elapsed().as_secs_f64(),
+        });
+    }
+    let mut md = String::from(
+        "# gpudem diagnose --selftest\n\n| truth | strength | named | ambiguous with | chi^2/dof before | after | RMSE before % | after % | outcome | wall s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for c in &out {
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {:.0} |\n",
+            c.truth.effect.as_deref().unwrap_or("none"),
+            c.truth.value,
+            c.named.as_deref().unwrap_or("none"),
+            c.ambiguous_with.join(", "),
+            super::fmt_opt(c.chi2_per_dof_before, 2),
+            super::fmt_opt(c.chi2_per_dof_after, 2),
+            c.rmse_before,
+            c.rmse_after,
+            c.outcome,
+            c.wall_s
+        ));
+    }
+    crate::util::write_atomically(&opt.report_dir.join("selftest.md"), md.as_bytes())?;
+    crate::util::write_atomically(
+        &opt.report_dir.join("selftest.json"),
+        serde_json::to_string_pretty(&out)?.as_bytes(),
+    )?;
+    Ok(out)
+}

@@ -260,6 +260,29 @@ pub fn run_repose(
     run_repose_on(cfg, seed, out, adapter_note, &mut sim, rig)
 }
 
+/// A CPU-reference estimate of one run's wall time, s, and the cost per sphere-step, s,
+/// from a 300-step probe of the filling rig: spheres x (0.4 s fill + lift + 0.3 s settle)
+/// / dt steps at the probed cost (the probe sees few spheres, so it is a rough figure).
+pub fn estimate_run_seconds(cfg: &Config) -> anyhow::Result<(f64, f64)> {
+    let s = cfg.scene();
+    let mut rig = rig::build(cfg, 1).map_err(|e| anyhow::anyhow!(e))?;
+    let t = std::time::Instant::now();
+    for _ in 0..300 {
+        rig.factory
+            .update(&mut rig.world)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        rig.world.step()?;
+    }
+    let per_sphere_step =
+        t.elapsed().as_secs_f64() / (300.0 * rig.world.sphere_count().max(1) as f64);
+    let spheres = f64::from(s.rig.factory.count * s.effects.shape.spheres_per_seed);
+    let sim_time = 0.4 + s.rig.cylinder_height / s.rig.lift_speed + 0.3;
+    Ok((
+        spheres * (sim_time / f64::from(rig.world.dt)) * per_sphere_step,
+        per_sphere_step,
+    ))
+}
+
 /// Run the rig's phases on any [`Sim`]; `rig` supplies the factory and geometry (its own
 /// `world` field is ignored: the sim's world is the one stepped).
 pub fn run_repose_on<S: Sim>(

@@ -245,6 +245,52 @@ pub fn head_on_cases() -> Vec<Case> {
     ]
 }
 
+/// Cohesion (simplified JKR, F_c = k pi R* delta): two equal spheres in zero gravity,
+/// touching with a small overlap and at rest, are pulled together and settle (damped) where
+/// the Hertz force balances the attraction: 4/3 E* sqrt(R*) delta^(3/2) = k pi R* delta, so
+/// delta_eq = (3 pi k sqrt(R*) / (4 E*))^2.
+pub fn cohesion_case() -> Case {
+    let m = mats();
+    let k = 1.0e5;
+    let pp = pair(&m.seed, &m.seed, 0.3, 0.5, 0.0).with_cohesion(k);
+    let r = R;
+    let r_eff = r / 2.0;
+    let want =
+        (3.0 * std::f64::consts::PI * k * r_eff.sqrt() / (4.0 * f64::from(pp.e_star))).powi(2);
+    let tpl = sphere_template(r, m.seed.density, 64);
+    let m_eff = tpl.mass / 2.0;
+    let tc = hertz_contact_time(m_eff, r_eff, f64::from(pp.e_star), 0.01);
+    let mut w = World::new(Vec3::ZERO, (tc / 100.0) as f32, pp, pp, options(false));
+    let a = w.add_template(tpl.clone());
+    let b = w.add_template(tpl);
+    let x = (r - 0.25 * want) as f32; // overlap want / 2 to start
+    w.add_body(
+        a,
+        Vec3::new(-x, 0.0, 0.0),
+        Quat::IDENTITY,
+        Vec3::ZERO,
+        Vec3::ZERO,
+    );
+    w.add_body(
+        b,
+        Vec3::new(x, 0.0, 0.0),
+        Quat::IDENTITY,
+        Vec3::ZERO,
+        Vec3::ZERO,
+    );
+    for _ in 0..20_000 {
+        w.step().expect("stable");
+    }
+    let overlap = 2.0 * r - f64::from(w.bodies[1].pos.x - w.bodies[0].pos.x);
+    relative_case(
+        "cohesion: equilibrium overlap of two spheres = (3 pi k sqrt(R*) / 4 E*)^2 (k = 1e5 J/m^3)",
+        overlap,
+        want,
+        0.002,
+        "m (f32 positions of 2e-3 m resolve 2.4e-10 m = 2.5e-5 of the overlap; the rest is what 20 000 steps leave of the damped oscillation)",
+    )
+}
+
 /// A 5-sphere seed of mean size lying flat on a plate, settled.
 fn settled_seed(mu_s: f64, mu_r: f64) -> World {
     let m = mats();
@@ -668,6 +714,7 @@ pub fn run_all(pour_clumps: u32, pour_time: f64) -> (Vec<Case>, PourStats) {
     let mut cases = restitution_cases();
     cases.push(hertz_duration_case());
     cases.extend(head_on_cases());
+    cases.push(cohesion_case());
     cases.extend(incline_cases());
     cases.push(rolling_case());
     cases.extend(free_rotation_cases());

@@ -159,14 +159,66 @@ fn run_with_a_bad_value_prints_field_value_rule_and_exits_2() {
 }
 
 #[test]
-fn unimplemented_commands_say_so_and_exit_nonzero() {
-    for args in [vec!["diagnose"], vec!["diagnose", "--model", "m.toml"]] {
+fn diagnose_refuses_bad_input_with_the_field_the_value_and_the_rule() {
+    let dir = std::env::temp_dir().join(format!("gpudem-diag-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad_csv = dir.join("bad.csv");
+    std::fs::write(
+        &bad_csv,
+        "test,lift_speed_mm_s,repose_angle_deg\nrepose_lift,50,38.5\nrepose_lift,fast,38.0\n",
+    )
+    .unwrap();
+    let good_csv = dir.join("good.csv");
+    std::fs::write(&good_csv, "test,repose_angle_deg\nrepose_lift,38.5\n").unwrap();
+    let cases: [(Vec<&str>, &str); 5] = [
+        (vec!["diagnose"], "--measured"),
+        (
+            vec![
+                "diagnose",
+                "--model",
+                "no_such_model.toml",
+                "--measured",
+                good_csv.to_str().unwrap(),
+            ],
+            "no_such_model.toml",
+        ),
+        (
+            vec!["diagnose", "--measured", bad_csv.to_str().unwrap()],
+            "row 3, column `lift_speed_mm_s` = \"fast\": not a number",
+        ),
+        (
+            vec![
+                "diagnose",
+                "--measured",
+                good_csv.to_str().unwrap(),
+                "--candidates",
+                "magic",
+            ],
+            "unknown effect `magic`",
+        ),
+        (
+            vec![
+                "diagnose",
+                "--measured",
+                good_csv.to_str().unwrap(),
+                "--replicates",
+                "1",
+            ],
+            "--replicates 1",
+        ),
+    ];
+    for (args, want) in cases {
         let out = Command::new(env!("CARGO_BIN_EXE_gpudem"))
             .args(&args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
             .output()
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(3), "{args:?}: {stderr}");
-        assert!(stderr.contains("not implemented yet"), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(want),
+            "{args:?}: wanted {want:?} in {stderr}"
+        );
     }
+    std::fs::remove_dir_all(&dir).ok();
 }

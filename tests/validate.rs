@@ -30,6 +30,11 @@ fn head_on_impact_conserves_momentum_and_recovers_restitution() {
 }
 
 #[test]
+fn cohesive_spheres_settle_at_the_closed_form_overlap() {
+    check(&[validate::cohesion_case()]);
+}
+
+#[test]
 fn clump_sticks_below_the_friction_angle_and_slides_at_g_sin_minus_mu_cos_above() {
     check(&validate::incline_cases());
 }

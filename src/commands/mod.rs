@@ -62,13 +62,6 @@ pub(crate) fn print_json<T: Serialize>(v: &T) -> CmdResult {
     Ok(())
 }
 
-fn not_implemented(command: &str, detail: &str) -> CmdError {
-    CmdError::NotImplemented {
-        command: command.to_string(),
-        detail: detail.to_string(),
-    }
-}
-
 /// `gpudem adapters [--json]`.
 pub fn adapters(json: bool) -> CmdResult {
     let list = context::list_adapters();
@@ -247,20 +240,9 @@ pub fn calibrate(
     });
     // Plan, with an estimate from a short throughput probe (300 steps of the filling rig).
     let s = run_cfg.scene();
-    let mut rig =
-        crate::scene::rig::build(&run_cfg, 1).map_err(|e| CmdError::Other(anyhow::anyhow!(e)))?;
-    let t = std::time::Instant::now();
-    for _ in 0..300 {
-        rig.factory
-            .update(&mut rig.world)
-            .map_err(|e| CmdError::Other(anyhow::anyhow!("{e}")))?;
-        rig.world.step().map_err(|e| CmdError::Other(e.into()))?;
-    }
-    let per_sphere_step =
-        t.elapsed().as_secs_f64() / (300.0 * rig.world.sphere_count().max(1) as f64);
     let spheres = (s.rig.factory.count * s.effects.shape.spheres_per_seed) as f64;
-    let sim_time = 0.4 + s.rig.cylinder_height / s.rig.lift_speed + 0.3;
-    let per_run = spheres * (sim_time / f64::from(rig.world.dt)) * per_sphere_step;
+    let (per_run, per_sphere_step) =
+        crate::run::estimate_run_seconds(&run_cfg).map_err(CmdError::Other)?;
     let runs = 13 + 5 + 23 + 4;
     let engine = match &gpu {
         Some(g) => format!(
@@ -448,11 +430,6 @@ pub fn measure(
         m.dropped_components
     );
     Ok(())
-}
-
-/// A command that does not exist yet.
-pub fn unimplemented_command(command: &str, detail: &str) -> CmdResult {
-    Err(not_implemented(command, detail))
 }
 
 /// Engines `gpudem bench` times.

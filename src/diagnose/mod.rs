@@ -14,14 +14,19 @@
 //!    against chi^2(N): p > 0.05 means "no missing effect detected", and the diagnosis
 //!    stops there.
 //! 2. **Candidates.** Each candidate's signature is simulated (its probe setting, or its
-//!    other discrete variant, at every condition with the same seeds), and so is a step of
-//!    each refitted calibrated parameter. The response is taken as linear between the
+//!    other discrete variant, at every condition) against a second, independent set of
+//!    baseline runs, and so is a step of each refitted calibrated parameter. The response is taken as linear between the
 //!    simulated settings (a local design in coded units x: 0 baseline, 1 probe) and the
-//!    coded values are fitted by weighted least squares, bounded to the physical ranges:
+//!    coded values are fitted by weighted least squares with effective variances (the
+//!    prediction mixes independently simulated means; see `Surrogate::sigma`), bounded to
+//!    the physical ranges:
 //!    M0 refits only the calibrated parameters (a re-calibration), M1 = M0 + one effect.
-//!    Nested models are compared by the likelihood-ratio test (known variances):
-//!    chi^2_M0 - chi^2_M1 ~ chi^2(1), and by Akaike's criterion dAIC = dchi^2 + 2 dk,
-//!    which charges each extra parameter 2.
+//!    Nested models are compared by the extra-sum-of-squares F test,
+//!    F = (chi^2_M0 - chi^2_M1) / (chi^2_M1 / dof_M1) ~ F(1, dof_M1), which estimates the
+//!    residual scale rather than trusting variances from two replicates, and by Akaike's
+//!    criterion with that scale estimated, dAIC = N ln(chi^2_M1 / chi^2_M0) + 2 dk, which
+//!    charges each extra parameter 2. The simulation spread in step 2 is pooled per
+//!    condition and response over every simulated variant (small piles scatter more).
 //! 3. **Name.** A candidate is significant when its p < 0.05 / (number of candidates)
 //!    (Bonferroni) and its dAIC < 0; the named effect is the significant one with the
 //!    smallest chi^2. Significant candidates within 2 of its AIC are reported as
@@ -43,9 +48,24 @@ use crate::config::Config;
 use faer::linalg::solvers::DenseSolveCore;
 use measurements::{Condition, Measurements, Response};
 use serde::Serialize;
-use statrs::distribution::{ChiSquared, ContinuousCDF};
+use statrs::distribution::{ChiSquared, ContinuousCDF, FisherSnedecor};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+
+/// A fitted parameter to 4 significant digits: far below what the fit resolves, and the
+/// augmented config (whose hash names its runs) does not depend on the last bits of a
+/// least-squares solution.
+fn round_sig(v: f64) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let p = 10f64.powi(3 - v.abs().log10().floor() as i32);
+    (v * p).round() / p
+}
+
+/// Seed offset of the reference baseline and the probes (the residuals' baseline and the
+/// augmented model use offset 0).
+const SIGNATURE_SEEDS: u64 = 500_000;
 
 /// How the scene of a condition is built.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -127,9 +147,9 @@ pub struct CandidateResult {
     pub chi2_per_dof: Option<f64>,
     /// chi^2 of M1.
     pub chi2: f64,
-    /// AIC(M1) - AIC(M0).
+    /// AIC(M1) - AIC(M0), residual scale estimated (N ln(chi2_1/chi2_0) + 2).
     pub delta_ic: f64,
-    /// Likelihood-ratio p-value of M1 against M0.
+    /// F-test p-value of M1 against M0 (None: no degrees of freedom left).
     pub p_value: Option<f64>,
     /// Significant by the rule of step 3.
     pub significant: bool,
@@ -167,6 +187,9 @@ pub struct Diagnosis {
     pub measurement_sd: BTreeMap<String, (f64, bool)>,
     /// Pooled simulation replicate standard deviation per response.
     pub simulation_sd: BTreeMap<String, f64>,
+    /// The same per condition (pooled over the simulated variants): (condition, response,
+    /// sd); the yardstick of step 2 on.
+    pub simulation_sd_by_condition: Vec<(usize, Response, f64)>,
     /// Simulations run or reused.
     pub simulations: usize,
     /// Wall time of this invocation, s.
@@ -192,7 +215,9 @@ pub fn condition_config(
         None => count_ref * ratio * ratio,
     };
     let speed = c.lift_speed_mm_s.map_or(s.rig.lift_speed, |v| v / 1000.0);
-    let plate = s.rig.plate_size.min(0.12 / g.max(1e-9)).max(0.12) * ratio.max(1.0);
+    // The quick plate: 0.12 m at the model's diameter (the calibration's quick rig), wider
+    // with the cylinder.
+    let plate = 0.12 * ratio.max(1.0);
     Ok(model.modified(|s| {
         s.rig.cylinder_inner_diameter = g * d_mm / 1000.0;
         s.rig.factory.count = count.round().max(10.0) as u32;
@@ -240,6 +265,7 @@ fn simulate_variant(
     model: &Config,
     meas: &Measurements,
     opt: &DiagnoseOptions,
+    seed_offset: u64,
 ) -> anyhow::Result<VariantRuns> {
     let mut runs = Vec::new();
     for (ci, mc) in meas.conditions.iter().enumerate() {
@@ -251,7 +277,7 @@ fn simulate_variant(
             runs.push(PlannedRun {
                 key: format!("{}:{label}/c{ci}/r{r}", opt.engine),
                 cfg: cfg.clone(),
-                seed: opt.seed_base + 1000 * ci as u64 + r as u64 + 1,
+                seed: opt.seed_base + seed_offset + 1000 * ci as u64 + r as u64 + 1,
                 labels,
             });
         }
@@ -326,8 +352,15 @@ struct Surrogate<'a> {
 }
 
 impl Surrogate<'_> {
-    fn sigma(&self, i: usize) -> f64 {
-        (self.points[i].var_m + self.var_sim[i]).sqrt()
+    /// Standard uncertainty of m - y(x) at point i. The prediction
+    /// y(x) = y_base + sum x_j (y_j - y_ref) mixes simulated means, each with variance
+    /// var_sim (y_ref the independent reference baseline; the probes share its seeds, which
+    /// is ignored, an overestimate of the variance), so its variance is
+    /// var_sim (1 + (sum x_j)^2 + sum x_j^2) (Orear's effective-variance method).
+    fn sigma(&self, i: usize, x: &[f64]) -> f64 {
+        let s: f64 = x.iter().sum();
+        let f = 1.0 + s * s + x.iter().map(|v| v * v).sum::<f64>();
+        (self.points[i].var_m + self.var_sim[i] * f).sqrt()
     }
 
     fn predict(&self, i: usize, x: &[f64]) -> f64 {
@@ -341,16 +374,40 @@ impl Surrogate<'_> {
     fn chi2(&self, x: &[f64], use_point: &dyn Fn(usize) -> bool) -> f64 {
         (0..self.points.len())
             .filter(|i| use_point(*i))
-            .map(|i| ((self.points[i].m - self.predict(i, x)) / self.sigma(i)).powi(2))
+            .map(|i| ((self.points[i].m - self.predict(i, x)) / self.sigma(i, x)).powi(2))
             .sum()
     }
 
-    /// Bounded weighted least squares: `bounds[j]` = None fixes x_j at its start value.
+    /// Bounded weighted least squares, iteratively reweighted with the effective
+    /// variances at the current x (20 rounds); `bounds[j]` = None fixes x_j at its start
+    /// value. Of the iterates, the one with the smallest chi^2 is returned.
     fn fit(
         &self,
         start: &[f64],
         bounds: &[Option<(f64, f64)>],
         use_point: &dyn Fn(usize) -> bool,
+    ) -> Vec<f64> {
+        let mut x = start.to_vec();
+        let mut best = (self.chi2(&x, use_point), x.clone());
+        for _ in 0..20 {
+            let weights: Vec<f64> = (0..self.points.len())
+                .map(|i| 1.0 / self.sigma(i, &x).powi(2))
+                .collect();
+            x = self.wls(start, bounds, use_point, &weights);
+            let c = self.chi2(&x, use_point);
+            if c < best.0 {
+                best = (c, x.clone());
+            }
+        }
+        best.1
+    }
+
+    fn wls(
+        &self,
+        start: &[f64],
+        bounds: &[Option<(f64, f64)>],
+        use_point: &dyn Fn(usize) -> bool,
+        weights: &[f64],
     ) -> Vec<f64> {
         let mut x = start.to_vec();
         let mut free: Vec<usize> = (0..x.len()).filter(|j| bounds[*j].is_some()).collect();
@@ -362,7 +419,7 @@ impl Surrogate<'_> {
             let mut a = faer::Mat::<f64>::zeros(k, k);
             let mut b = faer::Mat::<f64>::zeros(k, 1);
             for i in (0..self.points.len()).filter(|i| use_point(*i)) {
-                let w = 1.0 / self.sigma(i).powi(2);
+                let w = weights[i];
                 let mut fixed = self.base[i];
                 for j in 0..x.len() {
                     if !free.contains(&j) {
@@ -435,12 +492,28 @@ pub fn diagnose(
     let per_variant = nc * opt.replicates;
     eprintln!(
         "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
-         variants: the model, then (if a gap is found) {} refitted-parameter step(s), {} candidate(s), \
+         variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {} candidate(s), \
          and the augmented model: at most {} runs",
         opt.replicates,
         opt.refit.len(),
         cands.len(),
-        per_variant * (2 + opt.refit.len() + cands.len())
+        per_variant * (3 + opt.refit.len() + cands.len())
+    );
+    let mut est = 0.0;
+    for mc in &meas.conditions {
+        est += crate::run::estimate_run_seconds(&condition_config(
+            model,
+            opt.profile,
+            &mc.condition,
+        )?)?
+        .0;
+    }
+    let per_variant_s = est * opt.replicates as f64 / opt.runner.threads.max(1) as f64;
+    eprintln!(
+        "gpudem: diagnose estimate (CPU-reference probe, {} threads): ~{:.0} s per variant, ~{:.0} min at most (cohesive variants run ~2-3x longer)",
+        opt.runner.threads,
+        per_variant_s,
+        per_variant_s * (3 + opt.refit.len() + cands.len()) as f64 / 60.0
     );
 
     // The measured points and their uncertainties.
@@ -475,7 +548,7 @@ pub fn diagnose(
         }
     }
 
-    let base = simulate_variant("model", model, meas, opt)?;
+    let base = simulate_variant("model", model, meas, opt, 0)?;
     let mut variants: Vec<&VariantRuns> = vec![&base];
     let sim_sd = |vs: &[&VariantRuns], r: Response| -> f64 {
         let groups: Vec<&Vec<f64>> = vs
@@ -484,30 +557,31 @@ pub fn diagnose(
             .collect();
         pooled_sd(&groups).map_or(0.0, |p| p.0)
     };
-    let residuals = |vr: &VariantRuns, var_sim: &dyn Fn(Response) -> f64| -> Vec<PointResidual> {
-        points
-            .iter()
-            .map(|p| {
-                let y = vr.mean(p.c, p.r);
-                let sigma = (p.var_m + var_sim(p.r)).sqrt();
-                PointResidual {
-                    condition: p.c,
-                    label: meas.conditions[p.c].condition.label(),
-                    response: p.r,
-                    measured: p.m,
-                    simulated: y,
-                    sigma,
-                    z: (p.m - y) / sigma,
-                }
-            })
-            .collect()
-    };
+    let residuals =
+        |vr: &VariantRuns, var_sim: &dyn Fn(usize, Response) -> f64| -> Vec<PointResidual> {
+            points
+                .iter()
+                .map(|p| {
+                    let y = vr.mean(p.c, p.r);
+                    let sigma = (p.var_m + var_sim(p.c, p.r)).sqrt();
+                    PointResidual {
+                        condition: p.c,
+                        label: meas.conditions[p.c].condition.label(),
+                        response: p.r,
+                        measured: p.m,
+                        simulated: y,
+                        sigma,
+                        z: (p.m - y) / sigma,
+                    }
+                })
+                .collect()
+        };
     let n_sim = opt.replicates as f64;
     let sd0: BTreeMap<Response, f64> = Response::ALL
         .iter()
         .map(|r| (*r, sim_sd(&variants, *r)))
         .collect();
-    let res_before = residuals(&base, &|r| sd0[&r].powi(2) / n_sim);
+    let res_before = residuals(&base, &|_, r| sd0[&r].powi(2) / n_sim);
     let gap_before = gap(&res_before, 0);
     let mut simulations = per_variant;
 
@@ -545,6 +619,7 @@ pub fn diagnose(
             residuals_before: res_before,
             measurement_sd,
             simulation_sd: sd0.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
+            simulation_sd_by_condition: Vec::new(),
             simulations,
             wall_time_s: start.elapsed().as_secs_f64(),
         };
@@ -552,6 +627,13 @@ pub fn diagnose(
     }
 
     // Signatures: refitted calibrated parameters, then the candidates.
+    // The signatures are differences from a second, independent set of baseline runs
+    // (other seeds), never from the runs the residuals use: a signature taken against the
+    // residuals' own baseline carries that baseline's noise, and a fit would then "explain"
+    // pure noise (found by the null case of the self-test). The probes share the
+    // reference's seeds (common random numbers: less noise in each difference).
+    let reference = simulate_variant("model:reference", model, meas, opt, SIGNATURE_SEEDS)?;
+    simulations += per_variant;
     let mut dir_runs: Vec<VariantRuns> = Vec::new();
     let mut dir_values: Vec<(f64, f64)> = Vec::new(); // (current, probe) per refit direction
     for (path, step) in &opt.refit {
@@ -567,6 +649,7 @@ pub fn diagnose(
             &cfg,
             meas,
             opt,
+            SIGNATURE_SEEDS,
         )?);
         dir_values.push((cur, probe));
         simulations += per_variant;
@@ -577,20 +660,38 @@ pub fn diagnose(
             Some(p) => (e.apply(model, p)?, format!("{}={p}", e.name)),
             None => (e.apply(model, 0.0)?, format!("{}:variant", e.name)),
         };
-        cand_runs.push(simulate_variant(&label, &cfg, meas, opt)?);
+        cand_runs.push(simulate_variant(&label, &cfg, meas, opt, SIGNATURE_SEEDS)?);
         simulations += per_variant;
     }
+    variants.push(&reference);
     variants.extend(dir_runs.iter());
     variants.extend(cand_runs.iter());
     let sd: BTreeMap<Response, f64> = Response::ALL
         .iter()
         .map(|r| (*r, sim_sd(&variants, *r)))
         .collect();
-    let var_sim: Vec<f64> = points.iter().map(|p| sd[&p.r].powi(2) / n_sim).collect();
+    // The simulation spread per condition and response, pooled over every simulated
+    // variant (one degree of freedom each with two replicates): small piles scatter more
+    // than large ones, and one pooled number would understate their spread.
+    let sd_c: BTreeMap<(usize, Response), f64> = (0..nc)
+        .flat_map(|c| Response::ALL.into_iter().map(move |r| (c, r)))
+        .map(|(c, r)| {
+            let groups: Vec<&Vec<f64>> = variants.iter().map(|v| &v.values[c][&r]).collect();
+            ((c, r), pooled_sd(&groups).map_or(sd[&r], |p| p.0))
+        })
+        .collect();
+    let var_sim: Vec<f64> = points
+        .iter()
+        .map(|p| sd_c[&(p.c, p.r)].powi(2) / n_sim)
+        .collect();
+    // The gap of the model as given, again with these better estimates (so that before
+    // and after are measured with the same yardstick).
+    let res_before = residuals(&base, &|c, r| sd_c[&(c, r)].powi(2) / n_sim);
+    let gap_before = gap(&res_before, 0);
     let sig = |v: &VariantRuns| -> Vec<f64> {
         points
             .iter()
-            .map(|p| v.mean(p.c, p.r) - base.mean(p.c, p.r))
+            .map(|p| v.mean(p.c, p.r) - reference.mean(p.c, p.r))
             .collect()
     };
     let nref = opt.refit.len();
@@ -643,7 +744,10 @@ pub fn diagnose(
             .zip(&dir_values)
             .zip(x)
             .map(|(((path, _), (cur, probe)), xj)| {
-                (path.clone(), serde_json::json!(cur + xj * (probe - cur)))
+                (
+                    path.clone(),
+                    serde_json::json!(round_sig(cur + xj * (probe - cur))),
+                )
             })
             .collect()
     };
@@ -652,7 +756,8 @@ pub fn diagnose(
         parameters: refit_params(&x0),
         chi2_per_dof: (dof0 > 0).then(|| chi2_m0 / dof0 as f64),
         chi2: chi2_m0,
-        delta_ic: 2.0 * nref as f64 + chi2_m0 - gap_before.chi2,
+        delta_ic: points.len() as f64 * (chi2_m0.max(1e-300) / gap_before.chi2.max(1e-300)).ln()
+            + 2.0 * nref as f64,
         p_value: chi2_p(chi2_m0, dof0),
         significant: false,
         signature: Vec::new(),
@@ -688,15 +793,23 @@ pub fn diagnose(
         let chi2_1 = s1.chi2(&x1, &all_points);
         let dof1 = dof0 - 1;
         let drop = (chi2_m0 - chi2_1).max(0.0);
-        let p = (dof1 >= 0).then(|| 1.0 - ChiSquared::new(1.0).expect("dof 1").cdf(drop));
-        let delta_ic = chi2_1 - chi2_m0 + 2.0;
+        // Extra-sum-of-squares F test (nested weighted least squares): F = drop / (chi2_1 /
+        // dof1) ~ F(1, dof1). It estimates the residual scale instead of trusting the
+        // replicate variances, which two replicates per condition estimate poorly.
+        let p = (dof1 > 0).then(|| {
+            let f = drop / (chi2_1 / dof1 as f64).max(1e-300);
+            FisherSnedecor::new(1.0, dof1 as f64).map_or(f64::NAN, |d| 1.0 - d.cdf(f))
+        });
+        // AIC with the residual scale estimated: N ln(chi2 / N) + 2 k.
+        let npts = points.len() as f64;
+        let delta_ic = npts * (chi2_1.max(1e-300) / chi2_m0.max(1e-300)).ln() + 2.0;
         let mut params = refit_params(&x1[..nref]);
         let xe = x1[nref];
         match (e.current(model), e.probe(model)) {
             (Some(cur), Some(probe)) => {
                 params.insert(
                     e.parameter.as_ref().expect("continuous").name.into(),
-                    serde_json::json!(cur + xe * (probe - cur)),
+                    serde_json::json!(round_sig(cur + xe * (probe - cur))),
                 );
             }
             _ => {
@@ -750,7 +863,7 @@ pub fn diagnose(
                 } else {
                     &cand_runs[k]
                 };
-                y += xj * (v.mean(c, r) - base.mean(c, r));
+                y += xj * (v.mean(c, r) - reference.mean(c, r));
             }
             y
         };
@@ -758,7 +871,7 @@ pub fn diagnose(
         for c in 0..nc {
             for r in Response::ALL {
                 let (ya, yb) = (pred(a, c, r), pred(b, c, r));
-                let s = (2.0 * sd[&r].powi(2) / n_sim).sqrt().max(1e-12);
+                let s = (2.0 * sd_c[&(c, r)].powi(2) / n_sim).sqrt().max(1e-12);
                 let score = (ya - yb).abs() / s;
                 if score > bestp.2 {
                     bestp = (c, r, score, ya, yb);
@@ -796,10 +909,12 @@ pub fn diagnose(
             let (x1, _) = &fits[b];
             let mut cfg = model.clone();
             for (((path, _), (cur, probe)), xj) in opt.refit.iter().zip(&dir_values).zip(x1) {
-                cfg = cfg.with_model_parameter(path, cur + xj * (probe - cur))?;
+                cfg = cfg.with_model_parameter(path, round_sig(cur + xj * (probe - cur)))?;
             }
             cfg = match (e.current(model), e.probe(model)) {
-                (Some(cur), Some(probe)) => e.apply(&cfg, cur + x1[nref] * (probe - cur))?,
+                (Some(cur), Some(probe)) => {
+                    e.apply(&cfg, round_sig(cur + x1[nref] * (probe - cur)))?
+                }
                 _ => e.apply(&cfg, 0.0)?,
             };
             (Some(cfg), Some(e.name.to_string()))
@@ -818,16 +933,16 @@ pub fn diagnose(
                 )
                 .as_bytes(),
             )?;
-            let after = simulate_variant("augmented", cfg, meas, opt)?;
+            let after = simulate_variant("augmented", cfg, meas, opt, 0)?;
             simulations += per_variant;
-            let ra = residuals(&after, &|r| sd[&r].powi(2) / n_sim);
+            let ra = residuals(&after, &|c, r| sd_c[&(c, r)].powi(2) / n_sim);
             (gap(&ra, nref + 1), ra)
         }
         None => (gap_before.clone(), res_before.clone()),
     };
     let verdict = match (&named, ambiguous.is_empty()) {
         (Some(n), true) => format!(
-            "missing effect: {n} (likelihood-ratio p = {:.2e}, dAIC = {:.1}); chi^2/dof {:.2} -> {:.2} with it added",
+            "missing effect: {n} (F-test p = {:.2e}, dAIC = {:.1}); chi^2/dof {:.2} -> {:.2} with it added",
             results[best.expect("named")].p_value.unwrap_or(f64::NAN),
             results[best.expect("named")].delta_ic,
             gap_before.chi2_per_dof.unwrap_or(f64::NAN),
@@ -865,6 +980,7 @@ pub fn diagnose(
         residuals_after: res_after,
         measurement_sd,
         simulation_sd: sd.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
+        simulation_sd_by_condition: sd_c.iter().map(|((c, r), s)| (*c, *r, *s)).collect(),
         simulations,
         wall_time_s: start.elapsed().as_secs_f64(),
     };
@@ -935,7 +1051,7 @@ fn write_report(
         d.gap_before.rmse
     ));
     if !d.candidates.is_empty() {
-        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: likelihood ratio against the re-calibration alone (chi^2(1)), Bonferroni over the candidates; dAIC charges the extra parameter 2.\n\n");
+        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: extra-sum-of-squares F test against the re-calibration alone (F(1, dof)), Bonferroni over the candidates; dAIC = N ln(chi^2_1/chi^2_0) + 2 charges the extra parameter 2.\n\n");
         md.push_str("| model | fitted parameters | chi^2 | chi^2/dof | dAIC | p | held-out chi^2/point | significant |\n|---|---|---|---|---|---|---|---|\n");
         for c in std::iter::once(&d.recalibration).chain(&d.candidates) {
             md.push_str(&format!(
@@ -1133,19 +1249,27 @@ fn charts(d: &Diagnosis, dir: &Path) -> anyhow::Result<()> {
         for (k, c) in d.candidates.iter().enumerate() {
             let color = colors[k % colors.len()];
             let dx = -0.3 + 0.6 * k as f64 / d.candidates.len().max(1) as f64;
-            for (ci, r, v) in &c.signature {
-                let pt = (*ci as f64 + dx, rel(*ci, *r, *v));
-                match r {
-                    Response::ReposeAngleDeg => ch
-                        .draw_series(std::iter::once(Circle::new(pt, 5, color.filled())))
-                        .map_err(|x| e(&x))?,
-                    Response::BulkDensityKgM3 => ch
-                        .draw_series(std::iter::once(Cross::new(pt, 6, color.stroke_width(2))))
-                        .map_err(|x| e(&x))?,
-                }
-                .label(c.effect.clone())
-                .legend(move |(x, y)| Circle::new((x, y), 5, color.filled()));
-            }
+            let pts = |want: Response| -> Vec<(f64, f64)> {
+                c.signature
+                    .iter()
+                    .filter(|(_, r, _)| *r == want)
+                    .map(|(ci, r, v)| (*ci as f64 + dx, rel(*ci, *r, *v)))
+                    .collect()
+            };
+            ch.draw_series(
+                pts(Response::ReposeAngleDeg)
+                    .into_iter()
+                    .map(|p| Circle::new(p, 5, color.filled())),
+            )
+            .map_err(|x| e(&x))?
+            .label(c.effect.clone())
+            .legend(move |(x, y)| Circle::new((x, y), 5, color.filled()));
+            ch.draw_series(
+                pts(Response::BulkDensityKgM3)
+                    .into_iter()
+                    .map(|p| Cross::new(p, 6, color.stroke_width(2))),
+            )
+            .map_err(|x| e(&x))?;
         }
         ch.configure_series_labels()
             .background_style(WHITE.mix(0.8))

@@ -1,0 +1,127 @@
+//! `gpudem diagnose` on data with a hidden effect, reduced for CI: the 30-seed rig of
+//! tests/data/tiny_calibration.toml as written, three conditions, two replicates, two
+//! candidates, truths "none" and "cohesion". The full blind suite is
+//! `gpudem diagnose --selftest` (five conditions, five candidates, four truths).
+
+use gpudem::calibrate::CalibrateOptions;
+use gpudem::config::Config;
+use gpudem::diagnose::selftest::{self, SelftestPlan, Truth};
+use gpudem::diagnose::{DiagnoseOptions, SceneProfile};
+use std::path::Path;
+
+fn options(dir: &Path) -> DiagnoseOptions<'static> {
+    DiagnoseOptions {
+        runner: CalibrateOptions {
+            out: dir.to_path_buf(),
+            threads: 2,
+            gpu: None,
+        },
+        report_dir: dir.to_path_buf(),
+        profile: SceneProfile::AsWritten,
+        replicates: 2,
+        candidates: vec!["cohesion".into(), "wall_friction".into()],
+        refit: vec![("interactions.seed_seed.rolling_friction".into(), 0.05)],
+        seed_base: 0,
+        engine: "cpu".into(),
+    }
+}
+
+#[test]
+fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
+    let model = Config::load(Path::new("tests/data/tiny_calibration.toml")).expect("fixture");
+    let dir = std::env::temp_dir().join(format!("gpudem-diagnose-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let plan = SelftestPlan {
+        conditions: vec![(200.0, 11.0), (100.0, 11.0), (200.0, 14.0)],
+        measured_replicates: 2,
+        angle_noise_deg: 0.75,
+        density_noise_rel: 0.02,
+        truths: vec![
+            Truth {
+                effect: None,
+                value: 0.0,
+            },
+            Truth {
+                effect: Some("cohesion".into()),
+                value: 1.0e5,
+            },
+        ],
+    };
+    let opt = options(&dir);
+    let res = selftest::run(&model, &plan, &opt).expect("selftest runs");
+    for c in &res {
+        eprintln!(
+            "truth {:?}: named {:?}, ambiguous {:?}, chi2/dof {:?} -> {:?}: {}",
+            c.truth.effect,
+            c.named,
+            c.ambiguous_with,
+            c.chi2_per_dof_before,
+            c.chi2_per_dof_after,
+            c.outcome
+        );
+    }
+    assert_eq!(res[0].named, None, "null case: {}", res[0].outcome);
+    assert!(res[1].pass, "hidden cohesion: {}", res[1].outcome);
+    if res[1].named.as_deref() == Some("cohesion") {
+        let (b, a) = (
+            res[1].chi2_per_dof_before.unwrap(),
+            res[1].chi2_per_dof_after.unwrap(),
+        );
+        assert!(a < b, "the gap did not shrink: chi2/dof {b} -> {a}");
+        let aug = dir.join("cohesion").join("model_augmented.toml");
+        let cfg = Config::load(&aug).expect("the augmented model loads");
+        assert!(cfg.scene().effects.cohesion.enabled);
+    }
+    // The JSON the checks read.
+    let j: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("cohesion").join("diagnosis.json")).unwrap(),
+    )
+    .unwrap();
+    for k in [
+        "named_effect",
+        "ambiguous_with",
+        "gap_before",
+        "gap_after",
+        "candidates",
+        "suggested_measurement",
+    ] {
+        assert!(j.get(k).is_some(), "diagnosis.json lacks {k}");
+    }
+    assert!(j["gap_before"]["rmse"].is_number() && j["gap_before"].get("chi2_per_dof").is_some());
+    for c in j["candidates"].as_array().unwrap() {
+        for k in [
+            "effect",
+            "parameters",
+            "chi2_per_dof",
+            "delta_ic",
+            "p_value",
+        ] {
+            assert!(c.get(k).is_some(), "candidate lacks {k}");
+        }
+    }
+    // Resume: the same plan again runs nothing new and reaches the same verdicts.
+    let lines = |p: &Path| std::fs::read_to_string(p).unwrap().lines().count();
+    let before = lines(&dir.join("runs.jsonl"));
+    let again = selftest::run(&model, &plan, &opt).expect("selftest reruns");
+    assert_eq!(
+        lines(&dir.join("runs.jsonl")),
+        before,
+        "a rerun simulated again"
+    );
+    for (a, b) in res.iter().zip(&again) {
+        assert_eq!(a.named, b.named);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_paper_measurements_parse() {
+    let m = gpudem::diagnose::measurements::Measurements::load(Path::new(
+        "configs/measurements/ginseng_paper.csv",
+    ))
+    .expect("paper csv");
+    assert_eq!(m.conditions.len(), 1);
+    let c = &m.conditions[0];
+    assert_eq!(c.condition.lift_speed_mm_s, Some(50.0));
+    assert_eq!(c.condition.cylinder_diameter_mm, Some(33.0));
+}

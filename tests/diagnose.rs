@@ -1,6 +1,6 @@
 //! `gpudem diagnose` on data with a hidden effect, reduced for CI: the 30-seed rig of
-//! tests/data/tiny_calibration.toml as written, three conditions, two replicates, two
-//! candidates, truths "none" and "cohesion". The full blind suite is
+//! tests/data/tiny_calibration.toml as written, four conditions, three replicates (30
+//! seeds scatter too much for two), two candidates, truths "none" and "cohesion". The full blind suite is
 //! `gpudem diagnose --selftest` (five conditions, five candidates, four truths).
 
 use gpudem::calibrate::CalibrateOptions;
@@ -18,7 +18,7 @@ fn options(dir: &Path) -> DiagnoseOptions<'static> {
         },
         report_dir: dir.to_path_buf(),
         profile: SceneProfile::AsWritten,
-        replicates: 2,
+        replicates: 3,
         candidates: vec!["cohesion".into(), "wall_friction".into()],
         refit: vec![("interactions.seed_seed.rolling_friction".into(), 0.05)],
         seed_base: 0,
@@ -32,8 +32,8 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
     let dir = std::env::temp_dir().join(format!("gpudem-diagnose-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let plan = SelftestPlan {
-        conditions: vec![(200.0, 11.0), (100.0, 11.0), (200.0, 14.0)],
-        measured_replicates: 2,
+        conditions: vec![(200.0, 11.0), (100.0, 11.0), (200.0, 14.0), (100.0, 14.0)],
+        measured_replicates: 3,
         angle_noise_deg: 0.75,
         density_noise_rel: 0.02,
         truths: vec![
@@ -124,4 +124,31 @@ fn the_paper_measurements_parse() {
     let c = &m.conditions[0];
     assert_eq!(c.condition.lift_speed_mm_s, Some(50.0));
     assert_eq!(c.condition.cylinder_diameter_mm, Some(33.0));
+}
+
+#[test]
+fn a_calibration_json_model_applies_its_final_parameters_and_names_its_significant_factors() {
+    let dir = std::env::temp_dir().join(format!("gpudem-diag-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("calibration.json");
+    std::fs::write(
+        &p,
+        r#"{"final_parameters": {"interactions.seed_seed.rolling_friction": 0.5, "interactions.seed_seed.restitution": 0.2},
+            "stages": [{"stage": "screening", "significant": ["G", "C"]}]}"#,
+    )
+    .unwrap();
+    let (cfg, sig) = gpudem::commands::diagnose::load_model(Some(&p), None).expect("loads");
+    assert_eq!(cfg.parameter("interactions.seed_seed.rolling_friction"), Some(0.5));
+    assert_eq!(cfg.parameter("interactions.seed_seed.restitution"), Some(0.2));
+    assert_eq!(
+        sig,
+        vec![
+            "interactions.seed_seed.rolling_friction".to_string(),
+            "interactions.seed_seed.restitution".to_string()
+        ]
+    );
+    std::fs::write(&p, r#"{"final_parameters": {"interactions.seed_seed.restitution": 7.0}}"#).unwrap();
+    let e = gpudem::commands::diagnose::load_model(Some(&p), None).unwrap_err().to_string();
+    assert!(e.contains("interactions.seed_seed.restitution"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -9,8 +9,9 @@
 //!    Per point (condition x response) the residual m - y has the combined variance
 //!    s_m^2 / n_m + s_sim^2 / n_sim: s_m the measurement replicate spread (pooled over the
 //!    conditions with two or more replicates; with one replicate everywhere, the stated
-//!    default of [`Response::default_sd`]), s_sim the simulation replicate spread pooled
-//!    over every simulated condition of the diagnosis. chi^2 = sum z^2 over N points
+//!    default of [`Response::default_sd`]); s_sim^2 / n_sim the variance of a simulated
+//!    mean, the larger of the replicate estimate (pooled) and the between-sets estimate
+//!    (the model is simulated twice, with independent seeds). chi^2 = sum z^2 over N points
 //!    against chi^2(N): p > 0.05 means "no missing effect detected", and the diagnosis
 //!    stops there.
 //! 2. **Candidates.** Each candidate's signature is simulated (its probe setting, or its
@@ -27,8 +28,8 @@
 //!    criterion with that scale estimated, dAIC = N ln(chi^2_M1 / chi^2_M0) + 2 dk, which
 //!    charges each extra parameter 2. The simulation spread in step 2 is pooled per
 //!    condition and response over every simulated variant (small piles scatter more).
-//! 3. **Name.** A candidate is significant when its p < 0.05 / (number of candidates)
-//!    (Bonferroni) and its dAIC < 0; the named effect is the significant one with the
+//! 3. **Name.** A candidate is significant when its p < 0.01 / (number of candidates)
+//!    (family-wise 1 %, Bonferroni; see [`FAMILY_ALPHA`]) and its dAIC < 0; the named effect is the significant one with the
 //!    smallest chi^2. Significant candidates within 2 of its AIC are reported as
 //!    ambiguous, with the point (condition and response) where the two fitted models'
 //!    predictions differ most in units of their simulation uncertainty: the measurement
@@ -62,6 +63,9 @@ fn round_sig(v: f64) -> f64 {
     let p = 10f64.powi(3 - v.abs().log10().floor() as i32);
     (v * p).round() / p
 }
+
+/// Family-wise significance level of the candidate tests (Bonferroni-split).
+pub const FAMILY_ALPHA: f64 = 0.01;
 
 /// Seed offset of the reference baseline and the probes (the residuals' baseline and the
 /// augmented model use offset 0).
@@ -187,6 +191,9 @@ pub struct Diagnosis {
     pub measurement_sd: BTreeMap<String, (f64, bool)>,
     /// Pooled simulation replicate standard deviation per response.
     pub simulation_sd: BTreeMap<String, f64>,
+    /// Standard deviation of a simulated mean from the two independent baseline sets, per
+    /// response (the floor under every point's simulation uncertainty).
+    pub simulation_mean_sd_between_sets: BTreeMap<String, f64>,
     /// The same per condition (pooled over the simulated variants): (condition, response,
     /// sd); the yardstick of step 2 on.
     pub simulation_sd_by_condition: Vec<(usize, Response, f64)>,
@@ -260,6 +267,19 @@ fn record_values(recs: &[RunRecord], conds: usize, reps: usize) -> VariantRuns {
 
 /// Simulate `model` at every condition with the options' replicates (through the
 /// resumable runner). `label` names the variant in runs.jsonl.
+pub(crate) fn simulate_variant_means(
+    label: &str,
+    model: &Config,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+    seed_offset: u64,
+) -> anyhow::Result<Vec<BTreeMap<Response, f64>>> {
+    let v = simulate_variant(label, model, meas, opt, seed_offset)?;
+    Ok((0..meas.conditions.len())
+        .map(|c| Response::ALL.iter().map(|r| (*r, v.mean(c, *r))).collect())
+        .collect())
+}
+
 fn simulate_variant(
     label: &str,
     model: &Config,
@@ -421,9 +441,9 @@ impl Surrogate<'_> {
             for i in (0..self.points.len()).filter(|i| use_point(*i)) {
                 let w = weights[i];
                 let mut fixed = self.base[i];
-                for j in 0..x.len() {
+                for (j, xj) in x.iter().enumerate() {
                     if !free.contains(&j) {
-                        fixed += x[j] * self.dirs[j][i];
+                        fixed += xj * self.dirs[j][i];
                     }
                 }
                 let r = self.points[i].m - fixed;
@@ -549,7 +569,25 @@ pub fn diagnose(
     }
 
     let base = simulate_variant("model", model, meas, opt, 0)?;
-    let mut variants: Vec<&VariantRuns> = vec![&base];
+    // A second, independent set of baseline runs (other seeds). (1) The signatures of
+    // step 2 are differences from it, never from the runs the residuals use: a signature
+    // taken against the residuals' own baseline carries that baseline's noise, and a fit
+    // would then "explain" pure noise (found by the null case of the self-test); the probes
+    // share its seeds (common random numbers). (2) The difference between the two sets
+    // measures how well a variant's mean reproduces, which the spread within one set
+    // understated in the self-test (two seeds of one config agreed to 1 kg/m^3 while a
+    // second pair of the same config differed from them by 27).
+    let reference = simulate_variant("model:reference", model, meas, opt, SIGNATURE_SEEDS)?;
+    let mut variants: Vec<&VariantRuns> = vec![&base, &reference];
+    let between: BTreeMap<Response, f64> = Response::ALL
+        .iter()
+        .map(|r| {
+            let ss: f64 = (0..nc)
+                .map(|c| (base.mean(c, *r) - reference.mean(c, *r)).powi(2))
+                .sum();
+            (*r, ss / (2.0 * nc as f64)) // Var(mean_a - mean_b) = 2 Var(mean)
+        })
+        .collect();
     let sim_sd = |vs: &[&VariantRuns], r: Response| -> f64 {
         let groups: Vec<&Vec<f64>> = vs
             .iter()
@@ -581,9 +619,11 @@ pub fn diagnose(
         .iter()
         .map(|r| (*r, sim_sd(&variants, *r)))
         .collect();
-    let res_before = residuals(&base, &|_, r| sd0[&r].powi(2) / n_sim);
+    // The variance of a simulated mean: the larger of the replicate estimate and the
+    // between-sets estimate (conservative: a spread understated makes gaps out of noise).
+    let res_before = residuals(&base, &|_, r| (sd0[&r].powi(2) / n_sim).max(between[&r]));
     let gap_before = gap(&res_before, 0);
-    let mut simulations = per_variant;
+    let mut simulations = 2 * per_variant;
 
     let finish = |d: Diagnosis| -> anyhow::Result<Diagnosis> {
         write_report(&d, meas, opt, &cands)?;
@@ -620,6 +660,10 @@ pub fn diagnose(
             measurement_sd,
             simulation_sd: sd0.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
             simulation_sd_by_condition: Vec::new(),
+            simulation_mean_sd_between_sets: between
+                .iter()
+                .map(|(r, v)| (r.column().into(), v.sqrt()))
+                .collect(),
             simulations,
             wall_time_s: start.elapsed().as_secs_f64(),
         };
@@ -627,13 +671,6 @@ pub fn diagnose(
     }
 
     // Signatures: refitted calibrated parameters, then the candidates.
-    // The signatures are differences from a second, independent set of baseline runs
-    // (other seeds), never from the runs the residuals use: a signature taken against the
-    // residuals' own baseline carries that baseline's noise, and a fit would then "explain"
-    // pure noise (found by the null case of the self-test). The probes share the
-    // reference's seeds (common random numbers: less noise in each difference).
-    let reference = simulate_variant("model:reference", model, meas, opt, SIGNATURE_SEEDS)?;
-    simulations += per_variant;
     let mut dir_runs: Vec<VariantRuns> = Vec::new();
     let mut dir_values: Vec<(f64, f64)> = Vec::new(); // (current, probe) per refit direction
     for (path, step) in &opt.refit {
@@ -663,7 +700,6 @@ pub fn diagnose(
         cand_runs.push(simulate_variant(&label, &cfg, meas, opt, SIGNATURE_SEEDS)?);
         simulations += per_variant;
     }
-    variants.push(&reference);
     variants.extend(dir_runs.iter());
     variants.extend(cand_runs.iter());
     let sd: BTreeMap<Response, f64> = Response::ALL
@@ -680,13 +716,11 @@ pub fn diagnose(
             ((c, r), pooled_sd(&groups).map_or(sd[&r], |p| p.0))
         })
         .collect();
-    let var_sim: Vec<f64> = points
-        .iter()
-        .map(|p| sd_c[&(p.c, p.r)].powi(2) / n_sim)
-        .collect();
+    let var_mean = |c: usize, r: Response| (sd_c[&(c, r)].powi(2) / n_sim).max(between[&r]);
+    let var_sim: Vec<f64> = points.iter().map(|p| var_mean(p.c, p.r)).collect();
     // The gap of the model as given, again with these better estimates (so that before
     // and after are measured with the same yardstick).
-    let res_before = residuals(&base, &|c, r| sd_c[&(c, r)].powi(2) / n_sim);
+    let res_before = residuals(&base, &var_mean);
     let gap_before = gap(&res_before, 0);
     let sig = |v: &VariantRuns| -> Vec<f64> {
         points
@@ -763,7 +797,11 @@ pub fn diagnose(
         signature: Vec::new(),
         held_out_chi2_per_point: held_out(&s0, &vec![0.0; nref], &refit_bounds),
     };
-    let alpha = 0.05 / cands.len().max(1) as f64;
+    // Family-wise 1 % (Bonferroni): the replicate scatter of piles of 30-60 seeds is
+    // heavy-tailed (pairs of one config agreeing to 1 kg/m^3 while another pair differs
+    // by 27), which makes a Gaussian F test anti-conservative; at 5 % the CI-reduced null
+    // case named an effect.
+    let alpha = FAMILY_ALPHA / cands.len().max(1) as f64;
     let mut results = Vec::new();
     let mut fits = Vec::new();
     for (e, runs) in cands.iter().zip(&cand_runs) {
@@ -871,7 +909,7 @@ pub fn diagnose(
         for c in 0..nc {
             for r in Response::ALL {
                 let (ya, yb) = (pred(a, c, r), pred(b, c, r));
-                let s = (2.0 * sd_c[&(c, r)].powi(2) / n_sim).sqrt().max(1e-12);
+                let s = (2.0 * var_mean(c, r)).sqrt().max(1e-12);
                 let score = (ya - yb).abs() / s;
                 if score > bestp.2 {
                     bestp = (c, r, score, ya, yb);
@@ -935,7 +973,7 @@ pub fn diagnose(
             )?;
             let after = simulate_variant("augmented", cfg, meas, opt, 0)?;
             simulations += per_variant;
-            let ra = residuals(&after, &|c, r| sd_c[&(c, r)].powi(2) / n_sim);
+            let ra = residuals(&after, &var_mean);
             (gap(&ra, nref + 1), ra)
         }
         None => (gap_before.clone(), res_before.clone()),
@@ -981,6 +1019,10 @@ pub fn diagnose(
         measurement_sd,
         simulation_sd: sd.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
         simulation_sd_by_condition: sd_c.iter().map(|((c, r), s)| (*c, *r, *s)).collect(),
+        simulation_mean_sd_between_sets: between
+            .iter()
+            .map(|(r, v)| (r.column().into(), v.sqrt()))
+            .collect(),
         simulations,
         wall_time_s: start.elapsed().as_secs_f64(),
     };
@@ -1027,7 +1069,8 @@ fn write_report(
     }
     for (k, sd) in &d.simulation_sd {
         md.push_str(&format!(
-            "- simulation replicate spread of `{k}`: {sd:.3} (pooled)\n"
+            "- simulation replicate spread of `{k}`: {sd:.3} (pooled); standard deviation of a simulated mean between two independent sets of the model: {:.3} (the floor of its uncertainty)\n",
+            d.simulation_mean_sd_between_sets.get(k).copied().unwrap_or(f64::NAN)
         ));
     }
     md.push_str("\n| condition | response | measured | simulated | sigma | z |\n|---|---|---|---|---|---|\n");
@@ -1051,7 +1094,7 @@ fn write_report(
         d.gap_before.rmse
     ));
     if !d.candidates.is_empty() {
-        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: extra-sum-of-squares F test against the re-calibration alone (F(1, dof)), Bonferroni over the candidates; dAIC = N ln(chi^2_1/chi^2_0) + 2 charges the extra parameter 2.\n\n");
+        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: extra-sum-of-squares F test against the re-calibration alone (F(1, dof)), family-wise 1 % split over the candidates (Bonferroni); dAIC = N ln(chi^2_1/chi^2_0) + 2 charges the extra parameter 2.\n\n");
         md.push_str("| model | fitted parameters | chi^2 | chi^2/dof | dAIC | p | held-out chi^2/point | significant |\n|---|---|---|---|---|---|---|---|\n");
         for c in std::iter::once(&d.recalibration).chain(&d.candidates) {
             md.push_str(&format!(
@@ -1280,4 +1323,77 @@ fn charts(d: &Diagnosis, dir: &Path) -> anyhow::Result<()> {
     }
     crate::doe::charts::svg_to_png(&svg, &dir.join("signatures.png")).map_err(|x| e(&x))?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pt(c: usize, m: f64, var_m: f64) -> Point {
+        Point {
+            c,
+            r: Response::ReposeAngleDeg,
+            m,
+            var_m,
+        }
+    }
+
+    /// Noise-free data made from known coded values are fitted back exactly; a bound
+    /// clamps and the other direction is refitted.
+    #[test]
+    fn the_surrogate_recovers_known_coded_values_and_respects_bounds() {
+        let points: Vec<Point> = (0..4).map(|c| pt(c, 0.0, 1e-4)).collect();
+        let base = vec![30.0, 31.0, 29.0, 35.0];
+        let d1 = vec![2.0, 2.0, 2.0, 2.0]; // a shift
+        let d2 = vec![0.0, 4.0, -3.0, 1.0]; // a pattern
+        let truth = [0.7, -0.4];
+        let mut pts = points.clone();
+        for (i, p) in pts.iter_mut().enumerate() {
+            p.m = base[i] + truth[0] * d1[i] + truth[1] * d2[i];
+        }
+        let s = Surrogate {
+            points: &pts,
+            base: base.clone(),
+            var_sim: vec![1e-4; 4],
+            dirs: vec![d1.clone(), d2.clone()],
+        };
+        let all = |_: usize| true;
+        let x = s.fit(&[0.0, 0.0], &[Some((-2.0, 2.0)), Some((-2.0, 2.0))], &all);
+        assert!((x[0] - 0.7).abs() < 1e-6 && (x[1] + 0.4).abs() < 1e-6, "{x:?}");
+        // The 1e-9 ridge moves x by ~1e-9: chi^2 = (1e-9)^2 / 1e-4 per point.
+        assert!(s.chi2(&x, &all) < 1e-10);
+        // With x2 bounded to [0, 1], it sits at 0 and x1 is the weighted mean shift.
+        let x = s.fit(&[0.0, 0.0], &[Some((-2.0, 2.0)), Some((0.0, 1.0))], &all);
+        assert_eq!(x[1], 0.0);
+        let mean_shift: f64 = (0..4).map(|i| (pts[i].m - base[i]) / 2.0).sum::<f64>() / 4.0;
+        assert!((x[0] - mean_shift).abs() < 1e-6, "{} vs {mean_shift}", x[0]);
+    }
+
+    /// The effective variance of y_base + x (y_probe - y_ref): var_m + var_sim (1 + 2 x^2)
+    /// for one direction (worked by hand: Var(y_base) + x^2 Var(y_probe) + x^2 Var(y_ref)).
+    #[test]
+    fn the_effective_variance_counts_every_simulated_mean_once() {
+        let pts = vec![pt(0, 0.0, 0.25)];
+        let s = Surrogate {
+            points: &pts,
+            base: vec![0.0],
+            var_sim: vec![4.0],
+            dirs: vec![vec![1.0]],
+        };
+        let want = (0.25f64 + 4.0 * (1.0 + 2.0 * 0.5 * 0.5)).sqrt();
+        assert!((s.sigma(0, &[0.5]) - want).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pooled_sd_and_rounding_are_the_textbook_ones() {
+        // Groups {1, 3} and {2, 4, 6}: SS = 2 + 8 = 10 on 1 + 2 = 3 dof.
+        let (a, b) = (vec![1.0, 3.0], vec![2.0, 4.0, 6.0]);
+        let (sd, dof) = pooled_sd(&[&a, &b]).expect("pooled");
+        assert_eq!(dof, 3);
+        assert!((sd - (10.0f64 / 3.0).sqrt()).abs() < 1e-12);
+        assert_eq!(round_sig(123_456.7), 123_500.0);
+        assert_eq!(round_sig(0.534_87), 0.5349);
+        // chi^2 = 3.84 on 1 dof is the 5 % point.
+        assert!((chi2_p(3.841_458_82, 1).unwrap() - 0.05).abs() < 1e-6);
+    }
 }

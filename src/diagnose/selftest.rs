@@ -99,6 +99,14 @@ pub struct CaseResult {
     pub rmse_before: f64,
     /// See `rmse_before`.
     pub rmse_after: f64,
+    /// Expected shift of the gap statistic the hidden effect causes at these conditions:
+    /// sum over points of (its simulated signature at the truth's strength / sigma)^2
+    /// (None in the null case). Noise in the signature inflates it, so an effect is
+    /// called identifiable too readily rather than too rarely.
+    pub expected_chi2_shift: Option<f64>,
+    /// Whether the design can identify it: N + shift > chi^2_0.95(N), the expected gap
+    /// statistic above the critical value of step 1.
+    pub identifiable: Option<bool>,
     /// "named", "null: none named", "ambiguous, reported", or the failure.
     pub outcome: String,
     /// Whether the case passes its rule.
@@ -211,6 +219,37 @@ pub fn run(
         };
         let d: Diagnosis = diagnose(&base, &meas, &case_opt)?;
         let truth_name = truth.effect.clone();
+        // Power of the design for this truth: its signature (probe - reference runs, the
+        // diagnosis's own, cached) scaled to the truth's strength, against each point's sigma.
+        let (shift, identifiable) = match &truth.effect {
+            None => (None, None),
+            Some(name) => {
+                let e = super::effects::by_name(name).expect("checked above");
+                let (probe_cfg, label, x_t) = match (e.current(&base), e.probe(&base)) {
+                    (Some(cur), Some(p)) => (
+                        e.apply(&base, p)?,
+                        format!("{}={p}", e.name),
+                        (truth.value - cur) / (p - cur),
+                    ),
+                    _ => (e.apply(&base, 0.0)?, format!("{}:variant", e.name), 1.0),
+                };
+                let probe = super::simulate_variant_means(&label, &probe_cfg, &meas, &case_opt, super::SIGNATURE_SEEDS)?;
+                let reference = super::simulate_variant_means("model:reference", &base, &meas, &case_opt, super::SIGNATURE_SEEDS)?;
+                let shift: f64 = d
+                    .residuals_before
+                    .iter()
+                    .map(|p| {
+                        let s = x_t * (probe[p.condition][&p.response] - reference[p.condition][&p.response]);
+                        (s / p.sigma).powi(2)
+                    })
+                    .sum();
+                let n = d.residuals_before.len() as f64;
+                let crit = statrs::distribution::ChiSquared::new(n)
+                    .map(|c| statrs::distribution::ContinuousCDF::inverse_cdf(&c, 0.95))
+                    .unwrap_or(f64::INFINITY);
+                (Some(shift), Some(n + shift > crit))
+            }
+        };
         let (outcome, pass) = match (&truth_name, &d.named_effect) {
             (None, None) => ("null: none named".to_string(), true),
             (None, Some(n)) => (format!("FALSE POSITIVE: named {n}"), false),
@@ -225,6 +264,13 @@ pub fn run(
                 )
             }
             (Some(_), Some(n)) => (format!("WRONG: named {n}"), false),
+            (Some(_), None) if identifiable == Some(false) => (
+                format!(
+                    "not identifiable from these conditions (expected chi^2 shift {:.1}); none named, no guess",
+                    shift.unwrap_or(f64::NAN)
+                ),
+                true,
+            ),
             (Some(_), None) => (format!("MISSED: {}", d.verdict), false),
         };
         out.push(CaseResult {
@@ -232,6 +278,8 @@ pub fn run(
             named: d.named_effect.clone(),
             ambiguous_with: d.ambiguous_with.clone(),
             suggested_measurement: d.suggested_measurement.is_some(),
+            expected_chi2_shift: shift,
+            identifiable,
             chi2_per_dof_before: d.gap_before.chi2_per_dof,
             chi2_per_dof_after: d.gap_after.chi2_per_dof,
             rmse_before: d.gap_before.rmse,
@@ -246,9 +294,10 @@ pub fn run(
     );
     for c in &out {
         md.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {:.0} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {:.0} |\n",
             c.truth.effect.as_deref().unwrap_or("none"),
             c.truth.value,
+            super::fmt_opt(c.expected_chi2_shift, 1),
             c.named.as_deref().unwrap_or("none"),
             c.ambiguous_with.join(", "),
             super::fmt_opt(c.chi2_per_dof_before, 2),

@@ -263,8 +263,9 @@ mod tests {
         let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f64).sqrt() * (2.0e-4f64).powf(1.5);
         let k = 8000.0;
         let attraction = k * std::f64::consts::PI * 1.2e-3 * 2.0e-4;
-        let plain = hertz_mindlin(&inp, &p, &opt, &mut Vec3::ZERO);
-        let moist = hertz_mindlin(&inp, &p.with_cohesion(k), &opt, &mut Vec3::ZERO);
+        let (mut h1, mut h2) = (Vec3::ZERO, Vec3::ZERO);
+        let plain = hertz_mindlin(&inp, &p, &opt, &mut h1);
+        let moist = hertz_mindlin(&inp, &p.with_cohesion(k), &opt, &mut h2);
         assert!((f64::from(plain.normal_force) - hertz).abs() < 1e-5 * hertz);
         let want = hertz - attraction;
         assert!(

@@ -138,8 +138,14 @@ fn a_calibration_json_model_applies_its_final_parameters_and_names_its_significa
     )
     .unwrap();
     let (cfg, sig) = gpudem::commands::diagnose::load_model(Some(&p), None).expect("loads");
-    assert_eq!(cfg.parameter("interactions.seed_seed.rolling_friction"), Some(0.5));
-    assert_eq!(cfg.parameter("interactions.seed_seed.restitution"), Some(0.2));
+    assert_eq!(
+        cfg.parameter("interactions.seed_seed.rolling_friction"),
+        Some(0.5)
+    );
+    assert_eq!(
+        cfg.parameter("interactions.seed_seed.restitution"),
+        Some(0.2)
+    );
     assert_eq!(
         sig,
         vec![
@@ -147,8 +153,14 @@ fn a_calibration_json_model_applies_its_final_parameters_and_names_its_significa
             "interactions.seed_seed.restitution".to_string()
         ]
     );
-    std::fs::write(&p, r#"{"final_parameters": {"interactions.seed_seed.restitution": 7.0}}"#).unwrap();
-    let e = gpudem::commands::diagnose::load_model(Some(&p), None).unwrap_err().to_string();
+    std::fs::write(
+        &p,
+        r#"{"final_parameters": {"interactions.seed_seed.restitution": 7.0}}"#,
+    )
+    .unwrap();
+    let e = gpudem::commands::diagnose::load_model(Some(&p), None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("interactions.seed_seed.restitution"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -1359,7 +1359,10 @@ mod tests {
         };
         let all = |_: usize| true;
         let x = s.fit(&[0.0, 0.0], &[Some((-2.0, 2.0)), Some((-2.0, 2.0))], &all);
-        assert!((x[0] - 0.7).abs() < 1e-6 && (x[1] + 0.4).abs() < 1e-6, "{x:?}");
+        assert!(
+            (x[0] - 0.7).abs() < 1e-6 && (x[1] + 0.4).abs() < 1e-6,
+            "{x:?}"
+        );
         // The 1e-9 ridge moves x by ~1e-9: chi^2 = (1e-9)^2 / 1e-4 per point.
         assert!(s.chi2(&x, &all) < 1e-10);
         // With x2 bounded to [0, 1], it sits at 0 and x1 is the weighted mean shift.

@@ -233,13 +233,27 @@ pub fn run(
                     ),
                     _ => (e.apply(&base, 0.0)?, format!("{}:variant", e.name), 1.0),
                 };
-                let probe = super::simulate_variant_means(&label, &probe_cfg, &meas, &case_opt, super::SIGNATURE_SEEDS)?;
-                let reference = super::simulate_variant_means("model:reference", &base, &meas, &case_opt, super::SIGNATURE_SEEDS)?;
+                let probe = super::simulate_variant_means(
+                    &label,
+                    &probe_cfg,
+                    &meas,
+                    &case_opt,
+                    super::SIGNATURE_SEEDS,
+                )?;
+                let reference = super::simulate_variant_means(
+                    "model:reference",
+                    &base,
+                    &meas,
+                    &case_opt,
+                    super::SIGNATURE_SEEDS,
+                )?;
                 let shift: f64 = d
                     .residuals_before
                     .iter()
                     .map(|p| {
-                        let s = x_t * (probe[p.condition][&p.response] - reference[p.condition][&p.response]);
+                        let s = x_t
+                            * (probe[p.condition][&p.response]
+                                - reference[p.condition][&p.response]);
                         (s / p.sigma).powi(2)
                     })
                     .sum();
@@ -290,7 +304,7 @@ pub fn run(
         });
     }
     let mut md = String::from(
-        "# gpudem diagnose --selftest\n\n| truth | strength | named | ambiguous with | chi^2/dof before | after | RMSE before % | after % | outcome | wall s |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "# gpudem diagnose --selftest\n\nExpected chi^2 shift: the hidden effect's simulated signature at its strength, summed as (signature / sigma)^2 over the points; identifiable when N + shift exceeds chi^2_0.95(N). Wall s: this invocation (runs found in runs.jsonl are not run again).\n\n| truth | strength | expected chi^2 shift | named | ambiguous with | chi^2/dof before | after | RMSE before % | after % | outcome | wall s |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in &out {
         md.push_str(&format!(

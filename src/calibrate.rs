@@ -316,11 +316,7 @@ pub fn run_planned(
         .iter()
         .map(|r| {
             let key = format!("{} {}", r.key, r.cfg.hash_hex());
-            let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-            for b in key.as_bytes() {
-                h ^= u64::from(*b);
-                h = h.wrapping_mul(0x0100_0000_01b3);
-            }
+            let h = crate::util::fnv1a64(key.as_bytes());
             Job {
                 index: (h & 0xffff_ffff_ffff) as usize,
                 factors: r.labels.clone(),

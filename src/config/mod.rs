@@ -478,12 +478,7 @@ impl Config {
     /// A stable 64-bit FNV-1a hash of the canonical TOML form, to tie results to a config.
     pub fn hash_hex(&self) -> String {
         let canon = toml::to_string(&self.scene).expect("scene serialises");
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in canon.as_bytes() {
-            h ^= u64::from(*b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        format!("{h:016x}")
+        format!("{:016x}", crate::util::fnv1a64(canon.as_bytes()))
     }
 }
 

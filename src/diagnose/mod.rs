@@ -997,8 +997,10 @@ pub fn diagnose(
             recalibration.p_value.unwrap_or(f64::NAN)
         ),
         (None, _) if dof0 <= 1 => format!(
-            "not identifiable: {} measured point(s) leave no degrees of freedom to test a candidate beside {} refitted parameter(s); measure more conditions (see the suggested measurement)",
-            points.len(), nref
+            "not identifiable: {} measured point(s) leave no degrees of freedom to test a candidate beside {} refitted parameter(s); measure more conditions{}",
+            points.len(),
+            nref,
+            if suggested.is_some() { " (see the suggested measurement)" } else { "" }
         ),
         (None, _) => "a gap remains that no candidate explains significantly: the missing physics is not among the candidates, or the data cannot separate them".into(),
     };

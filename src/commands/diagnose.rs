@@ -122,6 +122,11 @@ pub fn refit_step(cfg: &Config, path: &str) -> Result<f64, CmdError> {
 /// `gpudem diagnose`.
 pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
     let (model, significant) = load_model(a.model.as_deref(), a.config.as_deref())?;
+    if a.selftest && a.measured.is_some() {
+        return Err(CmdError::BadInput(
+            "--selftest makes its own measurements: drop --measured (or drop --selftest)".into(),
+        ));
+    }
     if !a.selftest && a.measured.is_none() {
         return Err(CmdError::BadInput(
             "diagnose needs --measured FILE (a measurements CSV), or --selftest".into(),

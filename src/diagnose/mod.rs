@@ -16,8 +16,8 @@
 //!    stops there.
 //! 2. **Candidates.** Each candidate's signature is simulated (its probe setting, or its
 //!    other discrete variant, at every condition) against a second, independent set of
-//!    baseline runs, and so is a step of each refitted calibrated parameter. The response is taken as linear between the
-//!    simulated settings (a local design in coded units x: 0 baseline, 1 probe) and the
+//!    baseline runs, and so is a step of each refitted calibrated parameter. The response
+//!    is taken as linear between the simulated settings (a local design in coded units x: 0 baseline, 1 probe) and the
 //!    coded values are fitted by weighted least squares with effective variances (the
 //!    prediction mixes independently simulated means; see `Surrogate::sigma`), bounded to
 //!    the physical ranges:
@@ -29,16 +29,17 @@
 //!    charges each extra parameter 2. The simulation spread in step 2 is pooled per
 //!    condition and response over every simulated variant (small piles scatter more).
 //! 3. **Name.** A candidate is significant when its p < 0.01 / (number of candidates)
-//!    (family-wise 1 %, Bonferroni; see [`FAMILY_ALPHA`]) and its dAIC < 0; the named effect is the significant one with the
-//!    smallest chi^2. Significant candidates within 2 of its AIC are reported as
-//!    ambiguous, with the point (condition and response) where the two fitted models'
+//!    (family-wise 1 %, Bonferroni; see [`FAMILY_ALPHA`]) and its dAIC < 0; the named
+//!    effect is the significant one with the smallest chi^2. Significant candidates whose
+//!    chi^2 is within 2 of its chi^2 are reported as ambiguous, with the point (condition and response) where the two fitted models'
 //!    predictions differ most in units of their simulation uncertainty: the measurement
 //!    to make next.
 //! 4. **Add.** `model_augmented.toml`: the model with the effect at its fitted value and
 //!    the refitted calibrated parameters (the re-calibration with the effect in).
 //! 5. **Gap after.** The augmented model is simulated at every condition (new runs, not
-//!    the linear prediction); a leave-one-condition-out check fits on the other
-//!    conditions and predicts the held-out one, for M0 and for the named model.
+//!    the linear prediction); a leave-one-condition-out check (on the linear surrogate)
+//!    fits on the other conditions and predicts the held-out one, for M0 and each
+//!    candidate.
 
 pub mod effects;
 pub mod measurements;

@@ -8,6 +8,18 @@ use gpudem::gpu::dem::{Capacity, DemBatch, DemPipelines, max_radius};
 use gpudem::parity::{self, DemParityOptions};
 use std::path::Path;
 
+fn print_checks(r: &gpudem::parity::ParityReport) {
+    for c in &r.checks {
+        eprintln!(
+            "{} {}: max_abs {:.3e} tol {:.3e}",
+            if c.pass { "ok" } else { "FAIL" },
+            c.quantity,
+            c.max_abs,
+            c.tolerance
+        );
+    }
+}
+
 fn paper() -> Config {
     Config::load(Path::new("configs/ginseng_repose.toml")).expect("paper config")
 }
@@ -30,15 +42,7 @@ fn pipeline_matches_cpu_reference_for_one_step_and_a_300_step_pour() {
         },
     )
     .expect("parity runs");
-    for c in &r.checks {
-        eprintln!(
-            "{} {}: max_abs {:.3e} tol {:.3e}",
-            if c.pass { "ok" } else { "FAIL" },
-            c.quantity,
-            c.max_abs,
-            c.tolerance
-        );
-    }
+    print_checks(&r);
     assert!(r.pass, "parity failed");
     // The one-step check must have seen loaded springs, or it proves nothing: its
     // tolerance is 1e-4 of the largest CPU spring, zero when there is none.
@@ -79,15 +83,7 @@ fn pipeline_matches_cpu_reference_with_cohesion_on() {
         },
     )
     .expect("parity runs");
-    for c in &r.checks {
-        eprintln!(
-            "{} {}: max_abs {:.3e} tol {:.3e}",
-            if c.pass { "ok" } else { "FAIL" },
-            c.quantity,
-            c.max_abs,
-            c.tolerance
-        );
-    }
+    print_checks(&r);
     assert!(r.pass, "parity with cohesion failed");
 }
 

@@ -1,6 +1,6 @@
 //! `gpudem diagnose`: the command around [`crate::diagnose`].
 
-use super::{CmdError, CmdResult, Profile, SimOptions, print_json};
+use super::{CmdError, CmdResult, Profile, SimOptions, gpu_engine, pipelines_for, print_json};
 use crate::config::Config;
 use crate::diagnose::{DiagnoseOptions, SceneProfile, effects, measurements::Measurements};
 use std::path::PathBuf;
@@ -180,19 +180,8 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
     std::fs::create_dir_all(&out)
         .map_err(|e| CmdError::Other(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
     let backend = crate::backend::select(a.sim.backend, a.sim.adapter.as_deref())?;
-    let pipes = match &backend {
-        crate::backend::Backend::Gpu(ctx) => {
-            Some(crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?)
-        }
-        crate::backend::Backend::Cpu { .. } => None,
-    };
-    let gpu = match (&backend, &pipes) {
-        (crate::backend::Backend::Gpu(ctx), Some(p)) => Some(crate::calibrate::GpuEngine {
-            ctx: ctx.as_ref(),
-            pipes: p,
-        }),
-        _ => None,
-    };
+    let pipes = pipelines_for(&backend)?;
+    let gpu = gpu_engine(&backend, &pipes);
     let threads = a.threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())

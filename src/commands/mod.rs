@@ -165,6 +165,33 @@ pub fn run(
     Ok(())
 }
 
+/// The step pipelines of a GPU backend (None on the CPU reference).
+pub(crate) fn pipelines_for(
+    backend: &crate::backend::Backend,
+) -> Result<Option<crate::gpu::dem::DemPipelines>, CmdError> {
+    Ok(match backend {
+        crate::backend::Backend::Gpu(ctx) => {
+            Some(crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?)
+        }
+        crate::backend::Backend::Cpu { .. } => None,
+    })
+}
+
+/// The engine batched workflows (calibrate, diagnose) run their stages on: GPU worlds, or
+/// None for the CPU reference's threads.
+pub(crate) fn gpu_engine<'a>(
+    backend: &'a crate::backend::Backend,
+    pipes: &'a Option<crate::gpu::dem::DemPipelines>,
+) -> Option<crate::calibrate::GpuEngine<'a>> {
+    match (backend, pipes) {
+        (crate::backend::Backend::Gpu(ctx), Some(p)) => Some(crate::calibrate::GpuEngine {
+            ctx: ctx.as_ref(),
+            pipes: p,
+        }),
+        _ => None,
+    }
+}
+
 /// Calibration profiles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Profile {
@@ -204,19 +231,8 @@ pub fn calibrate(
         .map_err(|e| CmdError::Other(anyhow::anyhow!("cannot create {}: {e}", out.display())))?;
     let hash_file = out.join("config_hash");
     let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
-    let pipes = match &backend {
-        crate::backend::Backend::Gpu(ctx) => {
-            Some(crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?)
-        }
-        crate::backend::Backend::Cpu { .. } => None,
-    };
-    let gpu = match (&backend, &pipes) {
-        (crate::backend::Backend::Gpu(ctx), Some(p)) => Some(crate::calibrate::GpuEngine {
-            ctx: ctx.as_ref(),
-            pipes: p,
-        }),
-        _ => None,
-    };
+    let pipes = pipelines_for(&backend)?;
+    let gpu = gpu_engine(&backend, &pipes);
     // The backend is part of the identity: GPU and CPU runs are the same physics but not
     // the same bits, and one calibration must not mix them.
     let hash = format!("{} {:?} {}", run_cfg.hash_hex(), profile, backend.name());

@@ -143,16 +143,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         .clone()
         .unwrap_or_else(|| effects::all().iter().map(|e| e.name.to_string()).collect());
     for c in &candidates {
-        if effects::by_name(c).is_none() {
-            return Err(CmdError::BadInput(format!(
-                "--candidates: unknown effect `{c}` (known: {})",
-                effects::all()
-                    .iter()
-                    .map(|e| e.name)
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )));
-        }
+        effects::resolve(c).map_err(|e| CmdError::BadInput(format!("--candidates: {e}")))?;
     }
     let refit_paths = a.refit.clone().unwrap_or_else(|| {
         vec![

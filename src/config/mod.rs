@@ -452,7 +452,7 @@ impl Config {
                 ),
             }]));
         }
-        self.modified(|s| *parameter_mut(s, path).expect("listed") = value)
+        self.with_model_parameter(path, value)
     }
 
     /// A copy with any numeric model parameter set: the calibratable ones and the effect

@@ -81,6 +81,16 @@ pub fn by_name(name: &str) -> Option<Effect> {
     all().into_iter().find(|e| e.name == name)
 }
 
+/// The effect called `name`, or the error naming the known ones.
+pub fn resolve(name: &str) -> Result<Effect, String> {
+    by_name(name).ok_or_else(|| {
+        format!(
+            "unknown effect `{name}` (known: {})",
+            all().iter().map(|e| e.name).collect::<Vec<_>>().join(", ")
+        )
+    })
+}
+
 impl Effect {
     /// The parameter's value in `cfg` (its baseline), None for a discrete effect.
     pub fn current(&self, cfg: &Config) -> Option<f64> {
@@ -121,6 +131,21 @@ impl Effect {
                 }
             }
             _ => 0.5, // wall friction halved
+        })
+    }
+
+    /// (baseline value, probe value) of a continuous effect in `cfg`; None when discrete.
+    /// The fit's coded x maps to the value baseline + x (probe - baseline).
+    pub fn span(&self, cfg: &Config) -> Option<(f64, f64)> {
+        Some((self.current(cfg)?, self.probe(cfg)?))
+    }
+
+    /// The probe's config and its run label (the label names its runs in runs.jsonl, so
+    /// the diagnosis and the self-test's power check share them).
+    pub fn probe_config(&self, cfg: &Config) -> Result<(Config, String), ConfigError> {
+        Ok(match self.probe(cfg) {
+            Some(p) => (self.apply(cfg, p)?, format!("{}={p}", self.name)),
+            None => (self.apply(cfg, 0.0)?, format!("{}:variant", self.name)),
         })
     }
 

@@ -490,18 +490,7 @@ pub fn diagnose(
     let cands: Vec<effects::Effect> = opt
         .candidates
         .iter()
-        .map(|n| {
-            effects::by_name(n).ok_or_else(|| {
-                anyhow::anyhow!(
-                    "--candidates: unknown effect `{n}` (known: {})",
-                    effects::all()
-                        .iter()
-                        .map(|e| e.name)
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                )
-            })
-        })
+        .map(|n| effects::resolve(n).map_err(|e| anyhow::anyhow!("--candidates: {e}")))
         .collect::<anyhow::Result<_>>()?;
     if opt.replicates < 2 {
         anyhow::bail!(
@@ -694,10 +683,7 @@ pub fn diagnose(
     }
     let mut cand_runs = Vec::new();
     for e in &cands {
-        let (cfg, label) = match e.probe(model) {
-            Some(p) => (e.apply(model, p)?, format!("{}={p}", e.name)),
-            None => (e.apply(model, 0.0)?, format!("{}:variant", e.name)),
-        };
+        let (cfg, label) = e.probe_config(model)?;
         cand_runs.push(simulate_variant(&label, &cfg, meas, opt, SIGNATURE_SEEDS)?);
         simulations += per_variant;
     }
@@ -750,7 +736,7 @@ pub fn diagnose(
         })
         .collect();
     let all_points = |_: usize| true;
-    let mut dirs0: Vec<Vec<f64>> = dir_runs.iter().map(sig).collect();
+    let dirs0: Vec<Vec<f64>> = dir_runs.iter().map(sig).collect();
     let s0 = Surrogate {
         points: &points,
         base: points.iter().map(|p| base.mean(p.c, p.r)).collect(),
@@ -816,8 +802,9 @@ pub fn diagnose(
         };
         let mut bounds = refit_bounds.clone();
         let mut start1 = vec![0.0; nref];
-        match (&e.parameter, e.current(model), e.probe(model)) {
-            (Some(p), Some(cur), Some(probe)) => {
+        let span = e.span(model);
+        match (&e.parameter, span) {
+            (Some(p), Some((cur, probe))) => {
                 let a = (p.range[0] - cur) / (probe - cur);
                 let b = (p.range[1] - cur) / (probe - cur);
                 bounds.push(Some((a.min(b), a.max(b))));
@@ -844,8 +831,8 @@ pub fn diagnose(
         let delta_ic = npts * (chi2_1.max(1e-300) / chi2_m0.max(1e-300)).ln() + 2.0;
         let mut params = refit_params(&x1[..nref]);
         let xe = x1[nref];
-        match (e.current(model), e.probe(model)) {
-            (Some(cur), Some(probe)) => {
+        match span {
+            Some((cur, probe)) => {
                 params.insert(
                     e.parameter.as_ref().expect("continuous").name.into(),
                     serde_json::json!(round_sig(cur + xe * (probe - cur))),
@@ -871,9 +858,8 @@ pub fn diagnose(
             signature,
             held_out_chi2_per_point: held_out(&s1, &start1, &bounds),
         });
-        fits.push((x1, s1.dirs.clone()));
+        fits.push(x1);
     }
-    dirs0.clear();
 
     // Name.
     let best = results
@@ -894,7 +880,7 @@ pub fn diagnose(
     // in units of the simulation uncertainty of a difference of two means.
     let suggest = |a: usize, b: usize| -> serde_json::Value {
         let pred = |k: usize, c: usize, r: Response| -> f64 {
-            let (x, _) = &fits[k];
+            let x = &fits[k];
             let mut y = base.mean(c, r);
             for (j, xj) in x.iter().enumerate() {
                 let v: &VariantRuns = if j < nref {
@@ -945,16 +931,14 @@ pub fn diagnose(
     let (augmented, named) = match best {
         Some(b) => {
             let e = &cands[b];
-            let (x1, _) = &fits[b];
+            let x1 = &fits[b];
             let mut cfg = model.clone();
             for (((path, _), (cur, probe)), xj) in opt.refit.iter().zip(&dir_values).zip(x1) {
                 cfg = cfg.with_model_parameter(path, round_sig(cur + xj * (probe - cur)))?;
             }
-            cfg = match (e.current(model), e.probe(model)) {
-                (Some(cur), Some(probe)) => {
-                    e.apply(&cfg, round_sig(cur + x1[nref] * (probe - cur)))?
-                }
-                _ => e.apply(&cfg, 0.0)?,
+            cfg = match e.span(model) {
+                Some((cur, probe)) => e.apply(&cfg, round_sig(cur + x1[nref] * (probe - cur)))?,
+                None => e.apply(&cfg, 0.0)?,
             };
             (Some(cfg), Some(e.name.to_string()))
         }

@@ -204,8 +204,8 @@ pub fn run(
         let truth_cfg = match &truth.effect {
             None => base.clone(),
             Some(name) => {
-                let e = super::effects::by_name(name)
-                    .ok_or_else(|| anyhow::anyhow!("selftest: unknown effect {name}"))?;
+                let e =
+                    super::effects::resolve(name).map_err(|e| anyhow::anyhow!("selftest: {e}"))?;
                 e.apply(&base, truth.value)?
             }
         };
@@ -225,14 +225,10 @@ pub fn run(
             None => (None, None),
             Some(name) => {
                 let e = super::effects::by_name(name).expect("checked above");
-                let (probe_cfg, label, x_t) = match (e.current(&base), e.probe(&base)) {
-                    (Some(cur), Some(p)) => (
-                        e.apply(&base, p)?,
-                        format!("{}={p}", e.name),
-                        (truth.value - cur) / (p - cur),
-                    ),
-                    _ => (e.apply(&base, 0.0)?, format!("{}:variant", e.name), 1.0),
-                };
+                let (probe_cfg, label) = e.probe_config(&base)?;
+                let x_t = e
+                    .span(&base)
+                    .map_or(1.0, |(cur, p)| (truth.value - cur) / (p - cur));
                 let probe = super::simulate_variant_means(
                     &label,
                     &probe_cfg,

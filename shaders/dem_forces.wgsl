@@ -2,12 +2,12 @@
 // writes its own force and torque (no scatter, no float atomics). A sphere pair is
 // evaluated by both spheres with the same arithmetic in canonical order (body 1 = the
 // smaller sphere id, as in the CPU reference), the larger id taking the opposite force
-// and rolling torque, so the two halves cancel exactly and both keep the same history.
+// and rolling torque, so the two halves cancel exactly and both keep the same spring.
 // Sums run in ascending partner id, then over walls and faces: deterministic.
 // Walls sit where they are at the world's time at the start of the step.
-// Which slots hold a non-zero history is kept as bit masks in sphere_aux, so that only
-// springs that were loaded are read, or zeroed when their contact ends (a store per
-// listed partner per step otherwise); `dem_neighbors` remaps the mask with the list.
+// Springs: the loaded ones of the last step are read from `springs_in` (keyed by partner
+// id, in list order, so one cursor walks them) and the new ones written to `springs_out`
+// (only non-zero springs take a slot; a pair that separates simply is not written).
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
 //!include shared/contact.wgsl
@@ -35,9 +35,11 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let ci_vel = clumps[info.x].vel.xyz;
     let ci_w = clumps[info.x].w_world.xyz;
     let aux = sphere_aux[i];
-    let old_nm = aux.xy;
+    let n_old = min(aux.x, SPRING_CAP);
     let old_wm = aux.z;
-    var nm = vec2<u32>(0u);
+    let sbase = i * SPRING_CAP;
+    var o = 0u;      // cursor in springs_in
+    var n_new = 0u;  // springs written to springs_out
     var wm = 0u;
     var force = vec3<f32>(0.0);
     var torque = vec3<f32>(0.0);
@@ -54,9 +56,6 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let dist = length(d);
         let overlap = sa.w + sb.w - dist;
         if (overlap <= 0.0 || dist <= 0.0) {
-            if (mask_has(old_nm, k)) {
-                hist_set(base + k, vec3<f32>(0.0));
-            }
             continue;
         }
         pairs++;
@@ -80,13 +79,21 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             wa - wb, pa.w * pb.w / (pa.w + pb.w),
             length(cp - pa.xyz), sa.w, sb.w, dt);
         var h = vec3<f32>(0.0);
-        if (mask_has(old_nm, k)) {
-            h = hist_get(base + k);
+        while (o < n_old && u32(springs_in[sbase + o].w) < j) {
+            o++;
+        }
+        if (o < n_old) {
+            let e = springs_in[sbase + o];
+            if (u32(e.w) == j) {
+                h = e.xyz;
+            }
         }
         let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_radius, clamp_att, h);
-        hist_set(base + k, out.hist);
         if (any(out.hist != vec3<f32>(0.0))) {
-            nm = mask_with(nm, k);
+            if (n_new < SPRING_CAP) {
+                springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(j));
+            }
+            n_new++;
         }
         if (i_is_a) {
             force += out.force;
@@ -141,5 +148,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     sphere_load[2u * i] = vec4<f32>(force, 0.0);
     sphere_load[2u * i + 1u] = vec4<f32>(torque, 0.0);
-    sphere_aux[i] = vec4<u32>(nm, wm, pairs | (walls << 16u));
+    if (n_new > SPRING_CAP) {
+        atomicMax(&status[ST_SPRING_NEED], n_new);
+        atomicMax(&status[ST_WORLDS + ST_PER_WORLD * wi + 2u], n_new);
+    }
+    sphere_aux[i] = vec4<u32>(min(n_new, SPRING_CAP), 0u, wm, pairs | (walls << 16u));
 }

@@ -88,7 +88,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (!finite || length(v) > MAX_SPEED) {
         atomicMax(&status[ST_BAD_CLUMP], c + 1u);
         atomicMax(&status[ST_BAD_KIND], select(2u, 1u, !finite));
-        atomicMax(&status[ST_WORLDS + 2u * info.x + 1u], select(2u, 1u, !finite));
+        atomicMax(&status[ST_WORLDS + ST_PER_WORLD * info.x + 1u], select(2u, 1u, !finite));
     }
     if (place_spheres(c, cl, info)) {
         atomicOr(&status[ST_REBUILD], 1u);

@@ -1,8 +1,10 @@
 // Stage `dem_neighbors` (rebuild only): each active sphere lists the spheres of other
 // clumps of its world within r_i + r_j + skin (27 cells of the hashed grid), in ascending
-// id order, and carries each kept partner's tangential history over from its previous
-// list (both lists are sorted: one merge walk). A sphere owns its slots, so the update is
-// in place. More than NBR_CAP partners raises ST_NBR_NEED with the count seen.
+// id order, sorted by insertion straight into its own slots of `nbr` (no private array:
+// they are zero-initialised and spilled on SIMD CPU drivers). A partner is taken only
+// from its own cell (two cells sharing a hash bucket would list it twice otherwise).
+// Springs are keyed by partner id (`springs_in`), so nothing is carried over here.
+// More than NBR_CAP partners raises ST_NBR_NEED with the count seen.
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
 
@@ -20,13 +22,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let info = sphere_info[i];
     let pi = sphere_state[2u * i];
     let cc = cell_coord(pi.xyz);
-    var list: array<u32, NBR_CAP>;
     var n = 0u;
     var need = 0u;
     for (var dz = -1; dz <= 1; dz++) {
         for (var dy = -1; dy <= 1; dy++) {
             for (var dx = -1; dx <= 1; dx++) {
-                let h = cell_hash(cc + vec3<i32>(dx, dy, dz), info.y);
+                let cell = cc + vec3<i32>(dx, dy, dz);
+                let h = cell_hash(cell, info.y);
                 let begin = cell_begin(h);
                 let cnt = atomicLoad(&cell_count[h]);
                 for (var k = 0u; k < cnt; k++) {
@@ -44,21 +46,17 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     if (dot(d, d) >= cut * cut) {
                         continue;
                     }
-                    var m = 0u;
-                    while (m < n && list[m] < j) {
-                        m++;
-                    }
-                    if (m < n && list[m] == j) {
-                        continue; // same bucket reached from two cells
+                    if (any(cell_coord(pj.xyz) != cell)) {
+                        continue; // listed from its own cell only
                     }
                     need++;
                     if (n < NBR_CAP) {
                         var s = n;
-                        while (s > m) {
-                            list[s] = list[s - 1u];
+                        while (s > 0u && nbr[base + s - 1u] > j) {
+                            nbr[base + s] = nbr[base + s - 1u];
                             s--;
                         }
-                        list[m] = j;
+                        nbr[base + s] = j;
                         n++;
                     }
                 }
@@ -67,38 +65,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     if (need > NBR_CAP) {
         atomicMax(&status[ST_NBR_NEED], need);
-        atomicMax(&status[ST_WORLDS + 2u * info.y], need);
-    }
-    // Carry the history over: only the old slots with a loaded spring (a mask bit) can
-    // carry one, so only those are read; both lists are ascending.
-    let old_n = min(nbr_count[i], NBR_CAP);
-    let aux = sphere_aux[i];
-    var old_ids: array<u32, NBR_CAP>;
-    var old_h: array<vec3<f32>, NBR_CAP>;
-    var loaded = 0u;
-    if (any(aux.xy != vec2<u32>(0u))) {
-        for (var k = 0u; k < old_n; k++) {
-            if (mask_has(aux.xy, k)) {
-                old_ids[loaded] = nbr[base + k];
-                old_h[loaded] = hist_get(base + k);
-                loaded++;
-            }
-        }
-    }
-    var nm = vec2<u32>(0u);
-    var o = 0u;
-    for (var k = 0u; k < n; k++) {
-        let j = list[k];
-        while (o < loaded && old_ids[o] < j) {
-            o++;
-        }
-        // A slot without a mask bit is never read, so only carried springs are stored.
-        if (o < loaded && old_ids[o] == j) {
-            hist_set(base + k, old_h[o]);
-            nm = mask_with(nm, k);
-        }
-        nbr[base + k] = j;
+        atomicMax(&status[ST_WORLDS + ST_PER_WORLD * info.y], need);
     }
     nbr_count[i] = n;
-    sphere_aux[i] = vec4<u32>(nm, aux.z, aux.w);
 }

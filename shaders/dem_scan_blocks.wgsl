@@ -29,6 +29,6 @@ fn main(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) l
         }
     }
     if (li == 255u) {
-        block_sums[block] = incl; // the block total
+        block_sum_set(block, incl); // the block total
     }
 }

@@ -14,7 +14,7 @@ fn main(@builtin(local_invocation_index) li: u32) {
     for (var k = 0u; k < chunk; k++) {
         let idx = start + k;
         if (idx < n) {
-            s += block_sums[idx];
+            s += block_sum(idx);
         }
     }
     let incl = workgroup_inclusive_scan(li, s);
@@ -22,8 +22,8 @@ fn main(@builtin(local_invocation_index) li: u32) {
     for (var k = 0u; k < chunk; k++) {
         let idx = start + k;
         if (idx < n) {
-            let c = block_sums[idx];
-            block_sums[idx] = run;
+            let c = block_sum(idx);
+            block_sum_set(idx, run);
             run += c;
         }
     }

@@ -291,3 +291,202 @@ pub fn bench_batch(
         separate_mean_angle_deg: mean(&separate),
     })
 }
+
+/// One row of `gpudem bench --scene CONFIG --json`: the real scene (factory fill, settle,
+/// lift, settle, measurements) run as `gpudem run` runs it, for K worlds (seeds 1..=K) in
+/// one job, optionally cut after a simulated time.
+#[derive(Debug, Clone, Serialize)]
+pub struct SceneBench {
+    /// `gpu` or `cpu`.
+    pub backend: String,
+    /// Adapter, or `cpu-reference (T threads)`.
+    pub adapter: String,
+    /// Scene name (config).
+    pub scene: String,
+    /// Worlds (runs) in the job.
+    pub worlds: usize,
+    /// Spheres alive at the end, summed over worlds.
+    pub spheres: usize,
+    /// Steps of the longest world.
+    pub steps: u64,
+    /// Simulated time of the longest world, s.
+    pub simulated_time_s: f64,
+    /// Wall time of the whole job, s.
+    pub wall_s: f64,
+    /// Sum over worlds and steps of the spheres alive, per second of wall time.
+    pub sphere_steps_per_s: f64,
+    /// Neighbour-list rebuilds per 1000 steps (GPU; the CPU reference rebuilds its grid
+    /// every step).
+    pub rebuilds_per_1000_steps: Option<f64>,
+    /// Contacts per sphere in the final state of the first world (pairs counted for both
+    /// spheres, walls once).
+    pub contacts_per_sphere: f64,
+    /// Where the wall time went, ms per step (GPU: upload, steps, readback, host logic;
+    /// CPU: the whole run).
+    pub stage_ms: std::collections::BTreeMap<String, f64>,
+    /// Runs that finished all their phases (not cut by the limit), with their angles, deg.
+    pub finished_angles_deg: Vec<f64>,
+    /// Runs that failed, with why.
+    pub failures: Vec<String>,
+}
+
+fn scene_runs(cfg: &Config, worlds: usize, tag: &str) -> Vec<(Config, u64, std::path::PathBuf)> {
+    let dir = std::env::temp_dir().join(format!("gpudem_bench_scene_{}_{tag}", std::process::id()));
+    (0..worlds.max(1))
+        .map(|i| (cfg.clone(), i as u64 + 1, dir.join(format!("run_{i}"))))
+        .collect()
+}
+
+fn scene_outcome(
+    r: &anyhow::Result<crate::run::RunResult>,
+    m: &crate::run::Meter,
+    angles: &mut Vec<f64>,
+    failures: &mut Vec<String>,
+) {
+    match r {
+        Ok(r) => angles.push(r.repose_angle_deg),
+        Err(_) if m.stopped => {}
+        Err(e) => failures.push(format!("{e:#}")),
+    }
+}
+
+/// The scene benchmark on the GPU pipeline: `worlds` runs of `cfg` as one batch.
+pub fn bench_scene_gpu(
+    ctx: &GpuContext,
+    pipes: &DemPipelines,
+    cfg: &Config,
+    worlds: usize,
+    sim_time: Option<f64>,
+) -> anyhow::Result<SceneBench> {
+    let runs = scene_runs(cfg, worlds, "gpu");
+    let t0 = std::time::Instant::now();
+    let (out, prof) =
+        crate::run::run_repose_batch_metered(ctx, pipes, &runs, sim_time, &|_, _| {})?;
+    let wall = t0.elapsed().as_secs_f64();
+    if let Some(d) = runs.first().and_then(|r| r.2.parent()) {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    let (mut angles, mut failures) = (Vec::new(), Vec::new());
+    let mut sphere_steps = 0u64;
+    let (mut spheres, mut steps, mut time) = (0usize, 0u64, 0.0f64);
+    for (r, m) in &out {
+        scene_outcome(r, m, &mut angles, &mut failures);
+        sphere_steps += m.sphere_steps;
+        spheres += m.spheres;
+        steps = steps.max(m.steps);
+        time = time.max(m.time);
+    }
+    let per_step = |s: f64| s * 1000.0 / prof.steps.max(1) as f64;
+    let mut stage_ms = std::collections::BTreeMap::new();
+    stage_ms.insert("upload".into(), per_step(prof.upload_s));
+    stage_ms.insert("steps".into(), per_step(prof.steps_s));
+    stage_ms.insert("readback".into(), per_step(prof.readback_s));
+    stage_ms.insert(
+        "host".into(),
+        per_step(prof.total_s - prof.upload_s - prof.steps_s - prof.readback_s),
+    );
+    Ok(SceneBench {
+        backend: "gpu".into(),
+        adapter: ctx.describe(),
+        scene: cfg.scene().name.clone(),
+        worlds: out.len(),
+        spheres,
+        steps,
+        simulated_time_s: time,
+        wall_s: wall,
+        sphere_steps_per_s: sphere_steps as f64 / wall,
+        rebuilds_per_1000_steps: Some(prof.rebuilds as f64 * 1000.0 / prof.steps.max(1) as f64),
+        contacts_per_sphere: out
+            .first()
+            .map(|(_, m)| m.contacts_per_sphere)
+            .unwrap_or(0.0),
+        stage_ms,
+        finished_angles_deg: angles,
+        failures,
+    })
+}
+
+/// The scene benchmark on the CPU reference: `worlds` runs of `cfg` on `threads` threads.
+pub fn bench_scene_cpu(
+    cfg: &Config,
+    worlds: usize,
+    threads: usize,
+    sim_time: Option<f64>,
+) -> anyhow::Result<SceneBench> {
+    let runs = scene_runs(cfg, worlds, "cpu");
+    let threads = threads.clamp(1, runs.len());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    let t0 = std::time::Instant::now();
+    std::thread::scope(|sc| {
+        for _ in 0..threads {
+            sc.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((cfg, seed, out)) = runs.get(i) else {
+                        break;
+                    };
+                    let r = (|| {
+                        let mut rig =
+                            crate::scene::rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!(e))?;
+                        let mut sim = crate::run::Metered::new(
+                            crate::run::CpuSim(rig.take_world()),
+                            sim_time,
+                        );
+                        let r = crate::run::run_repose_on(
+                            cfg,
+                            *seed,
+                            out,
+                            "cpu-reference",
+                            &mut sim,
+                            rig,
+                        );
+                        let mut m = sim.meter;
+                        m.contacts_per_sphere = crate::run::contacts_per_sphere(&sim.inner.0);
+                        Ok::<_, anyhow::Error>((r, m))
+                    })();
+                    results.lock().expect("results").push((i, r));
+                }
+            });
+        }
+    });
+    let wall = t0.elapsed().as_secs_f64();
+    if let Some(d) = runs.first().and_then(|r| r.2.parent()) {
+        let _ = std::fs::remove_dir_all(d);
+    }
+    let mut results = results.into_inner().expect("results");
+    results.sort_by_key(|(i, _)| *i);
+    let (mut angles, mut failures) = (Vec::new(), Vec::new());
+    let mut sphere_steps = 0u64;
+    let (mut spheres, mut steps, mut time, mut contacts) = (0usize, 0u64, 0.0f64, None);
+    for (_, r) in results {
+        let (r, m) = r?;
+        scene_outcome(&r, &m, &mut angles, &mut failures);
+        sphere_steps += m.sphere_steps;
+        spheres += m.spheres;
+        steps = steps.max(m.steps);
+        time = time.max(m.time);
+        contacts.get_or_insert(m.contacts_per_sphere);
+    }
+    let mut stage_ms = std::collections::BTreeMap::new();
+    stage_ms.insert("run".into(), wall * 1000.0 / steps.max(1) as f64);
+    Ok(SceneBench {
+        backend: "cpu".into(),
+        adapter: format!(
+            "cpu-reference ({threads} thread{})",
+            if threads == 1 { "" } else { "s" }
+        ),
+        scene: cfg.scene().name.clone(),
+        worlds: runs.len(),
+        spheres,
+        steps,
+        simulated_time_s: time,
+        wall_s: wall,
+        sphere_steps_per_s: sphere_steps as f64 / wall,
+        rebuilds_per_1000_steps: None,
+        contacts_per_sphere: contacts.unwrap_or(0.0),
+        stage_ms,
+        finished_angles_deg: angles,
+        failures,
+    })
+}

@@ -107,7 +107,8 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Throughput benchmarks on a dense bed of seed clumps (sphere-steps per second).
+    /// Throughput benchmarks: a dense bed of seed clumps, or a real scene (`--scene`), in
+    /// sphere-steps per second.
     Bench {
         /// Which engines to time.
         #[arg(long, value_enum, default_value_t = commands::BenchBackend::Both)]
@@ -127,6 +128,18 @@ enum Command {
         /// Scene of the --batch benchmark (default: the quick profile of the embedded config).
         #[arg(long)]
         batch_config: Option<PathBuf>,
+        /// The scene benchmark instead: this config's real scene (fill, settle, lift,
+        /// settle) as `gpudem run` runs it; `--batch K` runs K worlds (seeds 1..=K) in one job.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Scene benchmark: stop each world after this much simulated time, s (default:
+        /// the whole run).
+        #[arg(long)]
+        sim_time: Option<f64>,
+        /// Scene benchmark: threads of the CPU reference (one world each; default: the
+        /// cores available, at most K).
+        #[arg(long)]
+        threads: Option<usize>,
         /// Adapter substring.
         #[arg(long)]
         adapter: Option<String>,
@@ -271,18 +284,32 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             cpu_max,
             batch,
             batch_config,
+            scene,
+            sim_time,
+            threads,
             adapter,
             json,
-        } => commands::bench(
-            backend,
-            &spheres,
-            steps,
-            cpu_max,
-            batch,
-            batch_config.as_deref(),
-            adapter.as_deref(),
-            json,
-        ),
+        } => match scene {
+            Some(scene) => commands::bench_scene(
+                backend,
+                &scene,
+                batch.unwrap_or(1),
+                sim_time,
+                threads,
+                adapter.as_deref(),
+                json,
+            ),
+            None => commands::bench(
+                backend,
+                &spheres,
+                steps,
+                cpu_max,
+                batch,
+                batch_config.as_deref(),
+                adapter.as_deref(),
+                json,
+            ),
+        },
         Command::Diagnose {
             model,
             config,

@@ -229,6 +229,21 @@ pub trait Sim {
     }
 }
 
+impl<S: Sim + ?Sized> Sim for &mut S {
+    fn world(&mut self) -> &mut World {
+        (**self).world()
+    }
+    fn advance(&mut self, steps: u32) -> Result<(), SimError> {
+        (**self).advance(steps)
+    }
+    fn backend(&self) -> &'static str {
+        (**self).backend()
+    }
+    fn own_progress(&self) -> bool {
+        (**self).own_progress()
+    }
+}
+
 /// The CPU reference as a [`Sim`].
 pub struct CpuSim(pub World);
 
@@ -244,6 +259,85 @@ impl Sim for CpuSim {
     }
     fn backend(&self) -> &'static str {
         "cpu"
+    }
+}
+
+/// What a run cost, counted by [`Metered`]: steps and sphere-steps (the spheres alive at
+/// the start of each chunk times its steps).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Meter {
+    /// Steps advanced.
+    pub steps: u64,
+    /// Sum over steps of the spheres alive.
+    pub sphere_steps: u64,
+    /// Spheres alive at the end.
+    pub spheres: usize,
+    /// Simulated time at the end, s.
+    pub time: f64,
+    /// The run was stopped by the meter's time limit (not by its own phases).
+    pub stopped: bool,
+    /// Contacts per sphere in the final state (pairs counted for both spheres, walls
+    /// once); set only where a caller counts them (the first run of a metered batch).
+    pub contacts_per_sphere: f64,
+}
+
+/// Contacts per sphere of `w` now (pairs counted for both spheres, walls once), by one
+/// force evaluation of the CPU reference on a copy.
+pub fn contacts_per_sphere(w: &World) -> f64 {
+    let mut c = w.clone();
+    c.compute_forces();
+    2.0 * c.contacts as f64 / c.sphere_count().max(1) as f64
+}
+
+/// A [`Sim`] that counts what its engine does and, with `stop_at`, ends the run once
+/// that much time is simulated (the scene benchmark: the real phases, cut at a time).
+pub struct Metered<S> {
+    /// The engine.
+    pub inner: S,
+    /// Simulated time after which `advance` refuses, s.
+    pub stop_at: Option<f64>,
+    /// The counts so far.
+    pub meter: Meter,
+}
+
+/// The message of the error a [`Metered`] sim returns at its time limit.
+pub const METER_STOP: &str = "stopped at the benchmark's simulated-time limit";
+
+impl<S: Sim> Metered<S> {
+    /// Wrap `inner`.
+    pub fn new(inner: S, stop_at: Option<f64>) -> Metered<S> {
+        Metered {
+            inner,
+            stop_at,
+            meter: Meter::default(),
+        }
+    }
+}
+
+impl<S: Sim> Sim for Metered<S> {
+    fn world(&mut self) -> &mut World {
+        self.inner.world()
+    }
+    fn advance(&mut self, steps: u32) -> Result<(), SimError> {
+        let w = self.inner.world();
+        let (t, n) = (w.time, w.sphere_count());
+        if self.stop_at.is_some_and(|s| t >= s) {
+            self.meter.stopped = true;
+            return Err(SimError::Engine(METER_STOP.into()));
+        }
+        self.inner.advance(steps)?;
+        self.meter.steps += u64::from(steps);
+        self.meter.sphere_steps += n as u64 * u64::from(steps);
+        let w = self.inner.world();
+        self.meter.spheres = w.sphere_count();
+        self.meter.time = w.time;
+        Ok(())
+    }
+    fn backend(&self) -> &'static str {
+        self.inner.backend()
+    }
+    fn own_progress(&self) -> bool {
+        self.inner.own_progress()
     }
 }
 
@@ -554,10 +648,29 @@ pub fn run_repose_batch(
     runs: &[(Config, u64, PathBuf)],
     done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
 ) -> anyhow::Result<Vec<anyhow::Result<RunResult>>> {
+    Ok(run_repose_batch_metered(ctx, pipes, runs, None, done)?
+        .0
+        .into_iter()
+        .map(|(r, _)| r)
+        .collect())
+}
+
+/// One run of a metered batch: its result and what it cost.
+pub type MeteredRun = (anyhow::Result<RunResult>, Meter);
+
+/// [`run_repose_batch`] with each run [`Metered`] (and cut at `stop_at` s simulated when
+/// given), and the batch's own cost profile.
+pub fn run_repose_batch_metered(
+    ctx: &crate::gpu::GpuContext,
+    pipes: &crate::gpu::dem::DemPipelines,
+    runs: &[(Config, u64, PathBuf)],
+    stop_at: Option<f64>,
+    done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
+) -> anyhow::Result<(Vec<MeteredRun>, crate::gpu::dem::BatchProfile)> {
     use crate::gpu::batch::{BatchedSim, Job, run_batch};
     use crate::gpu::dem::Capacity;
     let adapter = ctx.describe();
-    let mut jobs: Vec<Job<'_, anyhow::Result<RunResult>>> = Vec::new();
+    let mut jobs: Vec<Job<'_, MeteredRun>> = Vec::new();
     let mut max_radius = 0.0f32;
     let mut total_time = 0.0f64;
     for (i, (cfg, seed, out)) in runs.iter().enumerate() {
@@ -574,9 +687,13 @@ pub fn run_repose_batch(
             world,
             capacity,
             body: Box::new(move |sim: &mut BatchedSim| {
-                let r = run_repose_on(cfg, *seed, out, &adapter, sim, rig);
+                let mut m = Metered::new(sim, stop_at);
+                let r = run_repose_on(cfg, *seed, out, &adapter, &mut m, rig);
                 done(i, &r);
-                r
+                if i == 0 {
+                    m.meter.contacts_per_sphere = contacts_per_sphere(m.inner.world());
+                }
+                (r, m.meter)
             }),
         });
     }

@@ -134,6 +134,13 @@ fn wgsl_capacity_constants_match_the_host() {
     let src = gpudem::gpu::shaders::stage_source("dem_forces");
     for (name, v) in [
         ("NBR_CAP", gpudem::gpu::dem::NBR_CAP),
+        ("SPRING_CAP", gpudem::gpu::dem::SPRING_CAP),
+        (
+            "ST_SPRING_NEED",
+            gpudem::gpu::dem::status::SPRING_NEED as u32,
+        ),
+        ("ST_WORLDS", gpudem::gpu::dem::status::WORDS as u32),
+        ("ST_PER_WORLD", gpudem::gpu::dem::status::PER_WORLD as u32),
         ("WALL_SLOTS", gpudem::gpu::dem::WALL_SLOTS),
         ("MAX_WALLS", gpudem::gpu::dem::MAX_WALLS as u32),
         ("SCAN_BLOCK", gpudem::gpu::dem::SCAN_BLOCK),

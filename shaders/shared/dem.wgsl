@@ -5,6 +5,7 @@
 // the time step and gravity come from `worlds` (per world) or `params`.
 
 const NBR_CAP: u32 = 56u;      // neighbour slots per sphere (host: NBR_CAP)
+const SPRING_CAP: u32 = 24u;   // loaded tangential springs per sphere (host: SPRING_CAP)
 const WALL_SLOTS: u32 = 8u;    // wall-face history slots per sphere (host: WALL_SLOTS)
 const MAX_WALLS: u32 = 4u;     // walls per world (host: MAX_WALLS)
 const SCAN_BLOCK: u32 = 1024u; // cells per prefix-scan block: 256 threads x 4 (host: SCAN_BLOCK)
@@ -18,8 +19,11 @@ const ST_BAD_CLUMP: u32 = 2u;  // 1 + index of a clump with a non-finite or expl
 const ST_REBUILDS: u32 = 3u;   // neighbour-list rebuilds done (statistics)
 const ST_BAD_KIND: u32 = 4u;   // 1: non-finite, 2: faster than MAX_SPEED
 const ST_WALL_SLOT: u32 = 5u;  // 1 + a wall face slot >= WALL_SLOTS (config error)
-const ST_WORLDS: u32 = 8u;     // then per world w: [8 + 2w] neighbour count needed above
-                               // NBR_CAP, [8 + 2w + 1] bad-state kind (as ST_BAD_KIND)
+const ST_SPRING_NEED: u32 = 6u; // largest loaded-spring count seen above SPRING_CAP
+const ST_WORLDS: u32 = 8u;     // then per world w (ST_PER_WORLD words): [+0] neighbour count
+                               // needed above NBR_CAP, [+1] bad-state kind (as ST_BAD_KIND),
+                               // [+2] loaded springs needed above SPRING_CAP
+const ST_PER_WORLD: u32 = 3u;
 
 struct SimParams {
     n_spheres: u32,      // sphere slots over all worlds
@@ -98,35 +102,26 @@ struct Clump {
 // neighbour lists: NBR_CAP partner sphere ids per sphere, ascending
 @group(0) @binding(11) var<storage, read_write> nbr: array<u32>;
 @group(0) @binding(12) var<storage, read_write> nbr_count: array<u32>;
-// tangential spring displacement per neighbour slot, 3 f32 (m)
-@group(0) @binding(13) var<storage, read_write> hist: array<f32>;
+// loaded tangential springs as of the last step, SPRING_CAP per sphere: xyz the spring
+// displacement (m), w the partner's sphere id as f32 (exact below 2^24); the first
+// sphere_aux.x entries are valid, in the order of the neighbour list. `dem_forces` reads
+// this table and writes `springs_out`; the host swaps the two every step.
+@group(0) @binding(13) var<storage, read_write> springs_in: array<vec4<f32>>;
 // tangential spring displacement per wall-face slot, 3 f32 (m)
 @group(0) @binding(14) var<storage, read_write> wall_hist: array<f32>;
 @group(0) @binding(15) var<storage, read_write> cell_count: array<atomic<u32>>;
-// exclusive prefix of cell_count within its scan block
+// exclusive prefix of cell_count within its scan block; then (from table_mask + 1) the
+// exclusive prefix of the block totals (block_sum())
 @group(0) @binding(16) var<storage, read_write> cell_start: array<u32>;
-// exclusive prefix of the block totals
-@group(0) @binding(17) var<storage, read_write> block_sums: array<u32>;
+// the springs `dem_forces` writes this step (layout of springs_in)
+@group(0) @binding(17) var<storage, read_write> springs_out: array<vec4<f32>>;
 // sphere ids sorted by cell
 @group(0) @binding(18) var<storage, read_write> sorted: array<u32>;
 // (cell, slot within the cell) of each sphere; cell = INVALID for inactive spheres
 @group(0) @binding(19) var<storage, read_write> sphere_cell: array<vec2<u32>>;
-// (neighbour slots 0..31 with a loaded spring, slots 32..63, wall slots, contacts:
-// pairs | walls << 16): which springs are non-zero, so only those are read or zeroed
+// (loaded springs in springs_in, 0, wall slots with a loaded spring (bit mask),
+// contacts: pairs | walls << 16)
 @group(0) @binding(20) var<storage, read_write> sphere_aux: array<vec4<u32>>;
-
-fn mask_has(m: vec2<u32>, k: u32) -> bool {
-    let word = select(m.y, m.x, k < 32u);
-    return ((word >> (k & 31u)) & 1u) != 0u;
-}
-
-fn mask_with(m: vec2<u32>, k: u32) -> vec2<u32> {
-    let b = 1u << (k & 31u);
-    if (k < 32u) {
-        return vec2<u32>(m.x | b, m.y);
-    }
-    return vec2<u32>(m.x, m.y | b);
-}
 
 fn cell_coord(p: vec3<f32>) -> vec3<i32> {
     return vec3<i32>(floor(p / params.cell_size));
@@ -140,23 +135,21 @@ fn cell_hash(c: vec3<i32>, world: u32) -> u32 {
     return h & params.table_mask;
 }
 
+fn block_sum(b: u32) -> u32 {
+    return cell_start[params.table_mask + 1u + b];
+}
+
+fn block_sum_set(b: u32, v: u32) {
+    cell_start[params.table_mask + 1u + b] = v;
+}
+
 fn cell_begin(c: u32) -> u32 {
-    return cell_start[c] + block_sums[c / SCAN_BLOCK];
+    return cell_start[c] + block_sum(c / SCAN_BLOCK);
 }
 
 fn is_finite3(v: vec3<f32>) -> bool {
     let b = bitcast<vec3<u32>>(v) & vec3<u32>(0x7f800000u);
     return all(b != vec3<u32>(0x7f800000u));
-}
-
-fn hist_get(k: u32) -> vec3<f32> {
-    return vec3<f32>(hist[3u * k], hist[3u * k + 1u], hist[3u * k + 2u]);
-}
-
-fn hist_set(k: u32, v: vec3<f32>) {
-    hist[3u * k] = v.x;
-    hist[3u * k + 1u] = v.y;
-    hist[3u * k + 2u] = v.z;
 }
 
 fn wall_hist_get(k: u32) -> vec3<f32> {

@@ -559,6 +559,113 @@ pub fn bench(
     Ok(())
 }
 
+/// `gpudem bench --scene CONFIG`: the real scene on either or both engines.
+pub fn bench_scene(
+    backend: BenchBackend,
+    scene: &Path,
+    worlds: usize,
+    sim_time: Option<f64>,
+    threads: Option<usize>,
+    adapter: Option<&str>,
+    json: bool,
+) -> CmdResult {
+    let cfg = Config::load(scene)?;
+    if worlds == 0 {
+        return Err(CmdError::BadInput(
+            "--batch = 0: must be at least 1 world".into(),
+        ));
+    }
+    if let Some(t) = sim_time
+        && !(t.is_finite() && t > 0.0)
+    {
+        return Err(CmdError::BadInput(format!(
+            "--sim-time = {t}: must be a positive number of seconds"
+        )));
+    }
+    if threads == Some(0) {
+        return Err(CmdError::BadInput(
+            "--threads = 0: must be at least 1".into(),
+        ));
+    }
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let mut results = Vec::new();
+    if backend != BenchBackend::Cpu {
+        let ctx = GpuContext::new(adapter)?;
+        let pipes =
+            crate::gpu::dem::DemPipelines::new(&ctx).map_err(|e| CmdError::Other(e.into()))?;
+        let r = crate::bench::bench_scene_gpu(&ctx, &pipes, &cfg, worlds, sim_time)?;
+        if !json {
+            print_scene_row(&r);
+        }
+        results.push(r);
+    }
+    if backend != BenchBackend::Gpu {
+        let r = crate::bench::bench_scene_cpu(&cfg, worlds, threads, sim_time)?;
+        if !json {
+            print_scene_row(&r);
+        }
+        results.push(r);
+    }
+    if let [g, c] = &results[..]
+        && !json
+    {
+        println!(
+            "gpu / cpu-reference: {:.2}x",
+            g.sphere_steps_per_s / c.sphere_steps_per_s
+        );
+    }
+    let failed = results.iter().any(|r| !r.failures.is_empty());
+    if json {
+        print_json(&serde_json::json!({ "results": results }))?;
+    } else {
+        for r in &results {
+            for f in &r.failures {
+                println!("failed ({}): {f}", r.backend);
+            }
+        }
+    }
+    if failed {
+        return Err(CmdError::CheckFailed(
+            "a benchmark run failed (see above)".into(),
+        ));
+    }
+    Ok(())
+}
+
+fn print_scene_row(r: &crate::bench::SceneBench) {
+    let stages: Vec<String> = r
+        .stage_ms
+        .iter()
+        .map(|(k, v)| format!("{k}={v:.3}"))
+        .collect();
+    println!(
+        "{:<4} {} x{} ({}): {} spheres, {} steps, {:.3} s simulated in {:.1} s wall: {:.3e} sphere-steps/s, {:.2} contacts/sphere{}; ms/step: {}{}",
+        r.backend,
+        r.scene,
+        r.worlds,
+        r.adapter,
+        r.spheres,
+        r.steps,
+        r.simulated_time_s,
+        r.wall_s,
+        r.sphere_steps_per_s,
+        r.contacts_per_sphere,
+        r.rebuilds_per_1000_steps
+            .map(|k| format!(", {k:.1} rebuilds/1000 steps"))
+            .unwrap_or_default(),
+        stages.join(" "),
+        if r.finished_angles_deg.is_empty() {
+            String::new()
+        } else {
+            format!("; finished runs' angles {:?} deg", r.finished_angles_deg)
+        }
+    );
+}
+
 fn print_bench_row(r: &crate::bench::BenchResult) {
     let stages: Vec<String> = r
         .stage_ms

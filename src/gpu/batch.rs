@@ -5,7 +5,7 @@
 //! masked; one whose state blows up gets the error and is masked, the others go on.
 
 use super::context::GpuContext;
-use super::dem::{Capacity, DemBatch, DemError, DemPipelines};
+use super::dem::{BatchProfile, Capacity, DemBatch, DemError, DemPipelines};
 use crate::cpu::dem::{SimError, World};
 use crate::run::{CHUNK, Sim};
 use std::sync::mpsc::{Receiver, Sender, channel};
@@ -91,7 +91,7 @@ pub fn run_batch<'f, R: Send>(
     max_radius: f32,
     skin: f32,
     progress: &(dyn Fn(usize, u64) + Sync),
-) -> Result<Vec<R>, DemError> {
+) -> Result<(Vec<R>, BatchProfile), DemError> {
     let k = jobs.len();
     let mut worlds = Vec::with_capacity(k);
     let mut caps = Vec::with_capacity(k);
@@ -125,6 +125,7 @@ pub fn run_batch<'f, R: Send>(
     }
     drop(tx);
     let mut fatal: Option<DemError> = None;
+    let started = std::time::Instant::now();
     let results = std::thread::scope(|sc| {
         let handles: Vec<_> = bodies
             .into_iter()
@@ -191,9 +192,11 @@ pub fn run_batch<'f, R: Send>(
             .map(|h| h.join().expect("a run thread panicked"))
             .collect::<Vec<R>>()
     });
+    let mut profile = batch.profile;
+    profile.total_s = started.elapsed().as_secs_f64();
     match fatal {
         Some(e) if results.is_empty() => Err(e),
-        _ => Ok(results),
+        _ => Ok((results, profile)),
     }
 }
 

@@ -42,6 +42,10 @@ use glam::{Quat, Vec3};
 /// Measured: a filling bed of 5-sphere seed clumps needs up to ~35 partners within the
 /// skin (a clump's spheres overlap, so a neighbouring clump brings 3-4 of them).
 pub const NBR_CAP: u32 = 56;
+/// Loaded tangential springs per sphere (pair contacts with a non-zero spring). WGSL:
+/// `SPRING_CAP`. A sphere of a 5-sphere seed clump in a bed touches a few spheres of a
+/// few clumps (1-3 measured on average); overflow is flagged per world, never dropped.
+pub const SPRING_CAP: u32 = 24;
 /// Wall-face history slots per sphere (a box takes 6, a plane or cylinder 1). WGSL: `WALL_SLOTS`.
 pub const WALL_SLOTS: u32 = 8;
 /// Walls per world. WGSL: `MAX_WALLS`.
@@ -71,8 +75,13 @@ pub mod status {
     pub const BAD_KIND: usize = 4;
     /// 1 + wall slot beyond capacity.
     pub const WALL_SLOT: usize = 5;
-    /// Global words; then two per world: neighbour count needed, bad-state kind.
+    /// Largest loaded-spring count above capacity.
+    pub const SPRING_NEED: usize = 6;
+    /// Global words; then [`PER_WORLD`] per world: neighbour count needed, bad-state
+    /// kind, loaded springs needed.
     pub const WORDS: usize = 8;
+    /// Status words per world.
+    pub const PER_WORLD: usize = 3;
 }
 
 /// Global parameters of a batch. WGSL twin: `SimParams` in `shaders/shared/dem.wgsl`.
@@ -352,11 +361,11 @@ struct Buffers {
     ref_pos: wgpu::Buffer,
     nbr: wgpu::Buffer,
     nbr_count: wgpu::Buffer,
-    hist: wgpu::Buffer,
+    /// The two spring tables; `DemBatch::cur` says which holds the current springs.
+    springs: [wgpu::Buffer; 2],
     wall_hist: wgpu::Buffer,
     cell_count: wgpu::Buffer,
     cell_start: wgpu::Buffer,
-    block_sums: wgpu::Buffer,
     sorted: wgpu::Buffer,
     sphere_cell: wgpu::Buffer,
     sphere_aux: wgpu::Buffer,
@@ -374,6 +383,28 @@ pub struct Loads {
     pub contacts: usize,
 }
 
+/// Where a batch's wall time went, summed over its [`DemBatch::advance`] calls, s.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct BatchProfile {
+    /// Host to GPU: what changed in the mirrors (new bodies, walls, per-world words).
+    pub upload_s: f64,
+    /// The steps themselves: recording, submitting and waiting for the queue to drain.
+    pub steps_s: f64,
+    /// GPU to host: status words and clump states into the mirrors.
+    pub readback_s: f64,
+    /// The whole batch job from its start to its end (set by `run_batch`; includes the
+    /// host logic of every run between chunks).
+    pub total_s: f64,
+    /// `advance` calls (chunks).
+    pub chunks: u64,
+    /// Chunks that uploaded changed bodies (and so forced a neighbour-list rebuild).
+    pub uploads_with_bodies: u64,
+    /// Steps.
+    pub steps: u64,
+    /// Neighbour-list rebuilds.
+    pub rebuilds: u64,
+}
+
 /// A neighbour-list stage: (name, pipeline, indirect size offset in bytes, direct grid).
 type RebuildStage<'p> = (&'static str, &'p wgpu::ComputePipeline, u64, (u32, u32));
 
@@ -388,8 +419,11 @@ pub struct DemBatch<'a> {
     slots: Vec<Slot>,
     params: SimParams,
     bufs: Buffers,
-    bg0: wgpu::BindGroup,
+    /// State bind groups: `bg0[c]` reads springs from table c and writes table 1 - c.
+    bg0: [wgpu::BindGroup; 2],
     bg1: wgpu::BindGroup,
+    /// Which spring table holds the springs of the last step.
+    cur: usize,
     max_radius: f32,
     /// Neighbour-list rebuilds so far.
     pub rebuilds: u64,
@@ -397,6 +431,15 @@ pub struct DemBatch<'a> {
     pub steps: u64,
     /// Worlds that failed at the last pull, with why (all of them; `pull` returns the first).
     pub failed: Vec<(usize, SimError)>,
+    /// Where the time went.
+    pub profile: BatchProfile,
+    /// Per world: the clump states the GPU holds as of the last upload or readback, to
+    /// upload only what the host changed since.
+    synced: Vec<Vec<GpuClump>>,
+    /// A rebuild raised by the last step before the readback, still to be done.
+    rebuild_pending: bool,
+    /// Clump states were uploaded: the spheres must be placed from them before stepping.
+    needs_pose: bool,
 }
 
 fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {
@@ -480,6 +523,18 @@ fn world_params(w: &World, active: bool) -> Result<WorldParams, String> {
         seed_wall_r: [w.seed_wall.mu_r, 0.0, 0.0, 0.0],
         walls,
     })
+}
+
+/// A mirror body in the shader's encoding (`w_world` is derived on the GPU: zero here).
+fn gpu_clump(b: &crate::cpu::dem::Body) -> GpuClump {
+    GpuClump {
+        pos: [b.pos.x, b.pos.y, b.pos.z, b.mass],
+        vel: [b.vel.x, b.vel.y, b.vel.z, 0.0],
+        q: b.q.to_array(),
+        w_body: [b.w_body.x, b.w_body.y, b.w_body.z, 0.0],
+        inertia: [b.inertia.x, b.inertia.y, b.inertia.z, 0.0],
+        w_world: [0.0; 4],
+    }
 }
 
 /// Largest sphere radius in a world, m.
@@ -575,7 +630,10 @@ impl<'a> DemBatch<'a> {
             }),
             worlds: make("worlds", worlds.len() * std::mem::size_of::<WorldParams>())?,
             world_steps: make("world_steps", worlds.len() * 4)?,
-            status: make("status", (status::WORDS + 2 * worlds.len()) * 4)?,
+            status: make(
+                "status",
+                (status::WORDS + status::PER_WORLD * worlds.len()) * 4,
+            )?,
             clumps: make("clumps", nc * std::mem::size_of::<GpuClump>())?,
             clump_info: make("clump_info", nc * 16)?,
             sphere_local: make("sphere_local", ns * 16)?,
@@ -585,11 +643,13 @@ impl<'a> DemBatch<'a> {
             ref_pos: make("ref_pos", ns * 16)?,
             nbr: make("nbr", ns * cap * 4)?,
             nbr_count: make("nbr_count", ns * 4)?,
-            hist: make("hist", ns * cap * 12)?,
+            springs: [
+                make("springs", ns * SPRING_CAP as usize * 16)?,
+                make("springs", ns * SPRING_CAP as usize * 16)?,
+            ],
             wall_hist: make("wall_hist", ns * WALL_SLOTS as usize * 12)?,
             cell_count: make("cell_count", table as usize * 4)?,
-            cell_start: make("cell_start", table as usize * 4)?,
-            block_sums: make("block_sums", n_blocks as usize * 4)?,
+            cell_start: make("cell_start", (table + n_blocks) as usize * 4)?,
             sorted: make("sorted", ns * 4)?,
             sphere_cell: make("sphere_cell", ns * 8)?,
             sphere_aux: make("sphere_aux", ns * 16)?,
@@ -605,42 +665,45 @@ impl<'a> DemBatch<'a> {
         ctx.queue
             .write_buffer(&bufs.params, 0, bytemuck::bytes_of(&params));
         let b = &bufs;
-        let order = [
-            &b.params,
-            &b.worlds,
-            &b.world_steps,
-            &b.status,
-            &b.clumps,
-            &b.clump_info,
-            &b.sphere_local,
-            &b.sphere_info,
-            &b.sphere_state,
-            &b.sphere_load,
-            &b.ref_pos,
-            &b.nbr,
-            &b.nbr_count,
-            &b.hist,
-            &b.wall_hist,
-            &b.cell_count,
-            &b.cell_start,
-            &b.block_sums,
-            &b.sorted,
-            &b.sphere_cell,
-            &b.sphere_aux,
-        ];
-        let entries: Vec<wgpu::BindGroupEntry> = order
-            .iter()
-            .enumerate()
-            .map(|(i, buf)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: buf.as_entire_binding(),
+        let state_group = |c: usize| {
+            let order = [
+                &b.params,
+                &b.worlds,
+                &b.world_steps,
+                &b.status,
+                &b.clumps,
+                &b.clump_info,
+                &b.sphere_local,
+                &b.sphere_info,
+                &b.sphere_state,
+                &b.sphere_load,
+                &b.ref_pos,
+                &b.nbr,
+                &b.nbr_count,
+                &b.springs[c],
+                &b.wall_hist,
+                &b.cell_count,
+                &b.cell_start,
+                &b.springs[1 - c],
+                &b.sorted,
+                &b.sphere_cell,
+                &b.sphere_aux,
+            ];
+            let entries: Vec<wgpu::BindGroupEntry> = order
+                .iter()
+                .enumerate()
+                .map(|(i, buf)| wgpu::BindGroupEntry {
+                    binding: i as u32,
+                    resource: buf.as_entire_binding(),
+                })
+                .collect();
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("dem.state"),
+                layout: &pipes.layout0,
+                entries: &entries,
             })
-            .collect();
-        let bg0 = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("dem.state"),
-            layout: &pipes.layout0,
-            entries: &entries,
-        });
+        };
+        let bg0 = [state_group(0), state_group(1)];
         let bg1 = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("dem.indirect"),
             layout: &pipes.layout1,
@@ -660,10 +723,15 @@ impl<'a> DemBatch<'a> {
             bufs,
             bg0,
             bg1,
+            cur: 0,
             max_radius,
             rebuilds: 0,
             steps: 0,
             failed: Vec::new(),
+            profile: BatchProfile::default(),
+            synced: vec![Vec::new(); n],
+            rebuild_pending: true,
+            needs_pose: true,
         })
     }
 
@@ -677,10 +745,13 @@ impl<'a> DemBatch<'a> {
         &self.params
     }
 
-    /// Upload what the host changed in the mirrors; request a neighbour-list rebuild.
+    /// Upload what the host changed in the mirrors: new or changed bodies (which request a
+    /// neighbour-list rebuild and a placement of the spheres), and every world's
+    /// parameters, time and walls (a few hundred bytes per world).
     pub fn push(&mut self) -> Result<(), DemError> {
         let q = &self.ctx.queue;
         let mut wp = Vec::with_capacity(self.worlds.len());
+        let mut changed = false;
         for (wi, w) in self.worlds.iter().enumerate() {
             let slot = &mut self.slots[wi];
             if w.bodies.len() > slot.cap.clumps {
@@ -751,25 +822,26 @@ impl<'a> DemBatch<'a> {
                 slot.uploaded = w.bodies.len();
                 slot.uploaded_spheres = ns;
             }
-            let clumps: Vec<GpuClump> = w
-                .bodies
+            let clumps: Vec<GpuClump> = w.bodies.iter().map(gpu_clump).collect();
+            // Only the clumps the host changed (or added) since the GPU last had them:
+            // from the first one that differs on.
+            let synced = &self.synced[wi];
+            let first = clumps
                 .iter()
-                .map(|b| GpuClump {
-                    pos: [b.pos.x, b.pos.y, b.pos.z, b.mass],
-                    vel: [b.vel.x, b.vel.y, b.vel.z, 0.0],
-                    q: b.q.to_array(),
-                    w_body: [b.w_body.x, b.w_body.y, b.w_body.z, 0.0],
-                    inertia: [b.inertia.x, b.inertia.y, b.inertia.z, 0.0],
-                    w_world: [0.0; 4],
-                })
-                .collect();
-            if !clumps.is_empty() {
+                .zip(synced.iter())
+                .position(|(a, b)| a != b)
+                .unwrap_or(synced.len().min(clumps.len()));
+            if first < clumps.len() || clumps.len() != synced.len() {
+                changed = true;
+            }
+            if first < clumps.len() {
                 q.write_buffer(
                     &self.bufs.clumps,
-                    (slot.clump_base * std::mem::size_of::<GpuClump>()) as u64,
-                    bytemuck::cast_slice(&clumps),
+                    ((slot.clump_base + first) * std::mem::size_of::<GpuClump>()) as u64,
+                    bytemuck::cast_slice(&clumps[first..]),
                 );
             }
+            self.synced[wi] = clumps;
             wp.push(
                 world_params(w, self.active[wi]).map_err(|e| DemError::Limit {
                     what: format!("world {wi}: {e}"),
@@ -784,9 +856,13 @@ impl<'a> DemBatch<'a> {
             0,
             bytemuck::cast_slice(&vec![0u32; self.worlds.len()]),
         );
-        let mut st = vec![0u32; status::WORDS + 2 * self.worlds.len()];
-        st[status::REBUILD] = 1;
+        let mut st = vec![0u32; status::WORDS + status::PER_WORLD * self.worlds.len()];
+        st[status::REBUILD] = u32::from(changed || self.rebuild_pending);
         q.write_buffer(&self.bufs.status, 0, bytemuck::cast_slice(&st));
+        if changed {
+            self.needs_pose = true;
+            self.profile.uploads_with_bodies += 1;
+        }
         Ok(())
     }
 
@@ -826,10 +902,11 @@ impl<'a> DemBatch<'a> {
     }
 
     /// Record one step; the neighbour-list stages take the indirect sizes of `dem_tick`.
-    fn record_step(&self, pass: &mut wgpu::ComputePass) {
+    fn record_step(&mut self, pass: &mut wgpu::ComputePass) {
         let p = &self.params;
         let pp = self.pipes;
-        pass.set_bind_group(0, &self.bg0, &[]);
+        // Springs are read from table `cur` and written to the other: swap after the step.
+        pass.set_bind_group(0, &self.bg0[self.cur], &[]);
         pass.set_bind_group(1, &self.bg1, &[]);
         self.dispatch(pass, &pp.tick, (1, 1));
         for (_, pipe, offset, _) in self.rebuild_stages() {
@@ -838,6 +915,7 @@ impl<'a> DemBatch<'a> {
         }
         self.dispatch(pass, &pp.forces, (p.sphere_gx, p.sphere_gy));
         self.dispatch(pass, &pp.integrate, (p.clump_gx, p.clump_gy));
+        self.cur = 1 - self.cur;
     }
 
     /// Run `steps` steps on the GPU without any readback (call [`push`](Self::push) first
@@ -858,8 +936,8 @@ impl<'a> DemBatch<'a> {
                     label: Some("dem.step"),
                     timestamp_writes: None,
                 });
-                if first {
-                    pass.set_bind_group(0, &self.bg0, &[]);
+                if first && self.needs_pose {
+                    pass.set_bind_group(0, &self.bg0[self.cur], &[]);
                     self.dispatch(
                         &mut pass,
                         &self.pipes.pose,
@@ -872,6 +950,7 @@ impl<'a> DemBatch<'a> {
                 }
             }
             self.ctx.queue.submit([enc.finish()]);
+            self.needs_pose = false;
             left -= n;
         }
         self.steps += u64::from(steps);
@@ -890,7 +969,7 @@ impl<'a> DemBatch<'a> {
         super::read_buffer::<u32>(
             self.ctx,
             &self.bufs.status,
-            status::WORDS + 2 * self.worlds.len(),
+            status::WORDS + status::PER_WORLD * self.worlds.len(),
         )
     }
 
@@ -899,6 +978,7 @@ impl<'a> DemBatch<'a> {
     pub fn pull(&mut self, steps: u32) -> Result<(), DemError> {
         let st = self.read_status();
         self.rebuilds += u64::from(st[status::REBUILDS]);
+        self.rebuild_pending = st[status::REBUILD] != 0;
         let clumps = super::read_buffer::<GpuClump>(
             self.ctx,
             &self.bufs.clumps,
@@ -916,6 +996,7 @@ impl<'a> DemBatch<'a> {
                 b.q = Quat::from_array(c.q);
                 b.w_body = Vec3::new(c.w_body[0], c.w_body[1], c.w_body[2]);
             }
+            self.synced[wi] = w.bodies.iter().map(gpu_clump).collect();
             for _ in 0..steps {
                 w.time += f64::from(w.dt);
             }
@@ -935,9 +1016,17 @@ impl<'a> DemBatch<'a> {
         // so report all of them through `failed_worlds` too.
         self.failed.clear();
         for wi in 0..self.worlds.len() {
-            let need = st[status::WORDS + 2 * wi];
-            let bad = st[status::WORDS + 2 * wi + 1];
-            if need != 0 {
+            let need = st[status::WORDS + status::PER_WORLD * wi];
+            let bad = st[status::WORDS + status::PER_WORLD * wi + 1];
+            let springs = st[status::WORDS + status::PER_WORLD * wi + 2];
+            if springs != 0 {
+                self.failed.push((
+                    wi,
+                    SimError::Engine(format!(
+                        "buffer springs overflowed: capacity {SPRING_CAP} loaded tangential springs per sphere, needed at least {springs} (SPRING_CAP must grow for this scene)"
+                    )),
+                ));
+            } else if need != 0 {
                 self.failed.push((
                     wi,
                     SimError::Engine(format!(
@@ -979,11 +1068,25 @@ impl<'a> DemBatch<'a> {
         Ok(())
     }
 
-    /// Upload, run `steps` steps, read back into the mirrors.
+    /// Upload what changed, run `steps` steps, read back into the mirrors.
     pub fn advance(&mut self, steps: u32) -> Result<(), DemError> {
+        let t0 = std::time::Instant::now();
         self.push()?;
+        let t1 = std::time::Instant::now();
         self.run(steps);
-        self.pull(steps)
+        self.finish();
+        let t2 = std::time::Instant::now();
+        let r0 = self.rebuilds;
+        let res = self.pull(steps);
+        let t3 = std::time::Instant::now();
+        let p = &mut self.profile;
+        p.upload_s += (t1 - t0).as_secs_f64();
+        p.steps_s += (t2 - t1).as_secs_f64();
+        p.readback_s += (t3 - t2).as_secs_f64();
+        p.chunks += 1;
+        p.steps += u64::from(steps);
+        p.rebuilds += self.rebuilds - r0;
+        res
     }
 
     /// Per-body loads of the last step of world `wi` (sums of the sphere loads in sphere
@@ -1015,27 +1118,28 @@ impl<'a> DemBatch<'a> {
 
     /// Contact history of world `wi` keyed like the CPU reference's (`World::history`):
     /// (sphere a, sphere b), a < b, world-local sphere ids; walls as
-    /// (sphere, WALL_KEY + wall * 8 + face). Only non-zero entries.
+    /// (sphere, WALL_KEY + wall * 8 + face). Only non-zero entries. Pairs are read from
+    /// sphere a's spring table (sphere b holds the same spring).
     pub fn read_history(&self, wi: usize) -> Vec<((u32, u32), Vec3)> {
         let slot = self.slots[wi];
         let w = &self.worlds[wi];
         let ns = w.sphere_count();
-        let cap = NBR_CAP as usize;
-        let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
-        let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
-        let h = self.read_range::<f32>(&self.bufs.hist, slot.sphere_base * cap * 3, ns * cap * 3);
-        // Slots without a mask bit hold stale values the shaders never read.
+        let cap = SPRING_CAP as usize;
+        let sp = self.read_range::<[f32; 4]>(
+            &self.bufs.springs[self.cur],
+            slot.sphere_base * cap,
+            ns * cap,
+        );
         let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         let ws = WALL_SLOTS as usize;
         let wh =
             self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
         let mut out = Vec::new();
         for i in 0..ns {
-            for k in 0..counts[i] as usize {
-                let j = ids[i * cap + k] as usize - slot.sphere_base;
-                let v = Vec3::from_slice(&h[(i * cap + k) * 3..(i * cap + k) * 3 + 3]);
-                let loaded = (aux[i][k / 32] >> (k % 32)) & 1 == 1;
-                if i < j && loaded && v != Vec3::ZERO {
+            for e in &sp[i * cap..i * cap + (aux[i][0] as usize).min(cap)] {
+                let j = e[3] as usize - slot.sphere_base;
+                let v = Vec3::new(e[0], e[1], e[2]);
+                if i < j && v != Vec3::ZERO {
                     out.push(((i as u32, j as u32), v));
                 }
             }
@@ -1096,7 +1200,7 @@ impl<'a> DemBatch<'a> {
                     label: Some("profile"),
                     timestamp_writes: None,
                 });
-                pass.set_bind_group(0, &self.bg0, &[]);
+                pass.set_bind_group(0, &self.bg0[self.cur], &[]);
                 for _ in 0..reps {
                     for (_, pipe, g) in seq {
                         self.dispatch(&mut pass, pipe, *g);
@@ -1125,45 +1229,25 @@ impl<'a> DemBatch<'a> {
         out
     }
 
-    /// Rebuild the neighbour lists now (the six list stages, no step), then load world
-    /// `wi`'s tangential history from a CPU-reference map (`World::history` keys) into
-    /// the slots, so a GPU step can start from a CPU state with loaded springs. Entries
-    /// without a listed partner are reported back (none are expected: every contact is
-    /// within the skin).
+    /// Upload the mirrors, then load world `wi`'s tangential history from a CPU-reference
+    /// map (`World::history` keys) into the spring tables, so a GPU step can start from a
+    /// CPU state with loaded springs (the neighbour lists are rebuilt at the next step).
+    /// Returns how many pair entries will be dropped there because their spheres are
+    /// farther apart than r_a + r_b + skin, so no list holds them (none are expected:
+    /// every contact is within the skin).
     pub fn load_history(
         &mut self,
         wi: usize,
         history: &crate::cpu::dem::IntMap<(u32, u32), Vec3>,
     ) -> Result<usize, DemError> {
         self.push()?;
-        let p = self.params;
-        let pp = self.pipes;
-        let mut enc = self
-            .ctx
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("rebuild"),
-            });
-        {
-            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("rebuild"),
-                timestamp_writes: None,
-            });
-            pass.set_bind_group(0, &self.bg0, &[]);
-            self.dispatch(&mut pass, &pp.pose, (p.clump_gx, p.clump_gy));
-            for (_, pipe, _, g) in self.rebuild_stages() {
-                self.dispatch(&mut pass, pipe, g);
-            }
-        }
-        self.ctx.queue.submit([enc.finish()]);
         let slot = self.slots[wi];
         let w = &self.worlds[wi];
-        let ns = w.sphere_count();
-        let cap = NBR_CAP as usize;
-        let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
-        let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
-        let mut hist = vec![0.0f32; ns * cap * 3];
+        let spheres = w.spheres();
+        let ns = spheres.len();
+        let cap = SPRING_CAP as usize;
         let ws = WALL_SLOTS as usize;
+        let mut tables: Vec<Vec<(u32, Vec3)>> = vec![Vec::new(); ns];
         let mut wall_hist = vec![0.0f32; ns * ws * 3];
         let mut masks = vec![[0u32; 4]; ns];
         let mut slot_of_wall = Vec::new();
@@ -1172,6 +1256,7 @@ impl<'a> DemBatch<'a> {
             slot_of_wall.push(s0);
             s0 += wall.faces();
         }
+        let skin = self.params.skin;
         let mut missing = 0;
         for (&(a, b), v) in history {
             if *v == Vec3::ZERO {
@@ -1186,23 +1271,38 @@ impl<'a> DemBatch<'a> {
                 masks[a][2] |= 1 << s;
                 continue;
             }
-            for (i, j) in [(a, b as usize), (b as usize, a)] {
-                let gj = (slot.sphere_base + j) as u32;
-                match (0..counts[i] as usize).find(|&k| ids[i * cap + k] == gj) {
-                    Some(k) => {
-                        hist[(i * cap + k) * 3..(i * cap + k) * 3 + 3]
-                            .copy_from_slice(&v.to_array());
-                        masks[i][k / 32] |= 1 << (k % 32);
-                    }
-                    None => missing += 1,
-                }
+            let b = b as usize;
+            let (pa, ra, _) = spheres[a];
+            let (pb, rb, _) = spheres[b];
+            if (pa - pb).length() >= ra + rb + skin {
+                missing += 1;
+                continue;
             }
+            tables[a].push(((slot.sphere_base + b) as u32, *v));
+            tables[b].push(((slot.sphere_base + a) as u32, *v));
+        }
+        let mut sp = vec![[0.0f32; 4]; ns * cap];
+        for (i, t) in tables.iter_mut().enumerate() {
+            if t.len() > cap {
+                return Err(DemError::Overflow {
+                    buffer: "springs",
+                    capacity: cap as u64,
+                    needed: t.len() as u64,
+                    hint: " (loaded springs per sphere in the CPU state)",
+                });
+            }
+            // The shader walks a table in ascending partner id.
+            t.sort_by_key(|e| e.0);
+            for (k, (j, v)) in t.iter().enumerate() {
+                sp[i * cap + k] = [v.x, v.y, v.z, *j as f32];
+            }
+            masks[i][0] = t.len() as u32;
         }
         let q = &self.ctx.queue;
         q.write_buffer(
-            &self.bufs.hist,
-            (slot.sphere_base * cap * 12) as u64,
-            bytemuck::cast_slice(&hist),
+            &self.bufs.springs[self.cur],
+            (slot.sphere_base * cap * 16) as u64,
+            bytemuck::cast_slice(&sp),
         );
         q.write_buffer(
             &self.bufs.wall_hist,

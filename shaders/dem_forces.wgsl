@@ -24,6 +24,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let wi = info.y;
+    if (rebuilding(wi)) {
+        // `dem_neighbors` has read the buckets: empty them for the next rebuild.
+        atomicStore(&cell_count[sphere_cell[i]], 0u);
+    }
     let dt = worlds[wi].dt;
     let seed_seed = worlds[wi].seed_seed;
     let mu_r_ss = worlds[wi].seed_seed_r.x;

@@ -2,8 +2,8 @@
 // sphere order (the reduction, deterministic), adds gravity, integrates (translation
 // semi-implicit Euler; rotation RK4 on the quaternion and Euler's equations, as
 // rotate_rk4() in src/cpu/dem.rs), writes the spheres' new world positions and
-// velocities, raises ST_REBUILD when a sphere has moved more than skin/2 since the last
-// neighbour-list rebuild, and ST_BAD_CLUMP on a non-finite or exploding state.
+// velocities, asks its world for a rebuild when a sphere has moved more than skin/2 since
+// the last neighbour-list rebuild (its world's request flag), and ST_BAD_CLUMP on a non-finite or exploding state.
 // Entry point `pose` does only the last part (after the host uploads state).
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
@@ -91,7 +91,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         atomicMax(&status[ST_WORLDS + ST_PER_WORLD * info.x + 1u], select(2u, 1u, !finite));
     }
     if (place_spheres(c, cl, info)) {
-        atomicOr(&status[ST_REBUILD], 1u);
+        atomicOr(&world_flags[2u * info.x], 1u);
     }
 }
 

@@ -1,4 +1,5 @@
-// Stage `dem_neighbors` (rebuild only): each active sphere lists the spheres of other
+// Stage `dem_neighbors` (rebuild steps only, indirect): each active sphere of a world
+// that rebuilds this step lists the spheres of other
 // clumps of its world within r_i + r_j + skin (27 cells of the hashed grid), in ascending
 // id order, sorted by insertion straight into its own slots of `nbr` (no private array:
 // they are zero-initialised and spilled on SIMD CPU drivers). A partner is taken only
@@ -15,11 +16,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let base = i * NBR_CAP;
-    if (sphere_cell[i].x == INVALID) {
-        nbr_count[i] = 0u;
+    let info = sphere_info[i];
+    if (info.z == 0u || worlds[info.y].enabled == 0u || !rebuilding(info.y)) {
         return;
     }
-    let info = sphere_info[i];
     let pi = sphere_state[2u * i];
     let cc = cell_coord(pi.xyz);
     var n = 0u;
@@ -29,10 +29,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             for (var dx = -1; dx <= 1; dx++) {
                 let cell = cc + vec3<i32>(dx, dy, dz);
                 let h = cell_hash(cell, info.y);
-                let begin = cell_begin(h);
-                let cnt = atomicLoad(&cell_count[h]);
+                let cnt = min(atomicLoad(&cell_count[h]), CELL_CAP);
                 for (var k = 0u; k < cnt; k++) {
-                    let j = sorted[begin + k];
+                    let j = cell_slots[h * CELL_CAP + k];
                     if (j == i) {
                         continue;
                     }

@@ -222,3 +222,62 @@ fn parity_and_bench_commands_print_the_json_the_checks_read() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2), "a zero size is refused");
 }
+
+/// `dem_bin` + `dem_neighbors` alone against their CPU mirror (a brute-force pair search
+/// from the same positions): two worlds of a poured bed in one batch, over three seeds.
+/// The lists must be equal entry for entry (the same f32 test decides every pair, so no
+/// tolerance), and no list may name a sphere of the other world.
+#[test]
+fn list_stages_match_a_brute_force_pair_search() {
+    let Some(ctx) = common::gpu_or_skip("list_stages_match_a_brute_force_pair_search") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper();
+    for seed in [1u64, 2, 3] {
+        // A dense lattice bed (every sphere listed many times; regular positions put many
+        // cells in the same buckets' reach) and a pour after some steps (irregular).
+        let a = gpudem::bench::dense_bed(1500 + 500 * seed as usize);
+        let mut b = parity::pour_state(&cfg, 300, seed).expect("pour");
+        for _ in 0..600 {
+            b.step().expect("stable");
+        }
+        let r = max_radius(&a).max(max_radius(&b));
+        let skin = gpudem::run::SKIN_FRACTION * r;
+        let caps: Vec<Capacity> = [&a, &b]
+            .iter()
+            .map(|w| Capacity {
+                clumps: w.bodies.len(),
+                spheres: w.sphere_count(),
+            })
+            .collect();
+        let mut batch = DemBatch::new(&ctx, &pipes, vec![a, b], &caps, r, skin).expect("batch");
+        batch.rebuild_lists().expect("rebuild");
+        for wi in 0..2 {
+            let (lists, pos) = batch.read_lists(wi);
+            let w = &batch.worlds[wi];
+            let spheres: Vec<gpudem::cpu::neighbors::ListSphere> = w
+                .spheres()
+                .iter()
+                .zip(&pos)
+                .map(|((_, r, c), p)| gpudem::cpu::neighbors::ListSphere {
+                    pos: *p,
+                    radius: *r,
+                    clump: *c,
+                })
+                .collect();
+            let want = gpudem::cpu::neighbors::dem_neighbors(&spheres, skin);
+            let listed: usize = want.iter().map(Vec::len).sum();
+            assert!(
+                listed > 100,
+                "seed {seed} world {wi}: too few pairs to test anything ({listed})"
+            );
+            for (i, (g, c)) in lists.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    g, c,
+                    "seed {seed} world {wi} sphere {i}: GPU list vs brute force"
+                );
+            }
+        }
+    }
+}

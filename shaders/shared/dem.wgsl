@@ -8,15 +8,15 @@ const NBR_CAP: u32 = 56u;      // neighbour slots per sphere (host: NBR_CAP)
 const SPRING_CAP: u32 = 24u;   // loaded tangential springs per sphere (host: SPRING_CAP)
 const WALL_SLOTS: u32 = 8u;    // wall-face history slots per sphere (host: WALL_SLOTS)
 const MAX_WALLS: u32 = 4u;     // walls per world (host: MAX_WALLS)
-const SCAN_BLOCK: u32 = 1024u; // cells per prefix-scan block: 256 threads x 4 (host: SCAN_BLOCK)
+const CELL_CAP: u32 = 32u;     // sphere slots per hash bucket (host: CELL_CAP)
 const INVALID: u32 = 0xffffffffu;
 const MAX_SPEED: f32 = 50.0;   // m/s; host: cpu::dem::MAX_SPEED
 
 // status[] slots (host: STATUS_*)
-const ST_REBUILD: u32 = 0u;    // 1: some sphere moved more than skin/2 since the last rebuild
+const ST_CELL_NEED: u32 = 0u;  // largest bucket occupancy seen above CELL_CAP
 const ST_NBR_NEED: u32 = 1u;   // largest neighbour count seen above NBR_CAP (0: no overflow)
 const ST_BAD_CLUMP: u32 = 2u;  // 1 + index of a clump with a non-finite or exploding state
-const ST_REBUILDS: u32 = 3u;   // neighbour-list rebuilds done (statistics)
+const ST_REBUILDS: u32 = 3u;   // world neighbour-list rebuilds done (statistics)
 const ST_BAD_KIND: u32 = 4u;   // 1: non-finite, 2: faster than MAX_SPEED
 const ST_WALL_SLOT: u32 = 5u;  // 1 + a wall face slot >= WALL_SLOTS (config error)
 const ST_SPRING_NEED: u32 = 6u; // largest loaded-spring count seen above SPRING_CAP
@@ -29,14 +29,14 @@ struct SimParams {
     n_spheres: u32,      // sphere slots over all worlds
     n_clumps: u32,       // clump slots over all worlds
     n_worlds: u32,
-    table_mask: u32,     // hash table size - 1 (a power of two)
-    n_blocks: u32,       // prefix-scan blocks = table size / SCAN_BLOCK
+    n_buckets: u32,      // hash buckets over all worlds
+    _pad3: u32,
     sphere_gx: u32,      // dispatch grid (workgroups along x, y) over spheres
     sphere_gy: u32,
     clump_gx: u32,       // ... over clumps
     clump_gy: u32,
-    cell_gx: u32,        // ... over hash cells
-    cell_gy: u32,
+    _pad4: u32,
+    _pad5: u32,
     _pad0: u32,
     cell_size: f32,      // m, >= largest sphere diameter + skin
     skin: f32,           // m, Verlet margin of the neighbour lists
@@ -63,8 +63,8 @@ struct WorldParams {
     n_walls: u32,
     rolling_radius: u32, // 0: contact distance (EDEM), 1: effective radius
     clamp_attractive: u32,
-    _p0: u32,
-    _p1: u32,
+    table_base: u32,     // this world's first hash bucket
+    table_mask: u32,     // its bucket count - 1 (a power of two)
     _p2: u32,
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
     seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
@@ -109,16 +109,17 @@ struct Clump {
 @group(0) @binding(13) var<storage, read_write> springs_in: array<vec4<f32>>;
 // tangential spring displacement per wall-face slot, 3 f32 (m)
 @group(0) @binding(14) var<storage, read_write> wall_hist: array<f32>;
+// spheres binned into each hash bucket at the last rebuild (zeroed again after it)
 @group(0) @binding(15) var<storage, read_write> cell_count: array<atomic<u32>>;
-// exclusive prefix of cell_count within its scan block; then (from table_mask + 1) the
-// exclusive prefix of the block totals (block_sum())
-@group(0) @binding(16) var<storage, read_write> cell_start: array<u32>;
+// CELL_CAP sphere ids per bucket, in the order of the atomics (lists are sorted after)
+@group(0) @binding(16) var<storage, read_write> cell_slots: array<u32>;
 // the springs `dem_forces` writes this step (layout of springs_in)
 @group(0) @binding(17) var<storage, read_write> springs_out: array<vec4<f32>>;
-// sphere ids sorted by cell
-@group(0) @binding(18) var<storage, read_write> sorted: array<u32>;
-// (cell, slot within the cell) of each sphere; cell = INVALID for inactive spheres
-@group(0) @binding(19) var<storage, read_write> sphere_cell: array<vec2<u32>>;
+// per world w: [2w] a rebuild was asked for (by `dem_integrate`'s skin test or the host),
+// [2w + 1] this step rebuilds (set by `dem_tick` from [2w])
+@group(0) @binding(18) var<storage, read_write> world_flags: array<atomic<u32>>;
+// the bucket each sphere was binned into at its world's last rebuild
+@group(0) @binding(19) var<storage, read_write> sphere_cell: array<u32>;
 // (loaded springs in springs_in, 0, wall slots with a loaded spring (bit mask),
 // contacts: pairs | walls << 16)
 @group(0) @binding(20) var<storage, read_write> sphere_aux: array<vec4<u32>>;
@@ -127,24 +128,17 @@ fn cell_coord(p: vec3<f32>) -> vec3<i32> {
     return vec3<i32>(floor(p / params.cell_size));
 }
 
-// Hashed grid: cell coordinates and the world id into a table of 2^k buckets. Two cells
-// sharing a bucket only add candidates, which the distance test removes.
+// Hashed grid: each world has its own table of 2^k buckets (so a world rebuilds alone);
+// cell coordinates hash into it. Two cells sharing a bucket only add candidates, which
+// the own-cell test of `dem_neighbors` removes.
 fn cell_hash(c: vec3<i32>, world: u32) -> u32 {
     let h = (bitcast<u32>(c.x) * 73856093u) ^ (bitcast<u32>(c.y) * 19349663u)
-        ^ (bitcast<u32>(c.z) * 83492791u) ^ (world * 2654435761u);
-    return h & params.table_mask;
+        ^ (bitcast<u32>(c.z) * 83492791u);
+    return worlds[world].table_base + (h & worlds[world].table_mask);
 }
 
-fn block_sum(b: u32) -> u32 {
-    return cell_start[params.table_mask + 1u + b];
-}
-
-fn block_sum_set(b: u32, v: u32) {
-    cell_start[params.table_mask + 1u + b] = v;
-}
-
-fn cell_begin(c: u32) -> u32 {
-    return cell_start[c] + block_sum(c / SCAN_BLOCK);
+fn rebuilding(world: u32) -> bool {
+    return atomicLoad(&world_flags[2u * world + 1u]) != 0u;
 }
 
 fn is_finite3(v: vec3<f32>) -> bool {

@@ -4,3 +4,4 @@
 
 pub mod dem;
 pub mod free_fall;
+pub mod neighbors;

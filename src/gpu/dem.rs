@@ -50,10 +50,10 @@ pub const SPRING_CAP: u32 = 24;
 pub const WALL_SLOTS: u32 = 8;
 /// Walls per world. WGSL: `MAX_WALLS`.
 pub const MAX_WALLS: usize = 4;
-/// Cells per prefix-scan block. WGSL: `SCAN_BLOCK`.
-pub const SCAN_BLOCK: u32 = 1024;
-/// Largest hash table, cells (the scan of block totals runs in one workgroup).
-pub const MAX_TABLE: u32 = 1 << 25;
+/// Sphere slots per hash bucket. WGSL: `CELL_CAP`. A cell (edge 2 r_max + skin) of a
+/// seed bed holds about 7 spheres (the clumps' spheres overlap); overflow is flagged per
+/// world with the occupancy seen, never dropped.
+pub const CELL_CAP: u32 = 32;
 /// Steps encoded per queue submission (the submit costs ~130 us on lavapipe).
 pub const STEPS_PER_SUBMIT: u32 = 100;
 /// Storage buffers one stage binds (the pipeline's single bind group).
@@ -63,8 +63,8 @@ pub const NEVER: f32 = 1.0e30;
 
 /// Status words. WGSL twins: `ST_*` in `shaders/shared/dem.wgsl`.
 pub mod status {
-    /// Rebuild requested.
-    pub const REBUILD: usize = 0;
+    /// Largest hash-bucket occupancy above capacity.
+    pub const CELL_NEED: usize = 0;
     /// Largest neighbour count above capacity.
     pub const NBR_NEED: usize = 1;
     /// 1 + index of a bad clump.
@@ -94,10 +94,10 @@ pub struct SimParams {
     pub n_clumps: u32,
     /// Worlds.
     pub n_worlds: u32,
-    /// Hash table size - 1 (power of two).
-    pub table_mask: u32,
-    /// Prefix-scan blocks.
-    pub n_blocks: u32,
+    /// Hash buckets over all worlds.
+    pub n_buckets: u32,
+    /// Padding.
+    pub _pad3: u32,
     /// Dispatch grid over spheres (workgroups along x).
     pub sphere_gx: u32,
     /// ... along y.
@@ -106,10 +106,10 @@ pub struct SimParams {
     pub clump_gx: u32,
     /// ... y.
     pub clump_gy: u32,
-    /// Dispatch grid over cells, x.
-    pub cell_gx: u32,
-    /// ... y.
-    pub cell_gy: u32,
+    /// Padding.
+    pub _pad4: u32,
+    /// Padding.
+    pub _pad5: u32,
     /// Padding.
     pub _pad0: u32,
     /// Cell edge, m (>= largest sphere diameter + skin).
@@ -150,8 +150,12 @@ pub struct WorldParams {
     pub rolling_radius: u32,
     /// Clamp attractive normal forces.
     pub clamp_attractive: u32,
+    /// This world's first hash bucket.
+    pub table_base: u32,
+    /// Its bucket count - 1 (a power of two).
+    pub table_mask: u32,
     /// Padding.
-    pub _pad: [u32; 3],
+    pub _pad: u32,
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
     /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).
@@ -231,11 +235,7 @@ pub struct DemPipelines {
     layout0: wgpu::BindGroupLayout,
     layout1: wgpu::BindGroupLayout,
     tick: wgpu::ComputePipeline,
-    clear_cells: wgpu::ComputePipeline,
-    hash_count: wgpu::ComputePipeline,
-    scan_blocks: wgpu::ComputePipeline,
-    scan_sums: wgpu::ComputePipeline,
-    scatter: wgpu::ComputePipeline,
+    bin: wgpu::ComputePipeline,
     neighbors: wgpu::ComputePipeline,
     forces: wgpu::ComputePipeline,
     integrate: wgpu::ComputePipeline,
@@ -243,13 +243,9 @@ pub struct DemPipelines {
 }
 
 /// Stages of a step, in dispatch order (names of their WGSL files).
-pub const STEP_STAGES: [&str; 9] = [
+pub const STEP_STAGES: [&str; 5] = [
     "dem_tick",
-    "dem_clear_cells",
-    "dem_hash_count",
-    "dem_scan_blocks",
-    "dem_scan_sums",
-    "dem_scatter",
+    "dem_bin",
     "dem_neighbors",
     "dem_forces",
     "dem_integrate",
@@ -322,11 +318,7 @@ impl DemPipelines {
         };
         Ok(DemPipelines {
             tick: make("dem_tick", "main", &pl1),
-            clear_cells: make("dem_clear_cells", "main", &pl0),
-            hash_count: make("dem_hash_count", "main", &pl0),
-            scan_blocks: make("dem_scan_blocks", "main", &pl0),
-            scan_sums: make("dem_scan_sums", "main", &pl0),
-            scatter: make("dem_scatter", "main", &pl0),
+            bin: make("dem_bin", "main", &pl0),
             neighbors: make("dem_neighbors", "main", &pl0),
             forces: make("dem_forces", "main", &pl0),
             integrate: make("dem_integrate", "main", &pl0),
@@ -342,6 +334,9 @@ struct Slot {
     clump_base: usize,
     cap: Capacity,
     sphere_base: usize,
+    /// The world's hash table: first bucket, bucket count - 1.
+    table_base: u32,
+    table_mask: u32,
     /// Bodies whose static data (info, sphere offsets) is on the GPU.
     uploaded: usize,
     uploaded_spheres: usize,
@@ -365,8 +360,8 @@ struct Buffers {
     springs: [wgpu::Buffer; 2],
     wall_hist: wgpu::Buffer,
     cell_count: wgpu::Buffer,
-    cell_start: wgpu::Buffer,
-    sorted: wgpu::Buffer,
+    cell_slots: wgpu::Buffer,
+    world_flags: wgpu::Buffer,
     sphere_cell: wgpu::Buffer,
     sphere_aux: wgpu::Buffer,
     indirect: wgpu::Buffer,
@@ -436,8 +431,8 @@ pub struct DemBatch<'a> {
     /// Per world: the clump states the GPU holds as of the last upload or readback, to
     /// upload only what the host changed since.
     synced: Vec<Vec<GpuClump>>,
-    /// A rebuild raised by the last step before the readback, still to be done.
-    rebuild_pending: bool,
+    /// Per world: a rebuild raised by the last step before the readback, still to be done.
+    rebuild_pending: Vec<bool>,
     /// Clump states were uploaded: the spheres must be placed from them before stepping.
     needs_pose: bool,
 }
@@ -502,7 +497,7 @@ fn encode_walls(walls: &[Wall]) -> Result<([GpuWall; MAX_WALLS], u32), String> {
     Ok((out, walls.len() as u32))
 }
 
-fn world_params(w: &World, active: bool) -> Result<WorldParams, String> {
+fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, String> {
     let (walls, n_walls) = encode_walls(&w.walls)?;
     let pair = |p: &crate::physics::contact::PairParams| [p.e_star, p.g_star, p.beta, p.mu_s];
     Ok(WorldParams {
@@ -516,7 +511,9 @@ fn world_params(w: &World, active: bool) -> Result<WorldParams, String> {
             RollingRadius::EffectiveRadius => 1,
         },
         clamp_attractive: u32::from(w.options.clamp_attractive),
-        _pad: [0; 3],
+        table_base: slot.table_base,
+        table_mask: slot.table_mask,
+        _pad: 0,
         seed_seed: pair(&w.seed_seed),
         seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),
@@ -559,39 +556,42 @@ impl<'a> DemBatch<'a> {
     ) -> Result<DemBatch<'a>, DemError> {
         assert_eq!(worlds.len(), caps.len());
         let mut slots = Vec::with_capacity(worlds.len());
-        let (mut nc, mut ns) = (0usize, 0usize);
+        let (mut nc, mut ns, mut nb) = (0usize, 0usize, 0usize);
         for (w, cap) in worlds.iter().zip(caps) {
             let cap = Capacity {
                 clumps: cap.clumps.max(w.bodies.len()).max(1),
                 spheres: cap.spheres.max(w.sphere_count()).max(1),
             };
+            // Two buckets per sphere slot: cells hold several spheres, so most buckets
+            // stay empty and few cells share one.
+            let table = (2 * cap.spheres).next_power_of_two().max(64);
             slots.push(Slot {
                 clump_base: nc,
                 cap,
                 sphere_base: ns,
+                table_base: nb as u32,
+                table_mask: (table - 1) as u32,
                 uploaded: 0,
                 uploaded_spheres: 0,
             });
             nc += cap.clumps;
             ns += cap.spheres;
+            nb += table;
         }
-        let table = ((2 * ns).next_power_of_two() as u32).clamp(SCAN_BLOCK, MAX_TABLE);
-        let n_blocks = table / SCAN_BLOCK;
         let (sgx, sgy) = grid(ctx, ns);
         let (cgx, cgy) = grid(ctx, nc);
-        let (tgx, tgy) = grid(ctx, table as usize);
         let params = SimParams {
             n_spheres: ns as u32,
             n_clumps: nc as u32,
             n_worlds: worlds.len() as u32,
-            table_mask: table - 1,
-            n_blocks,
+            n_buckets: nb as u32,
+            _pad3: 0,
             sphere_gx: sgx,
             sphere_gy: sgy,
             clump_gx: cgx,
             clump_gy: cgy,
-            cell_gx: tgx,
-            cell_gy: tgy,
+            _pad4: 0,
+            _pad5: 0,
             _pad0: 0,
             cell_size: 2.0 * max_radius + skin,
             skin,
@@ -648,10 +648,10 @@ impl<'a> DemBatch<'a> {
                 make("springs", ns * SPRING_CAP as usize * 16)?,
             ],
             wall_hist: make("wall_hist", ns * WALL_SLOTS as usize * 12)?,
-            cell_count: make("cell_count", table as usize * 4)?,
-            cell_start: make("cell_start", (table + n_blocks) as usize * 4)?,
-            sorted: make("sorted", ns * 4)?,
-            sphere_cell: make("sphere_cell", ns * 8)?,
+            cell_count: make("cell_count", nb * 4)?,
+            cell_slots: make("cell_slots", nb * CELL_CAP as usize * 4)?,
+            world_flags: make("world_flags", worlds.len() * 8)?,
+            sphere_cell: make("sphere_cell", ns * 4)?,
             sphere_aux: make("sphere_aux", ns * 16)?,
             indirect: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("indirect"),
@@ -683,9 +683,9 @@ impl<'a> DemBatch<'a> {
                 &b.springs[c],
                 &b.wall_hist,
                 &b.cell_count,
-                &b.cell_start,
+                &b.cell_slots,
                 &b.springs[1 - c],
-                &b.sorted,
+                &b.world_flags,
                 &b.sphere_cell,
                 &b.sphere_aux,
             ];
@@ -730,7 +730,7 @@ impl<'a> DemBatch<'a> {
             failed: Vec::new(),
             profile: BatchProfile::default(),
             synced: vec![Vec::new(); n],
-            rebuild_pending: true,
+            rebuild_pending: vec![true; n],
             needs_pose: true,
         })
     }
@@ -751,8 +751,10 @@ impl<'a> DemBatch<'a> {
     pub fn push(&mut self) -> Result<(), DemError> {
         let q = &self.ctx.queue;
         let mut wp = Vec::with_capacity(self.worlds.len());
-        let mut changed = false;
+        let mut any_changed = false;
+        let mut flags = vec![0u32; 2 * self.worlds.len()];
         for (wi, w) in self.worlds.iter().enumerate() {
+            let mut changed = false;
             let slot = &mut self.slots[wi];
             if w.bodies.len() > slot.cap.clumps {
                 return Err(DemError::Overflow {
@@ -842,8 +844,10 @@ impl<'a> DemBatch<'a> {
                 );
             }
             self.synced[wi] = clumps;
+            flags[2 * wi] = u32::from(changed || self.rebuild_pending[wi]);
+            any_changed |= changed;
             wp.push(
-                world_params(w, self.active[wi]).map_err(|e| DemError::Limit {
+                world_params(w, self.active[wi], slot).map_err(|e| DemError::Limit {
                     what: format!("world {wi}: {e}"),
                     needed: 0,
                     allowed: 0,
@@ -856,10 +860,10 @@ impl<'a> DemBatch<'a> {
             0,
             bytemuck::cast_slice(&vec![0u32; self.worlds.len()]),
         );
-        let mut st = vec![0u32; status::WORDS + status::PER_WORLD * self.worlds.len()];
-        st[status::REBUILD] = u32::from(changed || self.rebuild_pending);
+        let st = vec![0u32; status::WORDS + status::PER_WORLD * self.worlds.len()];
         q.write_buffer(&self.bufs.status, 0, bytemuck::cast_slice(&st));
-        if changed {
+        q.write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        if any_changed {
             self.needs_pose = true;
             self.profile.uploads_with_bodies += 1;
         }
@@ -873,25 +877,11 @@ impl<'a> DemBatch<'a> {
 
     /// The neighbour-list stages in dispatch order: (name, pipeline, byte offset of its
     /// indirect size written by `dem_tick`, direct grid).
-    fn rebuild_stages(&self) -> [RebuildStage<'_>; 6] {
+    fn rebuild_stages(&self) -> [RebuildStage<'_>; 2] {
         let p = &self.params;
         let pp = self.pipes;
         [
-            (
-                "dem_clear_cells",
-                &pp.clear_cells,
-                12,
-                (p.cell_gx, p.cell_gy),
-            ),
-            (
-                "dem_hash_count",
-                &pp.hash_count,
-                0,
-                (p.sphere_gx, p.sphere_gy),
-            ),
-            ("dem_scan_blocks", &pp.scan_blocks, 24, (p.n_blocks, 1)),
-            ("dem_scan_sums", &pp.scan_sums, 36, (1, 1)),
-            ("dem_scatter", &pp.scatter, 0, (p.sphere_gx, p.sphere_gy)),
+            ("dem_bin", &pp.bin, 0, (p.sphere_gx, p.sphere_gy)),
             (
                 "dem_neighbors",
                 &pp.neighbors,
@@ -978,7 +968,11 @@ impl<'a> DemBatch<'a> {
     pub fn pull(&mut self, steps: u32) -> Result<(), DemError> {
         let st = self.read_status();
         self.rebuilds += u64::from(st[status::REBUILDS]);
-        self.rebuild_pending = st[status::REBUILD] != 0;
+        let flags =
+            super::read_buffer::<u32>(self.ctx, &self.bufs.world_flags, 2 * self.worlds.len());
+        for (wi, p) in self.rebuild_pending.iter_mut().enumerate() {
+            *p = flags[2 * wi] != 0;
+        }
         let clumps = super::read_buffer::<GpuClump>(
             self.ctx,
             &self.bufs.clumps,
@@ -1001,6 +995,14 @@ impl<'a> DemBatch<'a> {
                 w.time += f64::from(w.dt);
             }
             w.steps += u64::from(steps);
+        }
+        if st[status::CELL_NEED] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "cell_slots",
+                capacity: u64::from(CELL_CAP),
+                needed: u64::from(st[status::CELL_NEED]),
+                hint: " (spheres per hash bucket; CELL_CAP must grow for this packing)",
+            });
         }
         if st[status::WALL_SLOT] != 0 {
             return Err(DemError::Overflow {
@@ -1172,21 +1174,25 @@ impl<'a> DemBatch<'a> {
     }
 
     /// Mean wall time of each step stage, ms per dispatch: `reps` repetitions recorded in
-    /// one submission and timed with the GPU drained before and after. The neighbour-list
-    /// stages are timed as growing prefixes (clear; clear + hash; ...) run unconditionally,
-    /// each stage's time being the difference, so every repetition is a consistent rebuild;
-    /// `dem_forces` and `dem_integrate` alone. The figure includes the per-dispatch cost
-    /// (~50 us on lavapipe); the adapter's timestamp queries are not used, so it is the same
-    /// kind on every adapter. Advances the state (use on benchmark worlds only).
+    /// one submission and timed with the GPU drained before and after. With every world
+    /// marked as rebuilding, `dem_bin` + `dem_forces` and `dem_bin` + `dem_neighbors` +
+    /// `dem_forces` are timed (each repetition a consistent rebuild: `dem_forces` empties
+    /// the buckets again), and the rebuild stages are the differences from `dem_forces`
+    /// timed with no world rebuilding; `dem_tick` and `dem_integrate` alone. The figure
+    /// includes the per-dispatch cost (~60 us on lavapipe); the adapter's timestamp queries
+    /// are not used, so it is the same kind on every adapter. Advances the state (use on
+    /// benchmark worlds only).
     pub fn profile_stages(&mut self, reps: u32) -> Vec<(String, f64)> {
         let p = self.params;
         let pp = self.pipes;
-        let rebuild: Vec<(&str, &wgpu::ComputePipeline, (u32, u32))> = self
-            .rebuild_stages()
-            .into_iter()
-            .map(|(name, pipe, _, g)| (name, pipe, g))
-            .collect();
-        let time = |seq: &[(&str, &wgpu::ComputePipeline, (u32, u32))]| -> f64 {
+        let nw = self.worlds.len();
+        let set_rebuilding = |on: bool| {
+            let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(on && k % 2 == 1)).collect();
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        };
+        let time = |seq: &[(&wgpu::ComputePipeline, (u32, u32))], with_tick: bool| -> f64 {
             self.finish();
             let t0 = std::time::Instant::now();
             let mut enc = self
@@ -1201,8 +1207,12 @@ impl<'a> DemBatch<'a> {
                     timestamp_writes: None,
                 });
                 pass.set_bind_group(0, &self.bg0[self.cur], &[]);
+                pass.set_bind_group(1, &self.bg1, &[]);
                 for _ in 0..reps {
-                    for (_, pipe, g) in seq {
+                    if with_tick {
+                        self.dispatch(&mut pass, &pp.tick, (1, 1));
+                    }
+                    for (pipe, g) in seq {
                         self.dispatch(&mut pass, pipe, *g);
                     }
                 }
@@ -1211,22 +1221,25 @@ impl<'a> DemBatch<'a> {
             self.finish();
             t0.elapsed().as_secs_f64() * 1000.0 / f64::from(reps.max(1))
         };
-        let mut out = Vec::new();
-        let mut prev = 0.0;
-        for k in 1..=rebuild.len() {
-            let t = time(&rebuild[..k]);
-            out.push((rebuild[k - 1].0.to_string(), (t - prev).max(0.0)));
-            prev = t;
-        }
-        out.push((
-            "dem_forces".into(),
-            time(&[("dem_forces", &pp.forces, (p.sphere_gx, p.sphere_gy))]),
-        ));
-        out.push((
-            "dem_integrate".into(),
-            time(&[("dem_integrate", &pp.integrate, (p.clump_gx, p.clump_gy))]),
-        ));
-        out
+        let sg = (p.sphere_gx, p.sphere_gy);
+        set_rebuilding(false);
+        let forces = time(&[(&pp.forces, sg)], false);
+        let tick = time(&[], true);
+        set_rebuilding(true);
+        let bin_forces = time(&[(&pp.bin, sg), (&pp.forces, sg)], false);
+        let all = time(
+            &[(&pp.bin, sg), (&pp.neighbors, sg), (&pp.forces, sg)],
+            false,
+        );
+        set_rebuilding(false);
+        let integrate = time(&[(&pp.integrate, (p.clump_gx, p.clump_gy))], false);
+        vec![
+            ("dem_tick".into(), tick),
+            ("dem_bin".into(), (bin_forces - forces).max(0.0)),
+            ("dem_neighbors".into(), (all - bin_forces).max(0.0)),
+            ("dem_forces".into(), forces),
+            ("dem_integrate".into(), integrate),
+        ]
     }
 
     /// Upload the mirrors, then load world `wi`'s tangential history from a CPU-reference
@@ -1316,6 +1329,81 @@ impl<'a> DemBatch<'a> {
         );
         self.finish();
         Ok(missing)
+    }
+
+    /// Run only the neighbour-list stages now, for every world, from the spheres as the
+    /// last upload or step placed them (a rebuild without a step: `dem_tick` is not run,
+    /// the buckets are emptied again by `dem_forces`'s rule in a pass of its own).
+    pub fn rebuild_lists(&mut self) -> Result<(), DemError> {
+        self.push()?;
+        let nw = self.worlds.len();
+        let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(k % 2 == 1)).collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        let p = self.params;
+        let pp = self.pipes;
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("rebuild"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("rebuild"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.bg0[self.cur], &[]);
+            self.dispatch(&mut pass, &pp.pose, (p.clump_gx, p.clump_gy));
+            for (_, pipe, _, g) in self.rebuild_stages() {
+                self.dispatch(&mut pass, pipe, g);
+            }
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.needs_pose = false;
+        // Empty the buckets (what `dem_forces` does on a rebuild step) without a step.
+        let zeros = vec![0u32; self.params.n_buckets as usize];
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.cell_count, 0, bytemuck::cast_slice(&zeros));
+        let clear: Vec<u32> = (0..2 * nw)
+            .map(|k| u32::from(k % 2 == 0 && self.rebuild_pending[k / 2]))
+            .collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&clear));
+        self.finish();
+        let st = self.read_status();
+        if st[status::CELL_NEED] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "cell_slots",
+                capacity: u64::from(CELL_CAP),
+                needed: u64::from(st[status::CELL_NEED]),
+                hint: " (spheres per hash bucket)",
+            });
+        }
+        Ok(())
+    }
+
+    /// The neighbour lists of world `wi` (world-local sphere ids) and the sphere
+    /// positions they were built from (m), as the GPU holds them.
+    pub fn read_lists(&self, wi: usize) -> (Vec<Vec<u32>>, Vec<[f32; 3]>) {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let cap = NBR_CAP as usize;
+        let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
+        let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
+        let pos = self.read_range::<[f32; 4]>(&self.bufs.ref_pos, slot.sphere_base, ns);
+        let lists = (0..ns)
+            .map(|i| {
+                ids[i * cap..i * cap + (counts[i] as usize).min(cap)]
+                    .iter()
+                    .map(|j| j.wrapping_sub(slot.sphere_base as u32))
+                    .collect()
+            })
+            .collect();
+        (lists, pos.iter().map(|p| [p[0], p[1], p[2]]).collect())
     }
 
     /// Mean length of the neighbour lists (partners within r_i + r_j + skin) over the

@@ -23,10 +23,6 @@ const SHARED: &[(&str, &str)] = &[
         include_str!("../../shaders/shared/contact.wgsl"),
     ),
     (
-        "shared/scan.wgsl",
-        include_str!("../../shaders/shared/scan.wgsl"),
-    ),
-    (
         "shared/walls.wgsl",
         include_str!("../../shaders/shared/walls.wgsl"),
     ),
@@ -36,26 +32,7 @@ const SHARED: &[(&str, &str)] = &[
 pub const STAGES: &[(&str, &str)] = &[
     ("free_fall", include_str!("../../shaders/free_fall.wgsl")),
     ("dem_tick", include_str!("../../shaders/dem_tick.wgsl")),
-    (
-        "dem_clear_cells",
-        include_str!("../../shaders/dem_clear_cells.wgsl"),
-    ),
-    (
-        "dem_hash_count",
-        include_str!("../../shaders/dem_hash_count.wgsl"),
-    ),
-    (
-        "dem_scan_blocks",
-        include_str!("../../shaders/dem_scan_blocks.wgsl"),
-    ),
-    (
-        "dem_scan_sums",
-        include_str!("../../shaders/dem_scan_sums.wgsl"),
-    ),
-    (
-        "dem_scatter",
-        include_str!("../../shaders/dem_scatter.wgsl"),
-    ),
+    ("dem_bin", include_str!("../../shaders/dem_bin.wgsl")),
     (
         "dem_neighbors",
         include_str!("../../shaders/dem_neighbors.wgsl"),

@@ -1,8 +1,12 @@
-// Stage `dem_neighbors` (rebuild steps only, indirect): each active sphere of a world
-// that rebuilds this step lists the spheres of other
-// clumps of its world within r_i + r_j + skin (27 cells of the hashed grid), in ascending
-// id order, sorted by insertion straight into its own slots of `nbr` (no private array:
-// they are zero-initialised and spilled on SIMD CPU drivers). A partner is taken only
+// Stage `dem_neighbors` (rebuild steps only, indirect, one invocation per clump): each
+// active clump of a world that rebuilds this step lists, for each of its spheres, the
+// spheres of other clumps of its world within r_i + r_j + skin, in ascending id order.
+// The clump searches once for all its spheres: it visits the buckets of the cells that
+// its bounding box (grown by the largest radius and the skin) touches, culls each
+// candidate against the box, and only then tests it against each of its spheres, so a
+// candidate is loaded once per clump instead of once per sphere (on SIMD CPU drivers
+// every load is a gather: this is what a rebuild costs). Lists are sorted by insertion
+// straight into each sphere's slots of `nbr` (no private arrays). A partner is taken only
 // from its own cell (two cells sharing a hash bucket would list it twice otherwise).
 // Springs are keyed by partner id (`springs_in`), so nothing is carried over here.
 // More than NBR_CAP partners raises ST_NBR_NEED with the count seen.
@@ -11,60 +15,84 @@
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = linear_index(gid, params.sphere_gx);
-    if (i >= params.n_spheres) {
+    let c = linear_index(gid, params.clump_gx);
+    if (c >= params.n_clumps) {
         return;
     }
-    let base = i * NBR_CAP;
-    let info = sphere_info[i];
-    if (info.z == 0u || worlds[info.y].enabled == 0u || !rebuilding(info.y)) {
+    let info = clump_info[c];
+    let w = info.x;
+    if (info.w == 0u || worlds[w].enabled == 0u || !rebuilding(w)) {
         return;
     }
-    let pi = sphere_state[2u * i];
-    let cc = cell_coord(pi.xyz);
-    var n = 0u;
+    let s0 = info.y;
+    let s1 = info.y + info.z;
+    // The clump's box, spheres included; candidates within r_j + skin of it.
+    var lo = vec3<f32>(3.0e38);
+    var hi = vec3<f32>(-3.0e38);
+    for (var s = s0; s < s1; s++) {
+        let p = sphere_state[2u * s];
+        lo = min(lo, p.xyz - vec3<f32>(p.w));
+        hi = max(hi, p.xyz + vec3<f32>(p.w));
+        nbr_count[s] = 0u;
+    }
+    let r_max = (params.cell_size - params.skin) * 0.5;
+    let reach = vec3<f32>(r_max + params.skin);
+    let c_lo = cell_coord(lo - reach);
+    let c_hi = cell_coord(hi + reach);
+    let base_t = worlds[w].table_base;
+    let mask_t = worlds[w].table_mask;
     var need = 0u;
-    for (var dz = -1; dz <= 1; dz++) {
-        for (var dy = -1; dy <= 1; dy++) {
-            for (var dx = -1; dx <= 1; dx++) {
-                let cell = cc + vec3<i32>(dx, dy, dz);
-                let h = cell_hash(cell, info.y);
+    for (var cz = c_lo.z; cz <= c_hi.z; cz++) {
+        for (var cy = c_lo.y; cy <= c_hi.y; cy++) {
+            for (var cx = c_lo.x; cx <= c_hi.x; cx++) {
+                let cell = vec3<i32>(cx, cy, cz);
+                let hh = (bitcast<u32>(cx) * 73856093u) ^ (bitcast<u32>(cy) * 19349663u)
+                    ^ (bitcast<u32>(cz) * 83492791u);
+                let h = base_t + (hh & mask_t);
                 let cnt = min(atomicLoad(&cell_count[h]), CELL_CAP);
                 for (var k = 0u; k < cnt; k++) {
                     let j = cell_slots[h * CELL_CAP + k];
-                    if (j == i) {
-                        continue;
-                    }
-                    let ij = sphere_info[j];
-                    if (ij.y != info.y || ij.x == info.x) {
-                        continue;
+                    if (j >= s0 && j < s1) {
+                        continue; // its own sphere
                     }
                     let pj = sphere_state[2u * j];
-                    let d = pi.xyz - pj.xyz;
-                    let cut = pi.w + pj.w + params.skin;
-                    if (dot(d, d) >= cut * cut) {
+                    let out = max(max(lo - pj.xyz, pj.xyz - hi), vec3<f32>(0.0));
+                    let near = pj.w + params.skin;
+                    if (dot(out, out) >= near * near) {
                         continue;
                     }
                     if (any(cell_coord(pj.xyz) != cell)) {
                         continue; // listed from its own cell only
                     }
-                    need++;
-                    if (n < NBR_CAP) {
-                        var s = n;
-                        while (s > 0u && nbr[base + s - 1u] > j) {
-                            nbr[base + s] = nbr[base + s - 1u];
-                            s--;
+                    for (var s = s0; s < s1; s++) {
+                        let ps = sphere_state[2u * s];
+                        let d = ps.xyz - pj.xyz;
+                        let cut = ps.w + pj.w + params.skin;
+                        if (dot(d, d) >= cut * cut) {
+                            continue;
                         }
-                        nbr[base + s] = j;
-                        n++;
+                        let n = nbr_count[s];
+                        need = max(need, n + 1u);
+                        if (n < NBR_CAP) {
+                            let base = s * NBR_CAP;
+                            var m = n;
+                            while (m > 0u && nbr[base + m - 1u] > j) {
+                                nbr[base + m] = nbr[base + m - 1u];
+                                m--;
+                            }
+                            nbr[base + m] = j;
+                        }
+                        nbr_count[s] = n + 1u;
                     }
                 }
             }
         }
     }
+    for (var s = s0; s < s1; s++) {
+        nbr_count[s] = min(nbr_count[s], NBR_CAP);
+    }
     if (need > NBR_CAP) {
         atomicMax(&status[ST_NBR_NEED], need);
-        atomicMax(&status[ST_WORLDS + ST_PER_WORLD * info.y], need);
+        atomicMax(&status[ST_WORLDS + ST_PER_WORLD * w], need);
     }
-    nbr_count[i] = n;
 }

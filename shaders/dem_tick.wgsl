@@ -8,7 +8,7 @@
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
 
-// [0..3] sphere grid
+// [0..3] sphere grid, [3..6] clump grid
 @group(1) @binding(0) var<storage, read_write> indirect: array<u32>;
 
 var<workgroup> any_rebuild: atomic<u32>;
@@ -37,5 +37,8 @@ fn main(@builtin(local_invocation_index) li: u32) {
         indirect[0] = params.sphere_gx * k;
         indirect[1] = params.sphere_gy;
         indirect[2] = 1u;
+        indirect[3] = params.clump_gx * k;
+        indirect[4] = params.clump_gy;
+        indirect[5] = 1u;
     }
 }

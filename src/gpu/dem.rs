@@ -885,8 +885,8 @@ impl<'a> DemBatch<'a> {
             (
                 "dem_neighbors",
                 &pp.neighbors,
-                0,
-                (p.sphere_gx, p.sphere_gy),
+                12,
+                (p.clump_gx, p.clump_gy),
             ),
         ]
     }
@@ -1228,7 +1228,11 @@ impl<'a> DemBatch<'a> {
         set_rebuilding(true);
         let bin_forces = time(&[(&pp.bin, sg), (&pp.forces, sg)], false);
         let all = time(
-            &[(&pp.bin, sg), (&pp.neighbors, sg), (&pp.forces, sg)],
+            &[
+                (&pp.bin, sg),
+                (&pp.neighbors, (p.clump_gx, p.clump_gy)),
+                (&pp.forces, sg),
+            ],
             false,
         );
         set_rebuilding(false);

@@ -104,14 +104,9 @@ impl Store {
     fn open(dir: &Path) -> anyhow::Result<Store> {
         std::fs::create_dir_all(dir)?;
         let path = dir.join("runs.jsonl");
-        let mut done = Vec::new();
-        if let Ok(text) = std::fs::read_to_string(&path) {
-            for line in text.lines() {
-                // A line cut by a kill mid-write is ignored (its run is redone).
-                if let Ok(r) = serde_json::from_str::<RunRecord>(line) {
-                    done.push(r);
-                }
-            }
+        let (done, warnings) = repair_store(&path)?;
+        for w in warnings {
+            eprintln!("gpudem: warning: {w}");
         }
         let file = std::fs::OpenOptions::new()
             .create(true)
@@ -141,6 +136,61 @@ impl Store {
         self.done.lock().expect("lock").push(r.clone());
         Ok(())
     }
+}
+
+/// Read a run store before appending to it. A last line without its newline is a write
+/// cut short (a kill, a full disk): it is moved to `runs.jsonl.torn` and cut from the
+/// store, so that the next record starts on a line of its own. A complete line that is
+/// not a record is left in place. Both are reported in the returned warnings, and the
+/// runs they held are redone.
+fn repair_store(path: &Path) -> anyhow::Result<(Vec<RunRecord>, Vec<String>)> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok((Vec::new(), Vec::new())),
+        Err(e) => return Err(anyhow::anyhow!("cannot read {}: {e}", path.display())),
+    };
+    let mut warnings = Vec::new();
+    let complete = bytes.iter().rposition(|b| *b == b'\n').map_or(0, |k| k + 1);
+    if complete < bytes.len() {
+        let torn = &bytes[complete..];
+        let aside = path.with_extension("jsonl.torn");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&aside)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", aside.display()))?;
+        f.write_all(torn)?;
+        f.write_all(b"\n")?;
+        f.sync_data()?;
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)?
+            .set_len(complete as u64)?;
+        warnings.push(format!(
+            "{}: the last line was cut short ({} bytes without a newline: a write was interrupted); moved to {} and removed from the store, its run will be redone",
+            path.display(),
+            torn.len(),
+            aside.display()
+        ));
+    }
+    let mut done = Vec::new();
+    for (k, line) in bytes[..complete].split(|b| *b == b'\n').enumerate() {
+        if line.iter().all(u8::is_ascii_whitespace) {
+            continue;
+        }
+        match std::str::from_utf8(line)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str::<RunRecord>(t).map_err(|e| e.to_string()))
+        {
+            Ok(r) => done.push(r),
+            Err(e) => warnings.push(format!(
+                "{} line {}: not a run record ({e}); ignored, its run will be redone",
+                path.display(),
+                k + 1
+            )),
+        }
+    }
+    Ok((done, warnings))
 }
 
 /// A planned run: factor values and seed.
@@ -850,4 +900,72 @@ fn steepest_chart(errs: &[f64], path: &Path) -> anyhow::Result<()> {
         root.present().map_err(|e| anyhow::anyhow!("{e}"))?;
     }
     crate::doe::charts::svg_to_png(&svg, path).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+#[cfg(test)]
+mod store_tests {
+    use super::*;
+
+    fn record(index: usize) -> RunRecord {
+        RunRecord {
+            stage: "ccd".into(),
+            index,
+            factors: BTreeMap::from([("E".to_string(), 0.75)]),
+            seed: 7 + index as u64,
+            angle_deg: Some(30.0 + index as f64),
+            bulk_density_kg_m3: Some(400.0),
+            error: None,
+            wall_s: 1.0,
+        }
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("gpudem_store_{name}_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("tmp dir");
+        d
+    }
+
+    /// A kill during a write leaves half a line: the resume must move it aside and start
+    /// the next record on a line of its own, so that every later resume reads all records.
+    #[test]
+    fn a_torn_last_line_is_moved_aside_and_never_merges_with_the_next_record() {
+        let dir = tmp("torn");
+        let path = dir.join("runs.jsonl");
+        let a = serde_json::to_string(&record(1)).unwrap();
+        let b = serde_json::to_string(&record(2)).unwrap();
+        std::fs::write(&path, format!("{a}\n{}", &b[..b.len() / 2])).unwrap();
+        let store = Store::open(&dir).expect("open");
+        assert_eq!(
+            store.done.lock().unwrap().len(),
+            1,
+            "the complete record is kept"
+        );
+        store.append(&record(2)).expect("append");
+        store.append(&record(3)).expect("append");
+        drop(store);
+        let (done, warnings) = repair_store(&path).expect("reread");
+        assert!(
+            warnings.is_empty(),
+            "a repaired store reads clean: {warnings:?}"
+        );
+        let idx: Vec<usize> = done.iter().map(|r| r.index).collect();
+        assert_eq!(idx, vec![1, 2, 3]);
+        let torn = std::fs::read_to_string(dir.join("runs.jsonl.torn")).unwrap();
+        assert_eq!(torn.trim_end(), &b[..b.len() / 2]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_corrupt_complete_line_is_reported_with_its_number() {
+        let dir = tmp("corrupt");
+        let path = dir.join("runs.jsonl");
+        let a = serde_json::to_string(&record(1)).unwrap();
+        std::fs::write(&path, format!("{a}\n{{\"stage\": 3}}\n{a}\n")).unwrap();
+        let (done, warnings) = repair_store(&path).expect("read");
+        assert_eq!(done.len(), 2);
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        assert!(warnings[0].contains("line 2"), "{}", warnings[0]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

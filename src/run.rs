@@ -39,9 +39,62 @@ pub struct View {
     pub image: String,
 }
 
+/// `result.json` of a run that did not finish its phases: no angle, the reason, the phase
+/// it ended in and what ended it. The run counts as failed everywhere (exit 1; calibrate
+/// and diagnose rerun it once with another seed), never as data.
+#[derive(Debug, Clone, Serialize)]
+pub struct UnfinishedRun {
+    /// Always false: the run has no result to use.
+    pub valid: bool,
+    /// Why, in words.
+    pub reason: String,
+    /// The phase the run ended in: "filling", "settling the fill", "lifting", "settling
+    /// the pile".
+    pub phase: String,
+    /// What ended it: the phase's budget or `simulation.max_time`, with its value.
+    pub ended_by: String,
+    /// Simulated time spent in each phase begun, s.
+    pub phase_times_s: std::collections::BTreeMap<String, f64>,
+    /// Bulk density of the fill, kg/m^3, when the fill came to rest before the end.
+    pub bulk_density_kg_m3: Option<f64>,
+    /// Seeds placed by the factory.
+    pub seeds_placed: u32,
+    /// Seeds asked for and not placed (yet).
+    pub seeds_not_placed: u32,
+    /// Mean kinetic energy per seed at the end, J.
+    pub mean_kinetic_energy_per_seed_j: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// Wall-clock time, s.
+    pub wall_time_s: f64,
+    /// Engine.
+    pub backend: String,
+    /// Adapter (or cpu-reference).
+    pub adapter: String,
+    /// Config hash.
+    pub config_hash: String,
+    /// Config source.
+    pub config: String,
+    /// Seed.
+    pub seed: u64,
+    /// Warnings.
+    pub warnings: Vec<String>,
+}
+
+/// The error of a run that did not finish its phases (its `result.json` is written).
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("run not valid, no angle reported: {}", .0.reason)]
+pub struct RunInvalid(pub Box<UnfinishedRun>);
+
 /// `result.json`.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunResult {
+    /// True: every phase finished (fill at rest, lift done, pile at rest).
+    pub valid: bool,
+    /// Simulated time spent in each phase, s.
+    pub phase_times_s: std::collections::BTreeMap<String, f64>,
     /// Mean over views and flanks, degrees.
     pub repose_angle_deg: f64,
     /// Standard deviation over the views' angles, degrees.
@@ -74,7 +127,8 @@ pub struct RunResult {
     pub steps: u64,
     /// Simulated time, s.
     pub simulated_time_s: f64,
-    /// Why the run stopped: "at rest" or "maximum simulated time".
+    /// Why the run stopped: "at rest" (a run that ends otherwise is not valid and writes
+    /// an [`UnfinishedRun`] instead).
     pub stop_reason: String,
     /// Wall-clock time, s.
     pub wall_time_s: f64,
@@ -427,13 +481,22 @@ pub fn run_repose_on<S: Sim>(
         }
         Ok(())
     };
+    // A phase ends at its goal, at its own budget, or at simulation.max_time.
+    let deadline = |t0: f64, budget: f64, field: &str| -> (f64, String) {
+        if t0 + budget < max_time {
+            (t0 + budget, format!("simulation.{field} = {budget} s"))
+        } else {
+            (max_time, format!("simulation.max_time = {max_time} s"))
+        }
+    };
     let settle = |sim: &mut S,
                   step: &mut dyn FnMut(&mut S, &str) -> Result<(), SimError>,
-                  phase: &str|
+                  phase: &str,
+                  until: f64|
      -> Result<bool, SimError> {
         let t0 = sim.world().time;
         loop {
-            if sim.world().time >= max_time {
+            if sim.world().time >= until {
                 return Ok(false);
             }
             step(sim, phase)?;
@@ -455,14 +518,100 @@ pub fn run_repose_on<S: Sim>(
             }
         }
     };
+    let mut phase_times = std::collections::BTreeMap::new();
+    // The record of a run that ends before its phases are done; written, then returned
+    // as the run's error.
+    let unfinished = |sim: &mut S,
+                      phase: &str,
+                      ended_by: String,
+                      why: String,
+                      phase_times: &std::collections::BTreeMap<String, f64>,
+                      bulk: Option<f64>,
+                      factory: &crate::scene::factory::Factory,
+                      warnings: &[String]|
+     -> anyhow::Error {
+        let w = sim.world();
+        let u = UnfinishedRun {
+            valid: false,
+            reason: format!("{why} ({phase}, ended by {ended_by})"),
+            phase: phase.into(),
+            ended_by,
+            phase_times_s: phase_times.clone(),
+            bulk_density_kg_m3: bulk,
+            seeds_placed: factory.inserted,
+            seeds_not_placed: factory.total - factory.inserted,
+            mean_kinetic_energy_per_seed_j: mean_ke(w),
+            steps: w.steps,
+            simulated_time_s: w.time,
+            wall_time_s: start.elapsed().as_secs_f64(),
+            backend: sim_backend.into(),
+            adapter: adapter_note.into(),
+            config_hash: cfg.hash_hex(),
+            config: cfg.source.clone(),
+            seed,
+            warnings: warnings.to_vec(),
+        };
+        progress.finish();
+        match serde_json::to_string_pretty(&u)
+            .map_err(anyhow::Error::from)
+            .and_then(|t| crate::util::write_atomically(&out.join("result.json"), t.as_bytes()))
+        {
+            Ok(()) => anyhow::Error::new(RunInvalid(Box::new(u))),
+            Err(e) => e.context("writing result.json of a run that did not finish"),
+        }
+    };
     // (1) Fill.
+    let t_fill = sim.world().time;
     while !factory.finished() && sim.world().time < max_time {
         factory
             .update(sim.world())
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         step(sim, "filling")?;
     }
-    let mut at_rest = settle(sim, &mut step, "settling the fill")?;
+    phase_times.insert("filling".to_string(), sim.world().time - t_fill);
+    if !factory.finished() {
+        let why = format!(
+            "the factory had placed {} of {} seeds",
+            factory.inserted, factory.total
+        );
+        let by = format!("simulation.max_time = {max_time} s");
+        return Err(unfinished(
+            sim,
+            "filling",
+            by,
+            why,
+            &phase_times,
+            None,
+            &factory,
+            &warnings,
+        ));
+    }
+    let t_settle = sim.world().time;
+    let (until, by) = deadline(
+        t_settle,
+        s.simulation
+            .fill_settle_time
+            .unwrap_or(crate::config::DEFAULT_SETTLE_TIME),
+        "fill_settle_time",
+    );
+    let at_rest = settle(sim, &mut step, "settling the fill", until)?;
+    phase_times.insert("settling the fill".to_string(), sim.world().time - t_settle);
+    if !at_rest {
+        let why = format!(
+            "the fill did not come to rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J)",
+            mean_ke(sim.world())
+        );
+        return Err(unfinished(
+            sim,
+            "settling the fill",
+            by,
+            why,
+            &phase_times,
+            None,
+            &factory,
+            &warnings,
+        ));
+    }
     let world = sim.world();
     // (2) Fill measurements.
     let inside: Vec<&crate::cpu::dem::Body> = world
@@ -504,10 +653,27 @@ pub fn run_repose_on<S: Sim>(
         *start_time = world.time as f32;
     }
     let lift_start = world.time;
+    let (lift_until, lift_by) = deadline(
+        lift_start,
+        s.simulation
+            .lift_time
+            .unwrap_or(2.0 * (s.rig.cylinder_height + s.particles.length.max) / s.rig.lift_speed),
+        "lift_time",
+    );
     loop {
-        if sim.world().time >= max_time {
-            warnings.push("maximum simulated time reached during the lift".into());
-            break;
+        if sim.world().time >= lift_until {
+            phase_times.insert("lifting".to_string(), sim.world().time - lift_start);
+            let why = "the cylinder's rim had not cleared the pile".to_string();
+            return Err(unfinished(
+                sim,
+                "lifting",
+                lift_by,
+                why,
+                &phase_times,
+                Some(bulk),
+                &factory,
+                &warnings,
+            ));
         }
         step(sim, "lifting")?;
         let world = sim.world();
@@ -524,23 +690,37 @@ pub fn run_repose_on<S: Sim>(
             break;
         }
     }
+    phase_times.insert("lifting".to_string(), sim.world().time - lift_start);
     sim.world().walls.remove(cylinder);
     // (4) Settle.
-    at_rest &= settle(sim, &mut step, "settling the pile")?;
-    let world = sim.world();
-    let final_rest = mean_ke(world) < rest;
-    let stop_reason = if final_rest {
-        "at rest"
-    } else {
-        "maximum simulated time"
-    }
-    .to_string();
+    let t_pile = sim.world().time;
+    let (until, by) = deadline(
+        t_pile,
+        s.simulation
+            .pile_settle_time
+            .unwrap_or(crate::config::DEFAULT_SETTLE_TIME),
+        "pile_settle_time",
+    );
+    let at_rest = settle(sim, &mut step, "settling the pile", until)?;
+    phase_times.insert("settling the pile".to_string(), sim.world().time - t_pile);
     if !at_rest {
-        warnings.push(format!(
-            "not at rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J) when a phase ended",
-            mean_ke(world)
+        let why = format!(
+            "the pile did not come to rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J)",
+            mean_ke(sim.world())
+        );
+        return Err(unfinished(
+            sim,
+            "settling the pile",
+            by,
+            why,
+            &phase_times,
+            Some(bulk),
+            &factory,
+            &warnings,
         ));
     }
+    let world = sim.world();
+    let stop_reason = "at rest".to_string();
     progress.finish();
     // (5) Repose angle.
     let spheres: Vec<(Vec3, f32)> = world.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();
@@ -592,6 +772,8 @@ pub fn run_repose_on<S: Sim>(
     .unwrap_or(f64::NAN);
     let wall = start.elapsed().as_secs_f64();
     let result = RunResult {
+        valid: true,
+        phase_times_s: phase_times,
         repose_angle_deg: mean,
         repose_angle_std_deg: std,
         angle_from_positions_deg: from_pos,

@@ -95,6 +95,16 @@ fn every_material_rule_is_enforced() {
             "max_time = inf",
             "simulation.max_time = inf: must be a finite number",
         ),
+        (
+            "max_time = 8.0",
+            "max_time = 8.0\nlift_time = 0.0",
+            "simulation.lift_time = 0: must be > 0",
+        ),
+        (
+            "max_time = 8.0",
+            "max_time = 8.0\nfill_settle_time = -1.0",
+            "simulation.fill_settle_time = -1: must be > 0",
+        ),
     ];
     for (from, to, expected) in cases {
         let v = violations(&with(from, to));

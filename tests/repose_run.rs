@@ -112,3 +112,67 @@ fn gpu_backend_runs_the_repose_rig_on_the_wgsl_pipeline() {
     assert!((5.0..45.0).contains(&angle), "angle {angle}");
     assert!(out.join("pile_0.png").exists());
 }
+
+/// A run whose phase runs out of time before its goal is not a result: exit 1, a
+/// `result.json` with `valid: false`, the phase, what ended it and no angle, on both
+/// engines. Cut in each phase of the tiny fixture in turn: the lift (0.02 s of a lift that
+/// takes ~0.13-0.15 s), the fill's settling (0.01 s of ~0.12-0.16 s), the pile's (0.01 s).
+#[test]
+fn a_run_cut_short_in_any_phase_reports_no_angle_and_fails() {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/tiny_calibration.toml"
+    ))
+    .unwrap();
+    assert!(base.contains("\nmax_time = 1.5"), "fixture layout changed");
+    let dir = std::env::temp_dir().join(format!("gpudem-run-cut-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let gpu = common::gpu_or_skip("a_run_cut_short").is_some();
+    for (field, phase) in [
+        ("lift_time = 0.02", "lifting"),
+        ("fill_settle_time = 0.01", "settling the fill"),
+        ("pile_settle_time = 0.01", "settling the pile"),
+    ] {
+        let cfg = dir.join(format!("{}.toml", phase.replace(' ', "_")));
+        std::fs::write(
+            &cfg,
+            base.replace("\nmax_time = 1.5", &format!("\nmax_time = 1.5\n{field}")),
+        )
+        .unwrap();
+        for backend in ["cpu", "gpu"] {
+            if backend == "gpu" && !gpu {
+                continue;
+            }
+            let out = dir.join(format!("{}_{backend}", phase.replace(' ', "_")));
+            let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+                .args([
+                    "run",
+                    cfg.to_str().unwrap(),
+                    "--backend",
+                    backend,
+                    "--json",
+                    "--out",
+                ])
+                .arg(&out)
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(1), "{field} on {backend}: {err}");
+            assert!(err.contains("not valid"), "{field} on {backend}: {err}");
+            let r: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(out.join("result.json")).unwrap()).unwrap();
+            assert_eq!(r["valid"], false, "{field} on {backend}");
+            assert_eq!(r["phase"], phase, "{field} on {backend}");
+            let by = r["ended_by"].as_str().unwrap();
+            assert!(by.contains(field.split(' ').next().unwrap()), "{by}");
+            assert!(
+                r.get("repose_angle_deg").is_none(),
+                "an unfinished run has no angle"
+            );
+            let stdout: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+            assert_eq!(stdout, r, "--json prints the record written");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -130,10 +130,26 @@ pub fn run(
             let runs = [(cfg.clone(), seed, out.clone())];
             crate::run::run_repose_batch(ctx, &pipes, &runs, &|_, _| {})?
                 .pop()
-                .expect("one run")?
+                .expect("one run")
         }
         crate::backend::Backend::Cpu { .. } => {
-            crate::run::run_repose(&cfg, seed, &out, "cpu-reference")?
+            crate::run::run_repose(&cfg, seed, &out, "cpu-reference")
+        }
+    };
+    // A run that did not finish its phases has no angle: exit 1 with its record.
+    let r = match r {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(u) = e.downcast_ref::<crate::run::RunInvalid>() {
+                if json {
+                    print_json(&u.0)?;
+                }
+                return Err(CmdError::CheckFailed(format!(
+                    "{u}; see {}",
+                    out.join("result.json").display()
+                )));
+            }
+            return Err(CmdError::Other(e));
         }
     };
     if json {

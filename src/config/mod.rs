@@ -58,7 +58,23 @@ pub struct Simulation {
     pub max_time: f64,
     /// At-rest criterion: mean kinetic energy per seed below this, J.
     pub rest_kinetic_energy_per_seed: f64,
+    /// Longest the fill may take to come to rest once its last seed is in, s (default
+    /// [`DEFAULT_SETTLE_TIME`]). A fill still moving then ends the run, as not valid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fill_settle_time: Option<f64>,
+    /// Longest the lift may take, s (default: twice the time the cylinder needs to rise
+    /// by its own height and one seed length at the lift speed). A lift not done then
+    /// ends the run, as not valid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lift_time: Option<f64>,
+    /// Longest the pile may take to come to rest once the cylinder is gone, s (default
+    /// [`DEFAULT_SETTLE_TIME`]). A pile still moving then ends the run, as not valid.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pile_settle_time: Option<f64>,
 }
+
+/// Default budget of the fill's and the pile's settling phases, s.
+pub const DEFAULT_SETTLE_TIME: f64 = 3.0;
 
 /// A bulk, isotropic elastic material.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -161,6 +161,15 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
         );
     }
     c.positive("simulation.max_time", sim.max_time);
+    for (path, v) in [
+        ("simulation.fill_settle_time", sim.fill_settle_time),
+        ("simulation.lift_time", sim.lift_time),
+        ("simulation.pile_settle_time", sim.pile_settle_time),
+    ] {
+        if let Some(v) = v {
+            c.positive(path, v);
+        }
+    }
     c.positive(
         "simulation.rest_kinetic_energy_per_seed",
         sim.rest_kinetic_energy_per_seed,

@@ -106,9 +106,15 @@ pub const NEEDED_STORAGE_BUFFERS_PER_STAGE: u32 = 8;
 /// Workgroup size used by every gpudem compute stage.
 pub const WORKGROUP_SIZE: u32 = 64;
 
-fn instance() -> wgpu::Instance {
-    // Backend choice honours WGPU_BACKEND if set; all backends otherwise.
-    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+/// An instance of `backends`, or of the backends WGPU_BACKEND names if it is set. The GL
+/// backend gets an instance of its own, made only when GL is probed: creating it makes
+/// Mesa print EGL platform errors (`XDG_RUNTIME_DIR is invalid...`) on headless machines.
+fn instance(backends: wgpu::Backends) -> wgpu::Instance {
+    let mut d = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    if std::env::var_os("WGPU_BACKEND").is_none() {
+        d.backends = backends;
+    }
+    wgpu::Instance::new(d)
 }
 
 fn type_rank(t: wgpu::DeviceType) -> u32 {
@@ -162,11 +168,13 @@ fn describe(a: &wgpu::Adapter, preferred: bool) -> AdapterReport {
 /// Adapters, best first. The GL backend is probed only when `include_gl` or when no
 /// Vulkan/Metal/DX12 adapter exists: probing it makes Mesa print EGL warnings on headless
 /// machines, and a compute-capable primary backend is always preferred anyway.
-fn sorted_adapters(instance: &wgpu::Instance, include_gl: bool) -> Vec<wgpu::Adapter> {
-    let mut adapters = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::PRIMARY));
+fn sorted_adapters(include_gl: bool) -> Vec<wgpu::Adapter> {
+    let primary = instance(wgpu::Backends::PRIMARY);
+    let mut adapters = pollster::block_on(primary.enumerate_adapters(wgpu::Backends::all()));
     if include_gl || adapters.is_empty() {
+        let gl = instance(wgpu::Backends::GL);
         adapters.extend(pollster::block_on(
-            instance.enumerate_adapters(wgpu::Backends::GL),
+            gl.enumerate_adapters(wgpu::Backends::GL),
         ));
     }
     adapters.sort_by_key(|a| rank(&a.get_info()));
@@ -175,7 +183,7 @@ fn sorted_adapters(instance: &wgpu::Instance, include_gl: bool) -> Vec<wgpu::Ada
 
 /// Every adapter the system offers, best first.
 pub fn list_adapters() -> Vec<AdapterReport> {
-    let adapters = sorted_adapters(&instance(), true);
+    let adapters = sorted_adapters(true);
     adapters
         .iter()
         .enumerate()
@@ -208,13 +216,12 @@ pub struct GpuContext {
 impl GpuContext {
     /// Open the best adapter, or the one `selector` (or `GPUDEM_ADAPTER`) names.
     pub fn new(selector: Option<&str>) -> Result<GpuContext, GpuError> {
-        let instance = instance();
         let selector = effective_selector(selector);
         // A selector may name the GL adapter explicitly; only then probe GL beside the others.
         let wants_gl = selector
             .as_deref()
             .is_some_and(|s| s.to_lowercase().contains("gl"));
-        let adapters = sorted_adapters(&instance, wants_gl);
+        let adapters = sorted_adapters(wants_gl);
         if adapters.is_empty() {
             return Err(GpuError::NoAdapter);
         }

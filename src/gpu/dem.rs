@@ -6,23 +6,21 @@
 //!
 //! | stage | over | does |
 //! |---|---|---|
-//! | `dem_tick` | worlds | step counters; turns the rebuild flag into indirect dispatch sizes |
-//! | `dem_clear_cells` | cells (indirect) | zero the hashed grid's counters |
-//! | `dem_hash_count` | spheres (indirect) | cell key of each sphere, count per cell |
-//! | `dem_scan_blocks` | scan blocks (indirect) | exclusive prefix sum within blocks of 1024 cells |
-//! | `dem_scan_sums` | one workgroup (indirect) | prefix sum of the block totals |
-//! | `dem_scatter` | spheres (indirect) | counting-sort scatter: sphere ids by cell |
-//! | `dem_neighbors` | spheres (indirect) | sorted neighbour lists within the skin; history carried over |
-//! | `dem_forces` | spheres | Hertz-Mindlin + Coulomb + rolling torque per sphere, pairs and walls |
+//! | `dem_tick` | worlds | step counters; each world's rebuild request into its "rebuilds now" flag; indirect sizes |
+//! | `dem_bin` | spheres (indirect) | spheres of rebuilding worlds into their world's hash buckets |
+//! | `dem_neighbors` | clumps (indirect) | per clump, one bucket search for all its spheres: sorted lists within the skin |
+//! | `dem_forces` | spheres | Hertz-Mindlin + Coulomb + rolling torque per sphere, pairs and walls; empties the buckets after a rebuild |
 //! | `dem_integrate` | clumps | reduce sphere loads to the clump, integrate, place spheres, skin test |
 //!
-//! The neighbour-list stages run only on the steps after some sphere moved more than half
-//! the skin (a Verlet list: contacts are re-tested for real overlap every step).
+//! The neighbour-list stages run only on the steps after some sphere of a world moved
+//! more than half the skin, and only for that world (a Verlet list: contacts are re-tested
+//! for real overlap every step). Springs are keyed by partner id, so a rebuild carries
+//! nothing over.
 //!
 //! Each world has its own time step, time, walls, gravity and material pairs; its clumps
 //! and spheres occupy a fixed range of slots (capacity reserved up front, e.g. for every
-//! seed a particle factory will insert). Worlds never interact: the world id is part of the
-//! hash key and every pair test. A finished world is masked (`active = 0`) and costs one
+//! seed a particle factory will insert). Worlds never interact: each has its own hash
+//! table, and lists hold only spheres binned in it. A finished world is masked (`active = 0`) and costs one
 //! early return per slot.
 //!
 //! The host keeps a mirror [`World`] per world (the CPU reference's own state type): it is
@@ -882,12 +880,7 @@ impl<'a> DemBatch<'a> {
         let pp = self.pipes;
         [
             ("dem_bin", &pp.bin, 0, (p.sphere_gx, p.sphere_gy)),
-            (
-                "dem_neighbors",
-                &pp.neighbors,
-                12,
-                (p.clump_gx, p.clump_gy),
-            ),
+            ("dem_neighbors", &pp.neighbors, 12, (p.clump_gx, p.clump_gy)),
         ]
     }
 

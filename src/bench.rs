@@ -315,8 +315,8 @@ pub struct SceneBench {
     pub wall_s: f64,
     /// Sum over worlds and steps of the spheres alive, per second of wall time.
     pub sphere_steps_per_s: f64,
-    /// Neighbour-list rebuilds per 1000 steps (GPU; the CPU reference rebuilds its grid
-    /// every step).
+    /// Neighbour-list rebuilds per 1000 steps of a world, over all worlds (GPU; each
+    /// world rebuilds alone; the CPU reference rebuilds its grid every step).
     pub rebuilds_per_1000_steps: Option<f64>,
     /// Contacts per sphere in the final state of the first world (pairs counted for both
     /// spheres, walls once).
@@ -368,10 +368,12 @@ pub fn bench_scene_gpu(
     }
     let (mut angles, mut failures) = (Vec::new(), Vec::new());
     let mut sphere_steps = 0u64;
+    let mut world_steps = 0u64;
     let (mut spheres, mut steps, mut time) = (0usize, 0u64, 0.0f64);
     for (r, m) in &out {
         scene_outcome(r, m, &mut angles, &mut failures);
         sphere_steps += m.sphere_steps;
+        world_steps += m.steps;
         spheres += m.spheres;
         steps = steps.max(m.steps);
         time = time.max(m.time);
@@ -395,7 +397,7 @@ pub fn bench_scene_gpu(
         simulated_time_s: time,
         wall_s: wall,
         sphere_steps_per_s: sphere_steps as f64 / wall,
-        rebuilds_per_1000_steps: Some(prof.rebuilds as f64 * 1000.0 / prof.steps.max(1) as f64),
+        rebuilds_per_1000_steps: Some(prof.rebuilds as f64 * 1000.0 / world_steps.max(1) as f64),
         contacts_per_sphere: out
             .first()
             .map(|(_, m)| m.contacts_per_sphere)

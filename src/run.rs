@@ -127,8 +127,9 @@ pub struct RunResult {
     pub steps: u64,
     /// Simulated time, s.
     pub simulated_time_s: f64,
-    /// Why the run stopped: "at rest" (a run that ends otherwise is not valid and writes
-    /// an [`UnfinishedRun`] instead).
+    /// How the pile's settling ended: "at rest", or "creeping" (its budget ended with the
+    /// kinetic energy below [`CREEP_FACTOR`] x the rest criterion; a warning says so). A
+    /// run that ends otherwise is not valid and writes an [`UnfinishedRun`] instead.
     pub stop_reason: String,
     /// Wall-clock time, s.
     pub wall_time_s: f64,
@@ -262,6 +263,12 @@ pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Opti
     let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
     (sxx > 0.0).then(|| (sxy / sxx).abs().atan().to_degrees())
 }
+
+/// A settling phase whose budget ends with the mean kinetic energy per seed below this
+/// many times the rest criterion is creeping, not flowing: the run moves on (the fill) or
+/// measures the pile as it stands, with a warning. Above it the run is not valid.
+/// (10 x 1e-9 J is a 52.5 mg seed moving at ~0.6 mm/s.)
+pub const CREEP_FACTOR: f64 = 10.0;
 
 /// Steps between two looks of the host at a run (factory insertions, rest and lift
 /// tests, progress, snapshots): the GPU path syncs its mirror this often, and the CPU
@@ -596,7 +603,14 @@ pub fn run_repose_on<S: Sim>(
     );
     let at_rest = settle(sim, &mut step, "settling the fill", until)?;
     phase_times.insert("settling the fill".to_string(), sim.world().time - t_settle);
-    if !at_rest {
+    let creeping = mean_ke(sim.world()) < CREEP_FACTOR * rest;
+    if !at_rest && creeping {
+        warnings.push(format!(
+            "the fill was still creeping when its settling ended ({by}): mean kinetic energy per seed {:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; moved on to the lift",
+            mean_ke(sim.world())
+        ));
+    }
+    if !at_rest && !creeping {
         let why = format!(
             "the fill did not come to rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J)",
             mean_ke(sim.world())
@@ -678,12 +692,15 @@ pub fn run_repose_on<S: Sim>(
         step(sim, "lifting")?;
         let world = sim.world();
         let rim = (world.time - lift_start) as f32 * s.rig.lift_speed as f32;
-        // Seeds that spilled onto the top rim ride up with the cylinder: they are not
-        // the pile (they drop when the cylinder is removed).
+        // Seeds that spilled onto the top rim, or that cling to the inner wall (cohesion,
+        // friction), ride up with the cylinder: they are not the pile (they drop when the
+        // cylinder is removed). Riding: above the top rim's height, or rising at half
+        // the lift speed or more.
+        let riding = 0.5 * s.rig.lift_speed as f32;
         let top = world
             .spheres()
             .iter()
-            .filter(|(p, _, _)| p.z < rim + height)
+            .filter(|(p, _, b)| p.z < rim + height && world.bodies[*b as usize].vel.z < riding)
             .map(|(p, r, _)| p.z + r)
             .fold(0.0f32, f32::max);
         if rim > top + clearance {
@@ -703,7 +720,14 @@ pub fn run_repose_on<S: Sim>(
     );
     let at_rest = settle(sim, &mut step, "settling the pile", until)?;
     phase_times.insert("settling the pile".to_string(), sim.world().time - t_pile);
-    if !at_rest {
+    let creeping = mean_ke(sim.world()) < CREEP_FACTOR * rest;
+    if !at_rest && creeping {
+        warnings.push(format!(
+            "the pile was still creeping when its settling ended ({by}): mean kinetic energy per seed {:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; measured as it stood",
+            mean_ke(sim.world())
+        ));
+    }
+    if !at_rest && !creeping {
         let why = format!(
             "the pile did not come to rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J)",
             mean_ke(sim.world())
@@ -720,7 +744,7 @@ pub fn run_repose_on<S: Sim>(
         ));
     }
     let world = sim.world();
-    let stop_reason = "at rest".to_string();
+    let stop_reason = if at_rest { "at rest" } else { "creeping" }.to_string();
     progress.finish();
     // (5) Repose angle.
     let spheres: Vec<(Vec3, f32)> = world.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();

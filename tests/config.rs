@@ -105,6 +105,32 @@ fn every_material_rule_is_enforced() {
             "max_time = 8.0\nfill_settle_time = -1.0",
             "simulation.fill_settle_time = -1: must be > 0",
         ),
+        // Scenes that cannot exist as a repose test (issue 18): refused before any step.
+        (
+            "gravity = [0.0, 0.0, -9.81]",
+            "gravity = [0.0, 0.0, 9.81]",
+            "simulation.gravity = [0.0, 0.0, 9.81]: must point down (negative z, the larger component): a repose test piles seeds on the plate under gravity",
+        ),
+        (
+            "gravity = [0.0, 0.0, -9.81]",
+            "gravity = [0.0, 0.0, 0.0]",
+            "simulation.gravity = [0.0, 0.0, 0.0]: must point down (negative z, the larger component): a repose test piles seeds on the plate under gravity",
+        ),
+        (
+            "count = 1400 ",
+            "count = 1000000000 ",
+            "rig.factory.count = 1000000000: the factory needs count / rate = 2.000e5 s to insert them at 5000 seeds/s, more than simulation.max_time (8 s)",
+        ),
+        (
+            "shear_modulus = 1.66e6 ",
+            "shear_modulus = 1e300 ",
+            "simulation.max_time = 8: the run could take 3.213e152 steps of 2.490e-152 s (the time step the seed's moduli and size allow), more than 1e8: lower max_time or check materials.seed",
+        ),
+        (
+            "high = 0.42",
+            "high = 0.9",
+            "calibration.factors[0].high = 0.9: outside what materials.seed.poisson_ratio allows (must be in (-1, 0.5)): every run of the calibration would be refused",
+        ),
     ];
     for (from, to, expected) in cases {
         let v = violations(&with(from, to));

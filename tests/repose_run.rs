@@ -124,7 +124,7 @@ fn a_run_cut_short_in_any_phase_reports_no_angle_and_fails() {
         "/tests/data/tiny_calibration.toml"
     ))
     .unwrap();
-    assert!(base.contains("\nmax_time = 1.5"), "fixture layout changed");
+    assert!(base.contains("\nmax_time = 4.0"), "fixture layout changed");
     let dir = std::env::temp_dir().join(format!("gpudem-run-cut-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -137,7 +137,7 @@ fn a_run_cut_short_in_any_phase_reports_no_angle_and_fails() {
         let cfg = dir.join(format!("{}.toml", phase.replace(' ', "_")));
         std::fs::write(
             &cfg,
-            base.replace("\nmax_time = 1.5", &format!("\nmax_time = 1.5\n{field}")),
+            base.replace("\nmax_time = 4.0", &format!("\nmax_time = 4.0\n{field}")),
         )
         .unwrap();
         for backend in ["cpu", "gpu"] {

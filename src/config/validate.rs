@@ -132,8 +132,52 @@ impl Checker {
     }
 }
 
+/// Most steps a run may take, simulated time / time step: a config beyond it (moduli or
+/// times that would make the run practically unbounded) is refused before any step. The
+/// paper's tall rig takes ~6e5 steps at most.
+pub const MAX_STEPS: f64 = 1.0e8;
+
 /// Check every rule; all violations are returned together.
 pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
+    let mut c = Checker {
+        found: model_rules(s),
+    };
+    // Each calibration factor's range must lie within what its parameter allows: the
+    // model's own rules, checked at low and at high, before the first run.
+    for (i, f) in s.calibration.factors.iter().enumerate() {
+        if !CALIBRATABLE_PARAMETERS.contains(&f.parameter.as_str())
+            || !(f.low.is_finite() && f.high.is_finite())
+        {
+            continue;
+        }
+        for (end, v) in [("low", f.low), ("high", f.high)] {
+            let mut probe = s.clone();
+            if let Some(p) = super::parameter_mut(&mut probe, &f.parameter) {
+                *p = v;
+            }
+            for bad in model_rules(&probe) {
+                if bad.path == f.parameter {
+                    c.fail(
+                        &format!("calibration.factors[{i}].{end}"),
+                        v,
+                        &format!(
+                            "outside what {} allows ({}): every run of the calibration would be refused",
+                            f.parameter, bad.rule
+                        ),
+                    );
+                }
+            }
+        }
+    }
+    if c.found.is_empty() {
+        Ok(())
+    } else {
+        Err(ConfigError::Invalid(c.found))
+    }
+}
+
+/// Every rule of the model itself (not the calibration factors' ranges).
+fn model_rules(s: &SceneFile) -> Vec<Violation> {
     let mut c = Checker { found: Vec::new() };
 
     if s.name.trim().is_empty() {
@@ -357,9 +401,62 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
     }
     c.non_negative("measurement.vtk_interval", ms.vtk_interval);
 
-    if c.found.is_empty() {
-        Ok(())
-    } else {
-        Err(ConfigError::Invalid(c.found))
+    // A scene that cannot run as a repose test.
+    let g = sim.gravity;
+    if g.iter().all(|x| x.is_finite()) && !(g[2] < 0.0 && g[2].abs() >= g[0].hypot(g[1])) {
+        c.fail(
+            "simulation.gravity",
+            format!("{g:?}"),
+            "must point down (negative z, the larger component): a repose test piles seeds on the plate under gravity",
+        );
     }
+    let (count, rate) = (f64::from(rig.factory.count), rig.factory.rate);
+    if rate.is_finite() && rate > 0.0 && sim.max_time.is_finite() && count / rate > sim.max_time {
+        c.fail(
+            "rig.factory.count",
+            rig.factory.count,
+            &format!(
+                "the factory needs count / rate = {:.3e} s to insert them at {rate} seeds/s, more than simulation.max_time ({} s)",
+                count / rate,
+                sim.max_time
+            ),
+        );
+    }
+    let m = &s.materials.seed;
+    let r = s.particles.thickness.min / 2.0;
+    if [
+        m.density,
+        m.shear_modulus,
+        m.poisson_ratio,
+        r,
+        f,
+        sim.max_time,
+    ]
+    .iter()
+    .all(|x| x.is_finite())
+        && m.density > 0.0
+        && m.shear_modulus > 0.0
+        && r > 0.0
+        && f > 0.0
+        && f <= 1.0
+        && sim.max_time > 0.0
+    {
+        let dt = f * crate::physics::contact::rayleigh_time(
+            r,
+            m.density,
+            m.shear_modulus,
+            m.poisson_ratio,
+        );
+        let steps = sim.max_time / dt;
+        if !(steps <= MAX_STEPS) {
+            c.fail(
+                "simulation.max_time",
+                sim.max_time,
+                &format!(
+                    "the run could take {steps:.3e} steps of {dt:.3e} s (the time step the seed's moduli and size allow), more than {MAX_STEPS:e}: lower max_time or check materials.seed"
+                ),
+            );
+        }
+    }
+    c.found
 }

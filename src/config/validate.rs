@@ -145,8 +145,9 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
     // Each calibration factor's range must lie within what its parameter allows: the
     // model's own rules, checked at low and at high, before the first run.
     for (i, f) in s.calibration.factors.iter().enumerate() {
-        if !CALIBRATABLE_PARAMETERS.contains(&f.parameter.as_str())
-            || !(f.low.is_finite() && f.high.is_finite())
+        if !(CALIBRATABLE_PARAMETERS.contains(&f.parameter.as_str())
+            && f.low.is_finite()
+            && f.high.is_finite())
         {
             continue;
         }
@@ -448,7 +449,8 @@ fn model_rules(s: &SceneFile) -> Vec<Violation> {
             m.poisson_ratio,
         );
         let steps = sim.max_time / dt;
-        if !(steps <= MAX_STEPS) {
+        // (NaN steps, from an overflowing time step, is refused too.)
+        if steps.is_nan() || steps > MAX_STEPS {
             c.fail(
                 "simulation.max_time",
                 sim.max_time,

@@ -2,13 +2,14 @@
 //!
 //! `auto` takes the GPU when a hardware adapter exists and otherwise the CPU reference,
 //! saying so once per process: with only a software adapter (Mesa's lavapipe) the CPU
-//! reference is the faster engine for the scenes gpudem runs (measured on 2 cores: the
-//! pipeline reaches 1.1-1.5e6 sphere-steps/s on 10k-150k-sphere beds against the CPU
-//! reference's 1.2-1.4e6 on one thread, but its ~9 dispatches per step cost ~2.5 ms on
-//! lavapipe, which dominates repose scenes of a few thousand spheres: 0.28x at 1000), so
-//! `auto` does not pick it; `gpu` runs the WGSL pipeline on
-//! whatever adapter there is (and fails with a clear message when there is none); `cpu`
-//! never touches the GPU.
+//! reference on all cores is the faster engine for the work gpudem batches. Measured on
+//! this project's 2-core machine (December 2026, `gpudem bench --scene`): the paper's
+//! scene (1400 seeds, 7000 spheres), first 1.0 s simulated, one world: the pipeline
+//! 1.74e6 sphere-steps/s on both cores against the CPU reference's 1.09e6 on one; 23
+//! quick-rig worlds, first 0.3 s: the pipeline 1.84e6 as one batch against the CPU
+//! reference's 2.56e6 on two threads (one world each). So `auto` does not pick it;
+//! `gpu` runs the WGSL pipeline on whatever adapter there is (and fails with a clear
+//! message when there is none); `cpu` never touches the GPU.
 
 use crate::gpu::{GpuContext, GpuError};
 use serde::Serialize;

@@ -91,8 +91,10 @@ pub struct CalibrateOptions<'a> {
     pub gpu: Option<GpuEngine<'a>>,
 }
 
-/// Most spheres in one GPU batch: the neighbour history (NBR_CAP x 12 = 672 bytes per
-/// sphere) must fit one storage binding; lavapipe's 128 MiB holds ~199k spheres.
+/// Most spheres in one GPU batch: every per-sphere buffer must fit one storage binding
+/// (lavapipe's 128 MiB). The largest are the spring tables (SPRING_CAP x 16 = 384 bytes
+/// per sphere: 69 MB at this size) and the hash buckets (CELL_CAP x 4 bytes x 2-4 buckets
+/// per sphere slot: up to 92 MB).
 pub const MAX_BATCH_SPHERES: usize = 180_000;
 
 struct Store {

@@ -612,7 +612,7 @@ pub fn run_repose_on<S: Sim>(
     }
     if !at_rest && !creeping {
         let why = format!(
-            "the fill did not come to rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J)",
+            "the fill was still flowing (mean kinetic energy per seed {:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)",
             mean_ke(sim.world())
         );
         return Err(unfinished(
@@ -729,7 +729,7 @@ pub fn run_repose_on<S: Sim>(
     }
     if !at_rest && !creeping {
         let why = format!(
-            "the pile did not come to rest (mean kinetic energy per seed {:.2e} J >= {rest:e} J)",
+            "the pile was still flowing (mean kinetic energy per seed {:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)",
             mean_ke(sim.world())
         );
         return Err(unfinished(

@@ -138,7 +138,7 @@ enum Command {
         sim_time: Option<f64>,
         /// Scene benchmark: threads of the CPU reference (one world each; default: the
         /// cores available, at most K).
-        #[arg(long)]
+        #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
         /// Adapter substring.
         #[arg(long)]
@@ -181,7 +181,7 @@ enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Worker threads (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
         /// Print diagnosis.json (or the self-test table as JSON).
         #[arg(long)]
@@ -225,7 +225,7 @@ enum Command {
         #[arg(long)]
         resume: bool,
         /// Worker threads (default: all cores).
-        #[arg(long)]
+        #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
     },
 }
@@ -375,5 +375,14 @@ fn main() -> ExitCode {
             eprintln!("gpudem: error: {e}");
             ExitCode::from(e.exit_code())
         }
+    }
+}
+
+/// `--threads`: a count of worker threads, at least 1 (clap reports a refusal with exit 2).
+fn at_least_one(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(0) => Err("must be at least 1 thread".into()),
+        Ok(n) => Ok(n),
+        Err(e) => Err(format!("must be a whole number of threads ({e})")),
     }
 }

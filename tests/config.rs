@@ -258,3 +258,42 @@ fn diagnose_refuses_bad_input_with_the_field_the_value_and_the_rule() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `--threads 0` is refused before anything runs (it printed "~inf min" and ran).
+#[test]
+fn zero_threads_are_refused_with_exit_2() {
+    let dir = std::env::temp_dir().join(format!("gpudem-threads0-{}", std::process::id()));
+    for args in [
+        vec!["calibrate", "--threads", "0", "--out"],
+        vec!["diagnose", "--selftest", "--threads", "0", "--out"],
+        vec![
+            "bench",
+            "--scene",
+            "configs/ginseng_repose_quick.toml",
+            "--threads",
+            "0",
+            "--backend",
+            "cpu",
+            "--out",
+        ],
+    ] {
+        let mut a: Vec<&str> = args.clone();
+        let out_dir = dir.join(args[0]);
+        if a[0] == "bench" {
+            a.pop(); // bench has no --out
+        }
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_gpudem"));
+        cmd.current_dir(env!("CARGO_MANIFEST_DIR")).args(&a);
+        if args[0] != "bench" {
+            cmd.arg(&out_dir);
+        }
+        let o = cmd.output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("--threads") && stderr.contains("at least 1"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!out_dir.exists(), "{args:?}: nothing may be written");
+    }
+}

@@ -270,6 +270,31 @@ pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Opti
 /// (10 x 1e-9 J is a 52.5 mg seed moving at ~0.6 mm/s.)
 pub const CREEP_FACTOR: f64 = 10.0;
 
+/// How a settling phase of `what` ("fill", "pile") ended: at rest (`Ok(None)`), creeping
+/// (`Ok(Some(warning))`: the run goes on and `then` says how), or still flowing (`Err`
+/// with why: the run is not valid). `ke`: mean kinetic energy per seed, J; `rest`: the
+/// rest criterion, J; `by`: what ended the phase.
+fn settling_verdict(
+    what: &str,
+    then: &str,
+    at_rest: bool,
+    ke: f64,
+    rest: f64,
+    by: &str,
+) -> Result<Option<String>, String> {
+    if at_rest {
+        Ok(None)
+    } else if ke < CREEP_FACTOR * rest {
+        Ok(Some(format!(
+            "the {what} was still creeping when its settling ended ({by}): mean kinetic energy per seed {ke:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; {then}"
+        )))
+    } else {
+        Err(format!(
+            "the {what} was still flowing (mean kinetic energy per seed {ke:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)"
+        ))
+    }
+}
+
 /// Steps between two looks of the host at a run (factory insertions, rest and lift
 /// tests, progress, snapshots): the GPU path syncs its mirror this often, and the CPU
 /// reference follows the same schedule so both backends run the same host logic.
@@ -603,18 +628,18 @@ pub fn run_repose_on<S: Sim>(
     );
     let at_rest = settle(sim, &mut step, "settling the fill", until)?;
     phase_times.insert("settling the fill".to_string(), sim.world().time - t_settle);
-    let creeping = mean_ke(sim.world()) < CREEP_FACTOR * rest;
-    if !at_rest && creeping {
-        warnings.push(format!(
-            "the fill was still creeping when its settling ended ({by}): mean kinetic energy per seed {:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; moved on to the lift",
-            mean_ke(sim.world())
-        ));
+    let verdict = settling_verdict(
+        "fill",
+        "moved on to the lift",
+        at_rest,
+        mean_ke(sim.world()),
+        rest,
+        &by,
+    );
+    if let Ok(Some(w)) = &verdict {
+        warnings.push(w.clone());
     }
-    if !at_rest && !creeping {
-        let why = format!(
-            "the fill was still flowing (mean kinetic energy per seed {:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)",
-            mean_ke(sim.world())
-        );
+    if let Err(why) = verdict {
         return Err(unfinished(
             sim,
             "settling the fill",
@@ -720,18 +745,18 @@ pub fn run_repose_on<S: Sim>(
     );
     let at_rest = settle(sim, &mut step, "settling the pile", until)?;
     phase_times.insert("settling the pile".to_string(), sim.world().time - t_pile);
-    let creeping = mean_ke(sim.world()) < CREEP_FACTOR * rest;
-    if !at_rest && creeping {
-        warnings.push(format!(
-            "the pile was still creeping when its settling ended ({by}): mean kinetic energy per seed {:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; measured as it stood",
-            mean_ke(sim.world())
-        ));
+    let verdict = settling_verdict(
+        "pile",
+        "measured as it stood",
+        at_rest,
+        mean_ke(sim.world()),
+        rest,
+        &by,
+    );
+    if let Ok(Some(w)) = &verdict {
+        warnings.push(w.clone());
     }
-    if !at_rest && !creeping {
-        let why = format!(
-            "the pile was still flowing (mean kinetic energy per seed {:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)",
-            mean_ke(sim.world())
-        );
+    if let Err(why) = verdict {
         return Err(unfinished(
             sim,
             "settling the pile",
@@ -928,4 +953,31 @@ pub fn run_repose_batch_metered(
         b.finish_and_clear();
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod settling_tests {
+    use super::*;
+
+    /// The three ways a settling phase ends, at the edges of the creep rule.
+    #[test]
+    fn settling_ends_at_rest_creeping_or_flowing() {
+        let rest = 1e-9;
+        assert_eq!(
+            settling_verdict("pile", "x", true, 5e-8, rest, "b"),
+            Ok(None)
+        );
+        let creep = settling_verdict("pile", "measured", false, 9.9e-9, rest, "b");
+        assert!(
+            creep
+                .as_ref()
+                .is_ok_and(|w| w.as_ref().is_some_and(|w| w.contains("creeping"))),
+            "{creep:?}"
+        );
+        let flow = settling_verdict("fill", "x", false, 1.0e-8, rest, "b");
+        assert!(
+            flow.as_ref().is_err_and(|e| e.contains("still flowing")),
+            "{flow:?}"
+        );
+    }
 }

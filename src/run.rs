@@ -521,16 +521,28 @@ pub fn run_repose_on<S: Sim>(
             (max_time, format!("simulation.max_time = {max_time} s"))
         }
     };
+    // A settling phase of `what` ("fill", "pile"): runs until at rest, its budget
+    // (`field`, default DEFAULT_SETTLE_TIME) or max_time, records its duration, and
+    // returns its verdict (see `settling_verdict`) with what ended it.
     let settle = |sim: &mut S,
                   step: &mut dyn FnMut(&mut S, &str) -> Result<(), SimError>,
-                  phase: &str,
-                  until: f64|
-     -> Result<bool, SimError> {
+                  what: &str,
+                  then: &str,
+                  (budget, field): (Option<f64>, &str),
+                  phase_times: &mut std::collections::BTreeMap<String, f64>|
+     -> Result<(Result<Option<String>, String>, String), SimError> {
+        let phase = format!("settling the {what}");
         let t0 = sim.world().time;
-        loop {
+        let (until, by) = deadline(
+            t0,
+            budget.unwrap_or(crate::config::DEFAULT_SETTLE_TIME),
+            field,
+        );
+        let at_rest = loop {
             if sim.world().time >= until {
-                return Ok(false);
+                break false;
             }
+            let phase = phase.as_str();
             step(sim, phase)?;
             let w = sim.world();
             if w.steps.is_multiple_of(1000) {
@@ -546,9 +558,12 @@ pub fn run_repose_on<S: Sim>(
                 );
             }
             if w.steps.is_multiple_of(100) && w.time - t0 >= 0.05 && mean_ke(w) < rest {
-                return Ok(true);
+                break true;
             }
-        }
+        };
+        phase_times.insert(phase, sim.world().time - t0);
+        let ke = mean_ke(sim.world());
+        Ok((settling_verdict(what, then, at_rest, ke, rest, &by), by))
     };
     let mut phase_times = std::collections::BTreeMap::new();
     // The record of a run that ends before its phases are done; written, then returned
@@ -618,24 +633,14 @@ pub fn run_repose_on<S: Sim>(
             &warnings,
         ));
     }
-    let t_settle = sim.world().time;
-    let (until, by) = deadline(
-        t_settle,
-        s.simulation
-            .fill_settle_time
-            .unwrap_or(crate::config::DEFAULT_SETTLE_TIME),
-        "fill_settle_time",
-    );
-    let at_rest = settle(sim, &mut step, "settling the fill", until)?;
-    phase_times.insert("settling the fill".to_string(), sim.world().time - t_settle);
-    let verdict = settling_verdict(
+    let (verdict, by) = settle(
+        sim,
+        &mut step,
         "fill",
         "moved on to the lift",
-        at_rest,
-        mean_ke(sim.world()),
-        rest,
-        &by,
-    );
+        (s.simulation.fill_settle_time, "fill_settle_time"),
+        &mut phase_times,
+    )?;
     if let Ok(Some(w)) = &verdict {
         warnings.push(w.clone());
     }
@@ -735,24 +740,15 @@ pub fn run_repose_on<S: Sim>(
     phase_times.insert("lifting".to_string(), sim.world().time - lift_start);
     sim.world().walls.remove(cylinder);
     // (4) Settle.
-    let t_pile = sim.world().time;
-    let (until, by) = deadline(
-        t_pile,
-        s.simulation
-            .pile_settle_time
-            .unwrap_or(crate::config::DEFAULT_SETTLE_TIME),
-        "pile_settle_time",
-    );
-    let at_rest = settle(sim, &mut step, "settling the pile", until)?;
-    phase_times.insert("settling the pile".to_string(), sim.world().time - t_pile);
-    let verdict = settling_verdict(
+    let (verdict, by) = settle(
+        sim,
+        &mut step,
         "pile",
         "measured as it stood",
-        at_rest,
-        mean_ke(sim.world()),
-        rest,
-        &by,
-    );
+        (s.simulation.pile_settle_time, "pile_settle_time"),
+        &mut phase_times,
+    )?;
+    let creeping = matches!(verdict, Ok(Some(_)));
     if let Ok(Some(w)) = &verdict {
         warnings.push(w.clone());
     }
@@ -769,7 +765,7 @@ pub fn run_repose_on<S: Sim>(
         ));
     }
     let world = sim.world();
-    let stop_reason = if at_rest { "at rest" } else { "creeping" }.to_string();
+    let stop_reason = if creeping { "creeping" } else { "at rest" }.to_string();
     progress.finish();
     // (5) Repose angle.
     let spheres: Vec<(Vec3, f32)> = world.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();

@@ -598,11 +598,6 @@ pub fn bench_scene(
             "--sim-time = {t}: must be a positive number of seconds"
         )));
     }
-    if threads == Some(0) {
-        return Err(CmdError::BadInput(
-            "--threads = 0: must be at least 1".into(),
-        ));
-    }
     let threads = threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())

@@ -192,8 +192,12 @@ pub fn run_batch<'f, R: Send>(
             .map(|h| h.join().expect("a run thread panicked"))
             .collect::<Vec<R>>()
     });
-    let mut profile = batch.profile;
-    profile.total_s = started.elapsed().as_secs_f64();
+    let profile = BatchProfile {
+        total_s: started.elapsed().as_secs_f64(),
+        steps: batch.steps,
+        rebuilds: batch.rebuilds,
+        ..batch.profile
+    };
     match fatal {
         Some(e) if results.is_empty() => Err(e),
         _ => Ok((results, profile)),

@@ -388,13 +388,9 @@ pub struct BatchProfile {
     /// The whole batch job from its start to its end (set by `run_batch`; includes the
     /// host logic of every run between chunks).
     pub total_s: f64,
-    /// `advance` calls (chunks).
-    pub chunks: u64,
-    /// Chunks that uploaded changed bodies (and so forced a neighbour-list rebuild).
-    pub uploads_with_bodies: u64,
-    /// Steps.
+    /// Steps (set by `run_batch`).
     pub steps: u64,
-    /// Neighbour-list rebuilds.
+    /// World neighbour-list rebuilds (set by `run_batch`).
     pub rebuilds: u64,
 }
 
@@ -429,8 +425,6 @@ pub struct DemBatch<'a> {
     /// Per world: the clump states the GPU holds as of the last upload or readback, to
     /// upload only what the host changed since.
     synced: Vec<Vec<GpuClump>>,
-    /// Per world: a rebuild raised by the last step before the readback, still to be done.
-    rebuild_pending: Vec<bool>,
     /// Clump states were uploaded: the spheres must be placed from them before stepping.
     needs_pose: bool,
 }
@@ -728,7 +722,6 @@ impl<'a> DemBatch<'a> {
             failed: Vec::new(),
             profile: BatchProfile::default(),
             synced: vec![Vec::new(); n],
-            rebuild_pending: vec![true; n],
             needs_pose: true,
         })
     }
@@ -750,7 +743,6 @@ impl<'a> DemBatch<'a> {
         let q = &self.ctx.queue;
         let mut wp = Vec::with_capacity(self.worlds.len());
         let mut any_changed = false;
-        let mut flags = vec![0u32; 2 * self.worlds.len()];
         for (wi, w) in self.worlds.iter().enumerate() {
             let mut changed = false;
             let slot = &mut self.slots[wi];
@@ -842,7 +834,15 @@ impl<'a> DemBatch<'a> {
                 );
             }
             self.synced[wi] = clumps;
-            flags[2 * wi] = u32::from(changed || self.rebuild_pending[wi]);
+            if changed {
+                // Ask this world for a rebuild. Only the request word is written: one the
+                // last step raised on the GPU (skin test) stays raised.
+                q.write_buffer(
+                    &self.bufs.world_flags,
+                    (8 * wi) as u64,
+                    bytemuck::bytes_of(&1u32),
+                );
+            }
             any_changed |= changed;
             wp.push(
                 world_params(w, self.active[wi], slot).map_err(|e| DemError::Limit {
@@ -860,10 +860,8 @@ impl<'a> DemBatch<'a> {
         );
         let st = vec![0u32; status::WORDS + status::PER_WORLD * self.worlds.len()];
         q.write_buffer(&self.bufs.status, 0, bytemuck::cast_slice(&st));
-        q.write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
         if any_changed {
             self.needs_pose = true;
-            self.profile.uploads_with_bodies += 1;
         }
         Ok(())
     }
@@ -961,11 +959,6 @@ impl<'a> DemBatch<'a> {
     pub fn pull(&mut self, steps: u32) -> Result<(), DemError> {
         let st = self.read_status();
         self.rebuilds += u64::from(st[status::REBUILDS]);
-        let flags =
-            super::read_buffer::<u32>(self.ctx, &self.bufs.world_flags, 2 * self.worlds.len());
-        for (wi, p) in self.rebuild_pending.iter_mut().enumerate() {
-            *p = flags[2 * wi] != 0;
-        }
         let clumps = super::read_buffer::<GpuClump>(
             self.ctx,
             &self.bufs.clumps,
@@ -1071,16 +1064,12 @@ impl<'a> DemBatch<'a> {
         self.run(steps);
         self.finish();
         let t2 = std::time::Instant::now();
-        let r0 = self.rebuilds;
         let res = self.pull(steps);
         let t3 = std::time::Instant::now();
         let p = &mut self.profile;
         p.upload_s += (t1 - t0).as_secs_f64();
         p.steps_s += (t2 - t1).as_secs_f64();
         p.readback_s += (t3 - t2).as_secs_f64();
-        p.chunks += 1;
-        p.steps += u64::from(steps);
-        p.rebuilds += self.rebuilds - r0;
         res
     }
 
@@ -1364,12 +1353,12 @@ impl<'a> DemBatch<'a> {
         self.ctx
             .queue
             .write_buffer(&self.bufs.cell_count, 0, bytemuck::cast_slice(&zeros));
-        let clear: Vec<u32> = (0..2 * nw)
-            .map(|k| u32::from(k % 2 == 0 && self.rebuild_pending[k / 2]))
-            .collect();
-        self.ctx
-            .queue
-            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&clear));
+        // The lists are fresh: no request is left.
+        self.ctx.queue.write_buffer(
+            &self.bufs.world_flags,
+            0,
+            bytemuck::cast_slice(&vec![0u32; 2 * nw]),
+        );
         self.finish();
         let st = self.read_status();
         if st[status::CELL_NEED] != 0 {

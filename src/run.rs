@@ -85,7 +85,7 @@ pub struct UnfinishedRun {
 
 /// The error of a run that did not finish its phases (its `result.json` is written).
 #[derive(Debug, Clone, thiserror::Error)]
-#[error("run not valid, no angle reported: {}", .0.reason)]
+#[error("run not valid, nothing measured: {}", .0.reason)]
 pub struct RunInvalid(pub Box<UnfinishedRun>);
 
 /// How the lifting-cylinder test measures the bulk density of its fill.

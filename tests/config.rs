@@ -359,3 +359,64 @@ fn every_shipped_config_validates() {
     }
     assert!(n >= 4, "configs found: {n}");
 }
+
+#[test]
+fn calibration_responses_and_the_bulk_density_rig_are_checked() {
+    let v = violations(&with(
+        r#"responses = ["repose_angle", "bulk_density"]"#,
+        "responses = []",
+    ));
+    assert!(
+        v.iter()
+            .any(|x| x.starts_with("calibration.responses = []: needs at least one response")),
+        "{v:?}"
+    );
+    let v = violations(&with(
+        r#"responses = ["repose_angle", "bulk_density"]"#,
+        r#"responses = ["bulk_density", "bulk_density"]"#,
+    ));
+    assert!(
+        v.iter()
+            .any(|x| x.contains("calibration.responses") && x.contains("listed twice")),
+        "{v:?}"
+    );
+    // The bulk-density rig is refused when nothing would run it...
+    let v = violations(&with(
+        r#"responses = ["repose_angle", "bulk_density"]"#,
+        r#"responses = ["repose_angle"]"#,
+    ));
+    assert!(
+        v.iter().any(|x| x.starts_with("calibration.bulk_density_rig = (given): is only run when calibration.responses contains \"bulk_density\"")),
+        "{v:?}"
+    );
+    // ...when it is not a bulk-density test...
+    let v = violations(&with(
+        "[calibration.bulk_density_rig]\ntest = \"bulk_density\"",
+        "[calibration.bulk_density_rig]\ntest = \"lifting_cylinder\"",
+    ));
+    assert!(
+        v.iter().any(|x| x.starts_with(
+            "calibration.bulk_density_rig.test = \"lifting_cylinder\": must be \"bulk_density\""
+        )),
+        "{v:?}"
+    );
+    // ...and when it breaks a rig rule, under its own path (the main rig is fine).
+    let v = violations(&with("count = 360", "count = 0"));
+    assert!(
+        v.iter()
+            .any(|x| x.starts_with("calibration.bulk_density_rig.factory.count = 0")),
+        "{v:?}"
+    );
+    assert!(v.iter().all(|x| !x.starts_with("rig.")), "{v:?}");
+    // An unknown response is a parse error naming it.
+    let text = with(
+        r#"responses = ["repose_angle", "bulk_density"]"#,
+        r#"responses = ["porosity"]"#,
+    );
+    match Config::from_toml_str(&text, "test") {
+        Err(ConfigError::Parse { message, .. }) => {
+            assert!(message.contains("porosity"), "{message}")
+        }
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+}

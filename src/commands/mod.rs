@@ -315,7 +315,22 @@ pub fn calibrate(
     let spheres = (s.rig.factory.count * s.effects.shape.spheres_per_seed) as f64;
     let (per_run, per_sphere_step) =
         crate::run::estimate_run_seconds(&run_cfg).map_err(CmdError::Other)?;
-    let runs = 13 + 5 + 23 + 4;
+    let (fewest, most) = crate::calibrate::planned_runs(&run_cfg);
+    let cal = &s.calibration;
+    let bulk = match (
+        &cal.bulk_density_rig,
+        cal.responses
+            .contains(&crate::config::ResponseKind::BulkDensity),
+    ) {
+        (Some(rig), true) => {
+            let b = run_cfg.modified(|s| s.rig = rig.clone())?;
+            let (t, _) = crate::run::estimate_run_seconds(&b).map_err(CmdError::Other)?;
+            Some((t, rig.factory.count))
+        }
+        _ => None,
+    };
+    let per_point = 1 + usize::from(bulk.is_some());
+    let point_s = per_run + bulk.map_or(0.0, |b| b.0);
     let engine = match &gpu {
         Some(g) => format!(
             "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe the GPU chain measured ~4x slower than the CPU one on the 30-seed fixture; a hardware GPU was not measured)",
@@ -325,12 +340,26 @@ pub fn calibrate(
     };
     eprintln!(
         "gpudem: the chain runs on {engine}\n\
-         plan ({profile:?} profile): screening 13 runs, steepest ascent 5, central composite 23, verification 4 = {runs} runs of {} seeds ({} spheres);\n\
-         estimate (CPU reference probe): ~{:.0} s per run, ~{:.0} min in all on {threads} threads ({:.2e} s per sphere-step)",
+         responses: {}\n\
+         plan ({profile:?} profile): screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept), verification 4 = {}-{} design points of {} seeds ({} spheres){} = {fewest}-{most} runs;\n\
+         estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all on {threads} threads ({:.2e} s per sphere-step)",
+        cal.responses
+            .iter()
+            .map(|r| r.name())
+            .collect::<Vec<_>>()
+            .join(", "),
+        crate::calibrate::ccd_runs(2),
+        crate::calibrate::ccd_runs(cal.factors.len().min(3)),
+        fewest / per_point,
+        most / per_point,
         s.rig.factory.count,
         spheres,
-        per_run,
-        per_run * runs as f64 / threads as f64 / 60.0,
+        match bulk {
+            Some((_, n)) => format!(", each with a bulk-density run of {n} seeds"),
+            None => String::new(),
+        },
+        point_s,
+        point_s * (most / per_point) as f64 / threads as f64 / 60.0,
         per_sphere_step
     );
     let rep = crate::calibrate::calibrate(
@@ -342,19 +371,41 @@ pub fn calibrate(
         },
     )?;
     println!(
-        "calibrated: {}\nverification: {:.2} +/- {:.2} deg ({:.2} % from the measured {:.2} deg); bulk density {:.0} kg/m^3 (measured 513)\nreport: {}",
+        "calibrated: {}",
         rep.final_parameters
             .iter()
             .map(|(k, v)| format!("{k} = {v:.4}"))
             .collect::<Vec<_>>()
-            .join(", "),
-        rep.verification.mean_angle_deg,
-        rep.verification.std_angle_deg,
-        rep.verification.relative_error_percent,
-        rep.target_angle_deg,
-        rep.verification.bulk_density_kg_m3,
-        out.join("report.md").display()
+            .join(", ")
     );
+    for c in &rep.verification.responses {
+        println!(
+            "verification: {} {:.2} +/- {:.2} {} ({:.2} % from the measured {}; predicted {:.2})",
+            c.response, c.mean, c.std, c.unit, c.relative_error_percent, c.measured, c.predicted
+        );
+    }
+    let cal = &cfg.scene().calibration;
+    if !cal
+        .responses
+        .contains(&crate::config::ResponseKind::ReposeAngle)
+    {
+        println!(
+            "angle (not calibrated): {:.2} +/- {:.2} deg (measured {})",
+            rep.verification.mean_angle_deg, rep.verification.std_angle_deg, rep.target_angle_deg
+        );
+    }
+    if !cal
+        .responses
+        .contains(&crate::config::ResponseKind::BulkDensity)
+    {
+        println!(
+            "bulk density (not calibrated; {}): {:.0} kg/m^3 (measured {})",
+            rep.bulk_density_method,
+            rep.verification.bulk_density_kg_m3,
+            cfg.scene().measured.bulk_density
+        );
+    }
+    println!("report: {}", out.join("report.md").display());
     Ok(())
 }
 

@@ -406,7 +406,70 @@ pub struct Factor {
     pub high: f64,
 }
 
-/// Calibration factors and ranges.
+/// A measured response a calibration fits a surface to and targets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ResponseKind {
+    /// The angle of repose of the lifting-cylinder test, degrees (target:
+    /// `measured.repose_angle_deg`).
+    ReposeAngle,
+    /// The bulk density, kg/m^3 (target: `measured.bulk_density`): from the bulk-density
+    /// test of `calibration.bulk_density_rig` when given, else the lifting cylinder's fill
+    /// before the lift, by its height.
+    BulkDensity,
+}
+
+impl ResponseKind {
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            ResponseKind::ReposeAngle => "repose_angle",
+            ResponseKind::BulkDensity => "bulk_density",
+        }
+    }
+
+    /// Column name in the design tables and charts.
+    pub fn column(self) -> &'static str {
+        match self {
+            ResponseKind::ReposeAngle => "angle",
+            ResponseKind::BulkDensity => "bulk_density",
+        }
+    }
+
+    /// Unit, as printed.
+    pub fn unit(self) -> &'static str {
+        match self {
+            ResponseKind::ReposeAngle => "deg",
+            ResponseKind::BulkDensity => "kg/m^3",
+        }
+    }
+
+    /// The measured value the calibration targets.
+    pub fn measured(self, m: &Measured) -> f64 {
+        match self {
+            ResponseKind::ReposeAngle => m.repose_angle_deg,
+            ResponseKind::BulkDensity => m.bulk_density,
+        }
+    }
+
+    /// The measured value's config key.
+    pub fn measured_key(self) -> &'static str {
+        match self {
+            ResponseKind::ReposeAngle => "measured.repose_angle_deg",
+            ResponseKind::BulkDensity => "measured.bulk_density",
+        }
+    }
+}
+
+fn default_responses() -> Vec<ResponseKind> {
+    vec![ResponseKind::ReposeAngle]
+}
+
+fn is_default_responses(r: &[ResponseKind]) -> bool {
+    r == [ResponseKind::ReposeAngle]
+}
+
+/// Calibration factors and ranges, and the responses calibrated against.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Calibration {
@@ -414,6 +477,19 @@ pub struct Calibration {
     pub dummies: Vec<String>,
     /// The factors.
     pub factors: Vec<Factor>,
+    /// The responses fitted and targeted (default: the repose angle alone). With more than
+    /// one, each stage fits a surface to each and the optimum maximises the Derringer-Suich
+    /// overall desirability (geometric mean of the responses' desirabilities).
+    #[serde(
+        default = "default_responses",
+        skip_serializing_if = "is_default_responses"
+    )]
+    pub responses: Vec<ResponseKind>,
+    /// The bulk-density test each design point also runs when `bulk_density` is a
+    /// response (the same model, this rig; `test = "bulk_density"`). Absent: the bulk
+    /// density of the lifting cylinder's fill is used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bulk_density_rig: Option<Rig>,
 }
 
 /// The model parameters a calibration factor may set.

@@ -221,10 +221,74 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
             }
         }
     }
+    calibration_responses(s, &mut c);
     if c.found.is_empty() {
         Ok(())
     } else {
         Err(ConfigError::Invalid(c.found))
+    }
+}
+
+/// The responses a calibration targets, and the bulk-density rig it may run for one: that
+/// rig must pass every rig rule with this config's model, reported under its own path.
+fn calibration_responses(s: &SceneFile, c: &mut Checker) {
+    let cal = &s.calibration;
+    let names = || {
+        format!(
+            "[{}]",
+            cal.responses
+                .iter()
+                .map(|r| format!("{:?}", r.name()))
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    if cal.responses.is_empty() {
+        c.fail(
+            "calibration.responses",
+            "[]",
+            "needs at least one response (\"repose_angle\", \"bulk_density\")",
+        );
+    }
+    for (i, r) in cal.responses.iter().enumerate() {
+        if cal.responses[..i].contains(r) {
+            c.fail(
+                "calibration.responses",
+                names(),
+                &format!("{:?} is listed twice", r.name()),
+            );
+        }
+    }
+    let Some(rig) = &cal.bulk_density_rig else {
+        return;
+    };
+    if !cal.responses.contains(&super::ResponseKind::BulkDensity) {
+        c.fail(
+            "calibration.bulk_density_rig",
+            "(given)",
+            &format!(
+                "is only run when calibration.responses contains \"bulk_density\" (it is {})",
+                names()
+            ),
+        );
+    }
+    if rig.test != super::RigTest::BulkDensity {
+        c.fail(
+            "calibration.bulk_density_rig.test",
+            format!("{:?}", rig.test.name()),
+            "must be \"bulk_density\": this rig measures the bulk-density response",
+        );
+    }
+    let mut probe = s.clone();
+    probe.rig = rig.clone();
+    probe.calibration.bulk_density_rig = None;
+    for v in model_rules(&probe) {
+        if let Some(rest) = v.path.strip_prefix("rig.") {
+            c.found.push(Violation {
+                path: format!("calibration.bulk_density_rig.{rest}"),
+                ..v
+            });
+        }
     }
 }
 

@@ -249,20 +249,60 @@ pub fn contour(
     points: &[Vec<f64>],
     path: &Path,
 ) -> Result<(), DoeError> {
-    let k = m.factors.len();
-    if i >= k || j >= k || i == j {
+    contour_of(
+        &ContourSpec {
+            title: &m.response,
+            factors: &m.factors,
+            extents: &m.design_extent,
+            mark: None,
+        },
+        &|x: &[f64]| m.predict(x),
+        i,
+        j,
+        hold,
+        points,
+        path,
+    )
+}
+
+/// What a contour chart of any function of the coded factors shows.
+pub struct ContourSpec<'a> {
+    /// What is plotted (the caption's first word).
+    pub title: &'a str,
+    /// Factor names.
+    pub factors: &'a [String],
+    /// Largest |coded| value of each factor (the plotted box, at least +-1).
+    pub extents: &'a [f64],
+    /// A coded point to mark with a red cross (e.g. the optimum).
+    pub mark: Option<&'a [f64]>,
+}
+
+/// Filled-band contour chart of `f` over factors `i` and `j` (coded), the others held
+/// at `hold` (captioned at the mark's values when there is a mark: `f` must then hold them
+/// there itself), with the design `points` drawn (and the spec's mark).
+pub fn contour_of(
+    spec: &ContourSpec,
+    f: &dyn Fn(&[f64]) -> f64,
+    i: usize,
+    j: usize,
+    hold: f64,
+    points: &[Vec<f64>],
+    path: &Path,
+) -> Result<(), DoeError> {
+    let k = spec.factors.len();
+    if i >= k || j >= k || i == j || spec.extents.len() != k {
         return Err(DoeError::Data(format!(
             "contour: factors {i} and {j} must be two different factors of {k}"
         )));
     }
-    let ex = m.design_extent[i].max(1.0);
-    let ey = m.design_extent[j].max(1.0);
+    let ex = spec.extents[i].max(1.0);
+    let ey = spec.extents[j].max(1.0);
     let grid = 80;
     let at = |u: f64, v: f64| {
         let mut x = vec![hold; k];
         x[i] = u;
         x[j] = v;
-        m.predict(&x)
+        f(&x)
     };
     let mut vals = Vec::new();
     for a in 0..=grid {
@@ -289,15 +329,18 @@ pub fn contour(
         let (left, right) = root.split_horizontally(680);
         let held: Vec<String> = (0..k)
             .filter(|&q| q != i && q != j)
-            .map(|q| format!("{} = {hold}", m.factors[q]))
+            .map(|q| match spec.mark {
+                Some(x) => format!("{} = {:.3} (the mark)", spec.factors[q], x[q]),
+                None => format!("{} = {hold}", spec.factors[q]),
+            })
             .collect();
         let mut chart = ChartBuilder::on(&left)
             .caption(
                 format!(
                     "{}: {} vs {} (coded){}",
-                    m.response,
-                    m.factors[i],
-                    m.factors[j],
+                    spec.title,
+                    spec.factors[i],
+                    spec.factors[j],
                     if held.is_empty() {
                         String::new()
                     } else {
@@ -313,8 +356,8 @@ pub fn contour(
             .map_err(plot_err)?;
         chart
             .configure_mesh()
-            .x_desc(format!("{} (coded)", m.factors[i]))
-            .y_desc(format!("{} (coded)", m.factors[j]))
+            .x_desc(format!("{} (coded)", spec.factors[i]))
+            .y_desc(format!("{} (coded)", spec.factors[j]))
             .draw()
             .map_err(plot_err)?;
         let dx = 2.0 * ex / grid as f64;
@@ -344,6 +387,15 @@ pub fn contour(
                     .map(|p| Circle::new((p[i], p[j]), 4, BLACK.filled())),
             )
             .map_err(plot_err)?;
+        if let Some(x) = spec.mark {
+            chart
+                .draw_series(std::iter::once(Cross::new(
+                    (x[i], x[j]),
+                    9,
+                    RED.stroke_width(3),
+                )))
+                .map_err(plot_err)?;
+        }
         // Legend: band edges.
         let step = (zmax - zmin) / bands;
         for b in 0..bands as usize {

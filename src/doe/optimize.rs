@@ -104,6 +104,27 @@ impl Goal {
         }
     }
 
+    /// The limits (L, U) of the goal.
+    pub fn limits(&self) -> (f64, f64) {
+        match *self {
+            Goal::Target { low, high, .. }
+            | Goal::Minimize { low, high, .. }
+            | Goal::Maximize { low, high, .. }
+            | Goal::InRange { low, high } => (low, high),
+        }
+    }
+
+    /// [`Goal::badness`] in units of the goal's span U - L, so that goals on responses of
+    /// different units weigh alike in a joint search.
+    fn scaled_badness(&self, y: f64) -> f64 {
+        let (lo, hi) = self.limits();
+        let span = (hi - lo).abs().max(f64::MIN_POSITIVE);
+        match self {
+            Goal::Target { .. } => self.badness(y) / (span * span),
+            _ => self.badness(y) / span,
+        }
+    }
+
     /// A smooth badness that is minimised where desirability is maximal; guides the local
     /// search where desirability is flat (0 outside the limits, 1 on a level set).
     fn badness(&self, y: f64) -> f64 {
@@ -230,21 +251,60 @@ fn project_to_level_set(
     p: &[f64],
     region: &[f64],
 ) -> Option<Vec<f64>> {
+    project_to_targets(&[(m, target)], p, region)
+}
+
+/// The point where every model meets its target {yhat_i = T_i} closest to `p` (coded
+/// Euclidean distance), by repeated linearised projection: on the tangent planes at x, the
+/// closest point to p is p - J^T (J J^T)^-1 r with J the models' gradients (one row each)
+/// and r their linearised residuals at p. None when the gradients are (nearly) dependent,
+/// the iteration does not meet every target to 1e-8, or the point leaves the region.
+fn project_to_targets(
+    targets: &[(&SavedModel, f64)],
+    p: &[f64],
+    region: &[f64],
+) -> Option<Vec<f64>> {
+    let (m, k) = (targets.len(), p.len());
+    if m == 0 || m > k {
+        return None;
+    }
     let mut x = p.to_vec();
     for _ in 0..200 {
-        let g = gradient(m, &x);
-        let gg: f64 = g.iter().map(|v| v * v).sum();
-        if gg < 1e-18 {
+        let jac: Vec<Vec<f64>> = targets.iter().map(|(md, _)| gradient(md, &x)).collect();
+        // Residuals of the tangent planes at x, evaluated at p.
+        let r: Vec<f64> = targets
+            .iter()
+            .zip(&jac)
+            .map(|((md, t), g)| {
+                md.predict(&x) - t
+                    + g.iter()
+                        .zip(p)
+                        .zip(&x)
+                        .map(|((gi, pi), xi)| gi * (pi - xi))
+                        .sum::<f64>()
+            })
+            .collect();
+        let jjt = faer::Mat::<f64>::from_fn(m, m, |a, b| {
+            jac[a].iter().zip(&jac[b]).map(|(u, v)| u * v).sum()
+        });
+        let scale = (0..m).map(|a| jjt[(a, a)]).fold(0.0, f64::max);
+        if scale < 1e-18 {
             return None;
         }
-        // Closest point to p on the tangent plane at x.
-        let r = m.predict(&x) - target
-            + g.iter()
-                .zip(p)
-                .zip(&x)
-                .map(|((gi, pi), xi)| gi * (pi - xi))
-                .sum::<f64>();
-        let next: Vec<f64> = p.iter().zip(&g).map(|(pi, gi)| pi - gi * r / gg).collect();
+        let lu = jjt.full_piv_lu();
+        let rhs = faer::Mat::<f64>::from_fn(m, 1, |a, _| r[a]);
+        let lambda = faer::linalg::solvers::Solve::solve(&lu, &rhs);
+        if (0..m).any(|a| !lambda[(a, 0)].is_finite()) {
+            return None;
+        }
+        // Reject a near-singular system (the level sets touch instead of crossing).
+        let det = (0..m).map(|a| lu.U()[(a, a)].abs()).product::<f64>();
+        if det < 1e-12 * scale.powi(m as i32) {
+            return None;
+        }
+        let next: Vec<f64> = (0..k)
+            .map(|i| p[i] - (0..m).map(|a| jac[a][i] * lambda[(a, 0)]).sum::<f64>())
+            .collect();
         let moved: f64 = next
             .iter()
             .zip(&x)
@@ -256,7 +316,10 @@ fn project_to_level_set(
         }
     }
     let inside = x.iter().zip(region).all(|(v, r)| v.abs() <= r + 1e-9);
-    ((m.predict(&x) - target).abs() < 1e-8 && inside).then_some(x)
+    let met = targets
+        .iter()
+        .all(|(md, t)| (md.predict(&x) - t).abs() < 1e-8);
+    (met && inside).then_some(x)
 }
 
 /// Largest coded half-width a search box (or a saved model's design extent) may have.
@@ -398,4 +461,366 @@ pub fn optimize(m: &SavedModel, req: &OptimizeRequest) -> Result<OptimizeReport,
         chosen,
         rule,
     })
+}
+
+/// One response of a joint optimisation: its fitted surface, its goal and its importance.
+#[derive(Debug, Clone)]
+pub struct JointGoal<'a> {
+    /// The response's fitted model (every model of one request shares factors and ranges).
+    pub model: &'a SavedModel,
+    /// Its goal.
+    pub goal: Goal,
+    /// Importance r_i (Design-Expert's 1-5; equal importances weigh the responses alike).
+    pub importance: f64,
+}
+
+/// One solution of a joint optimisation.
+#[derive(Debug, Clone, Serialize)]
+pub struct JointSolution {
+    /// Coded settings.
+    pub coded: Vec<f64>,
+    /// Actual settings (when ranges are known).
+    pub actual: Option<Vec<f64>>,
+    /// Predicted responses, in the order of the goals.
+    pub predicted: Vec<f64>,
+    /// Each response's desirability d_i.
+    pub desirabilities: Vec<f64>,
+    /// Overall desirability D = (prod d_i^r_i)^(1 / sum r_i).
+    pub desirability: f64,
+    /// Coded distance to the preferred point.
+    pub distance_to_preferred: f64,
+}
+
+/// The result of [`optimize_joint`].
+#[derive(Debug, Clone, Serialize)]
+pub struct JointReport {
+    /// Responses, in order.
+    pub responses: Vec<String>,
+    /// Their goals.
+    pub goals: Vec<Goal>,
+    /// Their importances.
+    pub importances: Vec<f64>,
+    /// Coded search box half-width per factor.
+    pub region: Vec<f64>,
+    /// Distinct solutions, best overall desirability first.
+    pub solutions: Vec<JointSolution>,
+    /// How many starts reached the best overall desirability (within 1e-6).
+    pub best_count: usize,
+    /// The solution chosen.
+    pub chosen: JointSolution,
+    /// The rule that chose it.
+    pub rule: String,
+}
+
+/// Derringer-Suich overall desirability of predictions `y` under `goals`: the weighted
+/// geometric mean (prod d_i^r_i)^(1 / sum r_i); 0 as soon as one d_i is 0.
+pub fn overall_desirability(goals: &[JointGoal], y: &[f64]) -> (Vec<f64>, f64) {
+    let d: Vec<f64> = goals
+        .iter()
+        .zip(y)
+        .map(|(g, v)| g.goal.desirability(*v))
+        .collect();
+    let total: f64 = goals.iter().map(|g| g.importance).sum();
+    let overall = if d.iter().any(|x| *x <= 0.0) {
+        0.0
+    } else {
+        (goals
+            .iter()
+            .zip(&d)
+            .map(|(g, x)| g.importance * x.ln())
+            .sum::<f64>()
+            / total)
+            .exp()
+    };
+    (d, overall)
+}
+
+/// Settings that best meet several goals at once (Derringer & Suich 1980, as Design-Expert's
+/// numerical optimisation): maximise the overall desirability by compass searches from
+/// random starts inside the box. Where every goal is a target and the best starts reach
+/// D = 1, the targets' level sets cross, and the point of their intersection closest to the
+/// preferred point is taken (the analogue of [`optimize`]'s rule).
+pub fn optimize_joint(goals: &[JointGoal], req: &OptimizeRequest) -> Result<JointReport, DoeError> {
+    let Some(first) = goals.first() else {
+        return Err(DoeError::Data(
+            "a joint optimisation needs at least one goal".into(),
+        ));
+    };
+    let m0 = first.model;
+    let k = m0.factors.len();
+    for g in goals {
+        g.model.check()?;
+        if g.model.factors != m0.factors || g.model.ranges != m0.ranges {
+            return Err(DoeError::Data(format!(
+                "responses {} and {} are fitted over different factors or ranges",
+                m0.response, g.model.response
+            )));
+        }
+        if !(g.importance.is_finite() && g.importance > 0.0) {
+            return Err(DoeError::Data(format!(
+                "importance of {} = {}: must be positive",
+                g.model.response, g.importance
+            )));
+        }
+    }
+    // The box, the preferred point and the starts follow the single-response rules.
+    let single = optimize(
+        m0,
+        &OptimizeRequest {
+            starts: 1,
+            ..req.clone()
+        },
+    )?;
+    let region = single.region;
+    let prefer = req.prefer.clone().unwrap_or_else(|| vec![0.0; k]);
+    let dist = |x: &[f64]| {
+        x.iter()
+            .zip(&prefer)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let predict = |x: &[f64]| -> Vec<f64> { goals.iter().map(|g| g.model.predict(x)).collect() };
+    let solution = |x: Vec<f64>| {
+        let y = predict(&x);
+        let (desirabilities, desirability) = overall_desirability(goals, &y);
+        JointSolution {
+            actual: m0.ranges.as_ref().map(|rg| {
+                x.iter()
+                    .zip(rg)
+                    .map(|(c, (lo, hi))| coded_to_actual(*c, *lo, *hi))
+                    .collect()
+            }),
+            predicted: y,
+            desirabilities,
+            desirability,
+            distance_to_preferred: dist(&x),
+            coded: x,
+        }
+    };
+    let objective = |x: &[f64]| {
+        let y = predict(x);
+        let bad: f64 = goals
+            .iter()
+            .zip(&y)
+            .map(|(g, v)| g.goal.scaled_badness(*v))
+            .sum();
+        bad - overall_desirability(goals, &y).1
+    };
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(req.seed);
+    let mut all: Vec<JointSolution> = (0..req.starts)
+        .map(|_| {
+            let x0: Vec<f64> = region.iter().map(|r| rng.random_range(-*r..=*r)).collect();
+            solution(compass(&objective, x0, &region))
+        })
+        .collect();
+    all.sort_by(|a, b| {
+        b.desirability
+            .total_cmp(&a.desirability)
+            .then(a.distance_to_preferred.total_cmp(&b.distance_to_preferred))
+    });
+    let best_d = all[0].desirability;
+    let best_count = all
+        .iter()
+        .filter(|s| s.desirability >= best_d - 1e-6)
+        .count();
+    let mut chosen = all[0].clone();
+    let mut rule = format!(
+        "highest overall desirability ({best_d:.4}); among the {best_count} starts that reach it, the one closest to the preferred point {prefer:?} (coded)"
+    );
+    let targets: Option<Vec<(&SavedModel, f64)>> = goals
+        .iter()
+        .map(|g| match g.goal {
+            Goal::Target { target, .. } => Some((g.model, target)),
+            _ => None,
+        })
+        .collect();
+    if let Some(t) = targets
+        && best_d > 0.999_999
+        && let Some(x) = project_to_targets(&t, &prefer, &region)
+    {
+        let s = solution(x);
+        if s.distance_to_preferred <= chosen.distance_to_preferred + 1e-9 {
+            chosen = s;
+            rule = format!(
+                "the point where every prediction meets its target closest to the preferred point {prefer:?} (coded), found by linearised projection; {best_count} of {} starts reached desirability 1",
+                req.starts
+            );
+        }
+    }
+    let mut solutions: Vec<JointSolution> = Vec::new();
+    for s in all {
+        if solutions.iter().all(|t| {
+            t.coded
+                .iter()
+                .zip(&s.coded)
+                .any(|(a, b)| (a - b).abs() > 1e-3)
+        }) {
+            solutions.push(s);
+        }
+    }
+    Ok(JointReport {
+        responses: goals.iter().map(|g| g.model.response.clone()).collect(),
+        goals: goals.iter().map(|g| g.goal).collect(),
+        importances: goals.iter().map(|g| g.importance).collect(),
+        region,
+        solutions,
+        best_count,
+        chosen,
+        rule,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::doe::model::Term;
+
+    /// A linear model y = c0 + c1 x1 + c2 x2 (coded) over two factors.
+    fn plane(name: &str, c: [f64; 3]) -> SavedModel {
+        SavedModel {
+            response: name.into(),
+            factors: vec!["A".into(), "B".into()],
+            ranges: None,
+            terms: vec![
+                Term { powers: vec![0, 0] },
+                Term { powers: vec![1, 0] },
+                Term { powers: vec![0, 1] },
+            ],
+            term_names: vec!["Intercept".into(), "A".into(), "B".into()],
+            coefficients: c.to_vec(),
+            response_range: (-2.0, 2.0),
+            design_extent: vec![1.0, 1.0],
+        }
+    }
+
+    fn target(t: f64) -> Goal {
+        Goal::Target {
+            target: t,
+            low: -2.0,
+            high: 2.0,
+            weight_low: 1.0,
+            weight_high: 1.0,
+        }
+    }
+
+    fn request() -> OptimizeRequest {
+        OptimizeRequest {
+            goal: target(0.0),
+            within: Some(1.0),
+            starts: 50,
+            seed: 3,
+            prefer: None,
+        }
+    }
+
+    #[test]
+    fn overall_desirability_is_the_weighted_geometric_mean() {
+        // Derringer & Suich: D = (d1^r1 d2^r2)^(1/(r1+r2)); with d = (0.5, 0.8) and equal
+        // importances sqrt(0.4) = 0.63246; importances 1 and 3: (0.5 x 0.8^3)^(1/4).
+        let (a, b) = (plane("y1", [0.0; 3]), plane("y2", [0.0; 3]));
+        let g = |m, r| JointGoal {
+            model: m,
+            goal: Goal::Maximize {
+                low: 0.0,
+                high: 1.0,
+                weight: 1.0,
+            },
+            importance: r,
+        };
+        let (d, big_d) = overall_desirability(&[g(&a, 1.0), g(&b, 1.0)], &[0.5, 0.8]);
+        assert_eq!(d, vec![0.5, 0.8]);
+        assert!((big_d - 0.4f64.sqrt()).abs() < 1e-12, "{big_d}");
+        let (_, big_d) = overall_desirability(&[g(&a, 1.0), g(&b, 3.0)], &[0.5, 0.8]);
+        assert!((big_d - (0.5 * 0.8f64.powi(3)).powf(0.25)).abs() < 1e-12);
+        let (_, zero) = overall_desirability(&[g(&a, 1.0), g(&b, 1.0)], &[0.0, 0.8]);
+        assert_eq!(zero, 0.0, "one response at d = 0 makes the whole D 0");
+    }
+
+    #[test]
+    fn two_targets_meet_where_their_level_sets_cross() {
+        // y1 = A + B = 1 and y2 = A - B = 0 cross at A = B = 0.5 only.
+        let (a, b) = (plane("y1", [0.0, 1.0, 1.0]), plane("y2", [0.0, 1.0, -1.0]));
+        let goals = [
+            JointGoal {
+                model: &a,
+                goal: target(1.0),
+                importance: 1.0,
+            },
+            JointGoal {
+                model: &b,
+                goal: target(0.0),
+                importance: 1.0,
+            },
+        ];
+        let rep = optimize_joint(&goals, &request()).unwrap();
+        let x = &rep.chosen.coded;
+        assert!(
+            (x[0] - 0.5).abs() < 1e-7 && (x[1] - 0.5).abs() < 1e-7,
+            "{x:?}"
+        );
+        assert!((rep.chosen.desirability - 1.0).abs() < 1e-7);
+        assert!(rep.rule.contains("linearised projection"), "{}", rep.rule);
+    }
+
+    #[test]
+    fn conflicting_targets_settle_at_the_best_compromise() {
+        // y1 = A with target 0.5 and y2 = A with target -0.5 (limits -2..2): for A in
+        // [-0.5, 0.5], d1 = (A + 2) / 2.5 and d2 = (2 - A) / 2.5, so D^2 = (4 - A^2) / 6.25
+        // is largest at A = 0: D = 0.8, each d = 0.8. B does not matter.
+        let (a, b) = (plane("y1", [0.0, 1.0, 0.0]), plane("y2", [0.0, 1.0, 0.0]));
+        let goals = [
+            JointGoal {
+                model: &a,
+                goal: target(0.5),
+                importance: 1.0,
+            },
+            JointGoal {
+                model: &b,
+                goal: target(-0.5),
+                importance: 1.0,
+            },
+        ];
+        let rep = optimize_joint(&goals, &request()).unwrap();
+        assert!(rep.chosen.coded[0].abs() < 1e-4, "{:?}", rep.chosen.coded);
+        assert!((rep.chosen.desirability - 0.8).abs() < 1e-6);
+        assert!(
+            rep.chosen
+                .desirabilities
+                .iter()
+                .all(|d| (d - 0.8).abs() < 1e-4)
+        );
+        // The tie over B is broken toward the preferred point (the centre): no start that
+        // reached the best D lies closer to it.
+        assert!(
+            rep.solutions
+                .iter()
+                .all(|s| s.desirability < rep.chosen.desirability - 1e-6
+                    || s.distance_to_preferred >= rep.chosen.distance_to_preferred)
+        );
+        assert!(rep.chosen.coded[1].abs() < 0.1, "{:?}", rep.chosen.coded);
+    }
+
+    #[test]
+    fn one_goal_reproduces_the_single_response_optimiser() {
+        let a = plane("y", [0.2, 1.0, 0.5]);
+        let single = optimize(&a, &request()).unwrap();
+        let joint = optimize_joint(
+            &[JointGoal {
+                model: &a,
+                goal: request().goal,
+                importance: 1.0,
+            }],
+            &request(),
+        )
+        .unwrap();
+        for (u, v) in single.chosen.coded.iter().zip(&joint.chosen.coded) {
+            assert!(
+                (u - v).abs() < 1e-9,
+                "{:?} vs {:?}",
+                single.chosen.coded,
+                joint.chosen.coded
+            );
+        }
+    }
 }

@@ -1,0 +1,520 @@
+//! The resumable runner that calibrate and diagnose plan their simulations on.
+//!
+//! Nothing lost: each finished run is appended (one JSON line, flushed and synced) to
+//! `runs.jsonl` as soon as it exists; re-running into the same folder skips the runs found
+//! there, so a killed job loses at most the runs in flight and resumes to the same answer.
+//! A failed run (NaN, explosion, a run cut short by its time limit) is recorded with its
+//! error and rerun once with another seed; a second failure stops the job with the report
+//! of what failed. A stage runs on the GPU as batches of worlds or on CPU threads.
+
+use crate::config::Config;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// One simulated run, as stored in `runs.jsonl`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// Stage name.
+    pub stage: String,
+    /// Run index within the stage.
+    pub index: usize,
+    /// Factor values (actual units), by symbol.
+    pub factors: BTreeMap<String, f64>,
+    /// Factory seed.
+    pub seed: u64,
+    /// Repose angle, degrees (None when the run failed).
+    pub angle_deg: Option<f64>,
+    /// Bulk density, kg/m^3.
+    pub bulk_density_kg_m3: Option<f64>,
+    /// Error of a failed run.
+    pub error: Option<String>,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+/// The GPU engine a calibration batches its stages on.
+#[derive(Clone, Copy)]
+pub struct GpuEngine<'a> {
+    /// Device.
+    pub ctx: &'a crate::gpu::GpuContext,
+    /// Compiled step pipeline.
+    pub pipes: &'a crate::gpu::dem::DemPipelines,
+}
+
+impl std::fmt::Debug for GpuEngine<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "GpuEngine({})", self.ctx.describe())
+    }
+}
+
+/// Options.
+#[derive(Debug, Clone)]
+pub struct CalibrateOptions<'a> {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Worker threads (CPU reference backend).
+    pub threads: usize,
+    /// Run each stage as batches of GPU worlds instead (None: CPU reference).
+    pub gpu: Option<GpuEngine<'a>>,
+}
+
+/// Most spheres in one GPU batch: every per-sphere buffer must fit one storage binding
+/// (lavapipe's 128 MiB). The largest are the spring tables (SPRING_CAP x 16 = 384 bytes
+/// per sphere: 69 MB at this size) and the hash buckets (CELL_CAP x 4 bytes x 2-4 buckets
+/// per sphere slot: up to 92 MB).
+pub const MAX_BATCH_SPHERES: usize = 180_000;
+
+pub(crate) struct Store {
+    file: Mutex<std::fs::File>,
+    done: Mutex<Vec<RunRecord>>,
+}
+
+impl Store {
+    /// Open (and repair) `dir`/runs.jsonl.
+    pub(crate) fn open(dir: &Path) -> anyhow::Result<Store> {
+        std::fs::create_dir_all(dir)?;
+        let path = dir.join("runs.jsonl");
+        let (done, warnings) = repair_store(&path)?;
+        for w in warnings {
+            eprintln!("gpudem: warning: {w}");
+        }
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)?;
+        Ok(Store {
+            file: Mutex::new(file),
+            done: Mutex::new(done),
+        })
+    }
+
+    fn find(&self, stage: &str, index: usize, seed: u64) -> Option<RunRecord> {
+        self.done
+            .lock()
+            .expect("lock")
+            .iter()
+            .rev()
+            .find(|r| r.stage == stage && r.index == index && r.seed == seed)
+            .cloned()
+    }
+
+    fn append(&self, r: &RunRecord) -> anyhow::Result<()> {
+        let line = serde_json::to_string(r)? + "\n";
+        let mut f = self.file.lock().expect("lock");
+        f.write_all(line.as_bytes())?;
+        f.sync_data()?;
+        self.done.lock().expect("lock").push(r.clone());
+        Ok(())
+    }
+}
+
+/// Read a run store before appending to it. A last line without its newline is a write
+/// cut short (a kill, a full disk): it is moved to `runs.jsonl.torn` and cut from the
+/// store, so that the next record starts on a line of its own. A complete line that is
+/// not a record is left in place. Both are reported in the returned warnings, and the
+/// runs they held are redone.
+fn repair_store(path: &Path) -> anyhow::Result<(Vec<RunRecord>, Vec<String>)> {
+    if !path.exists() {
+        return Ok((Vec::new(), Vec::new()));
+    }
+    let bytes = crate::util::read_bounded(path, crate::util::limits::STORE_BYTES, "run store")?;
+    let mut warnings = Vec::new();
+    let complete = bytes.iter().rposition(|b| *b == b'\n').map_or(0, |k| k + 1);
+    if complete < bytes.len() {
+        let torn = &bytes[complete..];
+        let aside = path.with_extension("jsonl.torn");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&aside)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", aside.display()))?;
+        f.write_all(torn)?;
+        f.write_all(b"\n")?;
+        f.sync_data()?;
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(path)?
+            .set_len(complete as u64)?;
+        warnings.push(format!(
+            "{}: the last line was cut short ({} bytes without a newline: a write was interrupted); moved to {} and removed from the store, its run will be redone",
+            path.display(),
+            torn.len(),
+            aside.display()
+        ));
+    }
+    let mut done = Vec::new();
+    for (k, line) in bytes[..complete].split(|b| *b == b'\n').enumerate() {
+        if line.iter().all(u8::is_ascii_whitespace) {
+            continue;
+        }
+        match std::str::from_utf8(line)
+            .map_err(|e| e.to_string())
+            .and_then(|t| serde_json::from_str::<RunRecord>(t).map_err(|e| e.to_string()))
+        {
+            Ok(r) => done.push(r),
+            Err(e) => warnings.push(format!(
+                "{} line {}: not a run record ({e}); ignored, its run will be redone",
+                path.display(),
+                k + 1
+            )),
+        }
+    }
+    Ok((done, warnings))
+}
+
+/// A planned run: factor values and seed.
+#[derive(Debug, Clone)]
+pub(crate) struct Job {
+    pub(crate) index: usize,
+    pub(crate) factors: BTreeMap<String, f64>,
+    pub(crate) seed: u64,
+    /// The run's own config (other workflows); None: the stage's base with `factors` set.
+    pub(crate) cfg: Option<Config>,
+}
+
+fn job_config(base: &Config, job: &Job) -> anyhow::Result<Config> {
+    match &job.cfg {
+        Some(c) => Ok(c.clone()),
+        None => config_for(base, &job.factors),
+    }
+}
+
+fn config_for(base: &Config, factors: &BTreeMap<String, f64>) -> anyhow::Result<Config> {
+    let mut cfg = base.clone();
+    for f in &base.scene().calibration.factors {
+        if let Some(v) = factors.get(&f.symbol) {
+            cfg = cfg
+                .with_parameter(&f.parameter, *v)
+                .map_err(|e| anyhow::anyhow!("factor {} = {v}: {e}", f.symbol))?;
+        }
+    }
+    Ok(cfg)
+}
+
+/// One run on the CPU reference: (repose angle, bulk density). The angle is None for a
+/// bulk-density test; a lifting-cylinder run without one is an error.
+fn simulate(base: &Config, job: &Job, seed: u64, out: &Path) -> anyhow::Result<(Option<f64>, f64)> {
+    let cfg = job_config(base, job)?;
+    let r = crate::run::run_repose(&cfg, seed, out, "cpu-reference")?;
+    checked(&r)
+}
+
+/// What a finished run gives the store, with the rule that a lifting-cylinder run has an
+/// angle.
+fn checked(r: &crate::run::RunResult) -> anyhow::Result<(Option<f64>, f64)> {
+    if r.test == crate::config::RigTest::LiftingCylinder && r.repose_angle_deg.is_none() {
+        anyhow::bail!("a {} run has no repose angle", r.test.name());
+    }
+    Ok((r.repose_angle_deg, r.bulk_density_kg_m3))
+}
+
+/// The GPU side of [`run_stage`]: the stage's runs as batches of worlds (split to fit
+/// [`MAX_BATCH_SPHERES`]); each run is recorded the moment it finishes. A failed run is
+/// rerun once with another factory seed, in a second batch.
+fn run_stage_gpu(
+    base: &Config,
+    stage: &str,
+    todo: &[&Job],
+    store: &Store,
+    opt: &CalibrateOptions,
+    gpu: GpuEngine,
+) -> anyhow::Result<()> {
+    let per_run = (base.scene().rig.factory.count * base.scene().effects.shape.spheres_per_seed)
+        .max(1) as usize;
+    let per_batch = (MAX_BATCH_SPHERES / per_run).max(1);
+    let mut pending: Vec<(&Job, u64)> = todo.iter().map(|j| (*j, j.seed)).collect();
+    for attempt in 0..2 {
+        let mut failed = Vec::new();
+        for chunk in pending.chunks(per_batch) {
+            let mut runs = Vec::new();
+            for (job, seed) in chunk {
+                let dir = opt
+                    .out
+                    .join("runs")
+                    .join(format!("{stage}_{:02}", job.index));
+                runs.push((job_config(base, job)?, *seed, dir));
+            }
+            eprintln!(
+                "gpudem: stage {stage}: {} runs as one GPU batch of worlds{}",
+                runs.len(),
+                if attempt > 0 {
+                    " (reruns with new seeds)"
+                } else {
+                    ""
+                }
+            );
+            let t = std::time::Instant::now();
+            let record_err: Mutex<Option<String>> = Mutex::new(None);
+            let results = crate::run::run_repose_batch(gpu.ctx, gpu.pipes, &runs, &|i, res| {
+                let (job, seed) = chunk[i];
+                let res = res
+                    .as_ref()
+                    .map_err(|e| anyhow::anyhow!("{e}"))
+                    .and_then(checked);
+                let rec = RunRecord {
+                    stage: stage.to_string(),
+                    index: job.index,
+                    factors: job.factors.clone(),
+                    seed: job.seed,
+                    angle_deg: res.as_ref().ok().and_then(|r| r.0),
+                    bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
+                    error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
+                    wall_s: t.elapsed().as_secs_f64(),
+                };
+                if let Err(e) = store.append(&rec) {
+                    *record_err.lock().expect("lock") = Some(format!("cannot record a run: {e}"));
+                }
+            })?;
+            if let Some(e) = record_err.into_inner().expect("lock") {
+                anyhow::bail!("{e}");
+            }
+            for ((job, seed), r) in chunk.iter().zip(results) {
+                if let Err(e) = r.and_then(|r| checked(&r)) {
+                    if attempt == 1 {
+                        anyhow::bail!("run {stage} #{} failed twice: seed {seed}: {e}", job.index);
+                    }
+                    failed.push((*job, seed + 1_000_000)); // the rule: rerun once with another factory seed
+                }
+            }
+        }
+        pending = failed;
+        if pending.is_empty() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// Run the jobs of a stage (skipping stored ones) on `threads` workers.
+pub(crate) fn run_stage(
+    base: &Config,
+    stage: &str,
+    jobs: &[Job],
+    store: &Store,
+    opt: &CalibrateOptions,
+) -> anyhow::Result<Vec<RunRecord>> {
+    let todo: Vec<&Job> = jobs
+        .iter()
+        .filter(|j| {
+            store
+                .find(stage, j.index, j.seed)
+                .is_none_or(|r| r.error.is_some())
+        })
+        .collect();
+    eprintln!(
+        "gpudem: stage {stage}: {} runs, {} already done",
+        jobs.len(),
+        jobs.len() - todo.len()
+    );
+    match opt.gpu {
+        Some(gpu) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
+        None => run_stage_cpu(base, stage, &todo, store, opt)?,
+    }
+    Ok(jobs
+        .iter()
+        .map(|j| {
+            store
+                .find(stage, j.index, j.seed)
+                .filter(|r| r.error.is_none())
+                .expect("every run of the stage is done")
+        })
+        .collect())
+}
+
+/// One run of a workflow built on this runner (`gpudem diagnose`): a key naming what it
+/// is (stable across invocations), its own config and its factory seed.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    /// What the run is, e.g. "baseline/c2/r1"; with the config's hash it identifies the
+    /// run in `runs.jsonl`, so a changed config is never answered from an old record.
+    pub key: String,
+    /// The run's config.
+    pub cfg: Config,
+    /// Factory seed.
+    pub seed: u64,
+    /// Values worth recording with it (parameter values, condition), by name.
+    pub labels: BTreeMap<String, f64>,
+}
+
+/// Run `runs` (skipping those already in `out`/runs.jsonl) as stage `stage`, on the GPU
+/// batch path or the CPU threads of `opt`, with the calibration's rules: each run recorded
+/// as it finishes, a failed run rerun once with another seed. The records come back in
+/// the order of `runs`.
+pub fn run_planned(
+    stage: &str,
+    runs: &[PlannedRun],
+    opt: &CalibrateOptions,
+) -> anyhow::Result<Vec<RunRecord>> {
+    let store = Store::open(&opt.out)?;
+    let jobs: Vec<Job> = runs
+        .iter()
+        .map(|r| {
+            let key = format!("{} {}", r.key, r.cfg.hash_hex());
+            let h = crate::util::fnv1a64(key.as_bytes());
+            Job {
+                index: (h & 0xffff_ffff_ffff) as usize,
+                factors: r.labels.clone(),
+                seed: r.seed,
+                cfg: Some(r.cfg.clone()),
+            }
+        })
+        .collect();
+    let base = runs
+        .first()
+        .map(|r| r.cfg.clone())
+        .ok_or_else(|| anyhow::anyhow!("no runs planned"))?;
+    run_stage(&base, stage, &jobs, &store, opt)
+}
+
+/// The CPU side of [`run_stage`]: the runs on `opt.threads` workers, each recorded as it
+/// finishes; a failed run is rerun once with another factory seed.
+fn run_stage_cpu(
+    base: &Config,
+    stage: &str,
+    todo: &[&Job],
+    store: &Store,
+    opt: &CalibrateOptions,
+) -> anyhow::Result<()> {
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let b = indicatif::ProgressBar::new(todo.len() as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{msg} [{elapsed_precise}] {bar:30} {pos}/{len} runs, ETA {eta}",
+            )
+            .expect("template"),
+        );
+        b.set_message(stage.to_string());
+        b
+    });
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failure: Mutex<Option<String>> = Mutex::new(None);
+    std::thread::scope(|sc| {
+        for _ in 0..opt.threads.max(1) {
+            sc.spawn(|| {
+                loop {
+                    let k = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    let Some(job) = todo.get(k) else { break };
+                    if failure.lock().expect("lock").is_some() {
+                        break;
+                    }
+                    let mut seed = job.seed;
+                    for attempt in 0..2 {
+                        let dir = opt
+                            .out
+                            .join("runs")
+                            .join(format!("{stage}_{:02}", job.index));
+                        let t = std::time::Instant::now();
+                        let res = simulate(base, job, seed, &dir);
+                        let rec = RunRecord {
+                            stage: stage.to_string(),
+                            index: job.index,
+                            factors: job.factors.clone(),
+                            seed: job.seed,
+                            angle_deg: res.as_ref().ok().and_then(|r| r.0),
+                            bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
+                            error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
+                            wall_s: t.elapsed().as_secs_f64(),
+                        };
+                        if let Err(e) = store.append(&rec) {
+                            *failure.lock().expect("lock") =
+                                Some(format!("cannot record a run: {e}"));
+                            return;
+                        }
+                        if rec.error.is_none() {
+                            break;
+                        }
+                        if attempt == 1 {
+                            *failure.lock().expect("lock") = Some(format!(
+                                "run {stage} #{} failed twice: {}",
+                                job.index,
+                                rec.error.unwrap_or_default()
+                            ));
+                        }
+                        seed += 1_000_000; // the rule: rerun once with another factory seed
+                    }
+                    if let Some(b) = &bar {
+                        b.inc(1);
+                    }
+                }
+            });
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    if let Some(f) = failure.into_inner().expect("lock") {
+        anyhow::bail!("{f}");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod store_tests {
+    use super::*;
+
+    fn record(index: usize) -> RunRecord {
+        RunRecord {
+            stage: "ccd".into(),
+            index,
+            factors: BTreeMap::from([("E".to_string(), 0.75)]),
+            seed: 7 + index as u64,
+            angle_deg: Some(30.0 + index as f64),
+            bulk_density_kg_m3: Some(400.0),
+            error: None,
+            wall_s: 1.0,
+        }
+    }
+
+    fn tmp(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("gpudem_store_{name}_{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("tmp dir");
+        d
+    }
+
+    /// A kill during a write leaves half a line: the resume must move it aside and start
+    /// the next record on a line of its own, so that every later resume reads all records.
+    #[test]
+    fn a_torn_last_line_is_moved_aside_and_never_merges_with_the_next_record() {
+        let dir = tmp("torn");
+        let path = dir.join("runs.jsonl");
+        let a = serde_json::to_string(&record(1)).unwrap();
+        let b = serde_json::to_string(&record(2)).unwrap();
+        std::fs::write(&path, format!("{a}\n{}", &b[..b.len() / 2])).unwrap();
+        let store = Store::open(&dir).expect("open");
+        assert_eq!(
+            store.done.lock().unwrap().len(),
+            1,
+            "the complete record is kept"
+        );
+        store.append(&record(2)).expect("append");
+        store.append(&record(3)).expect("append");
+        drop(store);
+        let (done, warnings) = repair_store(&path).expect("reread");
+        assert!(
+            warnings.is_empty(),
+            "a repaired store reads clean: {warnings:?}"
+        );
+        let idx: Vec<usize> = done.iter().map(|r| r.index).collect();
+        assert_eq!(idx, vec![1, 2, 3]);
+        let torn = std::fs::read_to_string(dir.join("runs.jsonl.torn")).unwrap();
+        assert_eq!(torn.trim_end(), &b[..b.len() / 2]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_corrupt_complete_line_is_reported_with_its_number() {
+        let dir = tmp("corrupt");
+        let path = dir.join("runs.jsonl");
+        let a = serde_json::to_string(&record(1)).unwrap();
+        std::fs::write(&path, format!("{a}\n{{\"stage\": 3}}\n{a}\n")).unwrap();
+        let (done, warnings) = repair_store(&path).expect("read");
+        assert_eq!(done.len(), 2);
+        assert_eq!(warnings.len(), 1, "{warnings:?}");
+        assert!(warnings[0].contains("line 2"), "{}", warnings[0]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,186 @@
+//! `gpudem calibrate` against two responses: the repose angle of the lifting cylinder and
+//! the bulk density of the bulk-density test (`calibration.bulk_density_rig`), a surface
+//! for each and the optimum by Derringer-Suich desirability. Uses the 30-seed fixture
+//! (tests/data/tiny_calibration.toml) with a 30-seed, 11 mm bulk-density rig added: a test
+//! of the chain's wiring, not of calibrated values.
+
+use std::process::Command;
+
+fn two_response_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/tiny_calibration.toml"
+    ))
+    .unwrap();
+    let mut text = base.replacen(
+        "[calibration]\n",
+        "[calibration]\nresponses = [\"repose_angle\", \"bulk_density\"]\n",
+        1,
+    );
+    assert_ne!(text, base, "the fixture has a [calibration] table");
+    text.push_str(
+        r#"
+[calibration.bulk_density_rig]
+test = "bulk_density"
+cylinder_inner_diameter = 0.011
+cylinder_height = 0.011
+cylinder_wall_thickness = 0.002
+lift_speed = 0.05
+plate_size = 0.08
+
+[calibration.bulk_density_rig.factory]
+count = 30
+rate = 5000.0
+region_radius = 0.0045
+drop_height = 0.01
+"#,
+    );
+    let p = dir.join("two.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn records(p: &std::path::Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn a_two_response_calibration_fits_both_and_verifies_both() {
+    let root = std::env::temp_dir().join(format!("gpudem-cal2-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let cfg = two_response_config(&root);
+    let out = root.join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+        .args(["calibrate"])
+        .arg(&cfg)
+        .args([
+            "--profile",
+            "paper",
+            "--backend",
+            "cpu",
+            "--threads",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("verification: repose_angle"), "{stdout}");
+    assert!(stdout.contains("verification: bulk_density"), "{stdout}");
+
+    // Every design point ran both tests: the lifting cylinder (with an angle) and the
+    // bulk-density rig (a bulk density, no angle), under their own stage names.
+    let recs = records(&out.join("runs.jsonl"));
+    // (A failed run is recorded with its error and rerun once with another seed: the
+    // finished records are those without an error, one per design point.)
+    let stage = |name: &str| -> Vec<&serde_json::Value> {
+        recs.iter()
+            .filter(|r| r["stage"] == name && r["error"].is_null())
+            .collect()
+    };
+    for (name, n) in [("screening", 13), ("steepest", 5), ("verification", 4)] {
+        let lift = stage(name);
+        let bulk = stage(&format!("{name}_bulk"));
+        assert_eq!(lift.len(), n, "{name}");
+        assert_eq!(bulk.len(), n, "{name}_bulk");
+        assert!(lift.iter().all(|r| r["angle_deg"].is_f64()));
+        assert!(bulk.iter().all(|r| r["angle_deg"].is_null()));
+        assert!(bulk.iter().all(|r| r["bulk_density_kg_m3"].is_f64()));
+    }
+    let ccd = stage("ccd").len();
+    assert!(ccd == 17 || ccd == 23, "{ccd} CCD runs");
+    assert_eq!(stage("ccd_bulk").len(), ccd);
+
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("calibration.json")).unwrap()).unwrap();
+    assert_eq!(rep["targets"]["repose_angle"], 38.52);
+    assert_eq!(rep["targets"]["bulk_density"], 513.0);
+    let checks = rep["verification"]["responses"].as_array().unwrap();
+    assert_eq!(checks.len(), 2);
+    // The bulk-density response is the bulk-density test's reading, not the lifting
+    // cylinder's fill: its verification values are exactly the verification_bulk records'.
+    let mut bulk_values: Vec<f64> = stage("verification_bulk")
+        .iter()
+        .map(|r| r["bulk_density_kg_m3"].as_f64().unwrap())
+        .collect();
+    let mut reported: Vec<f64> = checks[1]["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    bulk_values.sort_by(f64::total_cmp);
+    reported.sort_by(f64::total_cmp);
+    assert_eq!(checks[1]["response"], "bulk_density");
+    assert_eq!(reported, bulk_values);
+    let fill: Vec<f64> = stage("verification")
+        .iter()
+        .map(|r| r["bulk_density_kg_m3"].as_f64().unwrap())
+        .collect();
+    assert_ne!(
+        fill, bulk_values,
+        "the two rigs read different bulk densities"
+    );
+    // One surface per response, and the optimum's overall desirability is the geometric
+    // mean of the two (Derringer-Suich, equal importances).
+    let ccd_stage = rep["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == "ccd")
+        .unwrap();
+    assert_eq!(ccd_stage["responses"].as_array().unwrap().len(), 2);
+    let opt = rep["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["stage"] == "optimisation")
+        .unwrap();
+    let chosen = &opt["report"]["chosen"];
+    let d: Vec<f64> = chosen["desirabilities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let big_d = chosen["desirability"].as_f64().unwrap();
+    assert_eq!(d.len(), 2);
+    // (1e-12: the two are the same f64 arithmetic in another order.)
+    assert!(
+        (big_d - (d[0] * d[1]).sqrt()).abs() < 1e-12,
+        "{big_d} vs {d:?}"
+    );
+    for (k, check) in checks.iter().enumerate() {
+        let p = chosen["predicted"][k].as_f64().unwrap();
+        assert_eq!(check["predicted"].as_f64().unwrap(), p);
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("### bulk_density (kg/m^3)"), "{report}");
+    assert!(report.contains("Derringer-Suich"));
+    for chart in [
+        "screening_pareto.png",
+        "screening_pareto_bulk_density.png",
+        "ccd_predicted_vs_actual_bulk_density.png",
+    ] {
+        assert!(out.join("charts").join(chart).exists(), "{chart}");
+    }
+    let desirability_charts = std::fs::read_dir(out.join("charts"))
+        .unwrap()
+        .filter(|e| {
+            e.as_ref()
+                .unwrap()
+                .file_name()
+                .to_string_lossy()
+                .starts_with("desirability_")
+        })
+        .count();
+    assert!(desirability_charts >= 1);
+    let _ = std::fs::remove_dir_all(&root);
+}

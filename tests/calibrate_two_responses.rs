@@ -97,6 +97,14 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
     let ccd = stage("ccd").len();
     assert!(ccd == 17 || ccd == 23, "{ccd} CCD runs");
     assert_eq!(stage("ccd_bulk").len(), ccd);
+    // A second replicate of the CCD (calibration.max_ccd_replicates = 2 by default) runs
+    // exactly when a surface of the first was not supported by its runs.
+    let replicated = !stage("ccd_r2").is_empty();
+    if replicated {
+        assert_eq!(stage("ccd_r2").len(), ccd);
+        assert_eq!(stage("ccd_r2_bulk").len(), ccd);
+    }
+    assert!(stage("ccd_r3").is_empty(), "at most max_ccd_replicates = 2");
 
     let rep: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("calibration.json")).unwrap()).unwrap();
@@ -161,7 +169,47 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
         let p = chosen["predicted"][k].as_f64().unwrap();
         assert_eq!(check["predicted"].as_f64().unwrap(), p);
     }
+    // Every stage judged its evidence; the failed checks are the warnings, printed too.
+    let evidence = rep["evidence"].as_array().unwrap();
+    for st in [
+        "screening",
+        "steepest_ascent",
+        "ccd",
+        "optimisation",
+        "verification",
+    ] {
+        assert!(
+            evidence.iter().any(|e| e["stage"] == st),
+            "no evidence from {st}"
+        );
+    }
+    let failed = evidence.iter().filter(|e| e["passed"] == false).count();
+    assert_eq!(rep["warnings"].as_array().unwrap().len(), failed);
+    assert_eq!(stdout.matches("warning: ").count(), failed, "{stdout}");
+    // The rule: no replicate was added only if every surface was supported or its
+    // standard error per design point was already within its target.
+    for r in ccd_stage["responses"].as_array().unwrap() {
+        let within = r["standard_error_per_point"]
+            .as_f64()
+            .is_some_and(|e| e <= r["standard_error_target"].as_f64().unwrap());
+        assert!(
+            replicated || r["supported"] == true || within,
+            "{} unsupported and noisy, yet not replicated",
+            r["response"]
+        );
+    }
+    let ccd_stage_reps = ccd_stage["replicates"].as_u64().unwrap();
+    assert_eq!(ccd_stage_reps, if replicated { 2 } else { 1 });
+    assert_eq!(
+        ccd_stage["runs"].as_array().unwrap().len() as u64,
+        ccd as u64 * ccd_stage_reps
+    );
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert_eq!(
+        report.contains("Replicate 2 of the design follows"),
+        replicated,
+        "the report says why the design was replicated"
+    );
     assert!(report.contains("### bulk_density (kg/m^3)"), "{report}");
     assert!(report.contains("Derringer-Suich"));
     for chart in [

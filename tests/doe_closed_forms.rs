@@ -240,3 +240,28 @@ fn stepwise_keeps_hierarchy() {
     assert!(!terms.contains(&"C^2"), "{terms:?}");
     assert!(!a.removed_terms.is_empty());
 }
+
+#[test]
+fn prediction_interval_of_a_straight_line_is_the_textbook_one() {
+    // y = b0 + b1 A on A = -1, -1, 1, 1 with y = 1, 3, 5, 9: b0 = 4.5, b1 = 2.5, residuals
+    // -1, 1, -2, 2, SSE = 10 on 2 df, MSE = 5; X'X = 4 I, so at A = 0.5 the leverage is
+    // 1/4 + 0.25/4 = 0.3125 and the 95 % interval of m new runs' mean is
+    // yhat +- t(0.975, 2) sqrt(5 (1/m + 0.3125)), t(0.975, 2) = 4.302653 (tables).
+    let t = table("A,y\n-1,1\n-1,3\n1,5\n1,9\n");
+    let a = analyze(&t, &req("linear")).unwrap();
+    for m in [1usize, 4] {
+        let (lo, hi) = a.prediction_interval(&[0.5], m).unwrap();
+        let yhat = 4.5 + 2.5 * 0.5;
+        let half = 4.302653 * (5.0 * (1.0 / m as f64 + 0.3125)).sqrt();
+        // 1e-5: the table's t is given to 7 digits.
+        assert!(
+            (lo - (yhat - half)).abs() < 1e-5 && (hi - (yhat + half)).abs() < 1e-5,
+            "{m}: {lo} {hi}"
+        );
+    }
+    assert!(
+        (a.pure_error_sd().unwrap() - 5f64.sqrt()).abs() < 1e-12,
+        "pure error = the residual here"
+    );
+    assert!(a.model_p().is_some());
+}

@@ -23,6 +23,19 @@
 //! 5. Verification: 4 runs at the optimum with other seeds, every response against its
 //!    measured value and its prediction.
 //!
+//! Each stage judges its own evidence (`evidence` in `calibration.json`, a line per check in
+//! `report.md`, failed checks printed as warnings): the screening, whether any factor has
+//! p < 0.05 (else the dummies' share of the sum of squares is given: the ranking may be
+//! noise); the steepest path, whether its best step improves on the screening's centre run
+//! and lies inside the path; the CCD, whether each surface is supported (model p < 0.05
+//! and predicted R^2 > 0). An unsupported surface is acted on: the CCD is replicated with
+//! new seeds and refitted on every replicate's runs, while some unsupported response's
+//! pure-error standard error per design point (s_pe / sqrt(replicates)) is above its target
+//! (1 deg, 10 kg/m^3), up to `calibration.max_ccd_replicates` (default 2). The optimum,
+//! whether it lies inside the cube; the verification, whether each response's mean lies in
+//! the surface's 95 % prediction interval for the mean of 4 runs, and whether the measured
+//! value lies in the runs' 95 % t interval.
+//!
 //! The runs go through [`runner`]: recorded as they finish, resumed, failed runs rerun once.
 
 pub mod runner;
@@ -106,6 +119,10 @@ pub struct CalibrationReport {
     pub targets: BTreeMap<String, f64>,
     /// How the bulk density was measured in the runs.
     pub bulk_density_method: String,
+    /// Each stage's judgement of its own evidence (see the module docs).
+    pub evidence: Vec<Evidence>,
+    /// The evidence checks that failed, as sentences (also printed by the CLI).
+    pub warnings: Vec<String>,
     /// Wall time, s.
     pub wall_time_s: f64,
 }
@@ -148,6 +165,19 @@ pub struct ResponseCheck {
     pub values: Vec<f64>,
 }
 
+/// One stage's judgement of its own evidence.
+#[derive(Debug, Clone, Serialize)]
+pub struct Evidence {
+    /// Stage (`screening`, `steepest_ascent`, `ccd`, `optimisation`, `verification`).
+    pub stage: String,
+    /// What was checked.
+    pub check: String,
+    /// Whether the evidence passed.
+    pub passed: bool,
+    /// The figures behind it, and what the chain did about a failure.
+    pub detail: String,
+}
+
 /// The responses of one design point: the lifting-cylinder run, the bulk-density run
 /// (when the chain runs one) and the calibrated responses' values in order.
 #[derive(Debug, Clone, Serialize)]
@@ -179,6 +209,7 @@ struct Chain<'a> {
     charts: PathBuf,
     md: String,
     stages: Vec<serde_json::Value>,
+    evidence: Vec<Evidence>,
 }
 
 fn fmt_list(v: &[f64], digits: usize) -> String {
@@ -200,6 +231,20 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
 }
 
 impl<'a> Chain<'a> {
+    /// Record a stage's judgement of its evidence, in the report and the JSON.
+    fn judge(&mut self, stage: &str, check: &str, passed: bool, detail: String) {
+        self.md.push_str(&format!(
+            "- Evidence ({check}): **{}**: {detail}\n",
+            if passed { "passed" } else { "FAILED" }
+        ));
+        self.evidence.push(Evidence {
+            stage: stage.into(),
+            check: check.into(),
+            passed,
+            detail,
+        });
+    }
+
     fn jobs(
         &self,
         coded: &[Vec<f64>],
@@ -421,6 +466,34 @@ impl<'a> Chain<'a> {
             }
         }
         md.push_str(&format!("\nDecision: significant factors **{}** ({rule}). The others stay at the config's values. Charts: `charts/screening_pareto*.png`.\n\n", chosen.join(", ")));
+        let significant = ranked.iter().filter(|r| r.2).count();
+        let dummy_share: Vec<String> = self
+            .responses
+            .iter()
+            .zip(&effects)
+            .map(|(r, e)| {
+                let d: f64 = e
+                    .iter()
+                    .filter(|x| x.dummy)
+                    .map(|x| x.contribution_percent)
+                    .sum();
+                format!("{}: {d:.1} %", r.column())
+            })
+            .collect();
+        self.judge(
+            "screening",
+            "a factor stands out from the noise",
+            significant > 0,
+            if significant > 0 {
+                format!("{significant} factor(s) with p < 0.05")
+            } else {
+                format!(
+                    "no factor has p < 0.05 for any response; the dummy columns (pure noise) carry {} of the sum of squares, so the ranking of the factors kept may be noise",
+                    dummy_share.join(", ")
+                )
+            },
+        );
+        self.md.push('\n');
         let centre = points
             .last()
             .map(|p| p.values.clone())
@@ -522,6 +595,27 @@ impl<'a> Chain<'a> {
             hi_i + 1,
             sel.iter().zip(&ranges).map(|(f, r)| format!("{} in [{:.4}, {:.4}]", f.symbol, r.0, r.1)).collect::<Vec<_>>().join(", ")
         ));
+        let centre_err = self.combined_error(&sc.centre);
+        self.judge(
+            "steepest_ascent",
+            "the path improves on the design centre",
+            errs[best] < centre_err,
+            format!(
+                "best step {:.2} % against {centre_err:.2} % at the screening's centre run",
+                errs[best]
+            ),
+        );
+        self.judge(
+            "steepest_ascent",
+            "the best step lies inside the path",
+            best != 0 && best != 4,
+            if best == 0 || best == 4 {
+                format!("the best step is step {} (an end of the path): the target may lie beyond the factors' ranges, and the next stage's range is the end's neighbours", best + 1)
+            } else {
+                format!("step {} of 5", best + 1)
+            },
+        );
+        self.md.push('\n');
         steepest_chart(&errs, &self.charts.join("steepest_errors.png"))?;
         self.stages.push(serde_json::json!({"stage": "steepest_ascent", "runs": points, "relative_error_percent": errs, "best_step": best + 1, "ranges": ranges}));
         Ok(ranges)
@@ -543,30 +637,103 @@ impl<'a> Chain<'a> {
     }
 
     /// The CCD over the chosen factors in `ranges`: one quadratic model per response.
+    /// Quadratic fits of every response to `points` (coded design `coded`).
+    fn fit_surfaces(
+        &self,
+        points: &[Point],
+        chosen: &[String],
+        coded: &[Vec<f64>],
+        ranges: &[(f64, f64)],
+    ) -> anyhow::Result<Vec<Analysis>> {
+        let t = self.table(points, chosen, coded);
+        self.responses
+            .iter()
+            .map(|r| {
+                Ok(analyze(
+                    &t,
+                    &AnalysisRequest {
+                        model: ModelSpec::Quadratic,
+                        response: Some(r.column().into()),
+                        factors: Some(chosen.to_vec()),
+                        dummies: vec![],
+                        units: Units::Coded,
+                        ranges: chosen.iter().cloned().zip(ranges.iter().cloned()).collect(),
+                        stepwise_alpha: None,
+                    },
+                )?)
+            })
+            .collect()
+    }
+
+    /// The CCD over the chosen factors in `ranges`, replicated (new seeds) while a
+    /// response's surface is not supported and its pure-error standard error per design
+    /// point is above the response's target, up to `calibration.max_ccd_replicates`:
+    /// one quadratic model per response, fitted to every replicate's runs.
     fn ccd(&mut self, chosen: &[String], ranges: &[(f64, f64)]) -> anyhow::Result<Vec<Analysis>> {
         let sel = self.selected(chosen);
         let ccd = design::central_composite(sel.len(), Alpha::Rotatable, 9)?;
-        let jobs = self.jobs(&ccd.runs, &sel, ranges, 200);
-        let points = self.run_points("ccd", &jobs)?;
-        let t = self.table(&points, chosen, &ccd.runs);
-        let mut analyses = Vec::new();
+        let max_reps = self.cfg.scene().calibration.max_ccd_replicates.max(1);
         self.md.push_str(&format!(
             "## 3. Rotatable central composite design (alpha {:.4}, 9 centre points with different seeds)\n\n",
             ccd.alpha.unwrap_or(0.0)
         ));
-        for r in &self.responses {
-            let an = analyze(
-                &t,
-                &AnalysisRequest {
-                    model: ModelSpec::Quadratic,
-                    response: Some(r.column().into()),
-                    factors: Some(chosen.to_vec()),
-                    dummies: vec![],
-                    units: Units::Coded,
-                    ranges: chosen.iter().cloned().zip(ranges.iter().cloned()).collect(),
-                    stepwise_alpha: None,
-                },
-            )?;
+        let (mut points, mut coded) = (Vec::new(), Vec::new());
+        let mut reps = 0u32;
+        let (analyses, verdicts) = loop {
+            reps += 1;
+            let (stage, seed0) = if reps == 1 {
+                ("ccd".to_string(), 200)
+            } else {
+                (format!("ccd_r{reps}"), 1000 * u64::from(reps) + 200)
+            };
+            let jobs = self.jobs(&ccd.runs, &sel, ranges, seed0);
+            points.extend(self.run_points(&stage, &jobs)?);
+            coded.extend(ccd.runs.iter().cloned());
+            let analyses = self.fit_surfaces(&points, chosen, &coded, ranges)?;
+            // Per response: (supported, standard error of a design point's mean, target).
+            let verdicts: Vec<(bool, Option<f64>, f64)> = self
+                .responses
+                .iter()
+                .zip(&analyses)
+                .map(|(r, a)| {
+                    let supported =
+                        a.model_p().is_some_and(|p| p < 0.05) && a.pred_r2.is_some_and(|q| q > 0.0);
+                    let se = a.pure_error_sd().map(|sd| sd / f64::from(reps).sqrt());
+                    (supported, se, goal_margin(*r))
+                })
+                .collect();
+            let more_would_help = verdicts
+                .iter()
+                .any(|(ok, se, target)| !ok && se.is_none_or(|e| e > *target));
+            if !more_would_help || reps >= max_reps {
+                break (analyses, verdicts);
+            }
+            let why: Vec<String> = self
+                .responses
+                .iter()
+                .zip(&analyses)
+                .zip(&verdicts)
+                .filter(|(_, v)| !v.0)
+                .map(|((r, a), v)| {
+                    format!(
+                        "{}: model p {}, predicted R^2 {}, standard error per point {} > {} {}",
+                        r.column(),
+                        a.model_p().map_or("-".into(), |p| format!("{p:.3}")),
+                        a.pred_r2.map_or("-".into(), |q| format!("{q:.2}")),
+                        v.1.map_or("-".into(), |e| format!("{e:.2}")),
+                        v.2,
+                        r.unit()
+                    )
+                })
+                .collect();
+            self.md.push_str(&format!(
+                "Replicate {} of the design follows (new seeds), the surfaces not being supported by {} run(s): {}.\n\n",
+                reps + 1,
+                points.len(),
+                why.join("; ")
+            ));
+        };
+        for (r, an) in self.responses.clone().iter().zip(&analyses) {
             let tag = match r {
                 ResponseKind::ReposeAngle => String::new(),
                 other => format!("_{}", other.column()),
@@ -597,15 +764,41 @@ impl<'a> Chain<'a> {
                 r.unit(),
                 an.to_text()
             ));
-            analyses.push(an);
         }
+        for ((r, an), (supported, se, target)) in
+            self.responses.clone().iter().zip(&analyses).zip(&verdicts)
+        {
+            self.judge(
+                "ccd",
+                &format!("the {} surface is supported by its runs", r.column()),
+                *supported,
+                format!(
+                    "model p {}, predicted R^2 {}, lack of fit p {}, {} run(s) in {reps} replicate(s), pure-error standard error per design point {} {} (target {target}){}",
+                    an.model_p().map_or("-".into(), |p| format!("{p:.4}")),
+                    an.pred_r2.map_or("-".into(), |q| format!("{q:.3}")),
+                    an.anova.iter().find(|a| a.source == "Lack of Fit").and_then(|a| a.p).map_or("-".into(), |p| format!("{p:.3}")),
+                    points.len(),
+                    se.map_or("-".into(), |e| format!("{e:.2}")),
+                    r.unit(),
+                    if *supported {
+                        String::new()
+                    } else if reps >= max_reps {
+                        format!("; still unsupported after calibration.max_ccd_replicates = {max_reps}: the optimum below fits noise as much as the response, and more replicates (or a larger rig) are needed")
+                    } else {
+                        "; the surface is flat within its noise: more replicates would not change it".into()
+                    }
+                ),
+            );
+        }
+        self.md.push('\n');
         let per_response: Vec<_> = self
             .responses
             .iter()
             .zip(&analyses)
-            .map(|(r, a)| serde_json::json!({"response": r.name(), "analysis": a}))
+            .zip(&verdicts)
+            .map(|((r, a), v)| serde_json::json!({"response": r.name(), "analysis": a, "supported": v.0, "standard_error_per_point": v.1, "standard_error_target": v.2}))
             .collect();
-        self.stages.push(serde_json::json!({"stage": "ccd", "runs": points, "analysis": analyses[0], "responses": per_response}));
+        self.stages.push(serde_json::json!({"stage": "ccd", "runs": points, "replicates": reps, "analysis": analyses[0], "responses": per_response}));
         Ok(analyses)
     }
 
@@ -615,7 +808,7 @@ impl<'a> Chain<'a> {
         analyses: &[Analysis],
         chosen: &[String],
         ranges: &[(f64, f64)],
-    ) -> anyhow::Result<(BTreeMap<String, f64>, Vec<f64>)> {
+    ) -> anyhow::Result<(BTreeMap<String, f64>, Vec<f64>, Vec<f64>)> {
         let goals: Vec<Goal> = self
             .responses
             .iter()
@@ -717,13 +910,36 @@ impl<'a> Chain<'a> {
                 ""
             }
         ));
+        let edge: Vec<&String> = chosen
+            .iter()
+            .zip(&coded)
+            .filter(|(_, c)| c.abs() > 0.999)
+            .map(|(f, _)| f)
+            .collect();
+        self.judge(
+            "optimisation",
+            "the optimum lies inside the design region",
+            edge.is_empty(),
+            if edge.is_empty() {
+                format!("coded {}", fmt_list(&coded, 3))
+            } else {
+                format!(
+                    "{} at the edge of the cube (coded {}): the targets may lie outside the ranges, or the surface's pull toward the edge is noise",
+                    edge.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(", "),
+                    fmt_list(&coded, 3)
+                )
+            },
+        );
+        self.md.push('\n');
         self.stages.push(serde_json::json!({"stage": "optimisation", "report": json, "optimum": optimum, "predicted": self.responses.iter().map(|r| r.name()).zip(&predicted).collect::<BTreeMap<_, _>>()}));
-        Ok((optimum, predicted))
+        Ok((optimum, coded, predicted))
     }
 
     fn verify(
         &mut self,
         optimum: &BTreeMap<String, f64>,
+        coded: &[f64],
+        analyses: &[Analysis],
         predicted: &[f64],
     ) -> anyhow::Result<Verification> {
         let jobs: Vec<Job> = (0..4)
@@ -808,6 +1024,47 @@ impl<'a> Chain<'a> {
                 c.relative_error_percent
             ));
         }
+        self.md.push('\n');
+        for (k, c) in verification.responses.clone().iter().enumerate() {
+            let n = c.values.len();
+            let pi = analyses[k].prediction_interval(coded, n);
+            self.judge(
+                "verification",
+                &format!("the {} surface predicts the verification runs", c.response),
+                pi.is_some_and(|(lo, hi)| (lo..=hi).contains(&c.mean)),
+                match pi {
+                    Some((lo, hi)) => format!(
+                        "mean of {n} runs {:.2} against the 95 % prediction interval [{lo:.2}, {hi:.2}] {}",
+                        c.mean, c.unit
+                    ),
+                    None => "no prediction interval (no residual degrees of freedom)".into(),
+                },
+            );
+            // Does the verified model reach the measured value? A 95 % t interval of the
+            // runs' mean (n - 1 degrees of freedom).
+            let half = if n > 1 {
+                use statrs::distribution::{ContinuousCDF, StudentsT};
+                StudentsT::new(0.0, 1.0, (n - 1) as f64)
+                    .map(|t| t.inverse_cdf(0.975))
+                    .unwrap_or(f64::NAN)
+                    * c.std
+                    / (n as f64).sqrt()
+            } else {
+                f64::NAN
+            };
+            self.judge(
+                "verification",
+                &format!(
+                    "the measured {} lies within the runs' 95 % interval",
+                    c.response
+                ),
+                (c.mean - c.measured).abs() <= half,
+                format!(
+                    "measured {} against {:.2} +/- {half:.2} {}",
+                    c.measured, c.mean, c.unit
+                ),
+            );
+        }
         if !self.responses.contains(&ResponseKind::ReposeAngle) {
             self.md.push_str(&format!(
                 "\nThe angle (not calibrated): {} deg, mean {mean:.2} +/- {std:.2} against the measured {target_angle}.\n",
@@ -862,6 +1119,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
         charts,
         md: String::new(),
         stages: Vec::new(),
+        evidence: Vec::new(),
     };
     chain.md.push_str(&format!(
         "# gpudem calibration\n\nConfig `{}` (hash {}), backend {}.\n\nTargets (measured): {}. Bulk density: {bulk_density_method}.\n\n",
@@ -882,8 +1140,8 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
     let sc = chain.screening()?;
     let ranges = chain.steepest(&sc)?;
     let analyses = chain.ccd(&sc.chosen, &ranges)?;
-    let (optimum, predicted) = chain.optimise(&analyses, &sc.chosen, &ranges)?;
-    let verification = chain.verify(&optimum, &predicted)?;
+    let (optimum, coded, predicted) = chain.optimise(&analyses, &sc.chosen, &ranges)?;
+    let verification = chain.verify(&optimum, &coded, &analyses, &predicted)?;
 
     let mut final_parameters = BTreeMap::new();
     for f in &s.calibration.factors {
@@ -922,9 +1180,33 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
             .zip(targets)
             .collect(),
         bulk_density_method,
+        warnings: chain
+            .evidence
+            .iter()
+            .filter(|e| !e.passed)
+            .map(|e| format!("{}: check failed ({}): {}", e.stage, e.check, e.detail))
+            .collect(),
+        evidence: chain.evidence,
         wall_time_s: start.elapsed().as_secs_f64(),
     };
     let mut md = chain.md;
+    md.push_str(&format!(
+        "\n## Evidence\n\n{} of {} checks passed.{}\n",
+        report.evidence.len() - report.warnings.len(),
+        report.evidence.len(),
+        if report.warnings.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " Read the result with these in mind:\n\n{}",
+                report
+                    .warnings
+                    .iter()
+                    .map(|w| format!("- {w}\n"))
+                    .collect::<String>()
+            )
+        }
+    ));
     md.push_str(&format!(
         "\nWall time of this invocation: {:.0} s.\n",
         report.wall_time_s

@@ -405,7 +405,15 @@ pub fn calibrate(
             cfg.scene().measured.bulk_density
         );
     }
-    println!("report: {}", out.join("report.md").display());
+    for w in &rep.warnings {
+        println!("warning: {w}");
+    }
+    println!(
+        "evidence: {} of {} checks passed\nreport: {}",
+        rep.evidence.len() - rep.warnings.len(),
+        rep.evidence.len(),
+        out.join("report.md").display()
+    );
     Ok(())
 }
 

@@ -490,7 +490,27 @@ pub struct Calibration {
     /// density of the lifting cylinder's fill is used.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bulk_density_rig: Option<Rig>,
+    /// Most replicates of the central composite design (each with new factory seeds): the
+    /// chain adds one while a response's surface is not supported by its runs (model
+    /// p >= 0.05 or predicted R^2 <= 0) and its pure-error standard error per design point
+    /// is above the response's target (1 deg, 10 kg/m^3). 1: never replicate. Default 2.
+    #[serde(
+        default = "default_ccd_replicates",
+        skip_serializing_if = "is_default_ccd_replicates"
+    )]
+    pub max_ccd_replicates: u32,
 }
+
+fn default_ccd_replicates() -> u32 {
+    2
+}
+
+fn is_default_ccd_replicates(n: &u32) -> bool {
+    *n == default_ccd_replicates()
+}
+
+/// Most CCD replicates a config may ask for (each is 17-23 more runs per response test).
+pub const MAX_CCD_REPLICATES: u32 = 10;
 
 /// The model parameters a calibration factor may set.
 pub const CALIBRATABLE_PARAMETERS: [&str; 10] = [

@@ -259,6 +259,16 @@ fn calibration_responses(s: &SceneFile, c: &mut Checker) {
             );
         }
     }
+    if !(1..=super::MAX_CCD_REPLICATES).contains(&cal.max_ccd_replicates) {
+        c.fail(
+            "calibration.max_ccd_replicates",
+            cal.max_ccd_replicates,
+            &format!(
+                "must be in 1..={} (1: the design is run once)",
+                super::MAX_CCD_REPLICATES
+            ),
+        );
+    }
     let Some(rig) = &cal.bulk_density_rig else {
         return;
     };

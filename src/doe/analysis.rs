@@ -702,6 +702,49 @@ fn fmt_p(v: Option<f64>) -> String {
 }
 
 impl Analysis {
+    /// The model's p value (the ANOVA's `Model` row), when defined.
+    pub fn model_p(&self) -> Option<f64> {
+        self.anova
+            .iter()
+            .find(|r| r.source == "Model")
+            .and_then(|r| r.p)
+    }
+
+    /// The pure-error standard deviation of one run (sqrt of the ANOVA's `Pure Error`
+    /// mean square), when the design has replicated points.
+    pub fn pure_error_sd(&self) -> Option<f64> {
+        self.anova
+            .iter()
+            .find(|r| r.source == "Pure Error")
+            .and_then(|r| r.ms)
+            .map(f64::sqrt)
+    }
+
+    /// The 95 % prediction interval of the mean of `runs` new runs at coded point `x`:
+    /// yhat +- t(0.975, df_res) sqrt(MSE (1/runs + f(x)' (X'X)^-1 f(x))), with f(x) the
+    /// model's terms at x. None when the residual has no degrees of freedom.
+    pub fn prediction_interval(&self, x: &[f64], runs: usize) -> Option<(f64, f64)> {
+        use statrs::distribution::{ContinuousCDF, StudentsT};
+        let mse = self.fit.mse?;
+        if self.fit.df_residual == 0 || runs == 0 || x.len() != self.factors.len() {
+            return None;
+        }
+        let f: Vec<f64> = self.fit.terms.iter().map(|t| t.eval(x)).collect();
+        let lev: f64 = (0..f.len())
+            .map(|i| {
+                (0..f.len())
+                    .map(|j| f[i] * self.fit.xtx_inv[i][j] * f[j])
+                    .sum::<f64>()
+            })
+            .sum();
+        let t = StudentsT::new(0.0, 1.0, self.fit.df_residual as f64)
+            .ok()?
+            .inverse_cdf(0.975);
+        let y = self.model.predict(x);
+        let half = t * (mse * (1.0 / runs as f64 + lev)).sqrt();
+        Some((y - half, y + half))
+    }
+
     /// The report as terminal tables.
     pub fn to_text(&self) -> String {
         let mut s = String::new();

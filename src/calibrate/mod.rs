@@ -189,6 +189,16 @@ struct Point {
     values: Vec<f64>,
 }
 
+/// The optimisation's result.
+struct Optimum {
+    /// Factor values, actual units, by symbol.
+    actual: BTreeMap<String, f64>,
+    /// Coded values, in the chosen factors' order.
+    coded: Vec<f64>,
+    /// Predicted responses there.
+    predicted: Vec<f64>,
+}
+
 /// What the screening decided.
 struct Screening {
     chosen: Vec<String>,
@@ -739,7 +749,7 @@ impl<'a> Chain<'a> {
                 other => format!("_{}", other.column()),
             };
             crate::doe::charts::predicted_vs_actual(
-                &an,
+                an,
                 &self
                     .charts
                     .join(format!("ccd_predicted_vs_actual{tag}.png")),
@@ -808,7 +818,7 @@ impl<'a> Chain<'a> {
         analyses: &[Analysis],
         chosen: &[String],
         ranges: &[(f64, f64)],
-    ) -> anyhow::Result<(BTreeMap<String, f64>, Vec<f64>, Vec<f64>)> {
+    ) -> anyhow::Result<Optimum> {
         let goals: Vec<Goal> = self
             .responses
             .iter()
@@ -932,7 +942,11 @@ impl<'a> Chain<'a> {
         );
         self.md.push('\n');
         self.stages.push(serde_json::json!({"stage": "optimisation", "report": json, "optimum": optimum, "predicted": self.responses.iter().map(|r| r.name()).zip(&predicted).collect::<BTreeMap<_, _>>()}));
-        Ok((optimum, coded, predicted))
+        Ok(Optimum {
+            actual: optimum,
+            coded,
+            predicted,
+        })
     }
 
     fn verify(
@@ -1140,7 +1154,11 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
     let sc = chain.screening()?;
     let ranges = chain.steepest(&sc)?;
     let analyses = chain.ccd(&sc.chosen, &ranges)?;
-    let (optimum, coded, predicted) = chain.optimise(&analyses, &sc.chosen, &ranges)?;
+    let Optimum {
+        actual: optimum,
+        coded,
+        predicted,
+    } = chain.optimise(&analyses, &sc.chosen, &ranges)?;
     let verification = chain.verify(&optimum, &coded, &analyses, &predicted)?;
 
     let mut final_parameters = BTreeMap::new();

@@ -187,6 +187,21 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Tabulate clump templates of the seed: volume error, surface deviation, smallest
+    /// sphere, time step and relative cost per sphere count and layout.
+    Templates {
+        /// Scene config (TOML); default: the embedded ginseng config.
+        config: Option<PathBuf>,
+        /// Sphere counts, comma-separated (1-64).
+        #[arg(long, default_value = "1,5,9,15,25")]
+        spheres: String,
+        /// Layouts, comma-separated: ring, inscribed.
+        #[arg(long, default_value = "ring,inscribed")]
+        layouts: String,
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
     /// Measure a repose angle from a picture.
     Measure {
         /// The picture (PNG or JPEG, at most 40 megapixels): a side view of the pile; transparent pixels are background.
@@ -344,6 +359,12 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             overlay,
             json,
         } => commands::measure(&image, light_pile, &window, overlay.as_deref(), json),
+        Command::Templates {
+            config,
+            spheres,
+            layouts,
+            json,
+        } => commands::templates::templates_cmd(config.as_deref(), &spheres, &layouts, json),
         Command::Doe { command } => match command {
             DoeCommand::Design(a) => commands::doe::design_cmd(&a),
             DoeCommand::Analyze(a) => commands::doe::analyze_cmd(&a),

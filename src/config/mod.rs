@@ -180,6 +180,37 @@ impl ShapeMatch {
     }
 }
 
+/// How a clump's spheres are laid out in the seed's elliptical cylinder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShapeLayout {
+    /// Spheres of radius T/2 in the mid-plane on the inset ellipse (axis points, centre,
+    /// then an even ring): the extents are exact, the rim rounded, so the volume stays
+    /// ~22-33 % short whatever the count.
+    #[default]
+    Ring,
+    /// Greedy inscribed-sphere fill: sphere by sphere (in mirror-symmetric sets), the
+    /// inscribed sphere that covers the most of the seed's still uncovered volume, radii
+    /// at least T/6. Every sphere lies inside the seed; more spheres fill the rim's
+    /// corners, so the volume error and surface deviation shrink with the count, and the
+    /// smallest sphere (the time step) with them.
+    Inscribed,
+}
+
+impl ShapeLayout {
+    fn is_default(&self) -> bool {
+        *self == ShapeLayout::Ring
+    }
+
+    /// The config spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            ShapeLayout::Ring => "ring",
+            ShapeLayout::Inscribed => "inscribed",
+        }
+    }
+}
+
 /// Effect `shape`: clump resolution.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -189,6 +220,9 @@ pub struct ShapeEffect {
     /// What the template matches.
     #[serde(rename = "match")]
     pub match_: ShapeMatch,
+    /// How the spheres are laid out (default `ring`).
+    #[serde(default, skip_serializing_if = "ShapeLayout::is_default")]
+    pub layout: ShapeLayout,
 }
 
 /// Effect `size_distribution`: the measured size spread.

@@ -5,7 +5,7 @@
 //! not placed (reported) only once the factory is `patience` seconds past its schedule.
 //! A seed is never inserted overlapping.
 
-use super::template::{TemplateError, random_orientation, seed_template};
+use super::template::{Layout, TemplateError, layout_template, random_orientation};
 use crate::config::SizeDistribution;
 use crate::cpu::dem::World;
 use glam::Vec3;
@@ -94,6 +94,8 @@ pub struct Factory {
     pub sizes: SizeSampler,
     /// Spheres per seed.
     pub spheres_per_seed: u32,
+    /// Their layout (default: the ring layout of `spheres_per_seed`).
+    pub layout: Layout,
     /// Density, kg/m^3.
     pub density: f64,
     /// Scale on every template's linear size (1 = match extents; < 1 to match a mass).
@@ -131,6 +133,7 @@ impl Factory {
             velocity: Vec3::ZERO,
             sizes,
             spheres_per_seed,
+            layout: Layout::Ring(spheres_per_seed),
             density,
             size_scale: 1.0,
             max_attempts: 50,
@@ -195,7 +198,7 @@ impl Factory {
                 None => {
                     let (l, w, t) = self.sizes.sample(&mut self.rng);
                     let s = self.size_scale;
-                    seed_template(l * s, w * s, t * s, self.spheres_per_seed, self.density, 32)?
+                    layout_template(l * s, w * s, t * s, &self.layout, self.density, 32)?
                 }
             };
             let bound = tpl

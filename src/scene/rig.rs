@@ -2,8 +2,8 @@
 //! cylinder standing on it, and a dynamic particle factory just above the cylinder.
 
 use super::factory::{Factory, Region, SizeSampler};
-use super::template::seed_template;
-use crate::config::{Config, ShapeMatch};
+use super::template::{Layout, inscribed_layout, layout_template, seed_spheres, surface_deviation};
+use crate::config::{Config, ShapeLayout, ShapeMatch};
 use crate::cpu::dem::{Wall, World};
 use crate::physics::contact::{LawOptions, PairParams, rayleigh_time};
 use glam::Vec3;
@@ -17,6 +17,16 @@ pub struct TemplateFit {
     pub match_: String,
     /// Spheres per clump.
     pub spheres: u32,
+    /// Their layout (`effects.shape.layout`).
+    #[serde(default)]
+    pub layout: String,
+    /// Largest distance between the mean seed's surface and its clump's (sampled; see
+    /// `template::surface_deviation`), m (before any `measured_mass` scaling).
+    #[serde(default)]
+    pub surface_deviation_m: f64,
+    /// Smallest sphere radius of the mean clump, m.
+    #[serde(default)]
+    pub smallest_radius_m: f64,
     /// Linear scale on the template (1 unless `measured_mass`).
     pub size_scale: f64,
     /// Volume of the mean clump (sphere union, after scaling), m^3.
@@ -81,15 +91,26 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     };
     let n = s.effects.shape.spheres_per_seed;
     let p = &s.particles;
-    let mean = seed_template(
+    let layout = match s.effects.shape.layout {
+        ShapeLayout::Ring => Layout::Ring(n),
+        ShapeLayout::Inscribed => Layout::Fitted(std::sync::Arc::new(
+            inscribed_layout(p.length.mean, p.width.mean, p.thickness.mean, n)
+                .map_err(|e| e.to_string())?,
+        )),
+    };
+    let mean = layout_template(
         p.length.mean,
         p.width.mean,
         p.thickness.mean,
-        n,
+        &layout,
         m.seed.density,
         48,
     )
     .map_err(|e| e.to_string())?;
+    let mean_spheres = seed_spheres(p.length.mean, p.width.mean, p.thickness.mean, &layout)
+        .map_err(|e| e.to_string())?;
+    let (deviation, _) =
+        surface_deviation(&mean_spheres, p.length.mean, p.width.mean, p.thickness.mean);
     let measured_mass = s.measured.thousand_seed_weight / 1000.0;
     let (size_scale, density) = match s.effects.shape.match_ {
         ShapeMatch::Extents => (1.0, m.seed.density),
@@ -100,6 +121,13 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     let template = TemplateFit {
         match_: s.effects.shape.match_.name().into(),
         spheres: n,
+        layout: s.effects.shape.layout.name().into(),
+        surface_deviation_m: deviation,
+        smallest_radius_m: mean
+            .elements
+            .iter()
+            .map(|e| f64::from(e.radius))
+            .fold(f64::INFINITY, f64::min),
         size_scale,
         clump_volume_m3: clump_volume,
         shape_volume_m3: mean.shape_volume,
@@ -110,11 +138,11 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         effective_density_kg_m3: density,
     };
     // Time step from the smallest sphere any seed can have.
-    let smallest = seed_template(
+    let smallest = layout_template(
         p.length.min,
         p.width.min.min(p.length.min),
         p.thickness.min,
-        n,
+        &layout,
         m.seed.density,
         24,
     )
@@ -131,7 +159,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
             for t in [p.thickness.min, p.thickness.max] {
                 let mut d = [l, wd, t];
                 d.sort_by(|a, b| b.total_cmp(a));
-                let tpl = seed_template(d[0], d[1], d[2], n, m.seed.density, 16)
+                let tpl = layout_template(d[0], d[1], d[2], &layout, m.seed.density, 16)
                     .map_err(|e| e.to_string())?;
                 for e in &tpl.elements {
                     max_sphere_radius = max_sphere_radius.max(f64::from(e.radius));
@@ -199,6 +227,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         seed,
     );
     factory.size_scale = size_scale;
+    factory.layout = layout;
     factory.velocity = Vec3::new(0.0, 0.0, -1.0);
     Ok(Rig {
         world,

@@ -8,7 +8,12 @@
 //! points spread evenly in angle on the inset ellipse. A sphere union cannot have flat faces
 //! or sharp edges, so with exact extents its volume falls short of pi/4 L W T (about -22 %
 //! for the mean seed even with many spheres); the template reports both errors. n = 1 is
-//! one volume-equivalent sphere (exact volume, extents error reported).
+//! one volume-equivalent sphere (exact volume, extents error reported). That is the `ring`
+//! layout; the `inscribed` layout ([`inscribed_layout`]) fills the seed greedily with
+//! inscribed spheres of radius down to T/6, so that more spheres reach into the rim's
+//! corners (volume error -34 % at 5 spheres, -17.5 % at 25 for the mean ginseng seed) at the
+//! price of a smaller time step. [`surface_deviation`] measures the fit of either;
+//! `gpudem templates` tabulates both.
 //!
 //! Mass properties: the union is integrated on a voxel grid (cell-centre rule, overlaps
 //! counted once), with the integration error estimated as the change from a grid twice as
@@ -201,7 +206,7 @@ fn finish(
 pub const GRID: usize = 64;
 
 /// Template of an elliptical-cylinder seed: length `l`, width `w`, thickness `t` (m),
-/// `n` spheres, `density` (kg/m^3), voxel `grid`.
+/// `n` spheres in the ring layout (see the module docs), `density` (kg/m^3), voxel `grid`.
 pub fn seed_template(
     l: f64,
     w: f64,
@@ -210,37 +215,101 @@ pub fn seed_template(
     density: f64,
     grid: usize,
 ) -> Result<ClumpTemplate, TemplateError> {
+    layout_template(l, w, t, &Layout::Ring(n), density, grid)
+}
+
+fn check_dims(l: f64, w: f64, t: f64) -> Result<(), TemplateError> {
     if !(l > 0.0 && w > 0.0 && t > 0.0 && l.is_finite() && w.is_finite() && t.is_finite()) {
         return Err(TemplateError::Invalid(format!(
             "dimensions L = {l}, W = {w}, T = {t} must be positive and finite"
         )));
-    }
-    if n == 0 {
-        return Err(TemplateError::Invalid(
-            "spheres = 0: a template needs at least one sphere".into(),
-        ));
     }
     if w > l || t > w {
         return Err(TemplateError::Invalid(format!(
             "need L >= W >= T, got {l} >= {w} >= {t}"
         )));
     }
-    let shape_volume = std::f64::consts::PI / 4.0 * l * w * t;
-    let extents = [l, w, t];
-    if n == 1 {
-        let r = (3.0 * shape_volume / (4.0 * std::f64::consts::PI)).cbrt();
-        return Ok(finish(
-            vec![(Vec3::ZERO, r as f32)],
-            density,
-            shape_volume,
-            extents,
-            grid,
+    Ok(())
+}
+
+/// The sphere layout of a seed template.
+#[derive(Debug, Clone)]
+pub enum Layout {
+    /// The ring layout with this many spheres (radius T/2; n = 1: volume-equivalent).
+    Ring(u32),
+    /// A fitted layout (e.g. [`inscribed_layout`]), mapped onto each seed's size.
+    Fitted(std::sync::Arc<FittedLayout>),
+}
+
+impl Layout {
+    /// Spheres per clump.
+    pub fn count(&self) -> u32 {
+        match self {
+            Layout::Ring(n) => *n,
+            Layout::Fitted(f) => f.spheres.len() as u32,
+        }
+    }
+}
+
+/// Spheres fitted to one seed size (shape frame: x along L, y along W, z along T, m),
+/// reused for every size by mapping: a seed of semi-axes (a', b', h') gets the centres
+/// scaled per axis and the radii by the smallest of the three ratios, so that a sphere
+/// inside the fitted seed stays inside the mapped one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FittedLayout {
+    /// Centre (m) and radius (m) of each sphere, for the fitted seed.
+    pub spheres: Vec<([f64; 3], f64)>,
+    /// The fitted seed's L, W, T, m.
+    pub dims: [f64; 3],
+}
+
+impl FittedLayout {
+    /// The spheres for a seed of `l` x `w` x `t` (shape frame).
+    fn mapped(&self, l: f64, w: f64, t: f64) -> Vec<(Vec3, f32)> {
+        let k = [l / self.dims[0], w / self.dims[1], t / self.dims[2]];
+        let kr = k[0].min(k[1]).min(k[2]);
+        self.spheres
+            .iter()
+            .map(|(c, r)| {
+                (
+                    Vec3::new(
+                        (c[0] * k[0]) as f32,
+                        (c[1] * k[1]) as f32,
+                        (c[2] * k[2]) as f32,
+                    ),
+                    (r * kr) as f32,
+                )
+            })
+            .collect()
+    }
+}
+
+/// The shape-frame spheres of a seed of `l` x `w` x `t` (m) in `layout`.
+pub fn seed_spheres(
+    l: f64,
+    w: f64,
+    t: f64,
+    layout: &Layout,
+) -> Result<Vec<(Vec3, f32)>, TemplateError> {
+    check_dims(l, w, t)?;
+    let n = match layout {
+        Layout::Fitted(f) => return Ok(f.mapped(l, w, t)),
+        Layout::Ring(n) => *n,
+    };
+    if n == 0 {
+        return Err(TemplateError::Invalid(
+            "spheres = 0: a template needs at least one sphere".into(),
         ));
+    }
+    if n == 1 {
+        let v = std::f64::consts::PI / 4.0 * l * w * t;
+        let r = (3.0 * v / (4.0 * std::f64::consts::PI)).cbrt();
+        return Ok(vec![(Vec3::ZERO, r as f32)]);
     }
     let r = t / 2.0;
     let (a, b) = (l / 2.0 - r, w / 2.0 - r);
     let p = |x: f64, y: f64| (Vec3::new(x as f32, y as f32, 0.0), r as f32);
-    let spheres = match n {
+    Ok(match n {
         2 => vec![p(-a, 0.0), p(a, 0.0)],
         3 => vec![p(-a, 0.0), p(0.0, 0.0), p(a, 0.0)],
         4 => vec![p(-a, 0.0), p(a, 0.0), p(0.0, -b), p(0.0, b)],
@@ -254,8 +323,245 @@ pub fn seed_template(
             }
             v
         }
+    })
+}
+
+/// Template of a seed of `l` x `w` x `t` (m) in `layout`, at `density` (kg/m^3), voxel
+/// `grid`.
+pub fn layout_template(
+    l: f64,
+    w: f64,
+    t: f64,
+    layout: &Layout,
+    density: f64,
+    grid: usize,
+) -> Result<ClumpTemplate, TemplateError> {
+    let spheres = seed_spheres(l, w, t, layout)?;
+    let shape_volume = std::f64::consts::PI / 4.0 * l * w * t;
+    Ok(finish(spheres, density, shape_volume, [l, w, t], grid))
+}
+
+/// Distance from (x, y) inside the ellipse of semi-axes a, b to its boundary, from 1440
+/// boundary samples (error below a x (pi / 1440)^2 / 2, ~1e-5 a). 0 outside.
+fn ellipse_distance(x: f64, y: f64, a: f64, b: f64, ring: &[(f64, f64)]) -> f64 {
+    if (x / a).powi(2) + (y / b).powi(2) >= 1.0 {
+        return 0.0;
+    }
+    ring.iter()
+        .map(|(u, v)| (x - u).hypot(y - v))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Smallest sphere radius of an inscribed layout, as a fraction of the thickness T: a
+/// floor on the time step (Rayleigh time ~ radius), which would otherwise fall without
+/// limit as spheres fill the rim's corners.
+pub const INSCRIBED_MIN_RADIUS_OF_T: f64 = 1.0 / 6.0;
+
+/// Greedy inscribed-sphere fill of the elliptical cylinder L x W x T (m) with `n` spheres.
+/// Candidates: a grid of points over one octant (x, y, z >= 0; 24 x 20 x 4), each with its
+/// largest inscribed radius min(T/2 - |z|, distance to the ellipse) (at least
+/// [`INSCRIBED_MIN_RADIUS_OF_T`] x T); each candidate stands for its mirror images (1, 2, 4
+/// or 8 spheres). Each step adds the set that covers the most still uncovered volume (a
+/// voxel grid of T/14 cells) per sphere, among the sets that fit the spheres left (a
+/// single unmirrored sphere when none does), ties to the larger radius. Deterministic.
+pub fn inscribed_layout(l: f64, w: f64, t: f64, n: u32) -> Result<FittedLayout, TemplateError> {
+    check_dims(l, w, t)?;
+    if n == 0 {
+        return Err(TemplateError::Invalid(
+            "spheres = 0: a template needs at least one sphere".into(),
+        ));
+    }
+    let (a, b, h) = (l / 2.0, w / 2.0, t / 2.0);
+    let ring: Vec<(f64, f64)> = (0..1440)
+        .map(|k| {
+            let th = std::f64::consts::TAU * f64::from(k) / 1440.0;
+            (a * th.cos(), b * th.sin())
+        })
+        .collect();
+    let r_floor = INSCRIBED_MIN_RADIUS_OF_T * t;
+    let mut cands: Vec<([f64; 3], f64)> = Vec::new();
+    let (nx, ny, nz) = (24, 20, 4);
+    for i in 0..=nx {
+        for j in 0..=ny {
+            for k in 0..=nz {
+                let p = [
+                    a * f64::from(i) / f64::from(nx),
+                    b * f64::from(j) / f64::from(ny),
+                    h * f64::from(k) / f64::from(nz),
+                ];
+                let r = (h - p[2]).min(ellipse_distance(p[0], p[1], a, b, &ring));
+                if r >= r_floor {
+                    cands.push((p, r));
+                }
+            }
+        }
+    }
+    if cands.is_empty() {
+        return Err(TemplateError::Invalid(format!(
+            "no inscribed sphere of radius >= {r_floor} m fits L = {l}, W = {w}, T = {t}"
+        )));
+    }
+    // Voxel grid over the bounding box: inside flag and coverage.
+    let hv = t / 14.0;
+    let dims = [
+        (2.0 * a / hv).ceil() as usize,
+        (2.0 * b / hv).ceil() as usize,
+        (2.0 * h / hv).ceil() as usize,
+    ];
+    let centre = |i: usize, lo: f64| lo + (i as f64 + 0.5) * hv;
+    let vox = |ix: usize, iy: usize, iz: usize| [centre(ix, -a), centre(iy, -b), centre(iz, -h)];
+    let idx = |ix: usize, iy: usize, iz: usize| (ix * dims[1] + iy) * dims[2] + iz;
+    let mut inside = vec![false; dims[0] * dims[1] * dims[2]];
+    for ix in 0..dims[0] {
+        for iy in 0..dims[1] {
+            for iz in 0..dims[2] {
+                let p = vox(ix, iy, iz);
+                inside[idx(ix, iy, iz)] =
+                    (p[0] / a).powi(2) + (p[1] / b).powi(2) <= 1.0 && p[2].abs() <= h;
+            }
+        }
+    }
+    let mut covered = vec![false; inside.len()];
+    let mut stamp = vec![0u32; inside.len()];
+    let mut tick = 0u32;
+    let orbit = |p: [f64; 3]| -> Vec<[f64; 3]> {
+        let mut o: Vec<[f64; 3]> = Vec::new();
+        for sx in [1.0, -1.0] {
+            for sy in [1.0, -1.0] {
+                for sz in [1.0, -1.0] {
+                    let q = [p[0] * sx, p[1] * sy, p[2] * sz];
+                    if !o.iter().any(|e| e == &q) {
+                        o.push(q);
+                    }
+                }
+            }
+        }
+        o
     };
-    Ok(finish(spheres, density, shape_volume, extents, grid))
+    // Voxels within r of c (in the box), visited once per tick.
+    let range = |c: f64, r: f64, lo: f64, n: usize| {
+        let i0 = (((c - r - lo) / hv).floor().max(0.0)) as usize;
+        let i1 = ((((c + r - lo) / hv).ceil()) as usize).min(n);
+        i0..i1
+    };
+    let mut placed: Vec<([f64; 3], f64)> = Vec::new();
+    let mut used = vec![false; cands.len()];
+    while (placed.len() as u32) < n {
+        let left = n as usize - placed.len();
+        let mut best: Option<(f64, f64, usize, Vec<[f64; 3]>)> = None;
+        for single in [false, true] {
+            for (ci, (p, r)) in cands.iter().enumerate() {
+                if used[ci] && !single {
+                    continue;
+                }
+                let pts = if single { vec![*p] } else { orbit(*p) };
+                if pts.len() > left {
+                    continue;
+                }
+                tick += 1;
+                let mut gain = 0usize;
+                for q in &pts {
+                    for ix in range(q[0], *r, -a, dims[0]) {
+                        for iy in range(q[1], *r, -b, dims[1]) {
+                            for iz in range(q[2], *r, -h, dims[2]) {
+                                let k = idx(ix, iy, iz);
+                                if stamp[k] == tick || !inside[k] || covered[k] {
+                                    continue;
+                                }
+                                let v = vox(ix, iy, iz);
+                                let d2 = (v[0] - q[0]).powi(2)
+                                    + (v[1] - q[1]).powi(2)
+                                    + (v[2] - q[2]).powi(2);
+                                if d2 <= r * r {
+                                    stamp[k] = tick;
+                                    gain += 1;
+                                }
+                            }
+                        }
+                    }
+                }
+                let score = gain as f64 / pts.len() as f64;
+                let better = match &best {
+                    None => true,
+                    Some((s, br, _, _)) => score > *s || (score == *s && *r > *br),
+                };
+                if better {
+                    best = Some((score, *r, ci, pts));
+                }
+            }
+            if best.is_some() {
+                break;
+            }
+        }
+        let (_, r, ci, pts) = best.expect("a single sphere always fits");
+        used[ci] = true;
+        for q in pts {
+            for ix in range(q[0], r, -a, dims[0]) {
+                for iy in range(q[1], r, -b, dims[1]) {
+                    for iz in range(q[2], r, -h, dims[2]) {
+                        let v = vox(ix, iy, iz);
+                        let d2 =
+                            (v[0] - q[0]).powi(2) + (v[1] - q[1]).powi(2) + (v[2] - q[2]).powi(2);
+                        if d2 <= r * r {
+                            covered[idx(ix, iy, iz)] = true;
+                        }
+                    }
+                }
+            }
+            placed.push((q, r));
+        }
+    }
+    Ok(FittedLayout {
+        spheres: placed,
+        dims: [l, w, t],
+    })
+}
+
+/// How far a clump's surface lies from the seed's, sampled: for points on the elliptical
+/// cylinder's faces (a 31 x 25 grid on each flat face) and side (180 angles x 9 heights),
+/// the signed distance to the nearest sphere surface, min_i (|p - c_i| - r_i) (> 0: the
+/// clump falls short of the surface there). Returns (largest |distance|, mean |distance|), m.
+pub fn surface_deviation(spheres: &[(Vec3, f32)], l: f64, w: f64, t: f64) -> (f64, f64) {
+    let (a, b, h) = (l / 2.0, w / 2.0, t / 2.0);
+    let mut pts: Vec<[f64; 3]> = Vec::new();
+    for i in 0..=30 {
+        for j in 0..=24 {
+            let (x, y) = (
+                a * (-1.0 + f64::from(i) / 15.0),
+                b * (-1.0 + f64::from(j) / 12.0),
+            );
+            if (x / a).powi(2) + (y / b).powi(2) <= 1.0 {
+                pts.push([x, y, h]);
+                pts.push([x, y, -h]);
+            }
+        }
+    }
+    for k in 0..180 {
+        let th = std::f64::consts::TAU * f64::from(k) / 180.0;
+        for z in 0..=8 {
+            pts.push([a * th.cos(), b * th.sin(), h * (-1.0 + f64::from(z) / 4.0)]);
+        }
+    }
+    let d: Vec<f64> = pts
+        .iter()
+        .map(|p| {
+            spheres
+                .iter()
+                .map(|(c, r)| {
+                    ((p[0] - f64::from(c.x)).powi(2)
+                        + (p[1] - f64::from(c.y)).powi(2)
+                        + (p[2] - f64::from(c.z)).powi(2))
+                    .sqrt()
+                        - f64::from(*r)
+                })
+                .fold(f64::INFINITY, f64::min)
+                .abs()
+        })
+        .collect();
+    (
+        d.iter().cloned().fold(0.0, f64::max),
+        d.iter().sum::<f64>() / d.len() as f64,
+    )
 }
 
 /// A single sphere of radius `r` as a template (for closed-form checks).
@@ -289,4 +595,88 @@ pub fn random_orientation(u1: f32, u2: f32, u3: f32) -> Quat {
         s2 * (tau * u3).cos(),
     )
     .normalize()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SEED: (f64, f64, f64) = (5.90e-3, 4.69e-3, 3.26e-3);
+
+    /// Largest amount by which a sphere leaves the elliptical cylinder L x W x T, m.
+    fn outside(spheres: &[(Vec3, f32)], l: f64, w: f64, t: f64) -> f64 {
+        let (a, b, h) = (l / 2.0, w / 2.0, t / 2.0);
+        let ring: Vec<(f64, f64)> = (0..20_000)
+            .map(|k| {
+                let th = std::f64::consts::TAU * f64::from(k) / 20_000.0;
+                (a * th.cos(), b * th.sin())
+            })
+            .collect();
+        spheres
+            .iter()
+            .map(|(c, r)| {
+                let r = f64::from(*r);
+                let top = f64::from(c.z).abs() + r - h;
+                let side = r - ellipse_distance(f64::from(c.x), f64::from(c.y), a, b, &ring);
+                top.max(side)
+            })
+            .fold(f64::NEG_INFINITY, f64::max)
+    }
+
+    #[test]
+    fn inscribed_layouts_have_the_count_and_stay_inside_the_seed() {
+        let (l, w, t) = SEED;
+        for n in 1..=25 {
+            let f = inscribed_layout(l, w, t, n).unwrap();
+            assert_eq!(f.spheres.len(), n as usize);
+            let sp =
+                seed_spheres(l, w, t, &Layout::Fitted(std::sync::Arc::new(f.clone()))).unwrap();
+            // 2e-7 m: f32 storage of the centres and radii (~1e-9 m) plus the candidates'
+            // ellipse distance from 1440 boundary samples (error ~1e-5 a = 3e-8 m), with margin.
+            assert!(
+                outside(&sp, l, w, t) < 2e-7,
+                "n = {n}: {}",
+                outside(&sp, l, w, t)
+            );
+            // Mapped onto the smallest and largest seeds, still inside.
+            for (l2, w2, t2) in [(4.86e-3, 3.86e-3, 2.48e-3), (6.88e-3, 5.53e-3, 4.02e-3)] {
+                let sp2 = f.mapped(l2, w2, t2);
+                assert!(outside(&sp2, l2, w2, t2) < 2e-7, "n = {n} mapped");
+            }
+            assert!(
+                f.spheres
+                    .iter()
+                    .all(|(_, r)| *r >= INSCRIBED_MIN_RADIUS_OF_T * t - 1e-12),
+                "n = {n}: a sphere below the radius floor"
+            );
+        }
+    }
+
+    #[test]
+    fn more_inscribed_spheres_fill_more_of_the_seed() {
+        let (l, w, t) = SEED;
+        let err = |n| {
+            let f = inscribed_layout(l, w, t, n).unwrap();
+            layout_template(l, w, t, &Layout::Fitted(std::sync::Arc::new(f)), 1000.0, 48)
+                .unwrap()
+                .volume_error
+        };
+        let e: Vec<f64> = [1, 5, 9, 25].into_iter().map(err).collect();
+        // The union lies inside the seed, so every error is negative, and a fill with more
+        // spheres covers more (the voxel integration's error, ~1 %, is far below the steps).
+        assert!(e.iter().all(|x| *x < 0.0), "{e:?}");
+        assert!(e.windows(2).all(|p| p[1] > p[0] + 0.01), "{e:?}");
+    }
+
+    #[test]
+    fn surface_deviation_of_one_centred_sphere_is_the_corner_distance() {
+        // One sphere of radius R at the centre: the farthest surface point is the end of
+        // the long axis on a face's rim, (L/2, 0, T/2): sqrt((L/2)^2 + (T/2)^2) - R.
+        let (l, w, t) = SEED;
+        let r = 1.2e-3;
+        let (dmax, _) = surface_deviation(&[(Vec3::ZERO, r as f32)], l, w, t);
+        let expect = (l / 2.0).hypot(t / 2.0) - r;
+        // 1e-9 m: f32 radius.
+        assert!((dmax - expect).abs() < 1e-9, "{dmax} vs {expect}");
+    }
 }

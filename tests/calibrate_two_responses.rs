@@ -94,6 +94,26 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
         assert!(bulk.iter().all(|r| r["angle_deg"].is_null()));
         assert!(bulk.iter().all(|r| r["bulk_density_kg_m3"].is_f64()));
     }
+    // A failed run is recorded with its error and rerun once with seed + 1,000,000; the
+    // rerun's record keeps the planned seed as its key and names the seed it ran with. (At
+    // the fixture's time-step fraction 0.4 some runs explode, e.g. screening run 7.)
+    let failed: Vec<&serde_json::Value> = recs.iter().filter(|r| !r["error"].is_null()).collect();
+    assert!(
+        !failed.is_empty(),
+        "the fixture is expected to have a failed run"
+    );
+    for f in failed {
+        let rerun = recs
+            .iter()
+            .find(|r| r["stage"] == f["stage"] && r["index"] == f["index"] && r["error"].is_null())
+            .unwrap_or_else(|| panic!("no rerun of {f}"));
+        assert_eq!(rerun["seed"], f["seed"]);
+        assert_eq!(
+            rerun["run_seed"].as_u64(),
+            Some(f["seed"].as_u64().unwrap() + 1_000_000),
+            "{rerun}"
+        );
+    }
     let ccd = stage("ccd").len();
     assert!(ccd == 17 || ccd == 23, "{ccd} CCD runs");
     assert_eq!(stage("ccd_bulk").len(), ccd);

@@ -23,9 +23,13 @@ pub struct RunRecord {
     pub index: usize,
     /// Factor values (actual units), by symbol.
     pub factors: BTreeMap<String, f64>,
-    /// Factory seed.
+    /// Factory seed planned for the run (the record's key with stage and index).
     pub seed: u64,
-    /// Repose angle, degrees (None when the run failed).
+    /// The factory seed that produced this record, when it is not `seed` (a failed run's
+    /// rerun uses `seed` + 1,000,000).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run_seed: Option<u64>,
+    /// Repose angle, degrees (None when the run failed; None for a bulk-density test).
     pub angle_deg: Option<f64>,
     /// Bulk density, kg/m^3.
     pub bulk_density_kg_m3: Option<f64>,
@@ -222,13 +226,11 @@ fn run_stage_gpu(
     opt: &CalibrateOptions,
     gpu: GpuEngine,
 ) -> anyhow::Result<()> {
-    let per_run = (base.scene().rig.factory.count * base.scene().effects.shape.spheres_per_seed)
-        .max(1) as usize;
-    let per_batch = (MAX_BATCH_SPHERES / per_run).max(1);
     let mut pending: Vec<(&Job, u64)> = todo.iter().map(|j| (*j, j.seed)).collect();
     for attempt in 0..2 {
         let mut failed = Vec::new();
-        for chunk in pending.chunks(per_batch) {
+        for chunk in batches(base, &pending) {
+            let chunk = &pending[chunk];
             let mut runs = Vec::new();
             for (job, seed) in chunk {
                 let dir = opt
@@ -259,6 +261,7 @@ fn run_stage_gpu(
                     index: job.index,
                     factors: job.factors.clone(),
                     seed: job.seed,
+                    run_seed: (seed != job.seed).then_some(seed),
                     angle_deg: res.as_ref().ok().and_then(|r| r.0),
                     bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
                     error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
@@ -286,6 +289,34 @@ fn run_stage_gpu(
         }
     }
     Ok(())
+}
+
+/// Spheres a run's scene holds at most (seeds x spheres per seed).
+fn spheres_of(cfg: &Config) -> usize {
+    let s = cfg.scene();
+    (s.rig.factory.count as usize * s.effects.shape.spheres_per_seed as usize).max(1)
+}
+
+/// Consecutive batches of `jobs` (index ranges) whose runs' spheres, each from the run's
+/// own config, sum to at most [`MAX_BATCH_SPHERES`] (a run larger than that alone).
+fn batches(base: &Config, jobs: &[(&Job, u64)]) -> Vec<std::ops::Range<usize>> {
+    let mut out = Vec::new();
+    let (mut start, mut sum) = (0, 0);
+    for (k, (job, _)) in jobs.iter().enumerate() {
+        let n = match &job.cfg {
+            Some(c) => spheres_of(c),
+            None => spheres_of(base),
+        };
+        if k > start && sum + n > MAX_BATCH_SPHERES {
+            out.push(start..k);
+            (start, sum) = (k, 0);
+        }
+        sum += n;
+    }
+    if start < jobs.len() {
+        out.push(start..jobs.len());
+    }
+    out
 }
 
 /// Run the jobs of a stage (skipping stored ones) on `threads` workers.
@@ -413,6 +444,7 @@ fn run_stage_cpu(
                             index: job.index,
                             factors: job.factors.clone(),
                             seed: job.seed,
+                            run_seed: (seed != job.seed).then_some(seed),
                             angle_deg: res.as_ref().ok().and_then(|r| r.0),
                             bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
                             error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
@@ -453,6 +485,46 @@ fn run_stage_cpu(
 
 #[cfg(test)]
 mod store_tests {
+    #[test]
+    fn gpu_batches_are_sized_by_each_runs_own_scene() {
+        // The base holds 1400 x 5 = 7000 spheres; runs with their own configs of 30,000 and
+        // 100,000 spheres must not be packed as if they were the base's size.
+        let base = Config::embedded_default();
+        let sized = |seeds: u32| {
+            base.modified(|s| {
+                s.rig.factory.count = seeds;
+                s.rig.cylinder_inner_diameter = 0.2;
+                s.rig.cylinder_height = 0.5;
+                s.simulation.max_time = 60.0;
+            })
+            .unwrap()
+        };
+        let job = |cfg: Option<Config>| Job {
+            index: 0,
+            factors: BTreeMap::new(),
+            seed: 1,
+            cfg,
+        };
+        let jobs = [
+            job(Some(sized(20_000))),
+            job(Some(sized(6_000))),
+            job(Some(sized(6_000))),
+            job(None),
+            job(Some(sized(40_000))),
+        ];
+        let pending: Vec<(&Job, u64)> = jobs.iter().map(|j| (j, 1)).collect();
+        let b = batches(&base, &pending);
+        // 100k + 30k + 30k = 160k fits 180k; + 7k = 167k fits; the 200k run goes alone.
+        assert_eq!(b, vec![0..4, 4..5]);
+        for r in &b {
+            let total: usize = pending[r.clone()]
+                .iter()
+                .map(|(j, _)| j.cfg.as_ref().map_or_else(|| spheres_of(&base), spheres_of))
+                .sum();
+            assert!(total <= MAX_BATCH_SPHERES || r.len() == 1, "{r:?}: {total}");
+        }
+    }
+
     use super::*;
 
     fn record(index: usize) -> RunRecord {
@@ -461,6 +533,7 @@ mod store_tests {
             index,
             factors: BTreeMap::from([("E".to_string(), 0.75)]),
             seed: 7 + index as u64,
+            run_seed: None,
             angle_deg: Some(30.0 + index as f64),
             bulk_density_kg_m3: Some(400.0),
             error: None,

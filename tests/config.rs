@@ -266,7 +266,7 @@ fn diagnose_refuses_bad_input_with_the_field_the_value_and_the_rule() {
         ),
         (
             vec!["diagnose", "--measured", bad_csv.to_str().unwrap()],
-            "row 3, column `lift_speed_mm_s` = \"fast\": not a number",
+            "line 3, column `lift_speed_mm_s` = \"fast\": not a number",
         ),
         (
             vec![

@@ -206,7 +206,7 @@ fn every_command_refuses_unusable_input_with_exit_2() {
         ),
         (
             vec!["diagnose", "--measured", &rep],
-            "row 2, column `replicate` = \"first\": not a number",
+            "line 2, column `replicate` = \"first\": not a number",
         ),
         (
             vec!["run", &dt0],

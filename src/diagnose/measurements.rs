@@ -108,7 +108,7 @@ pub struct Measurements {
 }
 
 fn bad(source: &str, line: usize, column: &str, value: &str, rule: &str) -> anyhow::Error {
-    anyhow::anyhow!("{source}: row {line}, column `{column}` = {value:?}: {rule}")
+    anyhow::anyhow!("{source}: line {line}, column `{column}` = {value:?}: {rule}")
 }
 
 impl Measurements {
@@ -135,6 +135,11 @@ impl Measurements {
             .iter()
             .map(str::to_string)
             .collect();
+        let header_line = rd
+            .byte_headers()
+            .ok()
+            .and_then(|h| h.position())
+            .map_or(1, |p| p.line());
         const KNOWN: [&str; 7] = [
             "test",
             "lift_speed_mm_s",
@@ -147,7 +152,7 @@ impl Measurements {
         for (i, h) in headers.iter().enumerate() {
             if headers[..i].contains(h) {
                 anyhow::bail!(
-                    "{source}: row 1, column `{h}` appears twice (columns {} and {}); each column may appear once",
+                    "{source}: line {header_line}, column `{h}` appears twice (columns {} and {}); each column may appear once",
                     headers.iter().position(|g| g == h).unwrap_or(0) + 1,
                     i + 1
                 );
@@ -172,9 +177,15 @@ impl Measurements {
         }
         let col = |name: &str| headers.iter().position(|h| h == name);
         let mut conditions: Vec<MeasuredCondition> = Vec::new();
-        for (k, rec) in rd.records().enumerate() {
-            let line = k + 2;
-            let rec = rec.map_err(|e| anyhow::anyhow!("{source}: row {line}: {e}"))?;
+        for rec in rd.records() {
+            // The file's own line numbers (comment lines counted), from the csv reader.
+            let rec = rec.map_err(|e| {
+                let at = e
+                    .position()
+                    .map_or(String::new(), |p| format!(" line {}:", p.line()));
+                anyhow::anyhow!("{source}:{at} {e}")
+            })?;
+            let line = rec.position().map_or(0, |p| p.line() as usize);
             let cell = |name: &str| col(name).and_then(|i| rec.get(i)).unwrap_or("");
             let test = cell("test");
             if test != "repose_lift" {
@@ -348,7 +359,18 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            e.contains("row 2") && e.contains("repose_angle_deg") && e.contains("[0, 90]"),
+            e.contains("line 2") && e.contains("repose_angle_deg") && e.contains("[0, 90]"),
+            "{e}"
+        );
+        // Comment lines count: the bad value is on the file's line 4.
+        let e = Measurements::parse(
+            "# measured 2026\n# by hand\ntest,lift_speed_mm_s,repose_angle_deg\nrepose_lift,50,95\n",
+            "t.csv",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("t.csv: line 4, column `repose_angle_deg`"),
             "{e}"
         );
         let e = Measurements::parse("test,speed\nrepose_lift,50\n", "t.csv")

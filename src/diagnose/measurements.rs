@@ -135,11 +135,11 @@ impl Measurements {
             .iter()
             .map(str::to_string)
             .collect();
-        let header_line = rd
-            .byte_headers()
-            .ok()
-            .and_then(|h| h.position())
-            .map_or(1, |p| p.line());
+        // (The reader's header position does not count the comment lines before it.)
+        let header_line = text
+            .lines()
+            .position(|l| !l.starts_with('#') && !l.trim().is_empty())
+            .map_or(1, |k| k + 1);
         const KNOWN: [&str; 7] = [
             "test",
             "lift_speed_mm_s",

@@ -477,8 +477,8 @@ pub fn free_rotation_cases() -> Vec<Case> {
         }
         (max_de, max_dl, min_ratio)
     };
-    let (de, dl, _) = spin(1, 10_000);
-    let (_, _, flip) = spin(1, 10_000);
+    // (One run about the intermediate axis gives the conservation figures and the flip.)
+    let (de, dl, flip) = spin(1, 10_000);
     let (_, _, stable_min) = spin(0, 10_000);
     let (_, _, stable_max) = spin(2, 10_000);
     vec![

@@ -726,11 +726,16 @@ impl<'a> Chain<'a> {
                 .filter(|(_, v)| !v.0)
                 .map(|((r, a), v)| {
                     format!(
-                        "{}: model p {}, predicted R^2 {}, standard error per point {} > {} {}",
+                        "{}: model p {}, predicted R^2 {}, standard error per point {} {} {} {}",
                         r.column(),
                         a.model_p().map_or("-".into(), |p| format!("{p:.3}")),
                         a.pred_r2.map_or("-".into(), |q| format!("{q:.2}")),
                         v.1.map_or("-".into(), |e| format!("{e:.2}")),
+                        if v.1.is_some_and(|e| e <= v.2) {
+                            "<="
+                        } else {
+                            ">"
+                        },
                         v.2,
                         r.unit()
                     )
@@ -926,17 +931,22 @@ impl<'a> Chain<'a> {
             .filter(|(_, c)| c.abs() > 0.999)
             .map(|(f, _)| f)
             .collect();
+        let named = chosen
+            .iter()
+            .zip(&coded)
+            .map(|(f, c)| format!("{f} = {c:+.3}"))
+            .collect::<Vec<_>>()
+            .join(", ");
         self.judge(
             "optimisation",
             "the optimum lies inside the design region",
             edge.is_empty(),
             if edge.is_empty() {
-                format!("coded {}", fmt_list(&coded, 3))
+                format!("coded {named}")
             } else {
                 format!(
-                    "{} at the edge of the cube (coded {}): the targets may lie outside the ranges, or the surface's pull toward the edge is noise",
-                    edge.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(", "),
-                    fmt_list(&coded, 3)
+                    "{} at the edge of the cube (coded {named}): the targets may lie outside the ranges, or the surface's pull toward the edge is noise",
+                    edge.iter().map(|f| f.as_str()).collect::<Vec<_>>().join(", ")
                 )
             },
         );

@@ -95,13 +95,21 @@ impl Store {
         })
     }
 
-    fn find(&self, stage: &str, index: usize, seed: u64) -> Option<RunRecord> {
+    /// The latest record of the run `job` of `stage`: same index, seed and factor values
+    /// (a record made with other factor values, e.g. by an older version of the chain that
+    /// reached another optimum, is not this run's).
+    fn find(&self, stage: &str, job: &Job) -> Option<RunRecord> {
         self.done
             .lock()
             .expect("lock")
             .iter()
             .rev()
-            .find(|r| r.stage == stage && r.index == index && r.seed == seed)
+            .find(|r| {
+                r.stage == stage
+                    && r.index == job.index
+                    && r.seed == job.seed
+                    && r.factors == job.factors
+            })
             .cloned()
     }
 
@@ -329,11 +337,7 @@ pub(crate) fn run_stage(
 ) -> anyhow::Result<Vec<RunRecord>> {
     let todo: Vec<&Job> = jobs
         .iter()
-        .filter(|j| {
-            store
-                .find(stage, j.index, j.seed)
-                .is_none_or(|r| r.error.is_some())
-        })
+        .filter(|j| store.find(stage, j).is_none_or(|r| r.error.is_some()))
         .collect();
     eprintln!(
         "gpudem: stage {stage}: {} runs, {} already done",
@@ -348,7 +352,7 @@ pub(crate) fn run_stage(
         .iter()
         .map(|j| {
             store
-                .find(stage, j.index, j.seed)
+                .find(stage, j)
                 .filter(|r| r.error.is_none())
                 .expect("every run of the stage is done")
         })
@@ -485,6 +489,39 @@ fn run_stage_cpu(
 
 #[cfg(test)]
 mod store_tests {
+    #[test]
+    fn a_record_answers_only_the_run_with_its_factor_values() {
+        // Resuming with a chain that reaches another optimum must rerun the verification,
+        // not take the old optimum's records for the new one.
+        let dir = tmp("factors");
+        let store = Store::open(&dir).unwrap();
+        store.append(&record(0)).unwrap();
+        let job = |e: f64| Job {
+            index: 0,
+            factors: BTreeMap::from([("E".to_string(), e)]),
+            seed: 7,
+            cfg: None,
+        };
+        assert!(store.find("ccd", &job(0.75)).is_some());
+        assert!(store.find("ccd", &job(0.775)).is_none());
+        // The same after a reload from disk (exact f64 round trip of the factor values).
+        let store = Store::open(&dir).unwrap();
+        let e = 0.1 + 0.2; // not exactly representable in few digits
+        store
+            .append(&RunRecord {
+                factors: BTreeMap::from([("E".to_string(), e)]),
+                index: 1,
+                ..record(1)
+            })
+            .unwrap();
+        let reloaded = Store::open(&dir).unwrap();
+        let mut j = job(e);
+        j.index = 1;
+        j.seed = 8;
+        assert!(reloaded.find("ccd", &j).is_some());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn gpu_batches_are_sized_by_each_runs_own_scene() {
         // The base holds 1400 x 5 = 7000 spheres; runs with their own configs of 30,000 and

@@ -252,6 +252,13 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
             "gravity" => gravity, "dt" => dt, "count" => count, "grid_x" => grid_x,
             "_pad0" => _pad),
     );
+    assert_every_field(
+        "law_table",
+        "LawTableParams",
+        size_of::<gpudem::gpu::law_table::LawTableParams>(),
+        &fields!(gpudem::gpu::law_table::LawTableParams;
+            "count" => count, "grid_x" => grid_x, "_pad0" => _pad),
+    );
 }
 
 /// Every `const` of the shared WGSL has its host value checked here, so a constant added

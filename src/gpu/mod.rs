@@ -4,6 +4,7 @@ pub mod batch;
 pub mod context;
 pub mod dem;
 pub mod free_fall;
+pub mod law_table;
 pub mod shaders;
 
 pub use context::{GpuContext, GpuError};

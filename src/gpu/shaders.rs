@@ -42,6 +42,7 @@ pub const STAGES: &[(&str, &str)] = &[
         "dem_integrate",
         include_str!("../../shaders/dem_integrate.wgsl"),
     ),
+    ("law_table", include_str!("../../shaders/law_table.wgsl")),
 ];
 
 /// The assembled source of a stage, includes resolved. Panics on an unknown stage or

@@ -94,6 +94,12 @@ enum Command {
         /// Replicates per engine for --statistical.
         #[arg(long, default_value_t = 8)]
         replicates: usize,
+        /// Equivalence margin of the mean repose angle for --statistical, degrees.
+        #[arg(long, default_value_t = 1.5)]
+        margin_deg: f64,
+        /// Equivalence margin of the mean bulk density for --statistical, % of the CPU mean.
+        #[arg(long, default_value_t = 3.0)]
+        margin_bulk_percent: f64,
         /// Spheres (free-fall stage).
         #[arg(long, default_value_t = 10_000)]
         count: usize,
@@ -275,6 +281,8 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             warmup,
             statistical,
             replicates,
+            margin_deg,
+            margin_bulk_percent,
             seed,
             adapter,
             json,
@@ -287,6 +295,10 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
                 warmup,
                 statistical,
                 replicates,
+                margins: gpudem::parity::Margins {
+                    angle_deg: margin_deg,
+                    bulk_fraction: margin_bulk_percent / 100.0,
+                },
                 seed,
             },
             adapter.as_deref(),

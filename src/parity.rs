@@ -557,9 +557,28 @@ pub fn dem(
     })
 }
 
-/// Welch's two-sample comparison of means: (difference, the difference a two-sided test
-/// at 1 % would reject above, p-value).
-pub fn welch(a: &[f64], b: &[f64]) -> (f64, f64, f64) {
+/// Two one-sided tests (TOST, Schuirmann 1987) of the equivalence of two means within
+/// +-`margin`, Welch's standard error and degrees of freedom, each side at `alpha`: the
+/// means are equivalent when the (1 - 2 alpha) confidence interval of the difference lies
+/// inside (-margin, margin).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Equivalence {
+    /// mean(a) - mean(b).
+    pub difference: f64,
+    /// The (1 - 2 alpha) confidence interval of the difference.
+    pub interval: (f64, f64),
+    /// The smallest margin these data would show equivalence within: max |interval end|.
+    pub resolvable_margin: f64,
+    /// The margin tested.
+    pub margin: f64,
+    /// The larger of the two one-sided p values.
+    pub p: f64,
+    /// interval inside (-margin, margin).
+    pub equivalent: bool,
+}
+
+/// [`Equivalence`] of `a` and `b` within `margin` at `alpha` per side.
+pub fn tost(a: &[f64], b: &[f64], margin: f64, alpha: f64) -> Equivalence {
     use statrs::distribution::{ContinuousCDF, StudentsT};
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let var =
@@ -573,29 +592,62 @@ pub fn welch(a: &[f64], b: &[f64]) -> (f64, f64, f64) {
         (a.len() + b.len() - 2) as f64
     };
     let t = StudentsT::new(0.0, 1.0, df.max(1.0)).expect("valid t");
-    let crit = t.inverse_cdf(0.995) * se;
     let d = ma - mb;
+    let half = t.inverse_cdf(1.0 - alpha) * se;
+    let interval = (d - half, d + half);
     let p = if se > 0.0 {
-        2.0 * (1.0 - t.cdf((d / se).abs()))
-    } else if d == 0.0 {
-        1.0
-    } else {
+        let p_low = 1.0 - t.cdf((d + margin) / se);
+        let p_high = t.cdf((d - margin) / se);
+        p_low.max(p_high)
+    } else if d.abs() < margin {
         0.0
+    } else {
+        1.0
     };
-    (d, crit, p)
+    Equivalence {
+        difference: d,
+        interval,
+        resolvable_margin: interval.0.abs().max(interval.1.abs()),
+        margin,
+        p,
+        equivalent: interval.0 > -margin && interval.1 < margin,
+    }
+}
+
+/// Equivalence margins of the statistical parity check.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Margins {
+    /// Repose angle, degrees.
+    pub angle_deg: f64,
+    /// Bulk density, as a fraction of the CPU mean.
+    pub bulk_fraction: f64,
+}
+
+impl Default for Margins {
+    /// 1.5 deg (half the ~3 deg replicate spread of one quick-profile pile; below the
+    /// paper's own 0.28 deg verification gap no rig here can resolve) and 3 % of the bulk
+    /// density (15 kg/m^3 at 513).
+    fn default() -> Margins {
+        Margins {
+            angle_deg: 1.5,
+            bulk_fraction: 0.03,
+        }
+    }
 }
 
 /// Statistical parity: `replicates` repose runs of `run_cfg` (as given: apply the quick
 /// profile first for the check) with seeds seed.. on the GPU (one batch) and on
-/// the CPU reference (its threads); the mean repose angle and bulk density must agree:
-/// |difference| <= 0.5 deg (2 % of the density), or Welch's test not rejecting equal
-/// means at 1 %.
+/// the CPU reference (its threads); the mean repose angle and bulk density must be shown
+/// equivalent within `margins` by two one-sided tests at 5 % each ([`tost`]): noisier or
+/// fewer runs make equivalence harder to show, never easier. Each check reports the
+/// margin the data could resolve.
 pub fn statistical(
     ctx: &GpuContext,
     pipes: &DemPipelines,
     run_cfg: &Config,
     replicates: usize,
     seed: u64,
+    margins: Margins,
 ) -> anyhow::Result<ParityReport> {
     let dir = std::env::temp_dir().join(format!("gpudem_parity_{}", std::process::id()));
     let runs: Vec<(Config, u64, std::path::PathBuf)> = (0..replicates)
@@ -659,36 +711,36 @@ pub fn statistical(
     let g = ok(g)?;
     let c = ok(c.into_iter().map(|e| e.1).collect())?;
     let mut checks = Vec::new();
-    for (name, get, floor) in [
+    for (name, get, margin_of) in [
         (
             "mean repose angle, GPU - CPU (deg)",
             (|r: &crate::run::RunResult| r.repose_angle_deg.unwrap_or(f64::NAN))
                 as fn(&crate::run::RunResult) -> f64,
-            0.5,
+            (|_: f64, m: &Margins| m.angle_deg) as fn(f64, &Margins) -> f64,
         ),
         (
             "mean bulk density, GPU - CPU (kg/m^3)",
             |r: &crate::run::RunResult| r.bulk_density_kg_m3,
-            0.0,
+            |cpu_mean: f64, m: &Margins| m.bulk_fraction * cpu_mean,
         ),
     ] {
         let a: Vec<f64> = g.iter().map(get).collect();
         let b: Vec<f64> = c.iter().map(get).collect();
-        let (d, crit, p) = welch(&a, &b);
-        let floor = if floor > 0.0 {
-            floor
-        } else {
-            0.02 * b.iter().sum::<f64>() / b.len() as f64
-        };
-        let tol = floor.max(crit);
+        let cpu_mean = b.iter().sum::<f64>() / b.len() as f64;
+        let eq = tost(&a, &b, margin_of(cpu_mean, &margins), 0.05);
         checks.push(Check {
             quantity: name.into(),
-            max_abs: d.abs(),
-            max_rel: d.abs() / (b.iter().sum::<f64>() / b.len() as f64).abs().max(1e-12),
-            tolerance: tol,
-            pass: d.abs() <= tol,
+            max_abs: eq.difference.abs(),
+            max_rel: eq.difference.abs() / cpu_mean.abs().max(1e-12),
+            tolerance: eq.margin,
+            pass: eq.equivalent,
             reason: format!(
-                "{replicates} replicates each (chaos: replicates differ); pass if within {floor:.3} or Welch's test does not reject equal means at 1 % (p = {p:.3}; GPU {:?}, CPU {:?})",
+                "{replicates} replicates each (chaos: replicates differ); equivalence within +-{:.3} by two one-sided tests at 5 %: 90 % interval of the difference [{:.3}, {:.3}], p = {:.3}; these runs resolve +-{:.3} (GPU {:?}, CPU {:?})",
+                eq.margin,
+                eq.interval.0,
+                eq.interval.1,
+                eq.p,
+                eq.resolvable_margin,
                 a.iter().map(|x| (x * 100.0).round() / 100.0).collect::<Vec<_>>(),
                 b.iter().map(|x| (x * 100.0).round() / 100.0).collect::<Vec<_>>()
             ),
@@ -703,4 +755,29 @@ pub fn statistical(
         checks,
         pass,
     })
+}
+
+#[cfg(test)]
+mod tost_tests {
+    use super::*;
+
+    #[test]
+    fn tost_reproduces_a_worked_example() {
+        // a = 1, 2, 3 and b = 1.5, 2.5, 3.5: d = -0.5, each variance 1, se = sqrt(2/3),
+        // Welch df = 4, t(0.95, 4) = 2.131847 (tables): 90 % interval -0.5 +- 1.740671.
+        let (a, b) = ([1.0, 2.0, 3.0], [1.5, 2.5, 3.5]);
+        let e = tost(&a, &b, 2.5, 0.05);
+        let half = 2.131847 * (2.0f64 / 3.0).sqrt();
+        // 1e-6: the table's t has 7 digits.
+        assert!((e.interval.0 - (-0.5 - half)).abs() < 1e-6, "{e:?}");
+        assert!((e.interval.1 - (-0.5 + half)).abs() < 1e-6, "{e:?}");
+        assert!((e.resolvable_margin - (0.5 + half)).abs() < 1e-6);
+        assert!(e.equivalent && e.p < 0.05, "{e:?}");
+        // A margin inside the interval: not shown equivalent, and p above 5 %.
+        let e = tost(&a, &b, 2.0, 0.05);
+        assert!(!e.equivalent && e.p > 0.05, "{e:?}");
+        // Noisier data cannot pass more easily: the same means with twice the spread.
+        let (a2, b2) = ([0.0, 2.0, 4.0], [0.5, 2.5, 4.5]);
+        assert!(!tost(&a2, &b2, 2.5, 0.05).equivalent);
+    }
 }

@@ -864,6 +864,8 @@ pub struct PipelineParityArgs {
     pub statistical: bool,
     /// Replicates per engine (statistical).
     pub replicates: usize,
+    /// Equivalence margins (statistical).
+    pub margins: crate::parity::Margins,
     /// Seed.
     pub seed: u64,
 }
@@ -888,11 +890,24 @@ pub fn parity_pipeline(
             a.replicates
         )));
     }
+    let m = a.margins;
+    if a.statistical
+        && !(m.angle_deg.is_finite()
+            && m.angle_deg > 0.0
+            && m.bulk_fraction.is_finite()
+            && m.bulk_fraction > 0.0)
+    {
+        return Err(CmdError::BadInput(format!(
+            "--margin-deg = {}, --margin-bulk-percent = {}: equivalence margins must be positive and finite",
+            m.angle_deg,
+            m.bulk_fraction * 100.0
+        )));
+    }
     let ctx = GpuContext::new(adapter)?;
     let pipes = crate::gpu::dem::DemPipelines::new(&ctx).map_err(|e| CmdError::Other(e.into()))?;
     let report = if a.statistical {
         let quick = crate::calibrate::quick_scene(&cfg)?;
-        crate::parity::statistical(&ctx, &pipes, &quick, a.replicates, a.seed)
+        crate::parity::statistical(&ctx, &pipes, &quick, a.replicates, a.seed, a.margins)
             .map_err(CmdError::Other)?
     } else {
         crate::parity::dem(

@@ -170,7 +170,7 @@ enum Command {
         selftest: bool,
         #[command(flatten)]
         sim: SimArgs,
-        /// Scene size: quick (60 seeds at the model's own condition) or paper (as written).
+        /// Scene size: quick (the quick rig, 100 seeds, at the model's own condition) or paper (as written).
         #[arg(long, value_enum, default_value_t = commands::Profile::Quick)]
         profile: commands::Profile,
         /// Candidate effects (default: all six: cohesion, size_distribution, wall_friction, shape, particle_mass, rolling_model).

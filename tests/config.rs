@@ -420,3 +420,35 @@ fn calibration_responses_and_the_bulk_density_rig_are_checked() {
         other => panic!("expected a parse error, got {other:?}"),
     }
 }
+
+#[test]
+fn the_quick_config_is_the_one_quick_rig_of_calibrate_and_diagnose() {
+    // configs/ginseng_repose_quick.toml, calibrate's quick scene and diagnose's quick profile
+    // at the model's own condition are one rig (src/scene/quick.rs).
+    let quick = Config::load(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/ginseng_repose_quick.toml"
+    )))
+    .unwrap();
+    let full = Config::embedded_default();
+    let cal = gpudem::calibrate::quick_scene(&full).unwrap();
+    assert_eq!(quick.scene().rig, cal.scene().rig);
+    assert_eq!(quick.scene().simulation, cal.scene().simulation);
+    let diag = gpudem::diagnose::condition_config(
+        &full,
+        gpudem::diagnose::SceneProfile::Quick,
+        &gpudem::diagnose::measurements::Condition {
+            lift_speed_mm_s: None,
+            cylinder_diameter_mm: None,
+            fill_count: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(diag.scene().rig, cal.scene().rig);
+    assert_eq!(diag.scene().simulation, cal.scene().simulation);
+    // Everything but the rig (and the calibration's responses) is the full config's.
+    assert_eq!(quick.scene().materials, full.scene().materials);
+    assert_eq!(quick.scene().particles, full.scene().particles);
+    assert_eq!(quick.scene().effects, full.scene().effects);
+    assert_eq!(quick.scene().measured, full.scene().measured);
+}

@@ -41,7 +41,7 @@ fn quick_repose_run_writes_result_json_and_pile_pictures() {
     assert!(rho > 250.0 && rho < 878.0, "bulk density {rho}");
     assert_eq!(
         r["seeds_placed"].as_u64().unwrap() + r["seeds_not_placed"].as_u64().unwrap(),
-        150
+        100
     );
     assert_eq!(r["views"].as_array().unwrap().len(), 4);
     for v in 0..4 {

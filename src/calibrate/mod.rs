@@ -54,17 +54,11 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// The quick profile's scene: the rig of `configs/ginseng_repose_quick.toml` with 100
-/// seeds in a proportionally smaller cylinder (16.3 mm x 48.5 mm), so that the 45 runs of
-/// the chain fit in ~15 minutes on 2 cores. A bulk-density rig is kept as configured.
+/// The quick profile's scene: the config with the one quick rig of
+/// [`crate::scene::quick`] (100 seeds, 16.3 mm x 48.5 mm), so that the chain fits on 2
+/// cores. A bulk-density rig is kept as configured.
 pub fn quick_scene(cfg: &Config) -> Result<Config, crate::config::ConfigError> {
-    cfg.modified(|s| {
-        s.rig.factory.count = 100;
-        s.rig.cylinder_inner_diameter = 0.0163;
-        s.rig.cylinder_height = 0.0485;
-        s.rig.plate_size = 0.12;
-        s.simulation.max_time = 3.0;
-    })
+    cfg.modified(crate::scene::quick::apply)
 }
 
 /// Runs of the Plackett-Burman screening (12 + a centre run), the steepest path and the

@@ -35,7 +35,7 @@ pub struct DiagnoseArgs {
 }
 
 /// What a user must know when measured data are diagnosed on the quick profile.
-pub const QUICK_AGAINST_MEASURED: &str = "--profile quick simulates a scaled rig (60 seeds in a 16.3 mm cylinder) whose walls loosen the bed: its bulk density reads about 15 % low against a full-size measurement (435 kg/m^3 where configs/ginseng_bulk_density.toml reads 511 for the paper's seeds), so part of any bulk-density gap it reports is the rig's, not missing physics; diagnose measured data with --profile paper";
+pub const QUICK_AGAINST_MEASURED: &str = "--profile quick simulates a scaled rig (100 seeds in a 16.3 mm cylinder) whose walls loosen the bed: its bulk density reads about 15 % low against a full-size measurement (437 kg/m^3 where the bulk-density test of configs/ginseng_bulk_density.toml reads 513 with the same parameters), so part of any bulk-density gap it reports is the rig's, not missing physics; diagnose measured data with --profile paper";
 
 /// Load the model: a TOML config, or a calibration.json whose final parameters are applied
 /// to `config`. Returns the model and the calibration's significant factors' parameters
@@ -200,7 +200,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         engine: backend.name().to_string(),
     };
     eprintln!(
-        "gpudem: diagnose on {} ({} threads); a quick-profile run takes ~15-50 s of one core (60 seeds; cohesive runs are the slow ones)",
+        "gpudem: diagnose on {} ({} threads); a quick-profile run takes ~20-60 s of one core (100 seeds at the model's condition; cohesive runs are the slow ones)",
         backend.name(),
         threads
     );

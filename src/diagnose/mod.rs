@@ -76,9 +76,10 @@ const SIGNATURE_SEEDS: u64 = 500_000;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SceneProfile {
-    /// The model's rig scaled so that its own condition is 60 seeds in a 16.3 mm cylinder,
-    /// 35 mm tall (about 15 s per run on one core); other diameters scale the same way,
-    /// with the seed count growing as the diameter squared (same fill height).
+    /// The model's rig scaled so that its own condition is the quick rig of
+    /// [`crate::scene::quick`] (100 seeds in a 16.3 mm x 48.5 mm cylinder, about 20 s per
+    /// run on one core); other diameters scale the same way, with the seed count growing
+    /// as the diameter squared (same fill height).
     Quick,
     /// The model's rig as written; conditions set the diameter and lift speed directly.
     AsWritten,
@@ -256,7 +257,14 @@ pub fn condition_config(
     let d_mm = c.cylinder_diameter_mm.unwrap_or(d_model_mm);
     let ratio = d_mm / d_model_mm;
     let (g, count_ref, height) = match profile {
-        SceneProfile::Quick => (0.0163 / s.rig.cylinder_inner_diameter, 60.0, 0.035),
+        SceneProfile::Quick => {
+            let q = crate::scene::quick::QUICK_RIG;
+            (
+                q.diameter / s.rig.cylinder_inner_diameter,
+                f64::from(q.seeds),
+                q.height,
+            )
+        }
         SceneProfile::AsWritten => (1.0, f64::from(s.rig.factory.count), s.rig.cylinder_height),
     };
     let count = match c.fill_count {
@@ -264,9 +272,8 @@ pub fn condition_config(
         None => count_ref * ratio * ratio,
     };
     let speed = c.lift_speed_mm_s.map_or(s.rig.lift_speed, |v| v / 1000.0);
-    // The quick plate: 0.12 m at the model's diameter (the calibration's quick rig), wider
-    // with the cylinder.
-    let plate = 0.12 * ratio.max(1.0);
+    // The quick plate at the model's diameter, wider with the cylinder.
+    let plate = crate::scene::quick::QUICK_RIG.plate * ratio.max(1.0);
     Ok(model.modified(|s| {
         s.rig.cylinder_inner_diameter = g * d_mm / 1000.0;
         s.rig.factory.count = count.round().max(10.0) as u32;
@@ -274,7 +281,10 @@ pub fn condition_config(
         s.rig.lift_speed = speed;
         if profile == SceneProfile::Quick {
             s.rig.plate_size = plate;
-            s.simulation.max_time = s.simulation.max_time.min(3.0);
+            s.simulation.max_time = s
+                .simulation
+                .max_time
+                .min(crate::scene::quick::QUICK_RIG.max_time);
         }
     })?)
 }

@@ -1,5 +1,6 @@
 //! Scene building: clump templates, the particle factory and the rigs.
 
 pub mod factory;
+pub mod quick;
 pub mod rig;
 pub mod template;

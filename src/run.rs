@@ -256,8 +256,9 @@ pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
 }
 
 /// Angle from particle positions: the highest sphere top in 1 mm radial bins around the
-/// axis, out to the first empty bin; a line fitted to the bins whose height lies in the
-/// window; angle = atan(|slope|).
+/// axis, from the highest bin out to the first empty bin beyond it (bins near the axis may
+/// be empty on a small pile: 1 mm around the axis is 3 mm^2); a line fitted to the bins
+/// whose height lies in the window; angle = atan(|slope|).
 pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Option<f64> {
     let bin = 0.001f64;
     let mut top: Vec<f64> = Vec::new();
@@ -270,13 +271,18 @@ pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Opti
         top[k] = top[k].max(f64::from(p.z + r));
     }
     let hmax = top.iter().cloned().fold(0.0, f64::max);
-    // The pile ends at the first empty bin outward: seeds lying apart are not the flank.
-    let end = top.iter().position(|h| *h == 0.0).unwrap_or(top.len());
-    let pts: Vec<(f64, f64)> = top[..end]
+    let peak = top.iter().position(|h| *h == hmax).unwrap_or(0);
+    // The pile ends at the first empty bin outward of its peak: seeds lying apart are not
+    // the flank.
+    let end = top[peak..]
+        .iter()
+        .position(|h| *h == 0.0)
+        .map_or(top.len(), |k| peak + k);
+    let pts: Vec<(f64, f64)> = top[peak..end]
         .iter()
         .enumerate()
         .filter(|(_, h)| **h >= lo * hmax && **h <= hi * hmax)
-        .map(|(k, h)| ((k as f64 + 0.5) * bin, *h))
+        .map(|(k, h)| (((peak + k) as f64 + 0.5) * bin, *h))
         .collect();
     if pts.len() < 3 {
         return None;
@@ -1060,6 +1066,35 @@ pub fn run_repose_batch_metered(
 #[cfg(test)]
 mod settling_tests {
     use super::*;
+
+    /// A cone of spheres at 30 deg with no sphere within 1.5 mm of the axis (a small pile's
+    /// empty centre bin) reads 30 deg; before the fix the empty first bin ended the profile.
+    #[test]
+    fn the_positions_angle_of_a_cone_with_an_empty_centre_bin() {
+        let cfg = Config::embedded_default();
+        let mut w = crate::scene::rig::build(&cfg, 1).unwrap().take_world();
+        let t = w.add_template(crate::scene::template::sphere_template(2e-4, 1000.0, 8));
+        let slope = 30f32.to_radians().tan();
+        for i in 0..74 {
+            let rho = 1.5e-3 + i as f32 * 0.25e-3;
+            for k in 0..8 {
+                let a = k as f32 * std::f32::consts::FRAC_PI_4 + rho * 100.0;
+                let z = 12e-3 - slope * rho;
+                w.add_body(
+                    t,
+                    glam::Vec3::new(rho * a.cos(), rho * a.sin(), z),
+                    glam::Quat::IDENTITY,
+                    glam::Vec3::ZERO,
+                    glam::Vec3::ZERO,
+                );
+            }
+        }
+        let a = angle_from_positions(&w, [0.0, 0.0], 0.2, 0.8).expect("an angle");
+        // 0.1 deg: every bin's highest top sits at its inner edge (samples every 0.25 mm),
+        // so the bins' offset from the cone is the same for all and the slope is kept;
+        // f32 positions.
+        assert!((a - 30.0).abs() < 0.1, "{a}");
+    }
 
     /// The three ways a settling phase ends, at the edges of the creep rule.
     #[test]

@@ -70,16 +70,18 @@ pub fn ccd_runs(k: usize) -> usize {
     (1 << k) + 2 * k + 9
 }
 
-/// How many simulations the chain runs for `cfg`: (fewest, most), depending on whether
-/// the screening keeps two or three factors; each design point runs the bulk-density test
-/// too when `calibration.bulk_density_rig` is given.
+/// How many simulations the chain runs for `cfg`: (fewest, most). Fewest: the screening
+/// keeps two factors and the CCD runs once; most: three factors and
+/// `calibration.max_ccd_replicates` replicates of the CCD. Each design point runs the
+/// bulk-density test too when `calibration.bulk_density_rig` is given.
 pub fn planned_runs(cfg: &Config) -> (usize, usize) {
     let cal = &cfg.scene().calibration;
     let k_max = cal.factors.len().min(3);
     let per_point = 1 + usize::from(bulk_rig_runs(cfg));
+    let reps = cal.max_ccd_replicates.max(1) as usize;
     (
         per_point * (FIXED_RUNS + ccd_runs(2.min(k_max))),
-        per_point * (FIXED_RUNS + ccd_runs(k_max)),
+        per_point * (FIXED_RUNS + reps * ccd_runs(k_max)),
     )
 }
 

@@ -342,7 +342,7 @@ pub fn calibrate(
     eprintln!(
         "gpudem: the chain runs on {engine}\n\
          responses: {}\n\
-         plan ({profile:?} profile): screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept), verification 4 = {}-{} design points of {} seeds ({} spheres){} = {fewest}-{most} runs;\n\
+         plan ({profile:?} profile): screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept) per replicate, up to {} replicates while a surface is not supported, verification 4 = {}-{} design points of {} seeds ({} spheres){} = {fewest}-{most} runs;\n\
          estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all on {threads} threads ({:.2e} s per sphere-step)",
         cal.responses
             .iter()
@@ -351,6 +351,7 @@ pub fn calibrate(
             .join(", "),
         crate::calibrate::ccd_runs(2),
         crate::calibrate::ccd_runs(cal.factors.len().min(3)),
+        cal.max_ccd_replicates,
         fewest / per_point,
         most / per_point,
         s.rig.factory.count,

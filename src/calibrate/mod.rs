@@ -744,7 +744,13 @@ impl<'a> Chain<'a> {
                 why.join("; ")
             ));
         };
-        for (r, an) in self.responses.clone().iter().zip(&analyses) {
+        for ((r, an), &target) in self
+            .responses
+            .clone()
+            .iter()
+            .zip(&analyses)
+            .zip(&self.targets.clone())
+        {
             let tag = match r {
                 ResponseKind::ReposeAngle => String::new(),
                 other => format!("_{}", other.column()),
@@ -757,12 +763,13 @@ impl<'a> Chain<'a> {
             )?;
             for i in 0..chosen.len() {
                 for j in i + 1..chosen.len() {
-                    crate::doe::charts::contour(
+                    crate::doe::charts::contour_target(
                         &an.model,
                         i,
                         j,
                         0.0,
                         &an.coded_runs,
+                        Some(target),
                         &self
                             .charts
                             .join(format!("ccd_contour{tag}_{}_{}.png", chosen[i], chosen[j])),
@@ -1303,6 +1310,8 @@ fn desirability_chart(
             title: "overall desirability",
             factors: &m.factors,
             extents: &m.design_extent,
+            ranges: m.ranges.as_deref(),
+            target: None,
             mark: Some(optimum),
         },
         &f,

@@ -774,6 +774,16 @@ impl<'a> Chain<'a> {
                             .charts
                             .join(format!("ccd_contour{tag}_{}_{}.png", chosen[i], chosen[j])),
                     )?;
+                    crate::doe::charts::surface_3d(
+                        &an.model,
+                        i,
+                        j,
+                        0.0,
+                        Some(target),
+                        &self
+                            .charts
+                            .join(format!("ccd_surface{tag}_{}_{}.png", chosen[i], chosen[j])),
+                    )?;
                 }
             }
             self.md.push_str(&format!(

@@ -571,6 +571,146 @@ pub fn contour_of(
     svg_to_png(&svg, path)
 }
 
+/// 3D response surface of the model over factors `i` and `j` (the others held at `hold`,
+/// coded), in actual units when the model knows its ranges, coloured by height, with the
+/// `target` level drawn as a horizontal red outline when it lies within the surface's range.
+pub fn surface_3d(
+    m: &SavedModel,
+    i: usize,
+    j: usize,
+    hold: f64,
+    target: Option<f64>,
+    path: &Path,
+) -> Result<(), DoeError> {
+    let k = m.factors.len();
+    if i >= k || j >= k || i == j {
+        return Err(DoeError::Data(format!(
+            "surface: factors {i} and {j} must be two different factors of {k}"
+        )));
+    }
+    let ranges = m.ranges.as_ref().filter(|r| r.len() == k);
+    let to_axis = |q: usize, c: f64| match ranges {
+        Some(r) => super::design::coded_to_actual(c, r[q].0, r[q].1),
+        None => c,
+    };
+    let to_coded = |q: usize, a: f64| match ranges {
+        Some(r) => (2.0 * a - (r[q].0 + r[q].1)) / (r[q].1 - r[q].0),
+        None => a,
+    };
+    let (ex, ey) = (m.design_extent[i].max(1.0), m.design_extent[j].max(1.0));
+    let n = 40;
+    let xs: Vec<f64> = (0..=n)
+        .map(|a| to_axis(i, -ex + 2.0 * ex * a as f64 / n as f64))
+        .collect();
+    let ys: Vec<f64> = (0..=n)
+        .map(|b| to_axis(j, -ey + 2.0 * ey * b as f64 / n as f64))
+        .collect();
+    let at = |x: f64, y: f64| {
+        let mut c = vec![hold; k];
+        c[i] = to_coded(i, x);
+        c[j] = to_coded(j, y);
+        m.predict(&c)
+    };
+    let mut zmin = f64::INFINITY;
+    let mut zmax = f64::NEG_INFINITY;
+    for x in &xs {
+        for y in &ys {
+            let z = at(*x, *y);
+            zmin = zmin.min(z);
+            zmax = zmax.max(z);
+        }
+    }
+    let (zlo, zhi) = match target {
+        Some(t) => (zmin.min(t), zmax.max(t)),
+        None => (zmin, zmax),
+    };
+    let pad = 0.02 * (zhi - zlo).max(1e-12);
+    let (x0, x1) = (xs[0].min(xs[n]), xs[0].max(xs[n]));
+    let (y0, y1) = (ys[0].min(ys[n]), ys[0].max(ys[n]));
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (820, 680)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let held: Vec<String> = (0..k)
+            .filter(|&q| q != i && q != j)
+            .map(|q| format!("{} = {:.4}", m.factors[q], to_axis(q, hold)))
+            .collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!(
+                    "{} over {} and {}{}{}",
+                    m.response,
+                    m.factors[i],
+                    m.factors[j],
+                    if held.is_empty() { "" } else { ", " },
+                    held.join(", ")
+                ),
+                ("sans-serif", 17),
+            )
+            .margin(20)
+            .build_cartesian_3d(x0..x1, (zlo - pad)..(zhi + pad), y0..y1)
+            .map_err(plot_err)?;
+        chart.with_projection(|mut pb| {
+            pb.yaw = 0.6;
+            pb.pitch = 0.45;
+            pb.scale = 0.85;
+            pb.into_matrix()
+        });
+        chart
+            .configure_axes()
+            .light_grid_style(BLACK.mix(0.1))
+            .max_light_lines(4)
+            .x_labels(5)
+            .z_labels(5)
+            .draw()
+            .map_err(plot_err)?;
+        let style = |z: &f64| {
+            band_color((z - zmin) / (zmax - zmin).max(1e-12))
+                .mix(0.85)
+                .filled()
+        };
+        chart
+            .draw_series(
+                SurfaceSeries::xoz(xs.iter().cloned(), ys.iter().cloned(), at).style_func(&style),
+            )
+            .map_err(plot_err)?;
+        if let Some(t) = target {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![
+                        (x0, t, y0),
+                        (x1, t, y0),
+                        (x1, t, y1),
+                        (x0, t, y1),
+                        (x0, t, y0),
+                    ],
+                    RED.stroke_width(2),
+                )))
+                .map_err(plot_err)?;
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    format!("target {t}"),
+                    (x1, t, y0),
+                    ("sans-serif", 14).into_font().color(&RED),
+                )))
+                .map_err(plot_err)?;
+        }
+        // Axis names at the ends of the axes.
+        chart
+            .draw_series(
+                [
+                    (m.factors[i].as_str(), (0.5 * (x0 + x1), zlo - pad, y1)),
+                    (m.factors[j].as_str(), (x1, zlo - pad, 0.5 * (y0 + y1))),
+                    (m.response.as_str(), (x0, zhi + pad, y0)),
+                ]
+                .map(|(l, p)| Text::new(l.to_string(), p, ("sans-serif", 15))),
+            )
+            .map_err(plot_err)?;
+        root.present().map_err(plot_err)?;
+    }
+    svg_to_png(&svg, path)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -250,5 +250,24 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
         })
         .count();
     assert!(desirability_charts >= 1);
+    let named = |prefix: &str| {
+        std::fs::read_dir(out.join("charts"))
+            .unwrap()
+            .filter(|e| {
+                let n = e.as_ref().unwrap().file_name().to_string_lossy().to_string();
+                n.starts_with(prefix)
+                    && image::open(out.join("charts").join(&n)).is_ok_and(|i| i.width() > 100)
+            })
+            .count()
+    };
+    // One contour and one 3D surface per response and factor pair (C(k, 2) = 1 or 3).
+    for prefix in [
+        "ccd_contour_",
+        "ccd_contour_bulk_density_",
+        "ccd_surface_",
+        "ccd_surface_bulk_density_",
+    ] {
+        assert!(named(prefix) >= 1, "{prefix}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -244,7 +244,8 @@ pub(crate) fn gpu_engine<'a>(
 /// Calibration profiles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Profile {
-    /// 100 seeds in a proportionally smaller cylinder: the whole chain in ~15 min on 2 cores.
+    /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): the main job, two
+    /// responses, in about 38 min on 2 cores.
     Quick,
     /// The config's scene as written (the paper's 1400 seeds).
     Paper,

@@ -254,7 +254,12 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
         std::fs::read_dir(out.join("charts"))
             .unwrap()
             .filter(|e| {
-                let n = e.as_ref().unwrap().file_name().to_string_lossy().to_string();
+                let n = e
+                    .as_ref()
+                    .unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .to_string();
                 n.starts_with(prefix)
                     && image::open(out.join("charts").join(&n)).is_ok_and(|i| i.width() > 100)
             })

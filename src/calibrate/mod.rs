@@ -810,10 +810,12 @@ impl<'a> Chain<'a> {
                     r.unit(),
                     if *supported {
                         String::new()
+                    } else if se.is_some_and(|e| e <= *target) {
+                        "; the surface is flat within its noise: more replicates would not change it".into()
                     } else if reps >= max_reps {
                         format!("; still unsupported after calibration.max_ccd_replicates = {max_reps}: the optimum below fits noise as much as the response, and more replicates (or a larger rig) are needed")
                     } else {
-                        "; the surface is flat within its noise: more replicates would not change it".into()
+                        "; the surface is flat within its noise".into()
                     }
                 ),
             );

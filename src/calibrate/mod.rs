@@ -863,6 +863,15 @@ impl<'a> Chain<'a> {
             seed: self.cfg.scene().simulation.seed,
             prefer: None,
         };
+        let joint: Vec<JointGoal> = analyses
+            .iter()
+            .zip(&goals)
+            .map(|(a, g)| JointGoal {
+                model: &a.model,
+                goal: *g,
+                importance: 1.0,
+            })
+            .collect();
         let (coded, predicted, desirability, rule, json) = if self.responses.len() == 1 {
             let rep = optimize(&analyses[0].model, &req)?;
             (
@@ -873,15 +882,6 @@ impl<'a> Chain<'a> {
                 serde_json::to_value(&rep)?,
             )
         } else {
-            let joint: Vec<JointGoal> = analyses
-                .iter()
-                .zip(&goals)
-                .map(|(a, g)| JointGoal {
-                    model: &a.model,
-                    goal: *g,
-                    importance: 1.0,
-                })
-                .collect();
             let rep = optimize_joint(&joint, &req)?;
             (
                 rep.chosen.coded.clone(),
@@ -898,15 +898,6 @@ impl<'a> Chain<'a> {
             .map(|((f, c), r)| (f.clone(), coded_to_actual(*c, r.0, r.1)))
             .collect();
         if self.responses.len() > 1 {
-            let joint: Vec<JointGoal> = analyses
-                .iter()
-                .zip(&goals)
-                .map(|(a, g)| JointGoal {
-                    model: &a.model,
-                    goal: *g,
-                    importance: 1.0,
-                })
-                .collect();
             for i in 0..chosen.len() {
                 for j in i + 1..chosen.len() {
                     desirability_chart(

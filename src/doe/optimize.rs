@@ -322,6 +322,23 @@ fn project_to_targets(
     (met && inside).then_some(x)
 }
 
+/// The distinct solutions of `all` (sorted best first), in order: a solution within 1e-3
+/// (coded, every factor) of an earlier one is the same solution.
+fn distinct<T>(all: Vec<T>, coded: impl Fn(&T) -> &Vec<f64>) -> Vec<T> {
+    let mut out: Vec<T> = Vec::new();
+    for s in all {
+        if out.iter().all(|t| {
+            coded(t)
+                .iter()
+                .zip(coded(&s))
+                .any(|(a, b)| (a - b).abs() > 1e-3)
+        }) {
+            out.push(s);
+        }
+    }
+    out
+}
+
 /// Largest coded half-width a search box (or a saved model's design extent) may have.
 /// Designs span at most a few coded units (a rotatable CCD of 6 factors: alpha = 2.83).
 pub const MAX_CODED_REGION: f64 = 100.0;
@@ -440,18 +457,7 @@ pub fn optimize(m: &SavedModel, req: &OptimizeRequest) -> Result<OptimizeReport,
             }
         }
     }
-    // Distinct solutions only (coded distance > 1e-3), best first.
-    let mut solutions: Vec<Solution> = Vec::new();
-    for s in all {
-        if solutions.iter().all(|t| {
-            t.coded
-                .iter()
-                .zip(&s.coded)
-                .any(|(a, b)| (a - b).abs() > 1e-3)
-        }) {
-            solutions.push(s);
-        }
-    }
+    let solutions = distinct(all, |s| &s.coded);
     Ok(OptimizeReport {
         goal: req.goal,
         region,
@@ -648,17 +654,7 @@ pub fn optimize_joint(goals: &[JointGoal], req: &OptimizeRequest) -> Result<Join
             );
         }
     }
-    let mut solutions: Vec<JointSolution> = Vec::new();
-    for s in all {
-        if solutions.iter().all(|t| {
-            t.coded
-                .iter()
-                .zip(&s.coded)
-                .any(|(a, b)| (a - b).abs() > 1e-3)
-        }) {
-            solutions.push(s);
-        }
-    }
+    let solutions = distinct(all, |s| &s.coded);
     Ok(JointReport {
         responses: goals.iter().map(|g| g.model.response.clone()).collect(),
         goals: goals.iter().map(|g| g.goal).collect(),

@@ -24,12 +24,16 @@ fn the_table_has_one_row_per_layout_and_count_and_the_configs_own_costs_one() {
     };
     // The embedded config's own template (5 spheres, ring) costs 1 by definition.
     assert!((find("ring", 5)["relative_cost"].as_f64().unwrap() - 1.0).abs() < 1e-12);
-    // The ring layout keeps radius T/2: its time step does not depend on the count; the
-    // inscribed fill at 25 spheres is closer to the seed and needs a smaller step.
+    // The ring layout keeps radius T/2: its smallest sphere does not depend on the count;
+    // the inscribed fill at 25 spheres is closer to the seed and needs a smaller step.
     assert_eq!(
-        find("ring", 5)["time_step_s"],
-        find("ring", 25)["time_step_s"]
+        find("ring", 5)["smallest_radius_m"],
+        find("ring", 25)["smallest_radius_m"]
     );
+    // The embedded config matches the measured mass by density: the 5-sphere clump's
+    // effective density is the one result.json reports (1107 kg/m^3, session 5's figure).
+    let rho5 = find("ring", 5)["density_kg_m3"].as_f64().unwrap();
+    assert!((rho5 - 1107.0).abs() < 5.0, "{rho5}");
     let (ins, ring) = (find("inscribed", 25), find("ring", 25));
     assert!(ins["volume_error"].as_f64().unwrap() > ring["volume_error"].as_f64().unwrap());
     assert!(ins["time_step_s"].as_f64().unwrap() < ring["time_step_s"].as_f64().unwrap());

@@ -22,9 +22,12 @@ pub struct TemplateRow {
     pub surface_deviation_max_m: f64,
     /// Mean sampled distance, m.
     pub surface_deviation_mean_m: f64,
-    /// Smallest sphere radius of the smallest seed (the time step's), m.
+    /// Smallest sphere radius of the smallest seed (the time step's), m, after the
+    /// config's mass rule.
     pub smallest_radius_m: f64,
-    /// The time step that radius gives with the config's materials and Rayleigh
+    /// The clumps' density under the config's mass rule, kg/m^3.
+    pub density_kg_m3: f64,
+    /// The time step that radius and density give with the config's moduli and Rayleigh
     /// fraction, s.
     pub time_step_s: f64,
     /// Cost of simulating one seed for one simulated second, relative to the config's own
@@ -61,13 +64,22 @@ pub fn row(cfg: &Config, layout: ShapeLayout, n: u32) -> Result<TemplateRow, Cmd
         16,
     )
     .map_err(bad)?;
+    // The config's mass rule, as the rig applies it: the effective density or the size
+    // scale that makes the mean seed weigh the measured mass (the time step follows both).
+    let measured = s.measured.thousand_seed_weight / 1000.0;
+    let (density, scale) = match s.effects.shape.match_ {
+        crate::config::ShapeMatch::Extents => (m.density, 1.0),
+        crate::config::ShapeMatch::MeasuredMass => (m.density, (measured / tpl.mass).cbrt()),
+        crate::config::ShapeMatch::MeasuredMassDensity => (m.density * measured / tpl.mass, 1.0),
+    };
     let rmin = smallest
         .elements
         .iter()
         .map(|e| f64::from(e.radius))
-        .fold(f64::INFINITY, f64::min);
+        .fold(f64::INFINITY, f64::min)
+        * scale;
     let dt = s.simulation.time_step_rayleigh_fraction
-        * crate::physics::contact::rayleigh_time(rmin, m.density, m.shear_modulus, m.poisson_ratio);
+        * crate::physics::contact::rayleigh_time(rmin, density, m.shear_modulus, m.poisson_ratio);
     Ok(TemplateRow {
         layout: layout.name().into(),
         spheres: n,
@@ -75,6 +87,7 @@ pub fn row(cfg: &Config, layout: ShapeLayout, n: u32) -> Result<TemplateRow, Cmd
         surface_deviation_max_m: dmax,
         surface_deviation_mean_m: dmean,
         smallest_radius_m: rmin,
+        density_kg_m3: density,
         time_step_s: dt,
         relative_cost: 0.0,
     })
@@ -141,19 +154,20 @@ pub fn templates_cmd(config: Option<&Path>, spheres: &str, layouts: &str, json: 
         own.layout
     );
     println!(
-        "{:<10} {:>7} {:>13} {:>22} {:>14} {:>12} {:>10} {:>9}",
+        "{:<10} {:>7} {:>13} {:>22} {:>14} {:>12} {:>13} {:>10} {:>9}",
         "layout",
         "spheres",
         "volume err %",
         "surface dev max (%T)",
         "mean dev (mm)",
         "r_min (mm)",
+        "rho (kg/m^3)",
         "dt (us)",
         "cost"
     );
     for r in &rows {
         println!(
-            "{:<10} {:>7} {:>13.1} {:>13.3} mm ({:>3.0}) {:>14.3} {:>12.3} {:>10.2} {:>9.2}",
+            "{:<10} {:>7} {:>13.1} {:>13.3} mm ({:>3.0}) {:>14.3} {:>12.3} {:>13.0} {:>10.2} {:>9.2}",
             r.layout,
             r.spheres,
             100.0 * r.volume_error,
@@ -161,6 +175,7 @@ pub fn templates_cmd(config: Option<&Path>, spheres: &str, layouts: &str, json: 
             100.0 * r.surface_deviation_max_m / t,
             r.surface_deviation_mean_m * 1e3,
             r.smallest_radius_m * 1e3,
+            r.density_kg_m3,
             r.time_step_s * 1e6,
             r.relative_cost
         );

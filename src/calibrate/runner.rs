@@ -39,6 +39,30 @@ pub struct RunRecord {
     pub wall_s: f64,
 }
 
+impl RunRecord {
+    /// The record of `job` of `stage` run with factory `seed`: its (angle, bulk density)
+    /// or its error, and its wall time, s.
+    fn of(
+        stage: &str,
+        job: &Job,
+        seed: u64,
+        res: &anyhow::Result<(Option<f64>, f64)>,
+        wall_s: f64,
+    ) -> RunRecord {
+        RunRecord {
+            stage: stage.to_string(),
+            index: job.index,
+            factors: job.factors.clone(),
+            seed: job.seed,
+            run_seed: (seed != job.seed).then_some(seed),
+            angle_deg: res.as_ref().ok().and_then(|r| r.0),
+            bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
+            error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
+            wall_s,
+        }
+    }
+}
+
 /// The GPU engine a calibration batches its stages on.
 #[derive(Clone, Copy)]
 pub struct GpuEngine<'a> {
@@ -264,17 +288,7 @@ fn run_stage_gpu(
                     .as_ref()
                     .map_err(|e| anyhow::anyhow!("{e}"))
                     .and_then(checked);
-                let rec = RunRecord {
-                    stage: stage.to_string(),
-                    index: job.index,
-                    factors: job.factors.clone(),
-                    seed: job.seed,
-                    run_seed: (seed != job.seed).then_some(seed),
-                    angle_deg: res.as_ref().ok().and_then(|r| r.0),
-                    bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
-                    error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
-                    wall_s: t.elapsed().as_secs_f64(),
-                };
+                let rec = RunRecord::of(stage, job, seed, &res, t.elapsed().as_secs_f64());
                 if let Err(e) = store.append(&rec) {
                     *record_err.lock().expect("lock") = Some(format!("cannot record a run: {e}"));
                 }
@@ -443,17 +457,7 @@ fn run_stage_cpu(
                             .join(format!("{stage}_{:02}", job.index));
                         let t = std::time::Instant::now();
                         let res = simulate(base, job, seed, &dir);
-                        let rec = RunRecord {
-                            stage: stage.to_string(),
-                            index: job.index,
-                            factors: job.factors.clone(),
-                            seed: job.seed,
-                            run_seed: (seed != job.seed).then_some(seed),
-                            angle_deg: res.as_ref().ok().and_then(|r| r.0),
-                            bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
-                            error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
-                            wall_s: t.elapsed().as_secs_f64(),
-                        };
+                        let rec = RunRecord::of(stage, job, seed, &res, t.elapsed().as_secs_f64());
                         if let Err(e) = store.append(&rec) {
                             *failure.lock().expect("lock") =
                                 Some(format!("cannot record a run: {e}"));

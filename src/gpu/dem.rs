@@ -30,7 +30,6 @@
 //! the GPU path share every line above the step.
 
 use super::context::GpuContext;
-use super::shaders::stage_source;
 use crate::config::RollingRadius;
 use crate::cpu::dem::{SimError, Wall, World};
 use bytemuck::{Pod, Zeroable};
@@ -301,18 +300,7 @@ impl DemPipelines {
             immediate_size: 0,
         });
         let make = |stage: &str, entry: &str, layout: &wgpu::PipelineLayout| {
-            let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                label: Some(stage),
-                source: wgpu::ShaderSource::Wgsl(stage_source(stage).into()),
-            });
-            device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(stage),
-                layout: Some(layout),
-                module: &module,
-                entry_point: Some(entry),
-                compilation_options: Default::default(),
-                cache: None,
-            })
+            super::shaders::compute_pipeline(device, stage, entry, Some(layout))
         };
         Ok(DemPipelines {
             tick: make("dem_tick", "main", &pl1),

@@ -2,7 +2,7 @@
 //! many steps are encoded per submission and the state is read back once, at the end.
 
 use super::context::GpuContext;
-use super::shaders::stage_source;
+use super::shaders::compute_pipeline;
 use bytemuck::{Pod, Zeroable};
 use glam::Vec4;
 use wgpu::util::DeviceExt;
@@ -52,18 +52,7 @@ impl<'a> FreeFallGpu<'a> {
         let device = &ctx.device;
         let grid = ctx.dispatch_grid(params.count);
         params.grid_x = grid.0;
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("free_fall"),
-            source: wgpu::ShaderSource::Wgsl(stage_source("free_fall").into()),
-        });
-        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some("free_fall"),
-            layout: None,
-            module: &module,
-            entry_point: Some("main"),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let pipeline = compute_pipeline(device, "free_fall", "main", None);
         let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
             label: Some("free_fall.params"),
             contents: bytemuck::bytes_of(&params),

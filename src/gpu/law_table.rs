@@ -2,7 +2,7 @@
 //! independent cases, for the kernel-level check against [`crate::physics::contact`].
 
 use super::context::GpuContext;
-use super::shaders::stage_source;
+use super::shaders::compute_pipeline;
 use crate::config::RollingRadius;
 use crate::physics::contact::{ContactInput, LawOptions, PairParams};
 use bytemuck::{Pod, Zeroable};
@@ -88,18 +88,7 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
             if c.options.clamp_attractive { 1.0 } else { 0.0 },
         ));
     }
-    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-        label: Some("law_table"),
-        source: wgpu::ShaderSource::Wgsl(stage_source("law_table").into()),
-    });
-    let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-        label: Some("law_table"),
-        layout: None,
-        module: &module,
-        entry_point: Some("main"),
-        compilation_options: Default::default(),
-        cache: None,
-    });
+    let pipeline = compute_pipeline(device, "law_table", "main", None);
     let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
         label: Some("law_table.params"),
         contents: bytemuck::bytes_of(&params),

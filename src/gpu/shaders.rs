@@ -73,3 +73,25 @@ pub fn stage_source(name: &str) -> String {
     }
     out
 }
+
+/// The compute pipeline of `entry` in stage `stage` (its assembled source), with `layout`,
+/// or the layout wgpu derives from the shader when None.
+pub fn compute_pipeline(
+    device: &wgpu::Device,
+    stage: &str,
+    entry: &str,
+    layout: Option<&wgpu::PipelineLayout>,
+) -> wgpu::ComputePipeline {
+    let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(stage),
+        source: wgpu::ShaderSource::Wgsl(stage_source(stage).into()),
+    });
+    device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(stage),
+        layout,
+        module: &module,
+        entry_point: Some(entry),
+        compilation_options: Default::default(),
+        cache: None,
+    })
+}

@@ -33,6 +33,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let mu_r_ss = worlds[wi].seed_seed_r.x;
     let coh_ss = worlds[wi].seed_seed_r.y;
     let rolling_radius = worlds[wi].rolling_radius;
+    let rolling_torsion = worlds[wi].rolling_torsion;
     let clamp_att = worlds[wi].clamp_attractive;
     let si = sphere_state[2u * i];
     let ci_pos = clumps[info.x].pos;
@@ -92,7 +93,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 h = e.xyz;
             }
         }
-        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_radius, clamp_att, h);
+        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_radius, rolling_torsion, clamp_att, h);
         if (any(out.hist != vec3<f32>(0.0))) {
             if (n_new < SPRING_CAP) {
                 springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(j));
@@ -141,7 +142,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if ((old_wm & bit) != 0u) {
                 hold = wall_hist_get(hk);
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, 0.0, rolling_radius, clamp_att, hold);
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, 0.0, rolling_radius, rolling_torsion, clamp_att, hold);
             wall_hist_set(hk, out.hist);
             if (any(out.hist != vec3<f32>(0.0))) {
                 wm |= bit;

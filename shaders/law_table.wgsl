@@ -14,7 +14,7 @@ struct LawTableParams {
 
 @group(0) @binding(0) var<uniform> params: LawTableParams;
 // 7 vec4 per case: (normal, overlap), (v_rel, r_eff), (w_rel, m_eff),
-// (lever1, radius1, radius2 (< 0: wall), dt), (history, unused), pair (E*, G*, beta, mu_s),
+// (lever1, radius1, radius2 (< 0: wall), dt), (history, rolling torsion (0/1)), pair (E*, G*, beta, mu_s),
 // (mu_r, cohesion k, rolling_radius (0 contact distance, 1 effective), clamp (0/1))
 @group(0) @binding(1) var<storage, read> cases: array<vec4<f32>>;
 // 3 vec4 per case: (force, 0), (rolling torque, 0), (history, 0)
@@ -35,7 +35,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let pair = cases[b + 5u];
     let o = cases[b + 6u];
     let inp = ContactIn(a.xyz, a.w, v.xyz, v.w, w.xyz, w.w, g.x, g.y, g.z, g.w);
-    let out = hertz_mindlin(inp, pair, o.x, o.y, u32(o.z), u32(o.w), h.xyz);
+    let out = hertz_mindlin(inp, pair, o.x, o.y, u32(o.z), u32(h.w), u32(o.w), h.xyz);
     results[3u * i] = vec4<f32>(out.force, 0.0);
     results[3u * i + 1u] = vec4<f32>(out.rolling, 0.0);
     results[3u * i + 2u] = vec4<f32>(out.hist, 0.0);

@@ -225,6 +225,23 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Read another code's particle output (a LAMMPS/LIGGGHTS text dump with x y z radius
+    /// [mass]) by gpudem's measurements: repose angle of the rendered views and of the
+    /// positions, fill height, bulk density and spilled seeds of the config's cylinder.
+    MeasurePile {
+        /// The dump (its last snapshot is read; SI units).
+        dump: PathBuf,
+        /// The scene whose cylinder and measurement settings apply (default: the embedded
+        /// ginseng config).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Write the views' overlays (pile_K.png) here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
+    },
     /// Design of experiments and response surfaces.
     Doe {
         #[command(subcommand)]
@@ -371,6 +388,14 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             overlay,
             json,
         } => commands::measure(&image, light_pile, &window, overlay.as_deref(), json),
+        Command::MeasurePile {
+            dump,
+            config,
+            out,
+            json,
+        } => {
+            commands::measure_pile::measure_pile_cmd(&dump, config.as_deref(), out.as_deref(), json)
+        }
         Command::Templates {
             config,
             spheres,

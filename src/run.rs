@@ -16,28 +16,13 @@
 
 use crate::config::Config;
 use crate::cpu::dem::{SimError, Wall, World};
-use crate::measure::repose::{MeasureOptions, measure};
-use crate::measure::silhouette::{RenderOptions, render};
 use crate::scene::rig::{self, Rig};
 use glam::Vec3;
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
-/// One side view's measurement.
-#[derive(Debug, Clone, Serialize)]
-pub struct View {
-    /// Azimuth, degrees.
-    pub azimuth_deg: f64,
-    /// Mean of both flanks, degrees.
-    pub angle_deg: f64,
-    /// Left flank, degrees.
-    pub left_deg: f64,
-    /// Right flank, degrees.
-    pub right_deg: f64,
-    /// Picture with edge points and fitted lines.
-    pub image: String,
-}
+pub use crate::measure::bed::{FILL_HEIGHT_METHOD, STRUCK_METHOD, View};
 
 /// `result.json` of a run that did not finish its phases: no angle, the reason, the phase
 /// it ended in and what ended it. The run counts as failed everywhere (exit 1; calibrate
@@ -87,12 +72,6 @@ pub struct UnfinishedRun {
 #[derive(Debug, Clone, thiserror::Error)]
 #[error("run not valid, nothing measured: {}", .0.reason)]
 pub struct RunInvalid(pub Box<UnfinishedRun>);
-
-/// How the lifting-cylinder test measures the bulk density of its fill.
-pub const FILL_HEIGHT_METHOD: &str = "mass of the seeds inside the cylinder whose centre of mass lies below the fill height / (pi r_in^2 x fill height), before the lift; fill height = mean centre height of the 20 highest seeds inside";
-
-/// How the bulk-density test weighs its container.
-pub const STRUCK_METHOD: &str = "GB/T 3543's method: seeds poured from the factory (funnel) into the container until it overflows, struck off level at the rim, weighed: mass of the seeds in the bore with their centre of mass below the rim / (pi r_in^2 x container height)";
 
 /// `result.json`.
 #[derive(Debug, Clone, Serialize)]
@@ -255,46 +234,10 @@ pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
     crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
 }
 
-/// Angle from particle positions: the highest sphere top in 1 mm radial bins around the
-/// axis, from the highest bin out to the first empty bin beyond it (bins near the axis may
-/// be empty on a small pile: 1 mm around the axis is 3 mm^2); a line fitted to the bins
-/// whose height lies in the window; angle = atan(|slope|).
+/// Angle from the world's sphere positions ([`crate::measure::bed::angle_from_positions`]).
 pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Option<f64> {
-    let bin = 0.001f64;
-    let mut top: Vec<f64> = Vec::new();
-    for (p, r, _) in w.spheres() {
-        let rho = f64::from(((p.x - axis[0]).powi(2) + (p.y - axis[1]).powi(2)).sqrt());
-        let k = (rho / bin) as usize;
-        if top.len() <= k {
-            top.resize(k + 1, 0.0);
-        }
-        top[k] = top[k].max(f64::from(p.z + r));
-    }
-    let hmax = top.iter().cloned().fold(0.0, f64::max);
-    let peak = top.iter().position(|h| *h == hmax).unwrap_or(0);
-    // The pile ends at the first empty bin outward of its peak: seeds lying apart are not
-    // the flank.
-    let end = top[peak..]
-        .iter()
-        .position(|h| *h == 0.0)
-        .map_or(top.len(), |k| peak + k);
-    let pts: Vec<(f64, f64)> = top[peak..end]
-        .iter()
-        .enumerate()
-        .filter(|(_, h)| **h >= lo * hmax && **h <= hi * hmax)
-        .map(|(k, h)| (((peak + k) as f64 + 0.5) * bin, *h))
-        .collect();
-    if pts.len() < 3 {
-        return None;
-    }
-    let n = pts.len() as f64;
-    let (mx, my) = (
-        pts.iter().map(|p| p.0).sum::<f64>() / n,
-        pts.iter().map(|p| p.1).sum::<f64>() / n,
-    );
-    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
-    (sxx > 0.0).then(|| (sxy / sxx).abs().atan().to_degrees())
+    let spheres: Vec<(Vec3, f32)> = w.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();
+    crate::measure::bed::angle_from_positions(&spheres, axis, lo, hi)
 }
 
 /// A settling phase whose budget ends with the mean kinetic energy per seed below this
@@ -692,34 +635,19 @@ pub fn run_repose_on<S: Sim>(
     }
     let world = sim.world();
     // (2) Fill measurements.
-    let in_bore =
-        |b: &&crate::cpu::dem::Body| (b.pos.x * b.pos.x + b.pos.y * b.pos.y).sqrt() < inner_radius;
-    let spilled = world.bodies.iter().filter(|b| !in_bore(b)).count();
-    let above_rim = world
+    let seeds: Vec<(Vec3, f64)> = world
         .bodies
         .iter()
-        .filter(|b| in_bore(b) && b.pos.z >= height)
-        .count();
-    let inside: Vec<&crate::cpu::dem::Body> = world
-        .bodies
-        .iter()
-        .filter(|b| in_bore(b) && b.pos.z < height)
+        .map(|b| (b.pos, f64::from(b.mass)))
         .collect();
-    let mut zs: Vec<f32> = inside.iter().map(|b| b.pos.z).collect();
-    zs.sort_by(|a, b| b.total_cmp(a));
-    let top_n = zs.len().min(20);
-    let fill_height = if top_n == 0 {
-        0.0
-    } else {
-        f64::from(zs[..top_n].iter().sum::<f32>()) / top_n as f64
-    };
-    let mass_below: f64 = inside
-        .iter()
-        .filter(|b| f64::from(b.pos.z) < fill_height)
-        .map(|b| f64::from(b.mass))
-        .sum();
-    let bulk = mass_below
-        / (std::f64::consts::PI * f64::from(inner_radius).powi(2) * fill_height.max(1e-9));
+    let fill = crate::measure::bed::read_fill(&seeds, f64::from(inner_radius), f64::from(height));
+    let (spilled, above_rim, fill_height, bulk, outer_top) = (
+        fill.spilled,
+        fill.above_rim,
+        fill.fill_height_m,
+        fill.bulk_density_kg_m3,
+        fill.outer_top_m,
+    );
     let overflow =
         above_rim > 0 || factory.not_placed > 0 || fill_height > f64::from(height) * 0.95;
     if overflow {
@@ -737,18 +665,12 @@ pub fn run_repose_on<S: Sim>(
         ));
     }
     // The strike-off reading (GB/T 3543): meaningful when the container is full to the rim
-    // all round: seeds heaped above it, and the top seed of the outer half of the bore
-    // (r > r_in / 2) within one seed thickness of it.
-    let outer_top = inside
-        .iter()
-        .filter(|b| b.pos.x.hypot(b.pos.y) > inner_radius / 2.0)
-        .map(|b| f64::from(b.pos.z))
-        .fold(0.0f64, f64::max);
-    let rim_reached = above_rim > 0 && outer_top >= f64::from(height) - s.particles.thickness.max;
-    let struck = rim_reached.then(|| {
-        inside.iter().map(|b| f64::from(b.mass)).sum::<f64>()
-            / (std::f64::consts::PI * f64::from(inner_radius).powi(2) * f64::from(height))
-    });
+    // all round (`FillReading::struck_kg_m3`).
+    let struck = fill.struck_kg_m3(
+        f64::from(inner_radius),
+        f64::from(height),
+        s.particles.thickness.max,
+    );
     // The record of a finished run, either test: what the test measured (the angles as
     // (mean, sd over views, from positions), the bulk density and its method, the views)
     // with the fill's figures and the run's identity; written to result.json.
@@ -909,47 +831,11 @@ pub fn run_repose_on<S: Sim>(
     progress.finish();
     // (5) Repose angle.
     let spheres: Vec<(Vec3, f32)> = world.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();
-    let ro = RenderOptions {
-        px_per_mm: s.measurement.px_per_mm as f32,
-        ..RenderOptions::default()
-    };
-    let mo = MeasureOptions {
-        window_low: s.measurement.window_low,
-        window_high: s.measurement.window_high,
-        ..MeasureOptions::default()
-    };
-    let mut views = Vec::new();
-    for v in 0..s.measurement.views {
-        let az = std::f64::consts::PI * f64::from(v) / f64::from(s.measurement.views);
-        let img = render(&spheres, [0.0, 0.0], az as f32, &ro);
-        let (m, ov) = measure(&image::DynamicImage::ImageLuma8(img), &mo, true)
-            .map_err(|e| anyhow::anyhow!("view {v}: {e}"))?;
-        let name = format!("pile_{v}.png");
-        let rgba = image::DynamicImage::ImageRgb8(ov.expect("overlay requested")).to_rgba8();
-        crate::doe::charts::write_png_atomically(&rgba, &out.join(&name))
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        views.push(View {
-            azimuth_deg: az.to_degrees(),
-            angle_deg: m.angle_deg,
-            left_deg: m.left_deg,
-            right_deg: m.right_deg,
-            image: name,
-        });
-    }
-    let n = views.len() as f64;
-    let mean = views.iter().map(|v| v.angle_deg).sum::<f64>() / n;
-    let std = if views.len() > 1 {
-        (views
-            .iter()
-            .map(|v| (v.angle_deg - mean).powi(2))
-            .sum::<f64>()
-            / (n - 1.0))
-            .sqrt()
-    } else {
-        0.0
-    };
-    let from_pos = angle_from_positions(
-        world,
+    let settings = crate::measure::bed::ViewSettings::from(&s.measurement);
+    let views = crate::measure::bed::measure_views(&spheres, &settings, Some(out))?;
+    let (mean, std) = crate::measure::bed::mean_sd(&views);
+    let from_pos = crate::measure::bed::angle_from_positions(
+        &spheres,
         [0.0, 0.0],
         s.measurement.window_low,
         s.measurement.window_high,

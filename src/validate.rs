@@ -87,6 +87,7 @@ fn pair(
 fn options(clamp: bool) -> LawOptions {
     LawOptions {
         rolling_radius: RollingRadius::ContactDistance,
+        rolling_torsion: true,
         clamp_attractive: clamp,
     }
 }

@@ -87,6 +87,39 @@ fn pipeline_matches_cpu_reference_with_cohesion_on() {
     assert!(r.pass, "parity with cohesion failed");
 }
 
+/// The rolling form of LIGGGHTS's CDT (the peer comparison's): the effective radius
+/// R1 R2 / (R1 + R2) and no torsion part. Both options reach the shader through the world
+/// parameters; a flag lost on the way fails the one-step torque check.
+#[test]
+fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
+    let Some(ctx) =
+        common::gpu_or_skip("pipeline_matches_cpu_reference_with_the_liggghts_rolling_form")
+    else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper()
+        .modified(|s| {
+            s.effects.rolling_friction.radius = gpudem::config::RollingRadius::EffectiveRadius;
+            s.effects.rolling_friction.torsion = false;
+        })
+        .expect("config");
+    let r = parity::dem(
+        &ctx,
+        &pipes,
+        &cfg,
+        &DemParityOptions {
+            clumps: 200,
+            warmup: 300,
+            steps: 300,
+            seed: 4,
+        },
+    )
+    .expect("parity runs");
+    print_checks(&r);
+    assert!(r.pass, "parity with the LIGGGHTS rolling form failed");
+}
+
 #[test]
 fn worlds_of_a_batch_never_interact_and_runs_are_deterministic() {
     let Some(ctx) = common::gpu_or_skip("worlds_of_a_batch_never_interact") else {

@@ -95,6 +95,8 @@ fn cases(seed: u64, n: usize) -> Vec<LawCase> {
                     } else {
                         RollingRadius::EffectiveRadius
                     },
+                    // Independent of the radius and clamp patterns (k mod 5 enters).
+                    rolling_torsion: k % 10 < 5,
                     clamp_attractive: k % 6 >= 3,
                 },
                 history: if k % 8 == 0 {

@@ -118,6 +118,7 @@ fn dem_structs_match_their_wgsl_twins() {
             ),
             ("table_base", offset_of!(WorldParams, table_base)),
             ("table_mask", offset_of!(WorldParams, table_mask)),
+            ("rolling_torsion", offset_of!(WorldParams, rolling_torsion)),
             ("seed_seed", offset_of!(WorldParams, seed_seed)),
             ("seed_seed_r", offset_of!(WorldParams, seed_seed_r)),
             ("seed_wall", offset_of!(WorldParams, seed_wall)),
@@ -232,7 +233,7 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
             "gravity" => gravity, "dt" => dt, "t0" => t0, "enabled" => enabled,
             "n_walls" => n_walls, "rolling_radius" => rolling_radius,
             "clamp_attractive" => clamp_attractive, "table_base" => table_base,
-            "table_mask" => table_mask, "_p2" => _pad, "seed_seed" => seed_seed,
+            "table_mask" => table_mask, "rolling_torsion" => rolling_torsion, "seed_seed" => seed_seed,
             "seed_seed_r" => seed_seed_r, "seed_wall" => seed_wall,
             "seed_wall_r" => seed_wall_r, "walls" => walls),
     );

@@ -26,7 +26,7 @@ struct ContactOut {
 // pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off);
 // cohesion: cohesion energy density k, J/m^3 (0 = off).
 fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, rolling_radius: u32,
-                 clamp_attractive: u32, history: vec3<f32>) -> ContactOut {
+                 rolling_torsion: u32, clamp_attractive: u32, history: vec3<f32>) -> ContactOut {
     let e_star = pair.x;
     let g_star = pair.y;
     let beta = pair.z;
@@ -82,6 +82,9 @@ fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, roll
             }
         }
         rolling = -mu_r * abs(f_n) * r * (inp.w_rel / w);
+        if (rolling_torsion == 0u) {
+            rolling = rolling - dot(rolling, n) * n;
+        }
     }
     // Cohesion (simplified JKR): attraction k pi R* delta, after the friction and rolling limits.
     let f_nc = f_n - cohesion * 3.14159265358979 * inp.r_eff * inp.overlap;

@@ -64,7 +64,7 @@ struct WorldParams {
     clamp_attractive: u32,
     table_base: u32,     // this world's first hash bucket
     table_mask: u32,     // its bucket count - 1 (a power of two)
-    _p2: u32,
+    rolling_torsion: u32, // 1: the rolling torque keeps its normal part (EDEM), 0: removed
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
     seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     seed_wall: vec4<f32>,

@@ -11,6 +11,7 @@ use std::path::Path;
 
 pub mod diagnose;
 pub mod doe;
+pub mod measure_pile;
 pub mod templates;
 
 /// Why a command did not succeed.

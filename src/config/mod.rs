@@ -263,6 +263,20 @@ pub struct RollingFrictionEffect {
     pub model: RollingModel,
     /// The radius in the torque.
     pub radius: RollingRadius,
+    /// Keep the torque's component along the contact normal, so that it also resists the
+    /// bodies' relative spin about the normal: `true` (default) is EDEM's CDT, a torque
+    /// against the whole relative rotation; `false` is LIGGGHTS 3.8's CDT default, which
+    /// removes that (torsion) part and resists rolling alone.
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub torsion: bool,
+}
+
+fn yes() -> bool {
+    true
+}
+
+fn is_true(b: &bool) -> bool {
+    *b
 }
 
 /// Cohesion law.
@@ -341,7 +355,8 @@ pub struct Factory {
     pub count: u32,
     /// Generation rate, seeds per second.
     pub rate: f64,
-    /// Radius of the factory's region, m (default: the cylinder's bore). A funnel's
+    /// Radius of the factory's region, m (default: the bore's radius less one seed size,
+    /// or the bore in a bore too narrow for that: `scene::rig::default_region_radius`). A funnel's
     /// outlet: seeds start with their centres within this radius less their own
     /// bounding radius.
     #[serde(default, skip_serializing_if = "Option::is_none")]

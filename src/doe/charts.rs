@@ -116,56 +116,79 @@ pub fn pareto(a: &Analysis, path: &Path) -> Result<(), DoeError> {
             .margin(15)
             .x_label_area_size(40)
             .y_label_area_size(110)
-            .build_cartesian_2d(0.0..xmax.max(1e-9), (0..n).into_segmented())
+            .build_cartesian_2d(0.0..xmax.max(1e-9), 0.0..n as f64)
             .map_err(plot_err)?;
+        // Bar k (largest first, at the top) spans rows [n-1-k+gap, n-k-gap]: a gap of a
+        // fifth of a row between bars; the term's label sits at the row's middle.
         let labels: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
+        let row_of = |y: f64| -> Option<usize> {
+            let k = n as f64 - 0.5 - y;
+            (k.fract().abs() < 1e-6 && k >= 0.0).then_some(k.round() as usize)
+        };
         chart
             .configure_mesh()
             .disable_y_mesh()
+            .y_labels(2 * n + 1)
             .x_desc(if using_t { "|t value|" } else { "|effect|" })
-            .y_label_formatter(&|v| match v {
-                SegmentValue::CenterOf(i) => labels.get(*i).cloned().unwrap_or_default(),
-                _ => String::new(),
+            .y_desc("term")
+            .y_label_formatter(&|y| {
+                row_of(*y)
+                    .and_then(|k| labels.get(k).cloned())
+                    .unwrap_or_default()
             })
             .draw()
             .map_err(plot_err)?;
+        let (positive, negative) = (RGBColor(230, 120, 30), RGBColor(40, 100, 200));
+        let gap = 0.2;
+        for (sign, color, label) in [
+            (true, positive, "positive effect (raises the response)"),
+            (false, negative, "negative effect (lowers it)"),
+        ] {
+            chart
+                .draw_series(bars.iter().enumerate().filter(|(_, b)| b.2 == sign).map(
+                    |(k, (_, v, _))| {
+                        let top = (n - k) as f64;
+                        Rectangle::new([(0.0, top - 1.0 + gap), (*v, top - gap)], color.filled())
+                    },
+                ))
+                .map_err(plot_err)?
+                .label(label)
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 5), (x + 16, y + 5)], color.filled())
+                });
+        }
+        // The value at each bar's end.
         chart
-            .draw_series(bars.iter().enumerate().map(|(i, (_, v, pos))| {
-                let color = if *pos {
-                    RGBColor(230, 120, 30)
-                } else {
-                    RGBColor(40, 100, 200)
-                };
-                Rectangle::new(
-                    [
-                        (0.0, SegmentValue::Exact(i)),
-                        (*v, SegmentValue::Exact(i + 1)),
-                    ],
-                    color.filled(),
+            .draw_series(bars.iter().enumerate().map(|(k, (_, v, _))| {
+                Text::new(
+                    format!("{v:.2}"),
+                    (*v + xmax * 0.01, (n - k) as f64 - 0.5 + 0.15),
+                    ("sans-serif", 13),
                 )
             }))
             .map_err(plot_err)?;
         if let Some(t) = t_crit.filter(|t| t.is_finite() && using_t) {
             chart
                 .draw_series(LineSeries::new(
-                    vec![(t, SegmentValue::Exact(0)), (t, SegmentValue::Exact(n))],
+                    vec![(t, 0.0), (t, n as f64)],
                     BLACK.stroke_width(2),
                 ))
                 .map_err(plot_err)?
                 .label(format!(
-                    "t critical (p = 0.05, {} df) = {t:.3}",
+                    "t critical (p = 0.05, {} df) = {t:.3}: bars beyond it are significant",
                     a.fit.df_residual
                 ))
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
                 });
-            chart
-                .configure_series_labels()
-                .border_style(BLACK)
-                .background_style(WHITE)
-                .draw()
-                .map_err(plot_err)?;
         }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .border_style(BLACK)
+            .background_style(WHITE)
+            .draw()
+            .map_err(plot_err)?;
         root.present().map_err(plot_err)?;
     }
     svg_to_png(&svg, path)

@@ -151,8 +151,8 @@ pub struct WorldParams {
     pub table_base: u32,
     /// Its bucket count - 1 (a power of two).
     pub table_mask: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// 1: the rolling torque keeps its normal (torsion) part (EDEM); 0: removed (LIGGGHTS).
+    pub rolling_torsion: u32,
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
     /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).
@@ -493,7 +493,7 @@ fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, Str
         clamp_attractive: u32::from(w.options.clamp_attractive),
         table_base: slot.table_base,
         table_mask: slot.table_mask,
-        _pad: 0,
+        rolling_torsion: u32::from(w.options.rolling_torsion),
         seed_seed: pair(&w.seed_seed),
         seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),

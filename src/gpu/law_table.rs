@@ -71,7 +71,10 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
         data.push(i.v_rel.extend(i.r_eff));
         data.push(i.w_rel.extend(i.m_eff));
         data.push(Vec4::new(i.lever1, i.radius1, r2, i.dt));
-        data.push(c.history.extend(0.0));
+        data.push(
+            c.history
+                .extend(if c.options.rolling_torsion { 1.0 } else { 0.0 }),
+        );
         data.push(Vec4::new(
             c.pair.e_star,
             c.pair.g_star,

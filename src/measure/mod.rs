@@ -2,5 +2,6 @@
 //! (section 2.3 of ../shared/seeds/000_270b0b7dd631360a.txt), for simulations (rendered
 //! silhouettes) and photographs alike.
 
+pub mod bed;
 pub mod repose;
 pub mod silhouette;

@@ -102,6 +102,9 @@ impl PairParams {
 pub struct LawOptions {
     /// Which radius the rolling torque uses.
     pub rolling_radius: RollingRadius,
+    /// Keep the rolling torque's component along the normal (EDEM); `false` removes it
+    /// (LIGGGHTS's CDT default: rolling resistance without torsion resistance).
+    pub rolling_torsion: bool,
     /// Clamp the damped normal force at zero (EDEM does not).
     pub clamp_attractive: bool,
 }
@@ -206,6 +209,9 @@ pub fn hertz_mindlin(
             }
         };
         rolling_torque = -p.mu_r * f_n.abs() * r * (inp.w_rel / w);
+        if !opt.rolling_torsion {
+            rolling_torque -= rolling_torque.dot(n) * n;
+        }
     }
     // Cohesion: attraction k pi R* delta along -n, after the friction and rolling limits.
     let f_n = f_n - p.cohesion * std::f32::consts::PI * inp.r_eff * inp.overlap;
@@ -258,6 +264,7 @@ mod tests {
         };
         let opt = LawOptions {
             rolling_radius: RollingRadius::ContactDistance,
+            rolling_torsion: true,
             clamp_attractive: false,
         };
         let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f64).sqrt() * (2.0e-4f64).powf(1.5);
@@ -274,5 +281,48 @@ mod tests {
             moist.normal_force
         );
         assert!((f64::from(moist.force.z) - want).abs() < 1e-5 * hertz);
+    }
+
+    /// The rolling torque with and without its torsion part: with, it is -mu_r |F_n| R
+    /// times the unit relative rotation (EDEM's CDT); without, the component along the
+    /// normal is gone and the rolling part is unchanged (LIGGGHTS's CDT default).
+    #[test]
+    fn torsion_off_removes_only_the_normal_part_of_the_rolling_torque() {
+        let p = PairParams {
+            e_star: 2.4e6,
+            g_star: 0.9e6,
+            beta: beta(0.3),
+            mu_s: 0.7,
+            mu_r: 0.4,
+            cohesion: 0.0,
+        };
+        let inp = ContactInput {
+            normal: Vec3::Z,
+            overlap: 2.0e-4,
+            r_eff: 1.2e-3,
+            m_eff: 3.0e-5,
+            v_rel: Vec3::ZERO,
+            // Rolling about x and spinning about the normal z: |w| = 5 rad/s.
+            w_rel: Vec3::new(3.0, 0.0, 4.0),
+            lever1: 2.3e-3,
+            radius1: 2.4e-3,
+            radius2: 2.4e-3,
+            dt: 1e-5,
+        };
+        let law = |torsion: bool| {
+            let opt = LawOptions {
+                rolling_radius: RollingRadius::ContactDistance,
+                rolling_torsion: torsion,
+                clamp_attractive: false,
+            };
+            let mut history = Vec3::ZERO;
+            hertz_mindlin(&inp, &p, &opt, &mut history)
+        };
+        let (with, without) = (law(true), law(false));
+        let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f32).sqrt() * (2.0e-4f32).powf(1.5);
+        let m = 0.4 * hertz * 2.3e-3;
+        let tol = 1e-5 * m;
+        assert!((with.rolling_torque - Vec3::new(-0.6 * m, 0.0, -0.8 * m)).length() < tol);
+        assert!((without.rolling_torque - Vec3::new(-0.6 * m, 0.0, 0.0)).length() < tol);
     }
 }

@@ -87,6 +87,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     );
     let opt = LawOptions {
         rolling_radius: s.effects.rolling_friction.radius,
+        rolling_torsion: s.effects.rolling_friction.torsion,
         clamp_attractive: s.contact.clamp_attractive_normal_force,
     };
     let n = s.effects.shape.spheres_per_seed;
@@ -154,6 +155,8 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         .fold(f64::INFINITY, f64::min)
         * size_scale;
     let mut max_sphere_radius = 0.0f64;
+    // The largest seed's bounding radius (centre of mass to the farthest sphere surface), m.
+    let mut max_bound = 0.0f64;
     for l in [p.length.min, p.length.max] {
         for wd in [p.width.min, p.width.max] {
             for t in [p.thickness.min, p.thickness.max] {
@@ -163,6 +166,8 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
                     .map_err(|e| e.to_string())?;
                 for e in &tpl.elements {
                     max_sphere_radius = max_sphere_radius.max(f64::from(e.radius));
+                    let reach = Vec3::from_array(e.offset).length() + e.radius;
+                    max_bound = max_bound.max(f64::from(reach));
                 }
             }
         }
@@ -214,7 +219,11 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     let region = Region::Cylinder {
         axis: [0.0, 0.0],
         z0: h + rig.factory.drop_height.unwrap_or(0.001) as f32,
-        radius: rig.factory.region_radius.map_or(ri, |r| r as f32),
+        radius: rig
+            .factory
+            .region_radius
+            .unwrap_or_else(|| default_region_radius(f64::from(ri), max_bound * size_scale))
+            as f32,
         height: region_h,
     };
     let mut factory = Factory::new(
@@ -243,6 +252,23 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     })
 }
 
+/// The factory region's radius when `rig.factory.region_radius` is not set, m: the bore's
+/// radius less one seed size (the largest seed's bounding diameter `2 bound`), so that a
+/// seed knocked sideways in the air above the rim by up to a seed's size still falls into
+/// the bore instead of onto the rim or over it (issue 14 item 9: with the region as wide
+/// as the bore, 32-107 of 1400 spheres spilled in a 250 mm cylinder, in gpudem and in
+/// LIGGGHTS alike). Where that leaves no room for a seed's centre (a bore narrower than
+/// about two seed sizes, e.g. the quick rig), the region is the bore itself and spilled
+/// seeds are reported as such.
+pub fn default_region_radius(inner_radius: f64, bound: f64) -> f64 {
+    let narrowed = inner_radius - 2.0 * bound;
+    if narrowed - bound >= bound {
+        narrowed
+    } else {
+        inner_radius
+    }
+}
+
 impl Rig {
     /// Move the world out (for an engine to step), leaving an empty one with the same
     /// settings in its place.
@@ -262,6 +288,45 @@ mod tests {
             .modified(|s| s.effects.shape.match_ = m)
             .unwrap();
         build(&cfg, 1).unwrap()
+    }
+
+    fn region_radius(r: &Rig) -> f32 {
+        match r.factory.region {
+            Region::Cylinder { radius, .. } => radius,
+            Region::Box { .. } => panic!("the rig's factory is a cylinder"),
+        }
+    }
+
+    /// The factory's default region is a seed size inside the bore where the bore is wide
+    /// enough (the paper's 33 mm: 16.5 mm less the largest seed's bounding diameter, 2 x
+    /// 3.44 mm), the bore itself where it is not (the quick rig's 16.3 mm), and an explicit
+    /// `region_radius` (a funnel) wins over both.
+    #[test]
+    fn the_factory_region_keeps_a_seed_size_inside_a_wide_bore_only() {
+        let wide = build(&Config::embedded_default(), 1).unwrap();
+        let r = f64::from(region_radius(&wide));
+        let ri = f64::from(wide.inner_radius);
+        assert!((ri - 0.0165).abs() < 1e-9);
+        // 2 x the bounding radius of a 6.88 x 5.53 x 4.02 mm seed (half its length plus a
+        // little: its end spheres reach the ends of the ellipse).
+        assert!(
+            (ri - r) > 6.5e-3 && (ri - r) < 7.5e-3,
+            "region {r} in bore {ri}"
+        );
+        let quick_cfg = Config::embedded_default()
+            .modified(crate::scene::quick::apply)
+            .unwrap();
+        let quick = build(&quick_cfg, 1).unwrap();
+        assert_eq!(region_radius(&quick), quick.inner_radius);
+        let funnel = Config::embedded_default()
+            .modified(|s| s.rig.factory.region_radius = Some(0.012))
+            .unwrap();
+        assert_eq!(region_radius(&build(&funnel, 1).unwrap()), 0.012);
+        // The rule itself: narrowed by 2 bound while the centre keeps a disc of radius
+        // bound; else the bore.
+        assert_eq!(default_region_radius(0.0165, 0.002), 0.0125);
+        assert_eq!(default_region_radius(0.012, 0.003), 0.006);
+        assert_eq!(default_region_radius(0.0119, 0.003), 0.0119);
     }
 
     /// The three mass rules on the paper's seed (52.5 mg measured, 878 kg/m^3): extents

@@ -87,6 +87,41 @@ fn pipeline_matches_cpu_reference_with_cohesion_on() {
     assert!(r.pass, "parity with cohesion failed");
 }
 
+/// The one-step and trajectory checks over 24 seeds of two scenes (the paper's config,
+/// 300 clumps, and the quick rig's, 100 clumps; issue 15 saw seed 6 and the quick config
+/// fail once): a tolerance that fits only some seeds' loads fails here. Each seed's checks
+/// are printed on failure.
+#[test]
+fn parity_holds_over_a_sweep_of_seeds_and_two_scenes() {
+    let Some(ctx) = common::gpu_or_skip("parity_holds_over_a_sweep_of_seeds_and_two_scenes") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let quick = Config::load(Path::new("configs/ginseng_repose_quick.toml")).expect("quick config");
+    let mut failed = Vec::new();
+    for (name, cfg, clumps) in [("paper", paper(), 300), ("quick", quick, 100)] {
+        for seed in 1..=24 {
+            let r = parity::dem(
+                &ctx,
+                &pipes,
+                &cfg,
+                &DemParityOptions {
+                    clumps,
+                    warmup: 300,
+                    steps: 100,
+                    seed,
+                },
+            )
+            .expect("parity runs");
+            if !r.pass {
+                print_checks(&r);
+                failed.push(format!("{name} seed {seed}"));
+            }
+        }
+    }
+    assert!(failed.is_empty(), "parity failed for {failed:?}");
+}
+
 /// The rolling form of LIGGGHTS's CDT (the peer comparison's): the effective radius
 /// R1 R2 / (R1 + R2) and no torsion part. Both options reach the shader through the world
 /// parameters; a flag lost on the way fails the one-step torque check.

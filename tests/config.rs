@@ -452,3 +452,52 @@ fn the_quick_config_is_the_one_quick_rig_of_calibrate_and_diagnose() {
     assert_eq!(quick.scene().effects, full.scene().effects);
     assert_eq!(quick.scene().measured, full.scene().measured);
 }
+
+/// The config hash is taken over gpudem's own canonical form, not over a crate's
+/// formatting: the same scene spelled differently (comments, blank lines, number
+/// spelling, a table moved) hashes the same; any value change, or an option set away
+/// from its default, changes it; and the form of a fixed file is pinned, so that a change
+/// to the form (which re-identifies every stored run) cannot pass unnoticed.
+#[test]
+fn the_config_hash_is_canonical_versioned_and_pinned() {
+    let text = std::fs::read_to_string("tests/data/tiny_calibration.toml").unwrap();
+    let base = Config::from_toml_str(&text, "tiny").unwrap();
+    // Another spelling of the same scene: comments and blank lines gone, 0.2 written as
+    // 2e-1, the [simulation] table moved from the top to the end.
+    let mut lines: Vec<String> = text
+        .lines()
+        .filter(|l| !l.trim_start().starts_with('#') && !l.trim().is_empty())
+        .map(|l| l.split(" #").next().unwrap().trim_end().to_string())
+        .collect();
+    let start = lines
+        .iter()
+        .position(|l| l == "[simulation]")
+        .expect("a [simulation] table");
+    let end = lines[start + 1..]
+        .iter()
+        .position(|l| l.starts_with('['))
+        .map_or(lines.len(), |k| start + 1 + k);
+    let table: Vec<String> = lines.drain(start..end).collect();
+    let respelled: Vec<String> = lines
+        .into_iter()
+        .chain(table)
+        .map(|l| l.replace("window_low = 0.2", "window_low = 2e-1"))
+        .collect();
+    assert!(respelled.iter().any(|l| l == "window_low = 2e-1"));
+    let other = Config::from_toml_str(&respelled.join("\n"), "tiny respelled").unwrap();
+    assert_eq!(other.scene(), base.scene());
+    assert_eq!(other.hash_hex(), base.hash_hex());
+    assert!(base.canonical_form().starts_with("gpudem-config-v1\n{"));
+    let changed = base
+        .modified(|s| s.interactions.seed_seed.restitution += 1e-6)
+        .unwrap();
+    assert_ne!(changed.hash_hex(), base.hash_hex());
+    let torsion = base
+        .modified(|s| s.effects.rolling_friction.torsion = false)
+        .unwrap();
+    assert_ne!(torsion.hash_hex(), base.hash_hex());
+    // Pinned: the canonical form of tests/data/tiny_calibration.toml. A deliberate change
+    // to the file or to the form updates this value (and bumps CONFIG_HASH_VERSION for
+    // the form).
+    assert_eq!(base.hash_hex(), "52dffc229e7dcc19");
+}

@@ -696,10 +696,74 @@ impl Config {
         parameter_mut(&mut s, path).map(|v| *v)
     }
 
-    /// A stable 64-bit FNV-1a hash of the canonical TOML form, to tie results to a config.
+    /// A stable 64-bit FNV-1a hash of [`Config::canonical_form`], to tie results (run
+    /// stores, `result.json`) to a config: the same scene gives the same hash whatever its
+    /// file's layout, comments, key order or number spelling, and whatever the TOML or JSON
+    /// crates' formatting.
     pub fn hash_hex(&self) -> String {
-        let canon = toml::to_string(&self.scene).expect("scene serialises");
-        format!("{:016x}", crate::util::fnv1a64(canon.as_bytes()))
+        format!(
+            "{:016x}",
+            crate::util::fnv1a64(self.canonical_form().as_bytes())
+        )
+    }
+
+    /// The scene in a canonical form of gpudem's own: a version line
+    /// (`gpudem-config-v{CONFIG_HASH_VERSION}`), then the serialised scene as JSON with the
+    /// keys of every table sorted, no whitespace, integers in decimal and floats in Rust's
+    /// shortest round-trip exponent form (`1.66e6`). Defaults that are not serialised
+    /// (options added later) stay out of it, so older configs keep their identity.
+    pub fn canonical_form(&self) -> String {
+        let v = serde_json::to_value(&self.scene).expect("scene serialises");
+        let mut out = format!("gpudem-config-v{CONFIG_HASH_VERSION}\n");
+        canonical_json(&v, &mut out);
+        out
+    }
+}
+
+/// Version of [`Config::canonical_form`]; change it only with the form (every stored run
+/// identity changes with it).
+pub const CONFIG_HASH_VERSION: u32 = 1;
+
+fn canonical_json(v: &serde_json::Value, out: &mut String) {
+    use serde_json::Value;
+    match v {
+        Value::Null => out.push_str("null"),
+        Value::Bool(b) => out.push_str(if *b { "true" } else { "false" }),
+        Value::Number(n) => {
+            if let Some(i) = n.as_i64() {
+                out.push_str(&i.to_string());
+            } else if let Some(u) = n.as_u64() {
+                out.push_str(&u.to_string());
+            } else {
+                let f = n.as_f64().expect("a JSON number is i64, u64 or f64");
+                out.push_str(&format!("{f:e}"));
+            }
+        }
+        Value::String(s) => out.push_str(&serde_json::Value::String(s.clone()).to_string()),
+        Value::Array(a) => {
+            out.push('[');
+            for (k, x) in a.iter().enumerate() {
+                if k > 0 {
+                    out.push(',');
+                }
+                canonical_json(x, out);
+            }
+            out.push(']');
+        }
+        Value::Object(m) => {
+            let mut keys: Vec<&String> = m.keys().collect();
+            keys.sort();
+            out.push('{');
+            for (k, key) in keys.iter().enumerate() {
+                if k > 0 {
+                    out.push(',');
+                }
+                out.push_str(&serde_json::Value::String((*key).clone()).to_string());
+                out.push(':');
+                canonical_json(&m[*key], out);
+            }
+            out.push('}');
+        }
     }
 }
 

@@ -7,7 +7,8 @@
 //! the maximum simulated time; (5) measure the repose angle from side-view silhouettes
 //! (the paper's image pipeline) and directly from particle positions.
 //!
-//! "At rest": mean kinetic energy per seed below `simulation.rest_kinetic_energy_per_seed`,
+//! "At rest": mean translational kinetic energy per seed below
+//! `simulation.rest_kinetic_energy_per_seed`,
 //! checked every 100 steps, and at least 0.05 s after the phase began.
 //!
 //! Both engines run these phases through the [`Sim`] trait: the host looks at the world
@@ -46,7 +47,7 @@ pub struct UnfinishedRun {
     pub seeds_placed: u32,
     /// Seeds asked for and not placed (yet).
     pub seeds_not_placed: u32,
-    /// Mean kinetic energy per seed at the end, J.
+    /// Mean translational kinetic energy per seed at the end, J (the at-rest measure).
     pub mean_kinetic_energy_per_seed_j: f64,
     /// Steps.
     pub steps: u64,
@@ -193,11 +194,13 @@ impl Progress {
     }
 }
 
+/// Mean translational kinetic energy per seed, J: the at-rest measure (see
+/// `Simulation::rest_kinetic_energy_per_seed` for why rotation is left out).
 fn mean_ke(w: &World) -> f64 {
     if w.bodies.is_empty() {
         0.0
     } else {
-        w.kinetic_energy() / w.bodies.len() as f64
+        w.translational_kinetic_energy() / w.bodies.len() as f64
     }
 }
 
@@ -240,7 +243,7 @@ pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Opti
     crate::measure::bed::angle_from_positions(&spheres, axis, lo, hi)
 }
 
-/// A settling phase whose budget ends with the mean kinetic energy per seed below this
+/// A settling phase whose budget ends with the mean translational kinetic energy per seed below this
 /// many times the rest criterion is creeping, not flowing: the run moves on (the fill) or
 /// measures the pile as it stands, with a warning. Above it the run is not valid.
 /// (10 x 1e-9 J is a 52.5 mg seed moving at ~0.6 mm/s.)
@@ -248,7 +251,7 @@ pub const CREEP_FACTOR: f64 = 10.0;
 
 /// How a settling phase of `what` ("fill", "pile") ended: at rest (`Ok(None)`), creeping
 /// (`Ok(Some(warning))`: the run goes on and `then` says how), or still flowing (`Err`
-/// with why: the run is not valid). `ke`: mean kinetic energy per seed, J; `rest`: the
+/// with why: the run is not valid). `ke`: mean translational kinetic energy per seed, J; `rest`: the
 /// rest criterion, J; `by`: what ended the phase.
 fn settling_verdict(
     what: &str,
@@ -262,11 +265,11 @@ fn settling_verdict(
         Ok(None)
     } else if ke < CREEP_FACTOR * rest {
         Ok(Some(format!(
-            "the {what} was still creeping when its settling ended ({by}): mean kinetic energy per seed {ke:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; {then}"
+            "the {what} was still creeping when its settling ended ({by}): mean translational kinetic energy per seed {ke:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; {then}"
         )))
     } else {
         Err(format!(
-            "the {what} was still flowing (mean kinetic energy per seed {ke:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)"
+            "the {what} was still flowing (mean translational kinetic energy per seed {ke:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)"
         ))
     }
 }
@@ -529,7 +532,7 @@ pub fn run_repose_on<S: Sim>(
                     .map(|b| b.vel.length())
                     .fold(0.0f32, f32::max);
                 log::debug!(
-                    "{phase}: t = {:.3} s, mean KE per seed {:.3e} J, fastest seed {fastest:.4} m/s",
+                    "{phase}: t = {:.3} s, mean translational KE per seed {:.3e} J, fastest seed {fastest:.4} m/s",
                     w.time,
                     mean_ke(w),
                 );

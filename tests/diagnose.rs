@@ -61,17 +61,24 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
         );
     }
     assert_eq!(res[0].named, None, "null case: {}", res[0].outcome);
+    // The hidden effect must be named: "not identifiable" would pass the self-test's own
+    // rule, but this design (4 conditions, 3 replicates, k = 1e5 J/m^3) is sized so that
+    // cohesion is identifiable, and a test that passes without the name proves nothing.
+    assert_eq!(
+        res[1].named.as_deref(),
+        Some("cohesion"),
+        "hidden cohesion not named: {}",
+        res[1].outcome
+    );
     assert!(res[1].pass, "hidden cohesion: {}", res[1].outcome);
-    if res[1].named.as_deref() == Some("cohesion") {
-        let (b, a) = (
-            res[1].chi2_per_dof_before.unwrap(),
-            res[1].chi2_per_dof_after.unwrap(),
-        );
-        assert!(a < b, "the gap did not shrink: chi2/dof {b} -> {a}");
-        let aug = dir.join("cohesion").join("model_augmented.toml");
-        let cfg = Config::load(&aug).expect("the augmented model loads");
-        assert!(cfg.scene().effects.cohesion.enabled);
-    }
+    let (b, a) = (
+        res[1].chi2_per_dof_before.unwrap(),
+        res[1].chi2_per_dof_after.unwrap(),
+    );
+    assert!(a < b, "the gap did not shrink: chi2/dof {b} -> {a}");
+    let aug = dir.join("cohesion").join("model_augmented.toml");
+    let cfg = Config::load(&aug).expect("the augmented model loads");
+    assert!(cfg.scene().effects.cohesion.enabled);
     // The JSON the checks read.
     let j: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("cohesion").join("diagnosis.json")).unwrap(),

@@ -16,7 +16,10 @@ out = sys.argv[1]
 
 
 def gpudem(path):
-    r = json.load(open(path))
+    try:
+        r = json.load(open(path))
+    except (OSError, ValueError):
+        return "missing"
     if not r.get("valid", False):
         return None
     return dict(angle=r["repose_angle_deg"], pos=r.get("angle_from_positions_deg"),
@@ -54,7 +57,9 @@ for torsion in ("on", "off"):
         runs = []
         for p in sorted(glob.glob(os.path.join(out, f"{code}_torsion_{torsion}_*"))):
             if code == "gpudem" and p.endswith(".json"):
-                runs.append((p, gpudem(p)))
+                r = gpudem(p)
+                if r != "missing":
+                    runs.append((p, r))
             elif code == "liggghts" and os.path.isdir(p):
                 runs.append((p, liggghts(p)))
         rows[(code, torsion)] = runs

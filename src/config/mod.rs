@@ -56,7 +56,11 @@ pub struct Simulation {
     pub time_step_rayleigh_fraction: f64,
     /// Hard limit on simulated time, s.
     pub max_time: f64,
-    /// At-rest criterion: mean kinetic energy per seed below this, J.
+    /// At-rest criterion: mean translational kinetic energy per seed below this, J.
+    /// (Rotation is left out: under CDT rolling friction a resting seed's angular
+    /// velocity reverses every step by mu_r F_n R dt / I, several rad/s under a deep bed's
+    /// loads, which holds ~1e-9 J per seed of rotational energy in a bed whose seeds do not
+    /// move; a seed that flows or rolls translates.)
     pub rest_kinetic_energy_per_seed: f64,
     /// Longest the fill may take to come to rest once its last seed is in, s (default
     /// [`DEFAULT_SETTLE_TIME`]). A fill still moving then ends the run, as not valid.

@@ -379,6 +379,14 @@ impl World {
         self.bodies.iter().map(Body::kinetic_energy).sum()
     }
 
+    /// Total translational kinetic energy, J.
+    pub fn translational_kinetic_energy(&self) -> f64 {
+        self.bodies
+            .iter()
+            .map(|b| 0.5 * f64::from(b.mass) * f64::from(b.vel.length_squared()))
+            .sum()
+    }
+
     /// Compute forces and torques on every body (world frame) for the current state,
     /// updating the contact history.
     pub fn compute_forces(&mut self) {

@@ -23,13 +23,29 @@ fn probe_fill_energy() {
             let r = b.kinetic_energy() - t;
             top = top.max(f64::from(b.pos.z));
             if b.pos.x.hypot(b.pos.y) > ri - 0.0045 {
-                tw += t; rw += r; nw += 1;
+                tw += t;
+                rw += r;
+                nw += 1;
             } else {
-                ti += t; ri_ += r; ni += 1;
+                ti += t;
+                ri_ += r;
+                ni += 1;
             }
         }
-        let maxb = w.bodies.iter().map(|b| b.kinetic_energy()).fold(0.0, f64::max);
-        eprintln!("t {:.1}: wall {nw} trans {:.2e} rot {:.2e} | interior {ni} trans {:.2e} rot {:.2e} | max {:.2e} top {:.1} mm",
-            (k + 1) as f64 * 0.1, tw / nw.max(1) as f64, rw / nw.max(1) as f64, ti / ni.max(1) as f64, ri_ / ni.max(1) as f64, maxb, top * 1000.0);
+        let maxb = w
+            .bodies
+            .iter()
+            .map(|b| b.kinetic_energy())
+            .fold(0.0, f64::max);
+        eprintln!(
+            "t {:.1}: wall {nw} trans {:.2e} rot {:.2e} | interior {ni} trans {:.2e} rot {:.2e} | max {:.2e} top {:.1} mm",
+            (k + 1) as f64 * 0.1,
+            tw / nw.max(1) as f64,
+            rw / nw.max(1) as f64,
+            ti / ni.max(1) as f64,
+            ri_ / ni.max(1) as f64,
+            maxb,
+            top * 1000.0
+        );
     }
 }

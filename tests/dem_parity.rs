@@ -207,7 +207,7 @@ fn gpu_and_cpu_repose_angles_agree_statistically_on_the_tiny_rig() {
         return;
     };
     let pipes = DemPipelines::new(&ctx).expect("pipelines");
-    // Reduced for CI: the 30-seed fixture, 8 replicates per engine (the full check is
+    // Reduced for CI: the 30-seed fixture, 24 replicates per engine (the full check is
     // `gpudem parity --statistical`, quick profile, margins 1.5 deg and 3 %). What CI can
     // afford resolves little: 8 replicates each of the 30-seed pile gave angles of 20-41 deg
     // and bulk densities of 250-383 kg/m^3, and a 90 % interval of the difference of
@@ -216,12 +216,17 @@ fn gpu_and_cpu_repose_angles_agree_statistically_on_the_tiny_rig() {
     // replicates each could not be shown). This guards against a gross engine bias (a wrong
     // law, a lost contact class), not against a degree; the TOST itself is checked against
     // a worked example in src/parity.rs.
+    // 24 replicates, not 8: after the rest criterion moved to translational energy (an
+    // unrelated change, same physics on both engines), 8 replicates gave a 90 % interval
+    // of [-10.4, 0.8] deg: 8 resolve about +-10 deg, no better than the margin, so the test
+    // passed or failed on chance. With 24 (about 45 s here) the interval's half-width is
+    // about 3-4 deg plus the observed difference.
     let cfg = Config::load(Path::new("tests/data/tiny_calibration.toml")).expect("fixture");
     let margins = parity::Margins {
         angle_deg: 10.0,
         bulk_fraction: 0.15,
     };
-    let r = parity::statistical(&ctx, &pipes, &cfg, 8, 11, margins).expect("runs");
+    let r = parity::statistical(&ctx, &pipes, &cfg, 24, 11, margins).expect("runs");
     for c in &r.checks {
         eprintln!(
             "{}: {:.3} (tol {:.3}) {}",

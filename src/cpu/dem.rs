@@ -18,36 +18,10 @@
 use crate::physics::contact::{ContactInput, LawOptions, PairParams, hertz_mindlin};
 use crate::scene::template::ClumpTemplate;
 use glam::{Quat, Vec3};
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
 
-/// A multiplicative hasher for small integer keys (cells, sphere-id pairs): the default
-/// SipHash is DoS-resistant but several times slower, and these keys are not adversarial.
-#[derive(Default, Clone, Copy)]
-pub struct IntHasher(u64);
-
-impl Hasher for IntHasher {
-    fn finish(&self) -> u64 {
-        self.0
-    }
-    fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.write_u64(u64::from(*b));
-        }
-    }
-    fn write_u32(&mut self, v: u32) {
-        self.write_u64(u64::from(v));
-    }
-    fn write_i32(&mut self, v: i32) {
-        self.write_u64(v as u32 as u64);
-    }
-    fn write_u64(&mut self, v: u64) {
-        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
-    }
-}
-
-/// HashMap with [`IntHasher`].
-pub type IntMap<K, V> = HashMap<K, V, BuildHasherDefault<IntHasher>>;
+/// HashMap for small integer keys (cells, sphere-id pairs): rustc-hash's Fx hash, several
+/// times faster than the default SipHash, whose DoS resistance these keys do not need.
+pub type IntMap<K, V> = rustc_hash::FxHashMap<K, V>;
 
 /// A wall (aluminium in the paper's rig).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,8 +1,10 @@
 //! `gpudem calibrate` against two responses: the repose angle of the lifting cylinder and
 //! the bulk density of the bulk-density test (`calibration.bulk_density_rig`), a surface
 //! for each and the optimum by Derringer-Suich desirability. Uses the 30-seed fixture
-//! (tests/data/tiny_calibration.toml) with a 30-seed, 11 mm bulk-density rig added: a test
-//! of the chain's wiring, not of calibrated values.
+//! (tests/data/tiny_calibration.toml) with a 45-seed, 11 mm bulk-density rig added: a test
+//! of the chain's wiring, not of calibrated values. (With 30 seeds the container filled
+//! to within a seed of its rim: a design point with a dense packing did not overflow, and
+//! its bulk test was refused as not struck off.)
 
 use std::process::Command;
 
@@ -29,7 +31,7 @@ lift_speed = 0.05
 plate_size = 0.08
 
 [calibration.bulk_density_rig.factory]
-count = 30
+count = 45
 rate = 5000.0
 region_radius = 0.0045
 drop_height = 0.01

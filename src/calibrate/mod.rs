@@ -236,6 +236,25 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (mean, std)
 }
 
+/// The CCD range of one factor, in actual units: `range` (the steepest path's) where its
+/// axial points (centre +- `alpha` half-widths) stay inside `limits` (the factor's
+/// screening range, the region the paper's Tables 6-7 call plausible), else narrowed and
+/// moved inward until they do (an inscribed CCD: the axial points at the limits at most).
+/// A rotatable CCD's axial points leave its cube by alpha = 1.68 (3 factors); around a
+/// centre near a limit they could reach values the material cannot take or the explicit
+/// integration cannot bear (a seed-seed restitution of 0.015 blew up a bulk run at 77 m/s).
+pub fn inscribed_range(range: (f64, f64), limits: (f64, f64), alpha: f64) -> (f64, f64) {
+    let (lo, hi) = (limits.0.min(limits.1), limits.0.max(limits.1));
+    let mut h = (range.1 - range.0).abs() / 2.0;
+    let mut c = (range.0 + range.1) / 2.0;
+    if c - alpha * h >= lo && c + alpha * h <= hi {
+        return range;
+    }
+    h = h.min((hi - lo) / (2.0 * alpha));
+    c = c.clamp(lo + alpha * h, hi - alpha * h);
+    (c - h, c + h)
+}
+
 impl<'a> Chain<'a> {
     /// Record a stage's judgement of its evidence, in the report and the JSON.
     fn judge(&mut self, stage: &str, check: &str, passed: bool, detail: String) {
@@ -675,14 +694,41 @@ impl<'a> Chain<'a> {
     /// response's surface is not supported and its pure-error standard error per design
     /// point is above the response's target, up to `calibration.max_ccd_replicates`:
     /// one quadratic model per response, fitted to every replicate's runs.
-    fn ccd(&mut self, chosen: &[String], ranges: &[(f64, f64)]) -> anyhow::Result<Vec<Analysis>> {
+    /// Returns the surfaces and the ranges they were fitted in: the steepest path's ranges,
+    /// narrowed where an axial point would leave a factor's screening range
+    /// ([`inscribed_range`]).
+    fn ccd(
+        &mut self,
+        chosen: &[String],
+        ranges: &[(f64, f64)],
+    ) -> anyhow::Result<(Vec<Analysis>, Vec<(f64, f64)>)> {
         let sel = self.selected(chosen);
         let ccd = design::central_composite(sel.len(), Alpha::Rotatable, 9)?;
         let max_reps = self.cfg.scene().calibration.max_ccd_replicates.max(1);
+        let alpha = ccd.alpha.unwrap_or(1.0);
         self.md.push_str(&format!(
-            "## 3. Rotatable central composite design (alpha {:.4}, 9 centre points with different seeds)\n\n",
-            ccd.alpha.unwrap_or(0.0)
+            "## 3. Rotatable central composite design (alpha {alpha:.4}, 9 centre points with different seeds)\n\n"
         ));
+        let mut inscribed = Vec::new();
+        for (f, r) in sel.iter().zip(ranges) {
+            let n = inscribed_range(*r, (f.low, f.high), alpha);
+            if n != *r {
+                self.md.push_str(&format!(
+                    "- {}: the steepest path's range [{:.4}, {:.4}] would put an axial point at {:.4} or {:.4}, outside its screening range [{:.4}, {:.4}]; the design is inscribed there: range [{:.4}, {:.4}], axial points at its screening limits at most.\n",
+                    f.symbol,
+                    r.0,
+                    r.1,
+                    (r.0 + r.1) / 2.0 - alpha * (r.1 - r.0) / 2.0,
+                    (r.0 + r.1) / 2.0 + alpha * (r.1 - r.0) / 2.0,
+                    f.low,
+                    f.high,
+                    n.0,
+                    n.1
+                ));
+            }
+            inscribed.push(n);
+        }
+        let ranges = &inscribed[..];
         let (mut points, mut coded) = (Vec::new(), Vec::new());
         let mut reps = 0u32;
         let (analyses, verdicts) = loop {
@@ -828,8 +874,8 @@ impl<'a> Chain<'a> {
             .zip(&verdicts)
             .map(|((r, a), v)| serde_json::json!({"response": r.name(), "analysis": a, "supported": v.0, "standard_error_per_point": v.1, "standard_error_target": v.2}))
             .collect();
-        self.stages.push(serde_json::json!({"stage": "ccd", "runs": points, "replicates": reps, "analysis": analyses[0], "responses": per_response}));
-        Ok(analyses)
+        self.stages.push(serde_json::json!({"stage": "ccd", "runs": points, "replicates": reps, "analysis": analyses[0], "responses": per_response, "ranges": ranges}));
+        Ok((analyses, inscribed))
     }
 
     /// The optimum (actual units, by symbol) and the predictions there, per response.
@@ -1169,7 +1215,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
 
     let sc = chain.screening()?;
     let ranges = chain.steepest(&sc)?;
-    let analyses = chain.ccd(&sc.chosen, &ranges)?;
+    let (analyses, ranges) = chain.ccd(&sc.chosen, &ranges)?;
     let Optimum {
         actual: optimum,
         coded,
@@ -1325,4 +1371,34 @@ fn desirability_chart(
         path,
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::inscribed_range;
+
+    /// A range whose axial points fit is kept; one whose axial points would cross a limit
+    /// is moved inward (and narrowed only when the limits cannot hold 2 alpha half-widths),
+    /// so that centre +- alpha half-widths lies inside the limits.
+    #[test]
+    fn a_ccd_range_is_inscribed_in_the_screening_limits() {
+        let a = 1.6818;
+        assert_eq!(inscribed_range((0.3, 0.4), (0.1, 0.6), a), (0.3, 0.4));
+        // Restitution near its lower limit (the case that blew up): centre 0.12, half 0.06
+        // puts an axial point at 0.019.
+        let (l, h) = inscribed_range((0.06, 0.18), (0.1, 0.6), a);
+        let (c, w) = ((l + h) / 2.0, (h - l) / 2.0);
+        assert!(
+            (w - 0.06).abs() < 1e-12,
+            "width kept when the limits hold it"
+        );
+        assert!(
+            (c - a * w - 0.1).abs() < 1e-12,
+            "lower axial point at the limit"
+        );
+        // A range wider than the limits allow: narrowed to (hi - lo) / (2 alpha).
+        let (l, h) = inscribed_range((0.0, 1.0), (0.2, 0.4), a);
+        assert!(((h - l) / 2.0 - 0.2 / (2.0 * a)).abs() < 1e-12);
+        assert!(((l + h) / 2.0 - 0.3).abs() < 1e-12);
+    }
 }

@@ -236,6 +236,9 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     (mean, std)
 }
 
+/// Per factor: (low, high) in actual units.
+type Ranges = Vec<(f64, f64)>;
+
 /// The CCD range of one factor, in actual units: `range` (the steepest path's) where its
 /// axial points (centre +- `alpha` half-widths) stay inside `limits` (the factor's
 /// screening range, the region the paper's Tables 6-7 call plausible), else narrowed and
@@ -701,7 +704,7 @@ impl<'a> Chain<'a> {
         &mut self,
         chosen: &[String],
         ranges: &[(f64, f64)],
-    ) -> anyhow::Result<(Vec<Analysis>, Vec<(f64, f64)>)> {
+    ) -> anyhow::Result<(Vec<Analysis>, Ranges)> {
         let sel = self.selected(chosen);
         let ccd = design::central_composite(sel.len(), Alpha::Rotatable, 9)?;
         let max_reps = self.cfg.scene().calibration.max_ccd_replicates.max(1);

@@ -7,10 +7,20 @@ use gpudem::config::Config;
 
 /// The first `n` seeds a rig's factory inserts: (x, y, z, mass) of each.
 fn insertions(seed: u64, n: usize) -> Vec<[f64; 4]> {
-    let cfg = Config::embedded_default();
+    // The region as wide as the bore (0.0165 m): nothing is stepped here, so the inserted
+    // seeds stay where they were placed and the default region (a seed size narrower)
+    // would hold fewer than `n` of them.
+    let cfg = Config::embedded_default()
+        .modified(|s| s.rig.factory.region_radius = Some(0.0165))
+        .unwrap();
     let mut rig = gpudem::scene::rig::build(&cfg, seed).unwrap();
     let mut out = Vec::new();
     while rig.world.bodies.len() < n {
+        assert!(
+            !rig.factory.finished(),
+            "the factory gave up after {} seeds: its region cannot hold {n} unmoving seeds",
+            rig.world.bodies.len()
+        );
         rig.factory.update(&mut rig.world).unwrap();
         // Only the clock matters here (the factory inserts by time); the seeds are far
         // apart in the region and fall freely.

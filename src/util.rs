@@ -50,6 +50,9 @@ pub mod limits {
     pub const IMAGE_BYTES: u64 = 256 << 20;
     /// A run store (`runs.jsonl`): one line per run, a few kB each.
     pub const STORE_BYTES: u64 = 256 << 20;
+    /// A particle dump read by `measure-pile`: 1 GiB (a text snapshot of ~10 million
+    /// spheres).
+    pub const DUMP_BYTES: u64 = 1 << 30;
 }
 
 /// Why a file could not be read.

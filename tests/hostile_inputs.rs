@@ -103,6 +103,12 @@ fn every_command_refuses_unusable_input_with_exit_2() {
     let missing = format!("{afile}.missing");
     let tiff = format!("{}/x.tiff", d.display());
     let notapicture = write(&d, "notapicture.png", "text");
+    let notadump = write(&d, "notadump.txt", "x y z radius\n0 0 0 0.002\n");
+    let badradius = write(
+        &d,
+        "badradius.dump",
+        "ITEM: ATOMS id x y z radius\n1 0 0 0.01 0.002\n2 0 0 0.02 -0.001\n",
+    );
     let cases: Vec<(Vec<&str>, &str)> = vec![
         // Reads: only regular files, within a size limit.
         (
@@ -214,6 +220,16 @@ fn every_command_refuses_unusable_input_with_exit_2() {
         ),
         // A picture with no pile (was exit 1).
         (vec!["measure", &notapicture], "cannot read the picture"),
+        // measure-pile: not a dump, a bad value (its line named), a device.
+        (vec!["measure-pile", &notadump], "no `ITEM: ATOMS` line"),
+        (
+            vec!["measure-pile", &badradius],
+            "line 3: radius -0.001 must be > 0",
+        ),
+        (
+            vec!["measure-pile", "/dev/zero"],
+            "is a character device, not a regular file",
+        ),
     ];
     let mut failures = Vec::new();
     for (args, expect) in &cases {

@@ -54,8 +54,8 @@ pub fn measure_pile_cmd(
     if let Some(dir) = out {
         crate::util::ensure_writable_dir(dir, "--out").map_err(CmdError::BadInput)?;
     }
-    let text = std::fs::read_to_string(dump)
-        .map_err(|e| CmdError::BadInput(format!("{}: {e}", dump.display())))?;
+    let text = crate::util::read_text_bounded(dump, crate::util::limits::DUMP_BYTES, "dump")
+        .map_err(|e| CmdError::BadInput(e.to_string()))?;
     let atoms = read_dump(&text, s.materials.seed.density)
         .map_err(|e| CmdError::BadInput(format!("{}: {e}", dump.display())))?;
     let spheres: Vec<(Vec3, f32)> = atoms.iter().map(|a| (a.pos, a.radius)).collect();

@@ -259,7 +259,8 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
 /// as the bore, 32-107 of 1400 spheres spilled in a 250 mm cylinder, in gpudem and in
 /// LIGGGHTS alike). Where that leaves no room for a seed's centre (a bore narrower than
 /// about two seed sizes, e.g. the quick rig), the region is the bore itself and spilled
-/// seeds are reported as such.
+/// seeds are reported as such. `inner_radius`: the bore's, m; `bound`: the largest seed's
+/// bounding radius (centre of mass to its farthest sphere surface), m.
 pub fn default_region_radius(inner_radius: f64, bound: f64) -> f64 {
     let narrowed = inner_radius - 2.0 * bound;
     if narrowed - bound >= bound {

@@ -237,12 +237,6 @@ pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
     crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
 }
 
-/// Angle from the world's sphere positions ([`crate::measure::bed::angle_from_positions`]).
-pub fn angle_from_positions(w: &World, axis: [f32; 2], lo: f64, hi: f64) -> Option<f64> {
-    let spheres: Vec<(Vec3, f32)> = w.spheres().iter().map(|(p, r, _)| (*p, *r)).collect();
-    crate::measure::bed::angle_from_positions(&spheres, axis, lo, hi)
-}
-
 /// A settling phase whose budget ends with the mean translational kinetic energy per seed below this
 /// many times the rest criterion is creeping, not flowing: the run moves on (the fill) or
 /// measures the pile as it stands, with a warning. Above it the run is not valid.
@@ -955,35 +949,6 @@ pub fn run_repose_batch_metered(
 #[cfg(test)]
 mod settling_tests {
     use super::*;
-
-    /// A cone of spheres at 30 deg with no sphere within 1.5 mm of the axis (a small pile's
-    /// empty centre bin) reads 30 deg; before the fix the empty first bin ended the profile.
-    #[test]
-    fn the_positions_angle_of_a_cone_with_an_empty_centre_bin() {
-        let cfg = Config::embedded_default();
-        let mut w = crate::scene::rig::build(&cfg, 1).unwrap().take_world();
-        let t = w.add_template(crate::scene::template::sphere_template(2e-4, 1000.0, 8));
-        let slope = 30f32.to_radians().tan();
-        for i in 0..74 {
-            let rho = 1.5e-3 + i as f32 * 0.25e-3;
-            for k in 0..8 {
-                let a = k as f32 * std::f32::consts::FRAC_PI_4 + rho * 100.0;
-                let z = 12e-3 - slope * rho;
-                w.add_body(
-                    t,
-                    glam::Vec3::new(rho * a.cos(), rho * a.sin(), z),
-                    glam::Quat::IDENTITY,
-                    glam::Vec3::ZERO,
-                    glam::Vec3::ZERO,
-                );
-            }
-        }
-        let a = angle_from_positions(&w, [0.0, 0.0], 0.2, 0.8).expect("an angle");
-        // 0.1 deg: every bin's highest top sits at its inner edge (samples every 0.25 mm),
-        // so the bins' offset from the cone is the same for all and the slope is kept;
-        // f32 positions.
-        assert!((a - 30.0).abs() < 0.1, "{a}");
-    }
 
     /// The three ways a settling phase ends, at the edges of the creep rule.
     #[test]

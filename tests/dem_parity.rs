@@ -20,6 +20,17 @@ fn print_checks(r: &gpudem::parity::ParityReport) {
     }
 }
 
+/// The parity options of these tests: `clumps` poured, 300 warm-up steps (loaded
+/// contacts and springs), then the one-step check and a `steps`-step trajectory.
+fn options(clumps: usize, steps: u32, seed: u64) -> DemParityOptions {
+    DemParityOptions {
+        clumps,
+        warmup: 300,
+        steps,
+        seed,
+    }
+}
+
 fn paper() -> Config {
     Config::load(Path::new("configs/ginseng_repose.toml")).expect("paper config")
 }
@@ -30,18 +41,7 @@ fn pipeline_matches_cpu_reference_for_one_step_and_a_300_step_pour() {
         return;
     };
     let pipes = DemPipelines::new(&ctx).expect("pipelines");
-    let r = parity::dem(
-        &ctx,
-        &pipes,
-        &paper(),
-        &DemParityOptions {
-            clumps: 500,
-            warmup: 300,
-            steps: 300,
-            seed: 3,
-        },
-    )
-    .expect("parity runs");
+    let r = parity::dem(&ctx, &pipes, &paper(), &options(500, 300, 3)).expect("parity runs");
     print_checks(&r);
     assert!(r.pass, "parity failed");
     // The one-step check must have seen loaded springs, or it proves nothing: its
@@ -71,18 +71,7 @@ fn pipeline_matches_cpu_reference_with_cohesion_on() {
             s.effects.cohesion.energy_density = 5000.0;
         })
         .expect("cohesive config");
-    let r = parity::dem(
-        &ctx,
-        &pipes,
-        &cfg,
-        &DemParityOptions {
-            clumps: 200,
-            warmup: 300,
-            steps: 300,
-            seed: 5,
-        },
-    )
-    .expect("parity runs");
+    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 5)).expect("parity runs");
     print_checks(&r);
     assert!(r.pass, "parity with cohesion failed");
 }
@@ -101,18 +90,8 @@ fn parity_holds_over_a_sweep_of_seeds_and_two_scenes() {
     let mut failed = Vec::new();
     for (name, cfg, clumps) in [("paper", paper(), 300), ("quick", quick, 100)] {
         for seed in 1..=24 {
-            let r = parity::dem(
-                &ctx,
-                &pipes,
-                &cfg,
-                &DemParityOptions {
-                    clumps,
-                    warmup: 300,
-                    steps: 100,
-                    seed,
-                },
-            )
-            .expect("parity runs");
+            let r =
+                parity::dem(&ctx, &pipes, &cfg, &options(clumps, 100, seed)).expect("parity runs");
             if !r.pass {
                 print_checks(&r);
                 failed.push(format!("{name} seed {seed}"));
@@ -139,18 +118,7 @@ fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
             s.effects.rolling_friction.torsion = false;
         })
         .expect("config");
-    let r = parity::dem(
-        &ctx,
-        &pipes,
-        &cfg,
-        &DemParityOptions {
-            clumps: 200,
-            warmup: 300,
-            steps: 300,
-            seed: 4,
-        },
-    )
-    .expect("parity runs");
+    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
     print_checks(&r);
     assert!(r.pass, "parity with the LIGGGHTS rolling form failed");
 }

@@ -743,7 +743,7 @@ fn canonical_json(v: &serde_json::Value, out: &mut String) {
                 out.push_str(&format!("{f:e}"));
             }
         }
-        Value::String(s) => out.push_str(&serde_json::Value::String(s.clone()).to_string()),
+        Value::String(s) => out.push_str(&serde_json::to_string(s).expect("a string serialises")),
         Value::Array(a) => {
             out.push('[');
             for (k, x) in a.iter().enumerate() {
@@ -762,7 +762,7 @@ fn canonical_json(v: &serde_json::Value, out: &mut String) {
                 if k > 0 {
                     out.push(',');
                 }
-                out.push_str(&serde_json::Value::String((*key).clone()).to_string());
+                out.push_str(&serde_json::to_string(key).expect("a string serialises"));
                 out.push(':');
                 canonical_json(&m[*key], out);
             }

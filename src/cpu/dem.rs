@@ -189,10 +189,15 @@ impl Body {
         self.q * self.w_body
     }
 
+    /// Translational kinetic energy, J.
+    pub fn translational_kinetic_energy(&self) -> f64 {
+        0.5 * f64::from(self.mass) * f64::from(self.vel.length_squared())
+    }
+
     /// Kinetic energy, J (f64 for sums over many bodies).
     pub fn kinetic_energy(&self) -> f64 {
         let w = self.w_body;
-        0.5 * f64::from(self.mass) * f64::from(self.vel.length_squared())
+        self.translational_kinetic_energy()
             + 0.5
                 * f64::from(
                     self.inertia.x * w.x * w.x
@@ -357,7 +362,7 @@ impl World {
     pub fn translational_kinetic_energy(&self) -> f64 {
         self.bodies
             .iter()
-            .map(|b| 0.5 * f64::from(b.mass) * f64::from(b.vel.length_squared()))
+            .map(Body::translational_kinetic_energy)
             .sum()
     }
 

@@ -369,24 +369,25 @@ mod tests {
         assert!((struck / m - 1.0).abs() < 1e-9);
     }
 
+    /// A cone of spheres at 30 deg with no sphere within 1.5 mm of the axis (a small pile's
+    /// empty centre bin) reads 30 deg; before that fix the empty first bin ended the profile.
     #[test]
-    fn a_cone_of_spheres_reads_its_own_slope_from_positions() {
-        // Spheres on a cone of slope tan(35 deg), 0.2 mm apart radially.
-        let t = 35f64.to_radians().tan();
+    fn the_positions_angle_of_a_cone_with_an_empty_centre_bin() {
+        let slope = 30f32.to_radians().tan();
         let mut s = Vec::new();
-        for k in 0..150 {
-            let rho = k as f64 * 2e-4;
-            for a in 0..8 {
-                let th = a as f64 * std::f64::consts::TAU / 8.0;
-                let z = (0.03 - rho * t).max(0.0);
-                s.push((
-                    Vec3::new((rho * th.cos()) as f32, (rho * th.sin()) as f32, z as f32),
-                    1e-4f32,
-                ));
+        for i in 0..74 {
+            let rho = 1.5e-3 + i as f32 * 0.25e-3;
+            for k in 0..8 {
+                let a = k as f32 * std::f32::consts::FRAC_PI_4 + rho * 100.0;
+                let z = 12e-3 - slope * rho;
+                s.push((Vec3::new(rho * a.cos(), rho * a.sin(), z), 2e-4f32));
             }
         }
-        let a = angle_from_positions(&s, [0.0, 0.0], 0.2, 0.8).unwrap();
-        assert!((a - 35.0).abs() < 0.5, "{a}");
+        let a = angle_from_positions(&s, [0.0, 0.0], 0.2, 0.8).expect("an angle");
+        // 0.1 deg: every bin's highest top sits at its inner edge (samples every 0.25 mm),
+        // so the bins' offset from the cone is the same for all and the slope is kept;
+        // f32 positions.
+        assert!((a - 30.0).abs() < 0.1, "{a}");
     }
 
     #[test]

@@ -238,30 +238,41 @@ pub fn hertz_contact_time(m_eff: f64, r_eff: f64, e_star: f64, v0: f64) -> f64 {
 mod tests {
     use super::*;
 
-    /// A static contact (no relative motion, no history): the normal force is the Hertz
-    /// force minus the cohesion k pi R* delta, to f32 rounding.
-    #[test]
-    fn cohesion_subtracts_k_times_the_hertz_contact_area() {
-        let p = PairParams {
+    /// Seed-like pair parameters (E* 2.4 MPa, G* 0.9 MPa, e = 0.3, mu_s 0.7) with rolling
+    /// friction `mu_r`, no cohesion.
+    fn pair(mu_r: f32) -> PairParams {
+        PairParams {
             e_star: 2.4e6,
             g_star: 0.9e6,
             beta: beta(0.3),
             mu_s: 0.7,
-            mu_r: 0.0,
+            mu_r,
             cohesion: 0.0,
-        };
-        let inp = ContactInput {
+        }
+    }
+
+    /// A contact of two 2.4 mm spheres overlapping by 0.2 mm along z, no relative
+    /// translation, relative rotation `w_rel` (rad/s).
+    fn resting(w_rel: Vec3) -> ContactInput {
+        ContactInput {
             normal: Vec3::Z,
             overlap: 2.0e-4,
             r_eff: 1.2e-3,
             m_eff: 3.0e-5,
             v_rel: Vec3::ZERO,
-            w_rel: Vec3::ZERO,
+            w_rel,
             lever1: 2.3e-3,
             radius1: 2.4e-3,
             radius2: 2.4e-3,
             dt: 1e-5,
-        };
+        }
+    }
+
+    /// A static contact (no relative motion, no history): the normal force is the Hertz
+    /// force minus the cohesion k pi R* delta, to f32 rounding.
+    #[test]
+    fn cohesion_subtracts_k_times_the_hertz_contact_area() {
+        let (p, inp) = (pair(0.0), resting(Vec3::ZERO));
         let opt = LawOptions {
             rolling_radius: RollingRadius::ContactDistance,
             rolling_torsion: true,
@@ -288,27 +299,8 @@ mod tests {
     /// normal is gone and the rolling part is unchanged (LIGGGHTS's CDT default).
     #[test]
     fn torsion_off_removes_only_the_normal_part_of_the_rolling_torque() {
-        let p = PairParams {
-            e_star: 2.4e6,
-            g_star: 0.9e6,
-            beta: beta(0.3),
-            mu_s: 0.7,
-            mu_r: 0.4,
-            cohesion: 0.0,
-        };
-        let inp = ContactInput {
-            normal: Vec3::Z,
-            overlap: 2.0e-4,
-            r_eff: 1.2e-3,
-            m_eff: 3.0e-5,
-            v_rel: Vec3::ZERO,
-            // Rolling about x and spinning about the normal z: |w| = 5 rad/s.
-            w_rel: Vec3::new(3.0, 0.0, 4.0),
-            lever1: 2.3e-3,
-            radius1: 2.4e-3,
-            radius2: 2.4e-3,
-            dt: 1e-5,
-        };
+        // Rolling about x and spinning about the normal z: |w| = 5 rad/s.
+        let (p, inp) = (pair(0.4), resting(Vec3::new(3.0, 0.0, 4.0)));
         let law = |torsion: bool| {
             let opt = LawOptions {
                 rolling_radius: RollingRadius::ContactDistance,

@@ -3,10 +3,11 @@
 // evaluated by both spheres with the same arithmetic in canonical order (body 1 = the
 // smaller sphere id, as in the CPU reference), the larger id taking the opposite force
 // and rolling torque, so the two halves cancel exactly and both keep the same spring.
-// Sums run in ascending partner id, then over walls and faces: deterministic.
+// Sums run in list order (deterministic, see `dem_neighbors`), then over walls and faces.
 // Walls sit where they are at the world's time at the start of the step.
 // Springs: the loaded ones of the last step are read from `springs_in` (keyed by partner
-// id, in list order, so one cursor walks them) and the new ones written to `springs_out`
+// id, in list order, so a cursor finds them; a rebuilt list is searched) and the new ones
+// written to `springs_out`
 // (only non-zero springs take a slot; a pair that separates simply is not written).
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
@@ -51,7 +52,32 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     var pairs = 0u;
     let base = i * NBR_CAP;
     let cnt = nbr_count[i];
+    // Pass 1: which listed partners touch (one distance test each), as a bit mask over
+    // the list slots (NBR_CAP <= 64). Pass 2 evaluates only those, in list order, so a
+    // SIMD group runs the law as often as its most-contacted lane touches, not as often
+    // as its longest list is long (measured: 20-35 listed, 1-6 touching in a bed).
+    var touch = vec2<u32>(0u);
     for (var k = 0u; k < cnt; k++) {
+        let sj = sphere_state[2u * nbr[base + k]];
+        let d = si.xyz - sj.xyz;
+        // A margin of 1e-5 of the cut (f32 rounding of the squared test against pass 2's
+        // length test): pass 2 re-tests exactly, so the margin only costs a rare extra lane.
+        let cut = (si.w + sj.w) * 1.00001;
+        if (dot(d, d) < cut * cut) {
+            touch[k >> 5u] |= 1u << (k & 31u);
+        }
+    }
+    loop {
+        var k: u32;
+        if (touch.x != 0u) {
+            k = firstTrailingBit(touch.x);
+            touch.x &= touch.x - 1u;
+        } else if (touch.y != 0u) {
+            k = 32u + firstTrailingBit(touch.y);
+            touch.y &= touch.y - 1u;
+        } else {
+            break;
+        }
         let j = nbr[base + k];
         let i_is_a = i < j;
         let sj = sphere_state[2u * j];
@@ -83,15 +109,28 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             nrm, overlap, va - vb, sa.w * sb.w / (sa.w + sb.w),
             wa - wb, pa.w * pb.w / (pa.w + pb.w),
             length(cp - pa.xyz), sa.w, sb.w, dt);
+        // The pair's spring of the last step: springs_in is in the last step's list
+        // order, which is this step's unless the lists were rebuilt, so search forward
+        // from the cursor first and wrap round only when that fails.
         var h = vec3<f32>(0.0);
-        while (o < n_old && u32(springs_in[sbase + o].w) < j) {
-            o++;
-        }
-        if (o < n_old) {
-            let e = springs_in[sbase + o];
-            if (u32(e.w) == j) {
-                h = e.xyz;
+        var found = n_old;
+        for (var q = o; q < n_old; q++) {
+            if (u32(springs_in[sbase + q].w) == j) {
+                found = q;
+                break;
             }
+        }
+        if (found == n_old) {
+            for (var q = 0u; q < o; q++) {
+                if (u32(springs_in[sbase + q].w) == j) {
+                    found = q;
+                    break;
+                }
+            }
+        }
+        if (found < n_old) {
+            h = springs_in[sbase + found].xyz;
+            o = found + 1u;
         }
         let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_radius, rolling_torsion, clamp_att, h);
         if (any(out.hist != vec3<f32>(0.0))) {

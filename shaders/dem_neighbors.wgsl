@@ -1,12 +1,14 @@
 // Stage `dem_neighbors` (rebuild steps only, indirect, one invocation per clump): each
 // active clump of a world that rebuilds this step lists, for each of its spheres, the
-// spheres of other clumps of its world within r_i + r_j + skin, in ascending id order.
+// spheres of other clumps of its world within r_i + r_j + skin, in a deterministic order:
+// cells of the clump's box in z, y, x order, each bucket in ascending id (`dem_sort_cells`).
 // The clump searches once for all its spheres: it visits the buckets of the cells that
 // its bounding box (grown by the largest radius and the skin) touches, culls each
 // candidate against the box, and only then tests it against each of its spheres, so a
 // candidate is loaded once per clump instead of once per sphere (on SIMD CPU drivers
-// every load is a gather: this is what a rebuild costs). Lists are sorted by insertion
-// straight into each sphere's slots of `nbr` (no private arrays). A partner is taken only
+// every load is a gather: this is what a rebuild costs). Partners are appended to each
+// sphere's slots of `nbr` (no sorting: measured, an insertion sort into ascending id cost
+// 30 % of the stage). A partner is taken only
 // from its own cell (two cells sharing a hash bucket would list it twice otherwise).
 // Springs are keyed by partner id (`springs_in`), so nothing is carried over here.
 // More than NBR_CAP partners raises ST_NBR_NEED with the count seen.
@@ -46,9 +48,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         for (var cy = c_lo.y; cy <= c_hi.y; cy++) {
             for (var cx = c_lo.x; cx <= c_hi.x; cx++) {
                 let cell = vec3<i32>(cx, cy, cz);
-                let hh = (bitcast<u32>(cx) * 73856093u) ^ (bitcast<u32>(cy) * 19349663u)
-                    ^ (bitcast<u32>(cz) * 83492791u);
-                let h = base_t + (hh & mask_t);
+                let h = base_t + (cell_hash_raw(cell) & mask_t);
                 let cnt = min(atomicLoad(&cell_count[h]), CELL_CAP);
                 for (var k = 0u; k < cnt; k++) {
                     let j = cell_slots[h * CELL_CAP + k];
@@ -75,12 +75,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                         need = max(need, n + 1u);
                         if (n < NBR_CAP) {
                             let base = s * NBR_CAP;
-                            var m = n;
-                            while (m > 0u && nbr[base + m - 1u] > j) {
-                                nbr[base + m] = nbr[base + m - 1u];
-                                m--;
-                            }
-                            nbr[base + m] = j;
+                            nbr[base + n] = j;
                         }
                         nbr_count[s] = n + 1u;
                     }

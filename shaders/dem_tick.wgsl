@@ -8,7 +8,7 @@
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
 
-// [0..3] sphere grid, [3..6] clump grid
+// [0..3] sphere grid, [3..6] clump grid, [6..9] bucket grid
 @group(1) @binding(0) var<storage, read_write> indirect: array<u32>;
 
 var<workgroup> any_rebuild: atomic<u32>;
@@ -40,5 +40,8 @@ fn main(@builtin(local_invocation_index) li: u32) {
         indirect[3] = params.clump_gx * k;
         indirect[4] = params.clump_gy;
         indirect[5] = 1u;
+        indirect[6] = params.bucket_gx * k;
+        indirect[7] = params.bucket_gy;
+        indirect[8] = 1u;
     }
 }

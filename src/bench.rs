@@ -324,6 +324,12 @@ pub struct SceneBench {
     /// Where the wall time went, ms per step (GPU: upload, steps, readback, host logic;
     /// CPU: the whole run).
     pub stage_ms: std::collections::BTreeMap<String, f64>,
+    /// GPU time per step of each pipeline stage, ms: the mean over sampled steps timed by
+    /// timestamp queries (see `gpudem::gpu::stage_timer`; each includes its dispatch
+    /// boundary). Empty for the CPU reference and on adapters without timestamp queries.
+    pub gpu_stage_ms: std::collections::BTreeMap<String, f64>,
+    /// Steps sampled for `gpu_stage_ms`.
+    pub gpu_stage_samples: u64,
     /// Runs that finished all their phases (not cut by the limit), with their angles, deg.
     pub finished_angles_deg: Vec<f64>,
     /// Runs that failed, with why.
@@ -361,7 +367,7 @@ pub fn bench_scene_gpu(
     let runs = scene_runs(cfg, worlds, "gpu");
     let t0 = std::time::Instant::now();
     let (out, prof) =
-        crate::run::run_repose_batch_metered(ctx, pipes, &runs, sim_time, &|_, _| {})?;
+        crate::run::run_repose_batch_metered(ctx, pipes, &runs, sim_time, true, &|_, _| {})?;
     let wall = t0.elapsed().as_secs_f64();
     if let Some(d) = runs.first().and_then(|r| r.2.parent()) {
         let _ = std::fs::remove_dir_all(d);
@@ -403,6 +409,8 @@ pub fn bench_scene_gpu(
             .map(|(_, m)| m.contacts_per_sphere)
             .unwrap_or(0.0),
         stage_ms,
+        gpu_stage_ms: prof.stage_ms.iter().cloned().collect(),
+        gpu_stage_samples: prof.stage_samples,
         finished_angles_deg: angles,
         failures,
     })
@@ -488,6 +496,8 @@ pub fn bench_scene_cpu(
         rebuilds_per_1000_steps: None,
         contacts_per_sphere: contacts.unwrap_or(0.0),
         stage_ms,
+        gpu_stage_ms: Default::default(),
+        gpu_stage_samples: 0,
         finished_angles_deg: angles,
         failures,
     })

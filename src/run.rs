@@ -870,23 +870,27 @@ pub fn run_repose_batch(
     runs: &[(Config, u64, PathBuf)],
     done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
 ) -> anyhow::Result<Vec<anyhow::Result<RunResult>>> {
-    Ok(run_repose_batch_metered(ctx, pipes, runs, None, done)?
-        .0
-        .into_iter()
-        .map(|(r, _)| r)
-        .collect())
+    Ok(
+        run_repose_batch_metered(ctx, pipes, runs, None, false, done)?
+            .0
+            .into_iter()
+            .map(|(r, _)| r)
+            .collect(),
+    )
 }
 
 /// One run of a metered batch: its result and what it cost.
 pub type MeteredRun = (anyhow::Result<RunResult>, Meter);
 
 /// [`run_repose_batch`] with each run [`Metered`] (and cut at `stop_at` s simulated when
-/// given), and the batch's own cost profile.
+/// given), and the batch's own cost profile (with the GPU stages' times when
+/// `time_stages`: see [`crate::gpu::stage_timer`]).
 pub fn run_repose_batch_metered(
     ctx: &crate::gpu::GpuContext,
     pipes: &crate::gpu::dem::DemPipelines,
     runs: &[(Config, u64, PathBuf)],
     stop_at: Option<f64>,
+    time_stages: bool,
     done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
 ) -> anyhow::Result<(Vec<MeteredRun>, crate::gpu::dem::BatchProfile)> {
     use crate::gpu::batch::{BatchedSim, Job, run_batch};
@@ -938,7 +942,7 @@ pub fn run_repose_batch_metered(
         }
     };
     let skin = SKIN_FRACTION * max_radius;
-    let out = run_batch(ctx, pipes, jobs, max_radius, skin, &progress)
+    let out = run_batch(ctx, pipes, jobs, max_radius, skin, time_stages, &progress)
         .map_err(|e| anyhow::anyhow!("GPU batch: {e}"))?;
     if let Some(b) = &bar {
         b.finish_and_clear();

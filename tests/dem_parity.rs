@@ -275,10 +275,12 @@ fn parity_and_bench_commands_print_the_json_the_checks_read() {
     assert_eq!(o.status.code(), Some(2), "a zero size is refused");
 }
 
-/// `dem_bin` + `dem_neighbors` alone against their CPU mirror (a brute-force pair search
-/// from the same positions): two worlds of a poured bed in one batch, over three seeds.
-/// The lists must be equal entry for entry (the same f32 test decides every pair, so no
-/// tolerance), and no list may name a sphere of the other world.
+/// `dem_bin` + `dem_sort_cells` + `dem_neighbors` against their CPU mirror (a brute-force
+/// pair search from the same positions): two worlds of a poured bed in one batch, over
+/// three seeds. Each list, sorted, must equal the mirror's entry for entry (the same f32
+/// test decides every pair, so no tolerance; a partner listed twice or missed fails), and
+/// no list may name a sphere of the other world. The GPU's order (cells, then ids) is
+/// checked by the determinism tests.
 #[test]
 fn list_stages_match_a_brute_force_pair_search() {
     let Some(ctx) = common::gpu_or_skip("list_stages_match_a_brute_force_pair_search") else {
@@ -325,11 +327,145 @@ fn list_stages_match_a_brute_force_pair_search() {
                 "seed {seed} world {wi}: too few pairs to test anything ({listed})"
             );
             for (i, (g, c)) in lists.iter().zip(&want).enumerate() {
+                let mut g = g.clone();
+                g.sort_unstable();
                 assert_eq!(
-                    g, c,
+                    &g, c,
                     "seed {seed} world {wi} sphere {i}: GPU list vs brute force"
                 );
             }
+        }
+    }
+}
+
+/// `dem_sort_cells` alone against its CPU mirror: buckets written from the host in a
+/// shuffled order (every occupancy from 0 to CELL_CAP, ids from both worlds' ranges),
+/// sorted on the GPU, read back: equal to the mirror's sort, bucket for bucket, in both
+/// worlds of a batch, over three shuffles.
+#[test]
+fn sort_cells_stage_matches_its_cpu_mirror() {
+    use rand::seq::SliceRandom;
+    use rand::{RngExt, SeedableRng};
+    let Some(ctx) = common::gpu_or_skip("sort_cells_stage_matches_its_cpu_mirror") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cap = gpudem::gpu::dem::CELL_CAP as usize;
+    for seed in [1u64, 2, 3] {
+        let a = gpudem::bench::dense_bed(1000);
+        let b = gpudem::bench::dense_bed(2000);
+        let r = max_radius(&a).max(max_radius(&b));
+        let caps: Vec<Capacity> = [&a, &b]
+            .iter()
+            .map(|w| Capacity {
+                clumps: w.bodies.len(),
+                spheres: w.sphere_count(),
+            })
+            .collect();
+        let mut batch = DemBatch::new(&ctx, &pipes, vec![a, b], &caps, r, 0.2 * r).expect("batch");
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut written = Vec::new();
+        for wi in 0..2 {
+            let ns = batch.worlds[wi].sphere_count() as u32;
+            let nb = batch.read_buckets(wi).len();
+            let buckets: Vec<Vec<u32>> = (0..nb)
+                .map(|k| {
+                    let n = if k < cap + 1 {
+                        k
+                    } else {
+                        rng.random_range(0..=cap)
+                    };
+                    let mut ids: Vec<u32> = (0..ns).collect();
+                    ids.shuffle(&mut rng);
+                    ids.truncate(n);
+                    ids
+                })
+                .collect();
+            assert!(
+                buckets.iter().any(|b| !b.is_sorted()),
+                "seed {seed}: the shuffle left every bucket sorted"
+            );
+            batch.write_buckets(wi, &buckets);
+            written.push(buckets);
+        }
+        batch.run_list_stage("dem_sort_cells").expect("sort");
+        for (wi, mut want) in written.into_iter().enumerate() {
+            gpudem::cpu::neighbors::dem_sort_cells(&mut want);
+            let got = batch.read_buckets(wi);
+            assert_eq!(got.len(), want.len());
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(
+                    g, w,
+                    "seed {seed} world {wi} bucket {k}: GPU sort vs mirror"
+                );
+            }
+        }
+    }
+}
+
+/// The lists do not depend on the order in which `dem_bin`'s atomics filled the buckets
+/// (it varies from run to run on a parallel GPU; lavapipe happens to hand slots out in a
+/// fixed order, so the determinism tests alone cannot see this): after one binning, the
+/// buckets are written back shuffled and reversed, and `dem_sort_cells` + `dem_neighbors`
+/// must give the same lists, entry for entry in the same order, as from the bins as filled.
+#[test]
+fn lists_do_not_depend_on_the_order_binning_filled_the_buckets() {
+    use rand::SeedableRng;
+    use rand::seq::SliceRandom;
+    let Some(ctx) =
+        common::gpu_or_skip("lists_do_not_depend_on_the_order_binning_filled_the_buckets")
+    else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper();
+    for seed in [1u64, 2, 3] {
+        let mut w = parity::pour_state(&cfg, 300, seed).expect("pour");
+        for _ in 0..600 {
+            w.step().expect("stable");
+        }
+        let r = max_radius(&w);
+        let cap = Capacity {
+            clumps: w.bodies.len(),
+            spheres: w.sphere_count(),
+        };
+        let mut batch = DemBatch::new(&ctx, &pipes, vec![w], &[cap], r, 0.2 * r).expect("batch");
+        batch.run_list_stage("dem_bin").expect("bin");
+        let filled = batch.read_buckets(0);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut lists = Vec::new();
+        for variant in 0..3 {
+            let buckets: Vec<Vec<u32>> = filled
+                .iter()
+                .map(|b| {
+                    let mut b = b.clone();
+                    match variant {
+                        1 => b.shuffle(&mut rng),
+                        2 => b.reverse(),
+                        _ => {}
+                    }
+                    b
+                })
+                .collect();
+            batch.write_buckets(0, &buckets);
+            batch.run_list_stage("dem_sort_cells").expect("sort");
+            batch.run_list_stage("dem_neighbors").expect("neighbors");
+            lists.push(batch.read_lists(0).0);
+        }
+        let listed: usize = lists[0].iter().map(Vec::len).sum();
+        assert!(
+            listed > 100,
+            "seed {seed}: too few pairs to test anything ({listed})"
+        );
+        assert!(
+            filled.iter().any(|b| b.len() > 2),
+            "seed {seed}: no bucket holds three spheres, so no order to vary"
+        );
+        for v in 1..3 {
+            assert_eq!(
+                lists[v], lists[0],
+                "seed {seed}: bucket order variant {v} changed the lists"
+            );
         }
     }
 }

@@ -91,6 +91,8 @@ fn dem_structs_match_their_wgsl_twins() {
             ("sphere_gy", offset_of!(SimParams, sphere_gy)),
             ("clump_gx", offset_of!(SimParams, clump_gx)),
             ("clump_gy", offset_of!(SimParams, clump_gy)),
+            ("bucket_gx", offset_of!(SimParams, bucket_gx)),
+            ("bucket_gy", offset_of!(SimParams, bucket_gy)),
             ("cell_size", offset_of!(SimParams, cell_size)),
             ("skin", offset_of!(SimParams, skin)),
         ],
@@ -216,7 +218,7 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
             "n_spheres" => n_spheres, "n_clumps" => n_clumps, "n_worlds" => n_worlds,
             "n_buckets" => n_buckets, "_pad3" => _pad3, "sphere_gx" => sphere_gx,
             "sphere_gy" => sphere_gy, "clump_gx" => clump_gx, "clump_gy" => clump_gy,
-            "_pad4" => _pad4, "_pad5" => _pad5, "_pad0" => _pad0,
+            "bucket_gx" => bucket_gx, "bucket_gy" => bucket_gy, "_pad0" => _pad0,
             "cell_size" => cell_size, "skin" => skin, "_pad1" => _pad1),
     );
     assert_every_field(

@@ -34,8 +34,8 @@ struct SimParams {
     sphere_gy: u32,
     clump_gx: u32,       // ... over clumps
     clump_gy: u32,
-    _pad4: u32,
-    _pad5: u32,
+    bucket_gx: u32,      // ... over hash buckets
+    bucket_gy: u32,
     _pad0: u32,
     cell_size: f32,      // m, >= largest sphere diameter + skin
     skin: f32,           // m, Verlet margin of the neighbour lists
@@ -98,7 +98,7 @@ struct Clump {
 @group(0) @binding(9) var<storage, read_write> sphere_load: array<vec4<f32>>;
 // sphere position at the last neighbour-list rebuild
 @group(0) @binding(10) var<storage, read_write> ref_pos: array<vec4<f32>>;
-// neighbour lists: NBR_CAP partner sphere ids per sphere, ascending
+// neighbour lists: NBR_CAP partner sphere ids per sphere, in cell order (see dem_neighbors)
 @group(0) @binding(11) var<storage, read_write> nbr: array<u32>;
 @group(0) @binding(12) var<storage, read_write> nbr_count: array<u32>;
 // loaded tangential springs as of the last step, SPRING_CAP per sphere: xyz the spring
@@ -110,7 +110,7 @@ struct Clump {
 @group(0) @binding(14) var<storage, read_write> wall_hist: array<f32>;
 // spheres binned into each hash bucket at the last rebuild (zeroed again after it)
 @group(0) @binding(15) var<storage, read_write> cell_count: array<atomic<u32>>;
-// CELL_CAP sphere ids per bucket, in the order of the atomics (lists are sorted after)
+// CELL_CAP sphere ids per bucket, in the order of the atomics, then ascending (dem_sort_cells)
 @group(0) @binding(16) var<storage, read_write> cell_slots: array<u32>;
 // the springs `dem_forces` writes this step (layout of springs_in)
 @group(0) @binding(17) var<storage, read_write> springs_out: array<vec4<f32>>;
@@ -130,10 +130,13 @@ fn cell_coord(p: vec3<f32>) -> vec3<i32> {
 // Hashed grid: each world has its own table of 2^k buckets (so a world rebuilds alone);
 // cell coordinates hash into it. Two cells sharing a bucket only add candidates, which
 // the own-cell test of `dem_neighbors` removes.
-fn cell_hash(c: vec3<i32>, world: u32) -> u32 {
-    let h = (bitcast<u32>(c.x) * 73856093u) ^ (bitcast<u32>(c.y) * 19349663u)
+fn cell_hash_raw(c: vec3<i32>) -> u32 {
+    return (bitcast<u32>(c.x) * 73856093u) ^ (bitcast<u32>(c.y) * 19349663u)
         ^ (bitcast<u32>(c.z) * 83492791u);
-    return worlds[world].table_base + (h & worlds[world].table_mask);
+}
+
+fn cell_hash(c: vec3<i32>, world: u32) -> u32 {
+    return worlds[world].table_base + (cell_hash_raw(c) & worlds[world].table_mask);
 }
 
 fn rebuilding(world: u32) -> bool {

@@ -803,11 +803,22 @@ pub fn bench_scene(
 }
 
 fn print_scene_row(r: &crate::bench::SceneBench) {
-    let stages: Vec<String> = r
+    let mut stages: Vec<String> = r
         .stage_ms
         .iter()
         .map(|(k, v)| format!("{k}={v:.3}"))
         .collect();
+    if !r.gpu_stage_ms.is_empty() {
+        let gpu: Vec<String> = crate::gpu::dem::STEP_STAGES
+            .iter()
+            .filter_map(|k| r.gpu_stage_ms.get(*k).map(|v| format!("{k}={v:.3}")))
+            .collect();
+        stages.push(format!(
+            "(GPU stages, {} sampled steps: {})",
+            r.gpu_stage_samples,
+            gpu.join(" ")
+        ));
+    }
     println!(
         "{:<4} {} x{} ({}): {} spheres, {} steps, {:.3} s simulated in {:.1} s wall: {:.3e} sphere-steps/s, {:.2} contacts/sphere{}; ms/step: {}{}",
         r.backend,

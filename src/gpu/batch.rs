@@ -83,13 +83,15 @@ pub struct Job<'f, R> {
 }
 
 /// Run `jobs` as one batch on `ctx`. `max_radius` (m) bounds every sphere any job will
-/// add; `skin` (m) is the Verlet margin. `progress(live, steps)` is called after each chunk.
+/// add; `skin` (m) is the Verlet margin; `time_stages`: time the GPU stages of sampled
+/// steps ([`super::stage_timer`]). `progress(live, steps)` is called after each chunk.
 pub fn run_batch<'f, R: Send>(
     ctx: &GpuContext,
     pipes: &DemPipelines,
     jobs: Vec<Job<'f, R>>,
     max_radius: f32,
     skin: f32,
+    time_stages: bool,
     progress: &(dyn Fn(usize, u64) + Sync),
 ) -> Result<(Vec<R>, BatchProfile), DemError> {
     let k = jobs.len();
@@ -103,6 +105,9 @@ pub fn run_batch<'f, R: Send>(
     }
     let placeholders: Vec<World> = worlds.iter().map(empty_like).collect();
     let mut batch = DemBatch::new(ctx, pipes, worlds, &caps, max_radius, skin)?;
+    if time_stages && !batch.time_stages() {
+        log::warn!("the adapter has no timestamp queries: no GPU stage times");
+    }
     // The clients own their worlds between chunks; the batch keeps placeholders.
     let mut owned: Vec<Option<World>> = batch
         .worlds
@@ -192,11 +197,14 @@ pub fn run_batch<'f, R: Send>(
             .map(|h| h.join().expect("a run thread panicked"))
             .collect::<Vec<R>>()
     });
+    let (stage_ms, stage_samples) = batch.stage_times();
     let profile = BatchProfile {
         total_s: started.elapsed().as_secs_f64(),
         steps: batch.steps,
         rebuilds: batch.rebuilds,
-        ..batch.profile
+        stage_ms,
+        stage_samples,
+        ..batch.profile.clone()
     };
     match fatal {
         Some(e) if results.is_empty() => Err(e),

@@ -8,7 +8,8 @@
 //! |---|---|---|
 //! | `dem_tick` | worlds | step counters; each world's rebuild request into its "rebuilds now" flag; indirect sizes |
 //! | `dem_bin` | spheres (indirect) | spheres of rebuilding worlds into their world's hash buckets |
-//! | `dem_neighbors` | clumps (indirect) | per clump, one bucket search for all its spheres: sorted lists within the skin |
+//! | `dem_sort_cells` | hash buckets (indirect) | each occupied bucket into ascending sphere id (deterministic lists) |
+//! | `dem_neighbors` | clumps (indirect) | per clump, one bucket search for all its spheres: lists within the skin, in cell order |
 //! | `dem_forces` | spheres | Hertz-Mindlin + Coulomb + rolling torque per sphere, pairs and walls; empties the buckets after a rebuild |
 //! | `dem_integrate` | clumps | reduce sphere loads to the clump, integrate, place spheres, skin test |
 //!
@@ -30,6 +31,7 @@
 //! the GPU path share every line above the step.
 
 use super::context::GpuContext;
+use super::stage_timer::StageTimer;
 use crate::config::RollingRadius;
 use crate::cpu::dem::{SimError, Wall, World};
 use bytemuck::{Pod, Zeroable};
@@ -103,10 +105,10 @@ pub struct SimParams {
     pub clump_gx: u32,
     /// ... y.
     pub clump_gy: u32,
-    /// Padding.
-    pub _pad4: u32,
-    /// Padding.
-    pub _pad5: u32,
+    /// Dispatch grid over hash buckets, x.
+    pub bucket_gx: u32,
+    /// ... y.
+    pub bucket_gy: u32,
     /// Padding.
     pub _pad0: u32,
     /// Cell edge, m (>= largest sphere diameter + skin).
@@ -233,6 +235,7 @@ pub struct DemPipelines {
     layout1: wgpu::BindGroupLayout,
     tick: wgpu::ComputePipeline,
     bin: wgpu::ComputePipeline,
+    sort_cells: wgpu::ComputePipeline,
     neighbors: wgpu::ComputePipeline,
     forces: wgpu::ComputePipeline,
     integrate: wgpu::ComputePipeline,
@@ -240,9 +243,10 @@ pub struct DemPipelines {
 }
 
 /// Stages of a step, in dispatch order (names of their WGSL files).
-pub const STEP_STAGES: [&str; 5] = [
+pub const STEP_STAGES: [&str; 6] = [
     "dem_tick",
     "dem_bin",
+    "dem_sort_cells",
     "dem_neighbors",
     "dem_forces",
     "dem_integrate",
@@ -305,6 +309,7 @@ impl DemPipelines {
         Ok(DemPipelines {
             tick: make("dem_tick", "main", &pl1),
             bin: make("dem_bin", "main", &pl0),
+            sort_cells: make("dem_sort_cells", "main", &pl0),
             neighbors: make("dem_neighbors", "main", &pl0),
             forces: make("dem_forces", "main", &pl0),
             integrate: make("dem_integrate", "main", &pl0),
@@ -365,7 +370,7 @@ pub struct Loads {
 }
 
 /// Where a batch's wall time went, summed over its [`DemBatch::advance`] calls, s.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct BatchProfile {
     /// Host to GPU: what changed in the mirrors (new bodies, walls, per-world words).
     pub upload_s: f64,
@@ -380,6 +385,11 @@ pub struct BatchProfile {
     pub steps: u64,
     /// World neighbour-list rebuilds (set by `run_batch`).
     pub rebuilds: u64,
+    /// Mean GPU time per step of each stage, ms, from timestamp queries of sampled steps
+    /// (set by `run_batch` when asked; empty otherwise or without timestamp queries).
+    pub stage_ms: Vec<(String, f64)>,
+    /// Steps those means are over.
+    pub stage_samples: u64,
 }
 
 /// A neighbour-list stage: (name, pipeline, indirect size offset in bytes, direct grid).
@@ -415,6 +425,8 @@ pub struct DemBatch<'a> {
     synced: Vec<Vec<GpuClump>>,
     /// Clump states were uploaded: the spheres must be placed from them before stepping.
     needs_pose: bool,
+    /// Per-stage timestamps of sampled steps (off unless asked for).
+    timer: Option<StageTimer>,
 }
 
 fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {
@@ -560,6 +572,7 @@ impl<'a> DemBatch<'a> {
         }
         let (sgx, sgy) = grid(ctx, ns);
         let (cgx, cgy) = grid(ctx, nc);
+        let (bgx, bgy) = grid(ctx, nb);
         let params = SimParams {
             n_spheres: ns as u32,
             n_clumps: nc as u32,
@@ -570,8 +583,8 @@ impl<'a> DemBatch<'a> {
             sphere_gy: sgy,
             clump_gx: cgx,
             clump_gy: cgy,
-            _pad4: 0,
-            _pad5: 0,
+            bucket_gx: bgx,
+            bucket_gy: bgy,
             _pad0: 0,
             cell_size: 2.0 * max_radius + skin,
             skin,
@@ -711,6 +724,7 @@ impl<'a> DemBatch<'a> {
             profile: BatchProfile::default(),
             synced: vec![Vec::new(); n],
             needs_pose: true,
+            timer: None,
         })
     }
 
@@ -861,30 +875,94 @@ impl<'a> DemBatch<'a> {
 
     /// The neighbour-list stages in dispatch order: (name, pipeline, byte offset of its
     /// indirect size written by `dem_tick`, direct grid).
-    fn rebuild_stages(&self) -> [RebuildStage<'_>; 2] {
+    fn rebuild_stages(&self) -> [RebuildStage<'_>; 3] {
         let p = &self.params;
         let pp = self.pipes;
         [
             ("dem_bin", &pp.bin, 0, (p.sphere_gx, p.sphere_gy)),
+            (
+                "dem_sort_cells",
+                &pp.sort_cells,
+                24,
+                (p.bucket_gx, p.bucket_gy),
+            ),
             ("dem_neighbors", &pp.neighbors, 12, (p.clump_gx, p.clump_gy)),
         ]
     }
 
-    /// Record one step; the neighbour-list stages take the indirect sizes of `dem_tick`.
-    fn record_step(&mut self, pass: &mut wgpu::ComputePass) {
+    /// The dispatches of one step in order ([`STEP_STAGES`]): (pipeline, byte offset of the
+    /// indirect size written by `dem_tick`, or None and the direct grid).
+    fn step_dispatches(&self) -> Vec<(&wgpu::ComputePipeline, Option<u64>, (u32, u32))> {
         let p = &self.params;
         let pp = self.pipes;
+        let mut out = vec![(&pp.tick, None, (1, 1))];
+        for (_, pipe, offset, g) in self.rebuild_stages() {
+            out.push((pipe, Some(offset), g));
+        }
+        out.push((&pp.forces, None, (p.sphere_gx, p.sphere_gy)));
+        out.push((&pp.integrate, None, (p.clump_gx, p.clump_gy)));
+        out
+    }
+
+    fn record_dispatch(
+        &self,
+        pass: &mut wgpu::ComputePass,
+        d: (&wgpu::ComputePipeline, Option<u64>, (u32, u32)),
+    ) {
+        match d {
+            (pipe, Some(offset), _) => {
+                pass.set_pipeline(pipe);
+                pass.dispatch_workgroups_indirect(&self.bufs.indirect, offset);
+            }
+            (pipe, None, g) => self.dispatch(pass, pipe, g),
+        }
+    }
+
+    /// Record one step; the neighbour-list stages take the indirect sizes of `dem_tick`.
+    fn record_step(&mut self, pass: &mut wgpu::ComputePass) {
         // Springs are read from table `cur` and written to the other: swap after the step.
         pass.set_bind_group(0, &self.bg0[self.cur], &[]);
         pass.set_bind_group(1, &self.bg1, &[]);
-        self.dispatch(pass, &pp.tick, (1, 1));
-        for (_, pipe, offset, _) in self.rebuild_stages() {
-            pass.set_pipeline(pipe);
-            pass.dispatch_workgroups_indirect(&self.bufs.indirect, offset);
+        for d in self.step_dispatches() {
+            self.record_dispatch(pass, d);
         }
-        self.dispatch(pass, &pp.forces, (p.sphere_gx, p.sphere_gy));
-        self.dispatch(pass, &pp.integrate, (p.clump_gx, p.clump_gy));
         self.cur = 1 - self.cur;
+    }
+
+    /// Record one step as one timed pass per stage (see [`StageTimer`]).
+    fn record_timed_step(&mut self, enc: &mut wgpu::CommandEncoder) {
+        let Some(timer) = self.timer.as_ref() else {
+            return;
+        };
+        for (k, d) in self.step_dispatches().into_iter().enumerate() {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(STEP_STAGES[k]),
+                timestamp_writes: Some(timer.writes(k)),
+            });
+            pass.set_bind_group(0, &self.bg0[self.cur], &[]);
+            pass.set_bind_group(1, &self.bg1, &[]);
+            self.record_dispatch(&mut pass, d);
+        }
+        self.cur = 1 - self.cur;
+    }
+
+    /// Time the stages of one sampled step per submission from now on (timestamp
+    /// queries); false when the device has none. See [`StageTimer`].
+    pub fn time_stages(&mut self) -> bool {
+        if self.timer.is_none() {
+            self.timer = StageTimer::new(self.ctx, &STEP_STAGES);
+        }
+        self.timer.is_some()
+    }
+
+    /// Mean GPU time per step of each stage over the sampled steps, ms (empty unless
+    /// [`time_stages`](Self::time_stages) was called and a step was sampled), and the
+    /// number of steps sampled.
+    pub fn stage_times(&self) -> (Vec<(String, f64)>, u64) {
+        self.timer
+            .as_ref()
+            .map(|t| (t.mean_ms(), t.samples()))
+            .unwrap_or_default()
     }
 
     /// Run `steps` steps on the GPU without any readback (call [`push`](Self::push) first
@@ -900,6 +978,8 @@ impl<'a> DemBatch<'a> {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("dem.steps"),
                 });
+            let sample = self.timer.as_mut().and_then(|t| t.pick(n));
+            let before = sample.unwrap_or(n);
             {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("dem.step"),
@@ -914,8 +994,22 @@ impl<'a> DemBatch<'a> {
                     );
                     first = false;
                 }
-                for _ in 0..n {
+                for _ in 0..before {
                     self.record_step(&mut pass);
+                }
+            }
+            if sample.is_some() {
+                self.record_timed_step(&mut enc);
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("dem.step"),
+                    timestamp_writes: None,
+                });
+                for _ in before + 1..n {
+                    self.record_step(&mut pass);
+                }
+                drop(pass);
+                if let Some(t) = self.timer.as_mut() {
+                    t.resolve(&mut enc);
                 }
             }
             self.ctx.queue.submit([enc.finish()]);
@@ -1052,6 +1146,9 @@ impl<'a> DemBatch<'a> {
         self.run(steps);
         self.finish();
         let t2 = std::time::Instant::now();
+        if let Some(t) = self.timer.as_mut() {
+            t.collect(self.ctx);
+        }
         let res = self.pull(steps);
         let t3 = std::time::Instant::now();
         let p = &mut self.profile;
@@ -1145,9 +1242,9 @@ impl<'a> DemBatch<'a> {
 
     /// Mean wall time of each step stage, ms per dispatch: `reps` repetitions recorded in
     /// one submission and timed with the GPU drained before and after. With every world
-    /// marked as rebuilding, `dem_bin` + `dem_forces` and `dem_bin` + `dem_neighbors` +
-    /// `dem_forces` are timed (each repetition a consistent rebuild: `dem_forces` empties
-    /// the buckets again), and the rebuild stages are the differences from `dem_forces`
+    /// marked as rebuilding, `dem_bin` + `dem_forces`, then with `dem_sort_cells`, then with
+    /// `dem_neighbors` too are timed (each repetition a consistent rebuild: `dem_forces`
+    /// empties the buckets again), and the rebuild stages are the differences from `dem_forces`
     /// timed with no world rebuilding; `dem_tick` and `dem_integrate` alone. The figure
     /// includes the per-dispatch cost (~60 us on lavapipe); the adapter's timestamp queries
     /// are not used, so it is the same kind on every adapter. Advances the state (use on
@@ -1196,10 +1293,16 @@ impl<'a> DemBatch<'a> {
         let forces = time(&[(&pp.forces, sg)], false);
         let tick = time(&[], true);
         set_rebuilding(true);
+        let bg = (p.bucket_gx, p.bucket_gy);
         let bin_forces = time(&[(&pp.bin, sg), (&pp.forces, sg)], false);
+        let sorted = time(
+            &[(&pp.bin, sg), (&pp.sort_cells, bg), (&pp.forces, sg)],
+            false,
+        );
         let all = time(
             &[
                 (&pp.bin, sg),
+                (&pp.sort_cells, bg),
                 (&pp.neighbors, (p.clump_gx, p.clump_gy)),
                 (&pp.forces, sg),
             ],
@@ -1210,7 +1313,8 @@ impl<'a> DemBatch<'a> {
         vec![
             ("dem_tick".into(), tick),
             ("dem_bin".into(), (bin_forces - forces).max(0.0)),
-            ("dem_neighbors".into(), (all - bin_forces).max(0.0)),
+            ("dem_sort_cells".into(), (sorted - bin_forces).max(0.0)),
+            ("dem_neighbors".into(), (all - sorted).max(0.0)),
             ("dem_forces".into(), forces),
             ("dem_integrate".into(), integrate),
         ]
@@ -1278,7 +1382,7 @@ impl<'a> DemBatch<'a> {
                     hint: " (loaded springs per sphere in the CPU state)",
                 });
             }
-            // The shader walks a table in ascending partner id.
+            // Any order serves (the shader searches a table); ascending keeps it unique.
             t.sort_by_key(|e| e.0);
             for (k, (j, v)) in t.iter().enumerate() {
                 sp[i * cap + k] = [v.x, v.y, v.z, *j as f32];
@@ -1358,6 +1462,92 @@ impl<'a> DemBatch<'a> {
             });
         }
         Ok(())
+    }
+
+    /// Run one neighbour-list stage (`dem_bin`, `dem_sort_cells` or `dem_neighbors`) alone
+    /// now, every world marked as rebuilding, on the state as the last upload, step or
+    /// stage left it (uploading the mirrors first and placing the spheres if needed), and
+    /// leave the buckets as the stage left them: for tests that check a stage against its
+    /// CPU mirror. Panics on another name.
+    pub fn run_list_stage(&mut self, name: &str) -> Result<(), DemError> {
+        self.push()?;
+        let nw = self.worlds.len();
+        let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(k % 2 == 1)).collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        let (_, pipe, _, g) = self
+            .rebuild_stages()
+            .into_iter()
+            .find(|s| s.0 == name)
+            .unwrap_or_else(|| panic!("{name} is not a neighbour-list stage"));
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(name) });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(name),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.bg0[self.cur], &[]);
+            if self.needs_pose {
+                let p = self.params;
+                self.dispatch(&mut pass, &self.pipes.pose, (p.clump_gx, p.clump_gy));
+            }
+            self.dispatch(&mut pass, pipe, g);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.needs_pose = false;
+        self.finish();
+        Ok(())
+    }
+
+    /// The hash buckets of world `wi`: for each, the sphere ids it holds (world-local),
+    /// in slot order (at most `CELL_CAP`).
+    pub fn read_buckets(&self, wi: usize) -> Vec<Vec<u32>> {
+        let slot = self.slots[wi];
+        let nb = slot.table_mask as usize + 1;
+        let cap = CELL_CAP as usize;
+        let tb = slot.table_base as usize;
+        let counts = self.read_range::<u32>(&self.bufs.cell_count, tb, nb);
+        let ids = self.read_range::<u32>(&self.bufs.cell_slots, tb * cap, nb * cap);
+        (0..nb)
+            .map(|b| {
+                ids[b * cap..b * cap + (counts[b] as usize).min(cap)]
+                    .iter()
+                    .map(|j| j.wrapping_sub(slot.sphere_base as u32))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Overwrite the hash buckets of world `wi` with `buckets` (world-local sphere ids, at
+    /// most `CELL_CAP` each, one entry per bucket of the world's table): for the
+    /// stage-alone test of `dem_sort_cells`. Panics on a wrong bucket count or size.
+    pub fn write_buckets(&self, wi: usize, buckets: &[Vec<u32>]) {
+        let slot = self.slots[wi];
+        let nb = slot.table_mask as usize + 1;
+        let cap = CELL_CAP as usize;
+        assert_eq!(buckets.len(), nb, "one entry per bucket");
+        let mut counts = vec![0u32; nb];
+        let mut ids = vec![0u32; nb * cap];
+        for (b, content) in buckets.iter().enumerate() {
+            assert!(content.len() <= cap, "at most CELL_CAP per bucket");
+            counts[b] = content.len() as u32;
+            for (k, j) in content.iter().enumerate() {
+                ids[b * cap + k] = j + slot.sphere_base as u32;
+            }
+        }
+        let tb = slot.table_base as u64;
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.cell_count, tb * 4, bytemuck::cast_slice(&counts));
+        q.write_buffer(
+            &self.bufs.cell_slots,
+            tb * 4 * cap as u64,
+            bytemuck::cast_slice(&ids),
+        );
+        self.finish();
     }
 
     /// The neighbour lists of world `wi` (world-local sphere ids) and the sphere

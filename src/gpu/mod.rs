@@ -6,6 +6,7 @@ pub mod dem;
 pub mod free_fall;
 pub mod law_table;
 pub mod shaders;
+pub mod stage_timer;
 
 pub use context::{GpuContext, GpuError};
 

@@ -34,6 +34,10 @@ pub const STAGES: &[(&str, &str)] = &[
     ("dem_tick", include_str!("../../shaders/dem_tick.wgsl")),
     ("dem_bin", include_str!("../../shaders/dem_bin.wgsl")),
     (
+        "dem_sort_cells",
+        include_str!("../../shaders/dem_sort_cells.wgsl"),
+    ),
+    (
         "dem_neighbors",
         include_str!("../../shaders/dem_neighbors.wgsl"),
     ),

@@ -325,3 +325,40 @@ fn every_shared_wgsl_constant_equals_its_host_twin() {
         "every host constant is declared once in the shared WGSL"
     );
 }
+
+/// Group 0's bindings in the WGSL (every `dem_*` stage includes the same declarations) are
+/// the host's named table `BINDINGS`, in order: binding i is the variable `BINDINGS[i]`,
+/// the first a uniform and the rest `STORAGE_BUFFERS` storage buffers.
+#[test]
+fn wgsl_bindings_are_the_host_binding_table() {
+    use gpudem::gpu::dem::{BINDINGS, STORAGE_BUFFERS};
+    for stage in gpudem::gpu::dem::STEP_STAGES {
+        let m = module(stage);
+        let mut found: Vec<(u32, String, bool)> = m
+            .global_variables
+            .iter()
+            .filter_map(|(_, v)| {
+                let b = v.binding.as_ref()?;
+                (b.group == 0).then(|| {
+                    (
+                        b.binding,
+                        v.name.clone().unwrap_or_default(),
+                        v.space == naga::AddressSpace::Uniform,
+                    )
+                })
+            })
+            .collect();
+        found.sort();
+        let names: Vec<&str> = found.iter().map(|(_, n, _)| n.as_str()).collect();
+        assert_eq!(names, BINDINGS, "{stage}: group 0 names in binding order");
+        for (k, (b, n, uniform)) in found.iter().enumerate() {
+            assert_eq!(*b as usize, k, "{stage}: {n} is binding {b}, expected {k}");
+            assert_eq!(
+                *uniform,
+                k == 0,
+                "{stage}: {n}: only binding 0 is a uniform"
+            );
+        }
+        assert_eq!(found.len(), 1 + STORAGE_BUFFERS as usize, "{stage}");
+    }
+}

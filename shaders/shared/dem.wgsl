@@ -1,6 +1,6 @@
 // Shared: the DEM state layout and the bindings of every dem_* stage (one bind group, same
 // binding numbers everywhere). Host twins: gpudem::gpu::dem::{SimParams, WorldParams,
-// GpuWall, GpuClump} in src/gpu/dem.rs (sizes and offsets tested against naga in tests/).
+// GpuWall, GpuClump} in src/gpu/dem/layout.rs (sizes and offsets tested against naga in tests/).
 // Units: SI (m, s, kg, N). Nothing physical is a constant here: every material value,
 // the time step and gravity come from `worlds` (per world) or `params`.
 

@@ -1,0 +1,265 @@
+//! Test and parity access to the neighbour-list machinery: load a CPU state's springs,
+//! run the list stages alone, read or write buckets and lists.
+
+use super::*;
+
+impl DemBatch<'_> {
+    /// Upload the mirrors, then load world `wi`'s tangential history from a CPU-reference
+    /// map (`World::history` keys) into the spring tables, so a GPU step can start from a
+    /// CPU state with loaded springs (the neighbour lists are rebuilt at the next step).
+    /// Returns how many pair entries will be dropped there because their spheres are
+    /// farther apart than r_a + r_b + skin, so no list holds them (none are expected:
+    /// every contact is within the skin).
+    pub fn load_history(
+        &mut self,
+        wi: usize,
+        history: &crate::cpu::dem::IntMap<(u32, u32), Vec3>,
+    ) -> Result<usize, DemError> {
+        self.push()?;
+        let slot = self.slots[wi];
+        let w = &self.worlds[wi];
+        let spheres = w.spheres();
+        let ns = spheres.len();
+        let cap = SPRING_CAP as usize;
+        let ws = WALL_SLOTS as usize;
+        let mut tables: Vec<Vec<(u32, Vec3)>> = vec![Vec::new(); ns];
+        let mut wall_hist = vec![0.0f32; ns * ws * 3];
+        let mut masks = vec![[0u32; 4]; ns];
+        let mut slot_of_wall = Vec::new();
+        let mut s0 = 0usize;
+        for wall in &w.walls {
+            slot_of_wall.push(s0);
+            s0 += wall.faces();
+        }
+        let skin = self.params.skin;
+        let mut missing = 0;
+        for (&(a, b), v) in history {
+            if *v == Vec3::ZERO {
+                continue;
+            }
+            let a = a as usize;
+            if b >= crate::cpu::dem::WALL_KEY {
+                let wk = ((b - crate::cpu::dem::WALL_KEY) / 8) as usize;
+                let f = ((b - crate::cpu::dem::WALL_KEY) % 8) as usize;
+                let s = slot_of_wall[wk] + f;
+                wall_hist[(a * ws + s) * 3..(a * ws + s) * 3 + 3].copy_from_slice(&v.to_array());
+                masks[a][2] |= 1 << s;
+                continue;
+            }
+            let b = b as usize;
+            let (pa, ra, _) = spheres[a];
+            let (pb, rb, _) = spheres[b];
+            if (pa - pb).length() >= ra + rb + skin {
+                missing += 1;
+                continue;
+            }
+            tables[a].push(((slot.sphere_base + b) as u32, *v));
+            tables[b].push(((slot.sphere_base + a) as u32, *v));
+        }
+        let mut sp = vec![[0.0f32; 4]; ns * cap];
+        for (i, t) in tables.iter_mut().enumerate() {
+            if t.len() > cap {
+                return Err(DemError::Overflow {
+                    buffer: "springs",
+                    capacity: cap as u64,
+                    needed: t.len() as u64,
+                    hint: " (loaded springs per sphere in the CPU state)",
+                });
+            }
+            // Any order serves (the shader searches a table); ascending keeps it unique.
+            t.sort_by_key(|e| e.0);
+            for (k, (j, v)) in t.iter().enumerate() {
+                sp[i * cap + k] = [v.x, v.y, v.z, *j as f32];
+            }
+            masks[i][0] = t.len() as u32;
+        }
+        let q = &self.ctx.queue;
+        q.write_buffer(
+            &self.bufs.springs[self.cur],
+            (slot.sphere_base * cap * 16) as u64,
+            bytemuck::cast_slice(&sp),
+        );
+        q.write_buffer(
+            &self.bufs.wall_hist,
+            (slot.sphere_base * ws * 12) as u64,
+            bytemuck::cast_slice(&wall_hist),
+        );
+        q.write_buffer(
+            &self.bufs.sphere_aux,
+            (slot.sphere_base * 16) as u64,
+            bytemuck::cast_slice(&masks),
+        );
+        self.finish();
+        Ok(missing)
+    }
+
+    /// Run only the neighbour-list stages now, for every world, from the spheres as the
+    /// last upload or step placed them (a rebuild without a step: `dem_tick` is not run,
+    /// the buckets are emptied again by `dem_forces`'s rule in a pass of its own).
+    pub fn rebuild_lists(&mut self) -> Result<(), DemError> {
+        self.push()?;
+        let nw = self.worlds.len();
+        let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(k % 2 == 1)).collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        let p = self.params;
+        let pp = self.pipes;
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("rebuild"),
+            });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("rebuild"),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.bg0[self.cur], &[]);
+            self.dispatch(&mut pass, &pp.pose, (p.clump_gx, p.clump_gy));
+            for (_, pipe, _, g) in self.rebuild_stages() {
+                self.dispatch(&mut pass, pipe, g);
+            }
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.needs_pose = false;
+        // Empty the buckets (what `dem_forces` does on a rebuild step) without a step.
+        let zeros = vec![0u32; self.params.n_buckets as usize];
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.cell_count, 0, bytemuck::cast_slice(&zeros));
+        // The lists are fresh: no request is left.
+        self.ctx.queue.write_buffer(
+            &self.bufs.world_flags,
+            0,
+            bytemuck::cast_slice(&vec![0u32; 2 * nw]),
+        );
+        self.finish();
+        let st = self.read_status();
+        if st[status::CELL_NEED] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "cell_slots",
+                capacity: u64::from(CELL_CAP),
+                needed: u64::from(st[status::CELL_NEED]),
+                hint: " (spheres per hash bucket)",
+            });
+        }
+        Ok(())
+    }
+
+    /// Run one neighbour-list stage (`dem_bin`, `dem_sort_cells` or `dem_neighbors`) alone
+    /// now, every world marked as rebuilding, on the state as the last upload, step or
+    /// stage left it (uploading the mirrors first and placing the spheres if needed), and
+    /// leave the buckets as the stage left them: for tests that check a stage against its
+    /// CPU mirror. Panics on another name.
+    pub fn run_list_stage(&mut self, name: &str) -> Result<(), DemError> {
+        self.push()?;
+        let nw = self.worlds.len();
+        let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(k % 2 == 1)).collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        let (_, pipe, _, g) = self
+            .rebuild_stages()
+            .into_iter()
+            .find(|s| s.0 == name)
+            .unwrap_or_else(|| panic!("{name} is not a neighbour-list stage"));
+        let mut enc = self
+            .ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(name) });
+        {
+            let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some(name),
+                timestamp_writes: None,
+            });
+            pass.set_bind_group(0, &self.bg0[self.cur], &[]);
+            if self.needs_pose {
+                let p = self.params;
+                self.dispatch(&mut pass, &self.pipes.pose, (p.clump_gx, p.clump_gy));
+            }
+            self.dispatch(&mut pass, pipe, g);
+        }
+        self.ctx.queue.submit([enc.finish()]);
+        self.needs_pose = false;
+        self.finish();
+        Ok(())
+    }
+
+    /// The hash buckets of world `wi`: for each, the sphere ids it holds (world-local),
+    /// in slot order (at most `CELL_CAP`).
+    pub fn read_buckets(&self, wi: usize) -> Vec<Vec<u32>> {
+        let slot = self.slots[wi];
+        let nb = slot.table_mask as usize + 1;
+        let cap = CELL_CAP as usize;
+        let tb = slot.table_base as usize;
+        let counts = self.read_range::<u32>(&self.bufs.cell_count, tb, nb);
+        let ids = self.read_range::<u32>(&self.bufs.cell_slots, tb * cap, nb * cap);
+        (0..nb)
+            .map(|b| {
+                ids[b * cap..b * cap + (counts[b] as usize).min(cap)]
+                    .iter()
+                    .map(|j| j.wrapping_sub(slot.sphere_base as u32))
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// Overwrite the hash buckets of world `wi` with `buckets` (world-local sphere ids, at
+    /// most `CELL_CAP` each, one entry per bucket of the world's table): for the
+    /// stage-alone test of `dem_sort_cells`. Panics on a wrong bucket count or size.
+    pub fn write_buckets(&self, wi: usize, buckets: &[Vec<u32>]) {
+        let slot = self.slots[wi];
+        let nb = slot.table_mask as usize + 1;
+        let cap = CELL_CAP as usize;
+        assert_eq!(buckets.len(), nb, "one entry per bucket");
+        let mut counts = vec![0u32; nb];
+        let mut ids = vec![0u32; nb * cap];
+        for (b, content) in buckets.iter().enumerate() {
+            assert!(content.len() <= cap, "at most CELL_CAP per bucket");
+            counts[b] = content.len() as u32;
+            for (k, j) in content.iter().enumerate() {
+                ids[b * cap + k] = j + slot.sphere_base as u32;
+            }
+        }
+        let tb = slot.table_base as u64;
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.cell_count, tb * 4, bytemuck::cast_slice(&counts));
+        q.write_buffer(
+            &self.bufs.cell_slots,
+            tb * 4 * cap as u64,
+            bytemuck::cast_slice(&ids),
+        );
+        self.finish();
+    }
+
+    /// The neighbour lists of world `wi` (world-local sphere ids) and the sphere
+    /// positions they were built from (m), as the GPU holds them.
+    pub fn read_lists(&self, wi: usize) -> (Vec<Vec<u32>>, Vec<[f32; 3]>) {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let cap = NBR_CAP as usize;
+        let ids = self.read_range::<u32>(&self.bufs.nbr, slot.sphere_base * cap, ns * cap);
+        let counts = self.read_range::<u32>(&self.bufs.nbr_count, slot.sphere_base, ns);
+        let pos = self.read_range::<[f32; 4]>(&self.bufs.ref_pos, slot.sphere_base, ns);
+        let lists = (0..ns)
+            .map(|i| {
+                ids[i * cap..i * cap + (counts[i] as usize).min(cap)]
+                    .iter()
+                    .map(|j| j.wrapping_sub(slot.sphere_base as u32))
+                    .collect()
+            })
+            .collect();
+        (lists, pos.iter().map(|p| [p[0], p[1], p[2]]).collect())
+    }
+
+    /// Mean length of the neighbour lists (partners within r_i + r_j + skin) over the
+    /// active spheres of all worlds.
+    pub fn mean_list_length(&self) -> f64 {
+        let counts =
+            self.read_range::<u32>(&self.bufs.nbr_count, 0, self.params.n_spheres as usize);
+        let active: Vec<u32> = counts.into_iter().filter(|c| *c > 0).collect();
+        active.iter().map(|c| f64::from(*c)).sum::<f64>() / active.len().max(1) as f64
+    }
+}

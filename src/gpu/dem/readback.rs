@@ -1,0 +1,206 @@
+//! GPU to host: status words into errors, clump states into the mirrors, loads and
+//! springs for the parity checks.
+
+use super::*;
+use bytemuck::Pod;
+use glam::Quat;
+
+impl DemBatch<'_> {
+    /// Read the status words (global ones, then two per world).
+    pub fn read_status(&self) -> Vec<u32> {
+        crate::gpu::read_buffer::<u32>(
+            self.ctx,
+            &self.bufs.status,
+            status::WORDS + status::PER_WORLD * self.worlds.len(),
+        )
+    }
+
+    /// Read the GPU state into the mirrors (bodies, time, steps) after `steps` steps and
+    /// turn the status words into errors.
+    pub fn pull(&mut self, steps: u32) -> Result<(), DemError> {
+        let st = self.read_status();
+        self.rebuilds += u64::from(st[status::REBUILDS]);
+        let clumps = crate::gpu::read_buffer::<GpuClump>(
+            self.ctx,
+            &self.bufs.clumps,
+            self.params.n_clumps as usize,
+        );
+        for (wi, w) in self.worlds.iter_mut().enumerate() {
+            if !self.active[wi] {
+                continue;
+            }
+            let base = self.slots[wi].clump_base;
+            for (k, b) in w.bodies.iter_mut().enumerate() {
+                let c = &clumps[base + k];
+                b.pos = Vec3::new(c.pos[0], c.pos[1], c.pos[2]);
+                b.vel = Vec3::new(c.vel[0], c.vel[1], c.vel[2]);
+                b.q = Quat::from_array(c.q);
+                b.w_body = Vec3::new(c.w_body[0], c.w_body[1], c.w_body[2]);
+            }
+            self.synced[wi] = w.bodies.iter().map(gpu_clump).collect();
+            for _ in 0..steps {
+                w.time += f64::from(w.dt);
+            }
+            w.steps += u64::from(steps);
+        }
+        if st[status::CELL_NEED] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "cell_slots",
+                capacity: u64::from(CELL_CAP),
+                needed: u64::from(st[status::CELL_NEED]),
+                hint: " (spheres per hash bucket; CELL_CAP must grow for this packing)",
+            });
+        }
+        if st[status::WALL_SLOT] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "wall_hist",
+                capacity: u64::from(WALL_SLOTS),
+                needed: u64::from(st[status::WALL_SLOT]),
+                hint: " (slots per sphere; fewer walls or box faces per world)",
+            });
+        }
+        // Per-world failures: the first world with one is reported (and should be
+        // masked by the caller); every other one is reported at the next pull, since
+        // its flag is set again by its next step or rebuild only if the cause persists,
+        // so report all of them through `failed_worlds` too.
+        self.failed.clear();
+        for wi in 0..self.worlds.len() {
+            let need = st[status::WORDS + status::PER_WORLD * wi];
+            let bad = st[status::WORDS + status::PER_WORLD * wi + 1];
+            let springs = st[status::WORDS + status::PER_WORLD * wi + 2];
+            if springs != 0 {
+                self.failed.push((
+                    wi,
+                    SimError::Engine(format!(
+                        "buffer springs overflowed: capacity {SPRING_CAP} loaded tangential springs per sphere, needed at least {springs} (SPRING_CAP must grow for this scene)"
+                    )),
+                ));
+            } else if need != 0 {
+                self.failed.push((
+                    wi,
+                    SimError::Engine(format!(
+                        "buffer nbr overflowed: capacity {NBR_CAP} partners per sphere, needed at least {need} (spheres of other clumps within r_i + r_j + skin; NBR_CAP must grow for this shape)"
+                    )),
+                ));
+            } else if bad != 0 {
+                let w = &self.worlds[wi];
+                let what = if bad == 1 {
+                    "has a non-finite state (NaN or inf)".to_string()
+                } else {
+                    format!("moves faster than {} m/s", crate::cpu::dem::MAX_SPEED)
+                };
+                let c = st[status::BAD_CLUMP] as usize;
+                let slot = self.slots[wi];
+                let body = if c > slot.clump_base && c <= slot.clump_base + slot.cap.clumps {
+                    c - 1 - slot.clump_base
+                } else {
+                    0
+                };
+                self.failed.push((
+                    wi,
+                    SimError::Unstable {
+                        step: w.steps,
+                        time: w.time,
+                        body,
+                        what: format!("{what} (within the last {steps} steps)"),
+                        cause: "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping".into(),
+                    },
+                ));
+            }
+        }
+        if let Some((wi, e)) = self.failed.first() {
+            return Err(DemError::Unstable {
+                world: *wi,
+                source: e.clone(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Per-body loads of the last step of world `wi` (sums of the sphere loads in sphere
+    /// order, as `dem_integrate` does, plus gravity).
+    pub fn read_loads(&self, wi: usize) -> Loads {
+        let slot = self.slots[wi];
+        let w = &self.worlds[wi];
+        let ns = w.sphere_count();
+        let raw = self.read_range::<[f32; 4]>(&self.bufs.sphere_load, slot.sphere_base * 2, ns * 2);
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
+        let mut out = Loads::default();
+        let mut pair_sides = 0usize;
+        for b in &w.bodies {
+            let n = w.templates[b.template as usize].elements.len();
+            let (mut f, mut t) = (Vec3::ZERO, Vec3::ZERO);
+            for s in b.first_sphere as usize..b.first_sphere as usize + n {
+                f += Vec3::from_slice(&raw[2 * s][..3]);
+                t += Vec3::from_slice(&raw[2 * s + 1][..3]);
+                let bits = aux[s][3];
+                pair_sides += (bits & 0xffff) as usize; // each pair counted by both spheres
+                out.contacts += (bits >> 16) as usize; // walls
+            }
+            out.forces.push(f + w.gravity * b.mass);
+            out.torques.push(t);
+        }
+        out.contacts += pair_sides / 2;
+        out
+    }
+
+    /// Contact history of world `wi` keyed like the CPU reference's (`World::history`):
+    /// (sphere a, sphere b), a < b, world-local sphere ids; walls as
+    /// (sphere, WALL_KEY + wall * 8 + face). Only non-zero entries. Pairs are read from
+    /// sphere a's spring table (sphere b holds the same spring).
+    pub fn read_history(&self, wi: usize) -> Vec<((u32, u32), Vec3)> {
+        let slot = self.slots[wi];
+        let w = &self.worlds[wi];
+        let ns = w.sphere_count();
+        let cap = SPRING_CAP as usize;
+        let sp = self.read_range::<[f32; 4]>(
+            &self.bufs.springs[self.cur],
+            slot.sphere_base * cap,
+            ns * cap,
+        );
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
+        let ws = WALL_SLOTS as usize;
+        let wh =
+            self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
+        let mut out = Vec::new();
+        for i in 0..ns {
+            for e in &sp[i * cap..i * cap + (aux[i][0] as usize).min(cap)] {
+                let j = e[3] as usize - slot.sphere_base;
+                let v = Vec3::new(e[0], e[1], e[2]);
+                if i < j && v != Vec3::ZERO {
+                    out.push(((i as u32, j as u32), v));
+                }
+            }
+            let mut s0 = 0;
+            for (wk, wall) in w.walls.iter().enumerate() {
+                let faces = wall.faces();
+                for f in 0..faces {
+                    let k = (i * ws + s0 + f) * 3;
+                    let v = Vec3::from_slice(&wh[k..k + 3]);
+                    let loaded = (aux[i][2] >> (s0 + f)) & 1 == 1;
+                    if loaded && v != Vec3::ZERO {
+                        out.push((
+                            (
+                                i as u32,
+                                crate::cpu::dem::WALL_KEY + wk as u32 * 8 + f as u32,
+                            ),
+                            v,
+                        ));
+                    }
+                }
+                s0 += faces;
+            }
+        }
+        out.sort_by_key(|e| e.0);
+        out
+    }
+
+    pub(super) fn read_range<T: Pod>(
+        &self,
+        buf: &wgpu::Buffer,
+        first: usize,
+        count: usize,
+    ) -> Vec<T> {
+        crate::gpu::read_buffer_at::<T>(self.ctx, buf, first, count)
+    }
+}

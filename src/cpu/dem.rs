@@ -384,10 +384,21 @@ impl World {
                 (p.z / cell).floor() as i32,
             )
         };
-        let mut grid: IntMap<(i32, i32, i32), Vec<u32>> = IntMap::default();
+        // Cells hold their spheres in ascending id; each occupied cell's 27 neighbours
+        // (dx, dy, dz in -1..=1, that order) are looked up once per cell, not per sphere.
+        let mut index: IntMap<(i32, i32, i32), u32> = IntMap::default();
+        let mut cells: Vec<Vec<u32>> = Vec::new();
+        let mut cell_of = Vec::with_capacity(spheres.len());
         for (i, s) in spheres.iter().enumerate() {
-            grid.entry(key(s.0)).or_default().push(i as u32);
+            let c = *index.entry(key(s.0)).or_insert_with(|| {
+                cells.push(Vec::new());
+                (cells.len() - 1) as u32
+            });
+            cells[c as usize].push(i as u32);
+            cell_of.push(c);
         }
+        let mut stencils: Vec<Option<[u32; 27]>> = vec![None; cells.len()];
+        let w_world: Vec<Vec3> = self.bodies.iter().map(Body::w_world).collect();
         let mut new_history: IntMap<(u32, u32), Vec3> =
             IntMap::with_capacity_and_hasher(self.history.len(), Default::default());
         let mut contacts = 0usize;
@@ -395,69 +406,88 @@ impl World {
         let mut wall_hits = Vec::new();
         for (i, &(pi, ri, bi)) in spheres.iter().enumerate() {
             let bi = bi as usize;
-            let body_i = self.bodies[bi];
-            let wi = body_i.w_world();
-            let (kx, ky, kz) = key(pi);
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        let Some(cell_list) = grid.get(&(kx + dx, ky + dy, kz + dz)) else {
-                            continue;
-                        };
-                        for &j in cell_list {
-                            if j as usize <= i {
-                                continue;
+            let body_i = &self.bodies[bi];
+            let wi = w_world[bi];
+            let ci = cell_of[i] as usize;
+            let stencil = *stencils[ci].get_or_insert_with(|| {
+                let (kx, ky, kz) = key(pi);
+                let mut st = [u32::MAX; 27];
+                let mut k = 0;
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            if let Some(&c) = index.get(&(kx + dx, ky + dy, kz + dz)) {
+                                st[k] = c;
                             }
-                            let (pj, rj, bj) = spheres[j as usize];
-                            let bj = bj as usize;
-                            if bj == bi {
-                                continue;
-                            }
-                            let d = pi - pj;
-                            let dist = d.length();
-                            let overlap = ri + rj - dist;
-                            if overlap <= 0.0 || dist <= 0.0 {
-                                continue;
-                            }
-                            contacts += 1;
-                            let nrm = d / dist;
-                            let cp = pi - nrm * (ri - overlap * 0.5);
-                            let body_j = self.bodies[bj];
-                            let wj = body_j.w_world();
-                            let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                            let vj = body_j.vel + wj.cross(cp - body_j.pos);
-                            let k = (i as u32, j);
-                            let mut hist = self.history.get(&k).copied().unwrap_or(Vec3::ZERO);
-                            let out = hertz_mindlin(
-                                &ContactInput {
-                                    normal: nrm,
-                                    overlap,
-                                    r_eff: ri * rj / (ri + rj),
-                                    m_eff: body_i.mass * body_j.mass / (body_i.mass + body_j.mass),
-                                    v_rel: vi - vj,
-                                    w_rel: wi - wj,
-                                    lever1: (cp - body_i.pos).length(),
-                                    radius1: ri,
-                                    radius2: rj,
-                                    dt: self.dt,
-                                },
-                                &self.seed_seed,
-                                &self.options,
-                                &mut hist,
-                            );
-                            new_history.insert(k, hist);
-                            force[bi] += out.force;
-                            torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
-                            force[bj] -= out.force;
-                            torque[bj] += (cp - body_j.pos).cross(-out.force) - out.rolling_torque;
-                            let fl = out.force.length();
-                            let rl = out.rolling_torque.length();
-                            fscale[bi] += fl;
-                            fscale[bj] += fl;
-                            tscale[bi] += (cp - body_i.pos).length() * fl + rl;
-                            tscale[bj] += (cp - body_j.pos).length() * fl + rl;
+                            k += 1;
                         }
                     }
+                }
+                st
+            });
+            for &c in &stencil {
+                if c == u32::MAX {
+                    continue;
+                }
+                for &j in &cells[c as usize] {
+                    if j as usize <= i {
+                        continue;
+                    }
+                    let (pj, rj, bj) = spheres[j as usize];
+                    let bj = bj as usize;
+                    if bj == bi {
+                        continue;
+                    }
+                    let d = pi - pj;
+                    // Most candidates are apart: a squared test (with a margin
+                    // for f32 rounding) spares their square root; the exact
+                    // test below decides.
+                    let reach = (ri + rj) * 1.00001;
+                    if d.length_squared() >= reach * reach {
+                        continue;
+                    }
+                    let dist = d.length();
+                    let overlap = ri + rj - dist;
+                    if overlap <= 0.0 || dist <= 0.0 {
+                        continue;
+                    }
+                    contacts += 1;
+                    let nrm = d / dist;
+                    let cp = pi - nrm * (ri - overlap * 0.5);
+                    let body_j = &self.bodies[bj];
+                    let wj = w_world[bj];
+                    let vi = body_i.vel + wi.cross(cp - body_i.pos);
+                    let vj = body_j.vel + wj.cross(cp - body_j.pos);
+                    let k = (i as u32, j);
+                    let mut hist = self.history.get(&k).copied().unwrap_or(Vec3::ZERO);
+                    let out = hertz_mindlin(
+                        &ContactInput {
+                            normal: nrm,
+                            overlap,
+                            r_eff: ri * rj / (ri + rj),
+                            m_eff: body_i.mass * body_j.mass / (body_i.mass + body_j.mass),
+                            v_rel: vi - vj,
+                            w_rel: wi - wj,
+                            lever1: (cp - body_i.pos).length(),
+                            radius1: ri,
+                            radius2: rj,
+                            dt: self.dt,
+                        },
+                        &self.seed_seed,
+                        &self.options,
+                        &mut hist,
+                    );
+                    new_history.insert(k, hist);
+                    force[bi] += out.force;
+                    torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
+                    force[bj] -= out.force;
+                    torque[bj] += (cp - body_j.pos).cross(-out.force) - out.rolling_torque;
+                    let fl = out.force.length();
+                    let rl = out.rolling_torque.length();
+                    fscale[bi] += fl;
+                    fscale[bj] += fl;
+                    tscale[bi] += (cp - body_i.pos).length() * fl + rl;
+                    tscale[bj] += (cp - body_j.pos).length() * fl + rl;
                 }
             }
             for (wk, wall) in self.walls.iter().enumerate() {

@@ -345,7 +345,7 @@ fn scene_runs(cfg: &Config, worlds: usize, tag: &str) -> Vec<(Config, u64, std::
 
 fn scene_outcome(
     r: &anyhow::Result<crate::run::RunResult>,
-    m: &crate::run::Meter,
+    m: &crate::engine::Meter,
     angles: &mut Vec<f64>,
     failures: &mut Vec<String>,
 ) {
@@ -439,8 +439,8 @@ pub fn bench_scene_cpu(
                     let r = (|| {
                         let mut rig =
                             crate::scene::rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!(e))?;
-                        let mut sim = crate::run::Metered::new(
-                            crate::run::CpuSim(rig.take_world()),
+                        let mut sim = crate::engine::Metered::new(
+                            crate::engine::CpuSim(rig.take_world()),
                             sim_time,
                         );
                         let r = crate::run::run_repose_on(
@@ -452,7 +452,7 @@ pub fn bench_scene_cpu(
                             rig,
                         );
                         let mut m = sim.meter;
-                        m.contacts_per_sphere = crate::run::contacts_per_sphere(&sim.inner.0);
+                        m.contacts_per_sphere = crate::engine::contacts_per_sphere(&sim.inner.0);
                         Ok::<_, anyhow::Error>((r, m))
                     })();
                     results.lock().expect("results").push((i, r));

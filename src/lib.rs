@@ -16,6 +16,7 @@ pub mod config;
 pub mod cpu;
 pub mod diagnose;
 pub mod doe;
+pub mod engine;
 pub mod gpu;
 pub mod measure;
 pub mod parity;

@@ -457,7 +457,7 @@ pub fn dem(
         .map_err(|e| e.to_string())?;
     let mut left = opt.steps;
     while left > 0 {
-        let n = left.min(crate::run::CHUNK);
+        let n = left.min(crate::engine::CHUNK);
         batch.advance(n).map_err(|e| e.to_string())?;
         left -= n;
     }

@@ -7,7 +7,7 @@
 use super::context::GpuContext;
 use super::dem::{BatchProfile, Capacity, DemBatch, DemError, DemPipelines};
 use crate::cpu::dem::{SimError, World};
-use crate::run::{CHUNK, Sim};
+use crate::engine::{CHUNK, Sim};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 enum Msg {

@@ -1,0 +1,436 @@
+//! `gpudem run`: the lifting-cylinder repose test, phase by phase, and its measurements.
+//!
+//! Phases: (1) fill: the factory generates seeds just above the cylinder at the
+//! configured rate; then settle until at rest; (2) measure the fill: fill height, seeds
+//! spilled over the rim, bulk density; (3) lift the cylinder at the configured speed until
+//! its lower rim clears the highest seed by one seed thickness; (4) settle until at rest or
+//! the maximum simulated time; (5) measure the repose angle from side-view silhouettes
+//! (the paper's image pipeline) and directly from particle positions.
+//!
+//! "At rest": mean translational kinetic energy per seed below
+//! `simulation.rest_kinetic_energy_per_seed`,
+//! checked every 100 steps, and at least 0.05 s after the phase began.
+//!
+//! Both engines run these phases through the [`Sim`] trait: the host looks at the world
+//! every [`CHUNK`] steps (factory insertions, rest and lift tests, progress, snapshots).
+//! On the GPU, [`run_repose_batch`] runs many such runs as one batch of worlds.
+
+mod phases;
+
+pub use phases::run_repose_on;
+
+use crate::config::Config;
+use crate::cpu::dem::World;
+use crate::engine::{CpuSim, Meter, Metered, Sim, contacts_per_sphere};
+use crate::scene::rig;
+use serde::Serialize;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+pub use crate::measure::bed::{FILL_HEIGHT_METHOD, STRUCK_METHOD, View};
+
+/// `result.json` of a run that did not finish its phases: no angle, the reason, the phase
+/// it ended in and what ended it. The run counts as failed everywhere (exit 1; calibrate
+/// and diagnose rerun it once with another seed), never as data.
+#[derive(Debug, Clone, Serialize)]
+pub struct UnfinishedRun {
+    /// Always false: the run has no result to use.
+    pub valid: bool,
+    /// Why, in words.
+    pub reason: String,
+    /// The phase the run ended in: "filling", "settling the fill", "lifting", "settling
+    /// the pile".
+    pub phase: String,
+    /// What ended it: the phase's budget or `simulation.max_time`, with its value.
+    pub ended_by: String,
+    /// Simulated time spent in each phase begun, s.
+    pub phase_times_s: std::collections::BTreeMap<String, f64>,
+    /// Bulk density of the fill, kg/m^3, when the fill came to rest before the end.
+    pub bulk_density_kg_m3: Option<f64>,
+    /// Seeds placed by the factory.
+    pub seeds_placed: u32,
+    /// Seeds asked for and not placed (yet).
+    pub seeds_not_placed: u32,
+    /// Mean translational kinetic energy per seed at the end, J (the at-rest measure).
+    pub mean_kinetic_energy_per_seed_j: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// Wall-clock time, s.
+    pub wall_time_s: f64,
+    /// Engine.
+    pub backend: String,
+    /// Adapter (or cpu-reference).
+    pub adapter: String,
+    /// Config hash.
+    pub config_hash: String,
+    /// Config source.
+    pub config: String,
+    /// Seed.
+    pub seed: u64,
+    /// Warnings.
+    pub warnings: Vec<String>,
+}
+
+/// The error of a run that did not finish its phases (its `result.json` is written).
+#[derive(Debug, Clone, thiserror::Error)]
+#[error("run not valid, nothing measured: {}", .0.reason)]
+pub struct RunInvalid(pub Box<UnfinishedRun>);
+
+/// `result.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunResult {
+    /// True: every phase finished (fill at rest, lift done, pile at rest).
+    pub valid: bool,
+    /// Simulated time spent in each phase, s.
+    pub phase_times_s: std::collections::BTreeMap<String, f64>,
+    /// The test run (`rig.test`): `lifting_cylinder` or `bulk_density`.
+    pub test: crate::config::RigTest,
+    /// Mean over views and flanks, degrees (lifting-cylinder test only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub repose_angle_deg: Option<f64>,
+    /// Standard deviation over the views' angles, degrees (lifting-cylinder test only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub repose_angle_std_deg: Option<f64>,
+    /// Angle from the radial surface profile of the particle positions, degrees
+    /// (lifting-cylinder test only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angle_from_positions_deg: Option<f64>,
+    /// Bulk density, kg/m^3: of the fill before the lift by its height (lifting
+    /// cylinder), or struck off at the rim (bulk-density test); see the method.
+    pub bulk_density_kg_m3: f64,
+    /// How the bulk density was measured.
+    pub bulk_density_method: String,
+    /// Bulk density struck off at the rim, kg/m^3: the seeds in the bore with their
+    /// centre below the rim / (pi r_in^2 x height). Only when the fill reached the rim
+    /// (seeds above it, the bed's top layer within one seed thickness of it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bulk_density_struck_kg_m3: Option<f64>,
+    /// Fill height before the lift, m.
+    pub fill_height_m: f64,
+    /// The fill reached the rim: fill height above 95 % of the cylinder, seeds heaped
+    /// above the rim, or seeds the factory could not place. (Seeds that bounced out of
+    /// the cylinder are `seeds_spilled`, not overflow.)
+    pub overflow: bool,
+    /// Seeds placed by the factory.
+    pub seeds_placed: u32,
+    /// Seeds that could not be placed (no room in the factory region).
+    pub seeds_not_placed: u32,
+    /// Seeds outside the bore before the lift: they bounced over the rim during the fill
+    /// and are not part of the bed.
+    pub seeds_spilled: usize,
+    /// Seeds inside the bore's radius but above the rim before the lift: the bed heaped
+    /// over the top (overflow).
+    pub seeds_above_rim: usize,
+    /// Per-view results.
+    pub views: Vec<View>,
+    /// Clumps.
+    pub particles: usize,
+    /// Spheres.
+    pub spheres: usize,
+    /// Time step, s.
+    pub time_step_s: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// How the pile's settling ended: "at rest", or "creeping" (its budget ended with the
+    /// kinetic energy below [`CREEP_FACTOR`] x the rest criterion; a warning says so). A
+    /// run that ends otherwise is not valid and writes an [`UnfinishedRun`] instead.
+    pub stop_reason: String,
+    /// Wall-clock time, s.
+    pub wall_time_s: f64,
+    /// Sphere-steps per second.
+    pub sphere_steps_per_s: f64,
+    /// Engine.
+    pub backend: String,
+    /// Adapter (or cpu-reference).
+    pub adapter: String,
+    /// Config hash.
+    pub config_hash: String,
+    /// Config source.
+    pub config: String,
+    /// Seed.
+    pub seed: u64,
+    /// Template sizing rule and the mean seed's mass, kg.
+    pub template_match: String,
+    /// Mass of the mean-size seed template, kg (measured: 52.5 mg).
+    pub mean_seed_mass_kg: f64,
+    /// The mean seed's clump against its shape and the measured seed: volume error, mass
+    /// error, effective density.
+    pub template: crate::scene::rig::TemplateFit,
+    /// Warnings (overflow, not at rest...).
+    pub warnings: Vec<String>,
+}
+
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+}
+
+impl Progress {
+    fn new(total_time: f64, show: bool) -> Progress {
+        let bar = (show && std::io::stderr().is_terminal()).then(|| {
+            let b = indicatif::ProgressBar::new((total_time * 1000.0) as u64);
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} ms simulated  {msg}  ETA {eta}")
+                    .expect("template")
+                    .progress_chars("=> "),
+            );
+            b
+        });
+        Progress { bar }
+    }
+    fn update(&self, w: &World, phase: &str) {
+        if let Some(b) = &self.bar {
+            b.set_position((w.time * 1000.0) as u64);
+            b.set_message(format!(
+                "{phase}, {} seeds, step {}",
+                w.bodies.len(),
+                w.steps
+            ));
+        }
+    }
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// Mean translational kinetic energy per seed, J: the at-rest measure (see
+/// `Simulation::rest_kinetic_energy_per_seed` for why rotation is left out).
+fn mean_ke(w: &World) -> f64 {
+    if w.bodies.is_empty() {
+        0.0
+    } else {
+        w.translational_kinetic_energy() / w.bodies.len() as f64
+    }
+}
+
+/// Legacy VTK polydata of every sphere (centres, radius and body id as point data).
+pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let s = w.spheres();
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# vtk DataFile Version 3.0\ngpudem spheres t = {:.6} s\nASCII\nDATASET POLYDATA\nPOINTS {} float",
+        w.time,
+        s.len()
+    );
+    for (p, _, _) in &s {
+        let _ = writeln!(t, "{} {} {}", p.x, p.y, p.z);
+    }
+    let _ = writeln!(t, "VERTICES {} {}", s.len(), 2 * s.len());
+    for i in 0..s.len() {
+        let _ = writeln!(t, "1 {i}");
+    }
+    let _ = writeln!(
+        t,
+        "POINT_DATA {}\nSCALARS radius float 1\nLOOKUP_TABLE default",
+        s.len()
+    );
+    for (_, r, _) in &s {
+        let _ = writeln!(t, "{r}");
+    }
+    let _ = writeln!(t, "SCALARS body int 1\nLOOKUP_TABLE default");
+    for (_, _, b) in &s {
+        let _ = writeln!(t, "{b}");
+    }
+    crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
+}
+
+/// A settling phase whose budget ends with the mean translational kinetic energy per seed below this
+/// many times the rest criterion is creeping, not flowing: the run moves on (the fill) or
+/// measures the pile as it stands, with a warning. Above it the run is not valid.
+/// (10 x 1e-9 J is a 52.5 mg seed moving at ~0.6 mm/s.)
+pub const CREEP_FACTOR: f64 = 10.0;
+
+/// How a settling phase of `what` ("fill", "pile") ended: at rest (`Ok(None)`), creeping
+/// (`Ok(Some(warning))`: the run goes on and `then` says how), or still flowing (`Err`
+/// with why: the run is not valid). `ke`: mean translational kinetic energy per seed, J; `rest`: the
+/// rest criterion, J; `by`: what ended the phase.
+fn settling_verdict(
+    what: &str,
+    then: &str,
+    at_rest: bool,
+    ke: f64,
+    rest: f64,
+    by: &str,
+) -> Result<Option<String>, String> {
+    if at_rest {
+        Ok(None)
+    } else if ke < CREEP_FACTOR * rest {
+        Ok(Some(format!(
+            "the {what} was still creeping when its settling ended ({by}): mean translational kinetic energy per seed {ke:.2e} J, above the rest criterion {rest:e} J but below {CREEP_FACTOR} x it; {then}"
+        )))
+    } else {
+        Err(format!(
+            "the {what} was still flowing (mean translational kinetic energy per seed {ke:.2e} J >= {CREEP_FACTOR} x the rest criterion {rest:e} J)"
+        ))
+    }
+}
+
+/// Run the rig on the CPU reference. Writes `result.json`, `pile_<view>.png` and optional
+/// VTK snapshots into `out`.
+pub fn run_repose(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    adapter_note: &str,
+) -> anyhow::Result<RunResult> {
+    let mut rig = rig::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
+    let mut sim = CpuSim(rig.take_world());
+    run_repose_on(cfg, seed, out, adapter_note, &mut sim, rig)
+}
+
+/// A CPU-reference estimate of one run's wall time, s, and the cost per sphere-step, s,
+/// from a 300-step probe of the filling rig: spheres x (0.4 s fill + lift + 0.3 s settle)
+/// / dt steps at the probed cost (the probe sees few spheres, so it is a rough figure).
+pub fn estimate_run_seconds(cfg: &Config) -> anyhow::Result<(f64, f64)> {
+    let s = cfg.scene();
+    let mut rig = rig::build(cfg, 1).map_err(|e| anyhow::anyhow!(e))?;
+    let t = std::time::Instant::now();
+    for _ in 0..300 {
+        rig.factory
+            .update(&mut rig.world)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        rig.world.step()?;
+    }
+    let per_sphere_step =
+        t.elapsed().as_secs_f64() / (300.0 * rig.world.sphere_count().max(1) as f64);
+    let spheres = f64::from(s.rig.factory.count * s.effects.shape.spheres_per_seed);
+    let sim_time = 0.4 + s.rig.cylinder_height / s.rig.lift_speed + 0.3;
+    Ok((
+        spheres * (sim_time / f64::from(rig.world.dt)) * per_sphere_step,
+        per_sphere_step,
+    ))
+}
+
+/// Default output folder of a run.
+pub fn default_out(cfg: &Config) -> PathBuf {
+    PathBuf::from("out").join(&cfg.scene().name)
+}
+
+/// Verlet skin of the GPU neighbour lists as a fraction of the largest sphere radius: a
+/// list is rebuilt after some sphere moved skin/2 (10 % of a radius, ~0.2 mm for the
+/// seeds), i.e. every ~10 steps for a seed falling at 1 m/s with dt = 2e-5 s (arithmetic),
+/// and not at all in a resting bed (measured: 0 rebuilds in `gpudem bench`).
+pub const SKIN_FRACTION: f32 = 0.2;
+
+/// Several repose runs (config, seed, output folder) as one GPU batch of worlds. Each
+/// run's `result.json` is written as soon as it finishes, and `done(i, result)` is called
+/// then (from the run's thread). Results come back in input order.
+pub fn run_repose_batch(
+    ctx: &crate::gpu::GpuContext,
+    pipes: &crate::gpu::dem::DemPipelines,
+    runs: &[(Config, u64, PathBuf)],
+    done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
+) -> anyhow::Result<Vec<anyhow::Result<RunResult>>> {
+    Ok(
+        run_repose_batch_metered(ctx, pipes, runs, None, false, done)?
+            .0
+            .into_iter()
+            .map(|(r, _)| r)
+            .collect(),
+    )
+}
+
+/// One run of a metered batch: its result and what it cost.
+pub type MeteredRun = (anyhow::Result<RunResult>, Meter);
+
+/// [`run_repose_batch`] with each run [`Metered`] (and cut at `stop_at` s simulated when
+/// given), and the batch's own cost profile (with the GPU stages' times when
+/// `time_stages`: see [`crate::gpu::stage_timer`]).
+pub fn run_repose_batch_metered(
+    ctx: &crate::gpu::GpuContext,
+    pipes: &crate::gpu::dem::DemPipelines,
+    runs: &[(Config, u64, PathBuf)],
+    stop_at: Option<f64>,
+    time_stages: bool,
+    done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
+) -> anyhow::Result<(Vec<MeteredRun>, crate::gpu::dem::BatchProfile)> {
+    use crate::gpu::batch::{BatchedSim, Job, run_batch};
+    use crate::gpu::dem::Capacity;
+    let adapter = ctx.describe();
+    let mut jobs: Vec<Job<'_, MeteredRun>> = Vec::new();
+    let mut max_radius = 0.0f32;
+    let mut total_time = 0.0f64;
+    for (i, (cfg, seed, out)) in runs.iter().enumerate() {
+        let mut rig = rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!("run {i}: {e}"))?;
+        max_radius = max_radius.max(rig.max_sphere_radius);
+        total_time += cfg.scene().simulation.max_time;
+        let capacity = Capacity {
+            clumps: rig.factory.total as usize,
+            spheres: rig.factory.total as usize * rig.factory.spheres_per_seed as usize,
+        };
+        let world = rig.take_world();
+        let adapter = adapter.clone();
+        jobs.push(Job {
+            world,
+            capacity,
+            body: Box::new(move |sim: &mut BatchedSim| {
+                let mut m = Metered::new(sim, stop_at);
+                let r = run_repose_on(cfg, *seed, out, &adapter, &mut m, rig);
+                done(i, &r);
+                if i == 0 {
+                    m.meter.contacts_per_sphere = contacts_per_sphere(m.inner.world());
+                }
+                (r, m.meter)
+            }),
+        });
+    }
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let b = indicatif::ProgressBar::new_spinner();
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{spinner} [{elapsed_precise}] {msg}")
+                .expect("template"),
+        );
+        b
+    });
+    let n = runs.len();
+    let progress = |live: usize, steps: u64| {
+        if let Some(b) = &bar {
+            b.set_message(format!(
+                "GPU batch: {live} of {n} runs still going, {steps} steps (up to {:.1} s simulated per run)",
+                total_time / n.max(1) as f64
+            ));
+            b.tick();
+        }
+    };
+    let skin = SKIN_FRACTION * max_radius;
+    let out = run_batch(ctx, pipes, jobs, max_radius, skin, time_stages, &progress)
+        .map_err(|e| anyhow::anyhow!("GPU batch: {e}"))?;
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod settling_tests {
+    use super::*;
+
+    /// The three ways a settling phase ends, at the edges of the creep rule.
+    #[test]
+    fn settling_ends_at_rest_creeping_or_flowing() {
+        let rest = 1e-9;
+        assert_eq!(
+            settling_verdict("pile", "x", true, 5e-8, rest, "b"),
+            Ok(None)
+        );
+        let creep = settling_verdict("pile", "measured", false, 9.9e-9, rest, "b");
+        assert!(
+            creep
+                .as_ref()
+                .is_ok_and(|w| w.as_ref().is_some_and(|w| w.contains("creeping"))),
+            "{creep:?}"
+        );
+        let flow = settling_verdict("fill", "x", false, 1.0e-8, rest, "b");
+        assert!(
+            flow.as_ref().is_err_and(|e| e.contains("still flowing")),
+            "{flow:?}"
+        );
+    }
+}

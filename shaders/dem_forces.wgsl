@@ -151,6 +151,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let t = worlds[wi].t0 + f32(world_steps[wi] - 1u) * dt;
     let seed_wall = worlds[wi].seed_wall;
     let mu_r_sw = worlds[wi].seed_wall_r.x;
+    let coh_sw = worlds[wi].seed_wall_r.y;
     var walls = 0u;
     let n_walls = min(worlds[wi].n_walls, MAX_WALLS);
     for (var wk = 0u; wk < n_walls; wk++) {
@@ -181,7 +182,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if ((old_wm & bit) != 0u) {
                 hold = wall_hist_get(hk);
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, 0.0, rolling_radius, rolling_torsion, clamp_att, hold);
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_radius, rolling_torsion, clamp_att, hold);
             wall_hist_set(hk, out.hist);
             if (any(out.hist != vec3<f32>(0.0))) {
                 wm |= bit;

@@ -64,16 +64,20 @@ fn pipeline_matches_cpu_reference_with_cohesion_on() {
     };
     let pipes = DemPipelines::new(&ctx).expect("pipelines");
     // 5000 J/m^3: the attraction of a resting contact is several seed weights, so the
-    // cohesion term dominates the loads the check compares.
-    let cfg = paper()
-        .modified(|s| {
-            s.effects.cohesion.enabled = true;
-            s.effects.cohesion.energy_density = 5000.0;
-        })
-        .expect("cohesive config");
-    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 5)).expect("parity runs");
-    print_checks(&r);
-    assert!(r.pass, "parity with cohesion failed");
+    // cohesion term dominates the loads the check compares. Seed against seed, then with
+    // the walls too (the seeds resting on the plate and against the bore).
+    for walls in [false, true] {
+        let cfg = paper()
+            .modified(|s| {
+                s.effects.cohesion.enabled = true;
+                s.effects.cohesion.energy_density = 5000.0;
+                s.effects.cohesion.walls = walls;
+            })
+            .expect("cohesive config");
+        let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 5)).expect("parity runs");
+        print_checks(&r);
+        assert!(r.pass, "parity with cohesion (walls: {walls}) failed");
+    }
 }
 
 /// The one-step and trajectory checks over 24 seeds of two scenes (the paper's config,

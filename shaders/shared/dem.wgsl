@@ -68,7 +68,7 @@ struct WorldParams {
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
     seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     seed_wall: vec4<f32>,
-    seed_wall_r: vec4<f32>,
+    seed_wall_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     walls: array<Wall, 4>,
 }
 

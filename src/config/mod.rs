@@ -295,7 +295,7 @@ pub enum CohesionLaw {
 }
 
 /// Effect `cohesion`: the liquid bridges of moist seeds (the sprouted seeds hold 45 %
-/// water), seed against seed. Seed-wall adhesion is not modelled.
+/// water), seed against seed, and with `walls` seed against the aluminium too.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CohesionEffect {
@@ -306,6 +306,14 @@ pub struct CohesionEffect {
     pub law: CohesionLaw,
     /// Cohesion energy density k, J/m^3 (>= 0); the force is k times the contact area.
     pub energy_density: f64,
+    /// The same attraction between seeds and walls (moist seeds sticking to the
+    /// aluminium; R* is then the sphere's radius). Default false: seed against seed only.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub walls: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Default for CohesionEffect {
@@ -314,6 +322,7 @@ impl Default for CohesionEffect {
             enabled: false,
             law: CohesionLaw::LinearJkr,
             energy_density: 0.0,
+            walls: false,
         }
     }
 }

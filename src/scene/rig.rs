@@ -84,7 +84,12 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         &m.aluminium,
         &s.interactions.seed_aluminium,
         rolling,
-    );
+    )
+    .with_cohesion(if coh.enabled && coh.walls {
+        coh.energy_density
+    } else {
+        0.0
+    });
     let opt = LawOptions {
         rolling_radius: s.effects.rolling_friction.radius,
         rolling_torsion: s.effects.rolling_friction.torsion,

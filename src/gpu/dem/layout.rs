@@ -130,7 +130,7 @@ pub struct WorldParams {
     pub seed_seed_r: [f32; 4],
     /// Seed-wall (E* Pa, G* Pa, beta, mu_s).
     pub seed_wall: [f32; 4],
-    /// Seed-wall (mu_r, 0, 0, 0).
+    /// Seed-wall (mu_r, cohesion energy density k in J/m^3, 0, 0).
     pub seed_wall_r: [f32; 4],
     /// Walls.
     pub walls: [GpuWall; MAX_WALLS],

@@ -23,7 +23,7 @@ fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, Str
         seed_seed: pair(&w.seed_seed),
         seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),
-        seed_wall_r: [w.seed_wall.mu_r, 0.0, 0.0, 0.0],
+        seed_wall_r: [w.seed_wall.mu_r, w.seed_wall.cohesion, 0.0, 0.0],
         walls,
     })
 }

@@ -45,19 +45,20 @@ pub mod effects;
 pub mod gap;
 pub mod measurements;
 mod report;
+mod selection;
 pub mod selftest;
 mod surrogate;
+mod uncertainty;
 
+use gap::gap;
 pub use gap::{Gap, PointResidual, ResponseGap, responses_made_worse};
-use gap::{Point, chi2_p, gap, pooled_sd};
 use report::write_report;
-use surrogate::Surrogate;
+use uncertainty::VariantRuns;
 
-use crate::calibrate::{CalibrateOptions, PlannedRun, RunRecord};
+use crate::calibrate::{CalibrateOptions, PlannedRun};
 use crate::config::Config;
 use measurements::{Condition, Measurements, Response};
 use serde::Serialize;
-use statrs::distribution::{ContinuousCDF, FisherSnedecor};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -229,34 +230,6 @@ pub fn condition_config(
     })?)
 }
 
-/// Simulated means and replicate lists of one model variant, per condition and response.
-#[derive(Debug, Clone)]
-struct VariantRuns {
-    values: Vec<BTreeMap<Response, Vec<f64>>>,
-}
-
-impl VariantRuns {
-    fn mean(&self, c: usize, r: Response) -> f64 {
-        let v = &self.values[c][&r];
-        v.iter().sum::<f64>() / v.len() as f64
-    }
-}
-
-fn record_values(recs: &[RunRecord], conds: usize, reps: usize) -> VariantRuns {
-    let mut values = vec![BTreeMap::new(); conds];
-    for (k, r) in recs.iter().enumerate() {
-        let c = k / reps;
-        let m: &mut BTreeMap<Response, Vec<f64>> = &mut values[c];
-        m.entry(Response::ReposeAngleDeg)
-            .or_default()
-            .push(r.angle_deg.expect("finished run"));
-        m.entry(Response::BulkDensityKgM3)
-            .or_default()
-            .push(r.bulk_density_kg_m3.expect("finished run"));
-    }
-    VariantRuns { values }
-}
-
 /// Simulate `model` at every condition with the options' replicates (through the
 /// resumable runner). `label` names the variant in runs.jsonl.
 pub(crate) fn simulate_variant_means(
@@ -301,7 +274,11 @@ fn simulate_variant(
         opt.replicates
     );
     let recs = crate::calibrate::run_planned("diagnose", &runs, &opt.runner)?;
-    Ok(record_values(&recs, meas.conditions.len(), opt.replicates))
+    Ok(VariantRuns::from_records(
+        &recs,
+        meas.conditions.len(),
+        opt.replicates,
+    ))
 }
 
 /// Run a diagnosis of `model` against `meas`.
@@ -351,38 +328,7 @@ pub fn diagnose(
         per_variant_s * (3 + opt.refit.len() + cands.len()) as f64 / 60.0
     );
 
-    // The measured points and their uncertainties.
-    let mut measurement_sd = BTreeMap::new();
-    let mut points = Vec::new();
-    for r in Response::ALL {
-        let groups: Vec<&Vec<f64>> = meas
-            .conditions
-            .iter()
-            .filter_map(|c| c.values.get(&r))
-            .collect();
-        if groups.is_empty() {
-            continue;
-        }
-        let pooled = pooled_sd(&groups);
-        for (ci, mc) in meas.conditions.iter().enumerate() {
-            let Some(v) = mc.values.get(&r) else { continue };
-            let m = v.iter().sum::<f64>() / v.len() as f64;
-            let (sd, default) = match (v.len(), pooled) {
-                (1, _) | (_, None) => (r.default_sd(m), true),
-                (_, Some((sd, _))) => (sd, false),
-            };
-            measurement_sd
-                .entry(r.column().to_string())
-                .or_insert((sd, default));
-            points.push(Point {
-                c: ci,
-                r,
-                m,
-                var_m: sd * sd / v.len() as f64,
-            });
-        }
-    }
-
+    let (measurement_sd, points) = uncertainty::measured_points(meas);
     let base = simulate_variant("model", model, meas, opt, 0)?;
     // A second, independent set of baseline runs (other seeds). (1) The signatures of
     // step 2 are differences from it, never from the runs the residuals use: a signature
@@ -393,71 +339,23 @@ pub fn diagnose(
     // understated in the self-test (two seeds of one config agreed to 1 kg/m^3 while a
     // second pair of the same config differed from them by 27).
     let reference = simulate_variant("model:reference", model, meas, opt, SIGNATURE_SEEDS)?;
-    let mut variants: Vec<&VariantRuns> = vec![&base, &reference];
-    let between: BTreeMap<Response, f64> = Response::ALL
-        .iter()
-        .map(|r| {
-            let ss: f64 = (0..nc)
-                .map(|c| (base.mean(c, *r) - reference.mean(c, *r)).powi(2))
-                .sum();
-            (*r, ss / (2.0 * nc as f64)) // Var(mean_a - mean_b) = 2 Var(mean)
-        })
-        .collect();
-    let sim_sd = |vs: &[&VariantRuns], r: Response| -> f64 {
-        let groups: Vec<&Vec<f64>> = vs
-            .iter()
-            .flat_map(|v| v.values.iter().map(move |m| &m[&r]))
-            .collect();
-        pooled_sd(&groups).map_or(0.0, |p| p.0)
-    };
-    let residuals =
-        |vr: &VariantRuns, var_sim: &dyn Fn(usize, Response) -> f64| -> Vec<PointResidual> {
-            points
-                .iter()
-                .map(|p| {
-                    let y = vr.mean(p.c, p.r);
-                    let sigma = (p.var_m + var_sim(p.c, p.r)).sqrt();
-                    PointResidual {
-                        condition: p.c,
-                        label: meas.conditions[p.c].condition.label(),
-                        response: p.r,
-                        measured: p.m,
-                        simulated: y,
-                        sigma,
-                        z: (p.m - y) / sigma,
-                    }
-                })
-                .collect()
-        };
+    let between = uncertainty::between_sets(&base, &reference, nc);
     let n_sim = opt.replicates as f64;
-    let sd0: BTreeMap<Response, f64> = Response::ALL
-        .iter()
-        .map(|r| (*r, sim_sd(&variants, *r)))
-        .collect();
+    let sd0 = uncertainty::pooled_by_response(&[&base, &reference]);
     // The variance of a simulated mean: the larger of the replicate estimate and the
     // between-sets estimate (conservative: a spread understated makes gaps out of noise).
-    let res_before = residuals(&base, &|_, r| (sd0[&r].powi(2) / n_sim).max(between[&r]));
+    let res_before = uncertainty::residuals(&points, meas, &base, &|_, r| {
+        (sd0[&r].powi(2) / n_sim).max(between[&r])
+    });
     let gap_before = gap(&res_before, 0);
     let mut simulations = 2 * per_variant;
-
+    let between_sd: BTreeMap<String, f64> = between
+        .iter()
+        .map(|(r, v)| (r.column().into(), v.sqrt()))
+        .collect();
     let finish = |d: Diagnosis| -> anyhow::Result<Diagnosis> {
         write_report(&d, meas, opt, &cands)?;
         Ok(d)
-    };
-    let (before_cpd, before_chi2) = (gap_before.chi2_per_dof, gap_before.chi2);
-    let empty_candidate = |name: &str| CandidateResult {
-        effect: name.into(),
-        parameters: BTreeMap::new(),
-        chi2_per_dof: before_cpd,
-        chi2: before_chi2,
-        delta_ic: 0.0,
-        p_value: None,
-        significant: false,
-        signature: Vec::new(),
-        held_out_chi2_per_point: None,
-        chi2_by_response: BTreeMap::new(),
-        worsens: Vec::new(),
-        at_bound: false,
     };
     if gap_before.p_value.is_some_and(|p| p > 0.05) {
         let d = Diagnosis {
@@ -469,8 +367,8 @@ pub fn diagnose(
                 gap_before.chi2_per_dof.unwrap_or(f64::NAN),
                 gap_before.p_value.unwrap_or(f64::NAN)
             ),
+            recalibration: unfitted("recalibration", &gap_before),
             gap_before,
-            recalibration: empty_candidate("recalibration"),
             candidates: Vec::new(),
             suggested_measurement: None,
             residuals_after: res_before.clone(),
@@ -478,10 +376,7 @@ pub fn diagnose(
             measurement_sd,
             simulation_sd: sd0.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
             simulation_sd_by_condition: Vec::new(),
-            simulation_mean_sd_between_sets: between
-                .iter()
-                .map(|(r, v)| (r.column().into(), v.sqrt()))
-                .collect(),
+            simulation_mean_sd_between_sets: between_sd,
             simulations,
             wall_time_s: start.elapsed().as_secs_f64(),
         };
@@ -489,336 +384,68 @@ pub fn diagnose(
     }
 
     // Signatures: refitted calibrated parameters, then the candidates.
-    let mut dir_runs: Vec<VariantRuns> = Vec::new();
-    let mut dir_values: Vec<(f64, f64)> = Vec::new(); // (current, probe) per refit direction
-    for (path, step) in &opt.refit {
-        let cur = model
-            .parameter(path)
-            .ok_or_else(|| anyhow::anyhow!("--refit: `{path}` is not a model parameter"))?;
-        let probe = cur + step;
-        let cfg = model
-            .with_model_parameter(path, probe)
-            .map_err(|e| anyhow::anyhow!("--refit {path}: a step to {probe}: {e}"))?;
-        dir_runs.push(simulate_variant(
-            &format!("refit:{path}={probe}"),
-            &cfg,
-            meas,
-            opt,
-            SIGNATURE_SEEDS,
-        )?);
-        dir_values.push((cur, probe));
-        simulations += per_variant;
-    }
+    let (dir_runs, dir_values) = simulate_refit_steps(model, meas, opt)?;
     let mut cand_runs = Vec::new();
     for e in &cands {
         let (cfg, label) = e.probe_config(model)?;
         cand_runs.push(simulate_variant(&label, &cfg, meas, opt, SIGNATURE_SEEDS)?);
-        simulations += per_variant;
     }
-    variants.extend(dir_runs.iter());
-    variants.extend(cand_runs.iter());
-    let sd: BTreeMap<Response, f64> = Response::ALL
-        .iter()
-        .map(|r| (*r, sim_sd(&variants, *r)))
+    simulations += per_variant * (dir_runs.len() + cand_runs.len());
+    let variants: Vec<&VariantRuns> = [&base, &reference]
+        .into_iter()
+        .chain(&dir_runs)
+        .chain(&cand_runs)
         .collect();
+    let sd = uncertainty::pooled_by_response(&variants);
     // The simulation spread per condition and response, pooled over every simulated
-    // variant (one degree of freedom each with two replicates): small piles scatter more
-    // than large ones, and one pooled number would understate their spread.
-    let sd_c: BTreeMap<(usize, Response), f64> = (0..nc)
-        .flat_map(|c| Response::ALL.into_iter().map(move |r| (c, r)))
-        .map(|(c, r)| {
-            let groups: Vec<&Vec<f64>> = variants.iter().map(|v| &v.values[c][&r]).collect();
-            ((c, r), pooled_sd(&groups).map_or(sd[&r], |p| p.0))
-        })
-        .collect();
+    // variant (one degree of freedom each with two replicates).
+    let sd_c = uncertainty::pooled_by_condition(&variants, nc, &sd);
     let var_mean = |c: usize, r: Response| (sd_c[&(c, r)].powi(2) / n_sim).max(between[&r]);
-    let var_sim: Vec<f64> = points.iter().map(|p| var_mean(p.c, p.r)).collect();
     // The gap of the model as given, again with these better estimates (so that before
     // and after are measured with the same yardstick).
-    let res_before = residuals(&base, &var_mean);
+    let res_before = uncertainty::residuals(&points, meas, &base, &var_mean);
     let gap_before = gap(&res_before, 0);
-    let chi2_before: BTreeMap<Response, (f64, usize)> = Response::ALL
-        .into_iter()
-        .map(|r| {
-            let z: Vec<f64> = res_before
-                .iter()
-                .filter(|p| p.response == r)
-                .map(|p| p.z)
-                .collect();
-            (r, (z.iter().map(|z| z * z).sum(), z.len()))
-        })
-        .collect();
-    let chi2_of = |s: &Surrogate, x: &[f64]| -> BTreeMap<Response, (f64, usize)> {
-        Response::ALL
-            .into_iter()
-            .map(|r| {
-                let n = points.iter().filter(|p| p.r == r).count();
-                (r, (s.chi2(x, &|i: usize| points[i].r == r), n))
-            })
-            .collect()
-    };
-    let by_name = |m: &BTreeMap<Response, (f64, usize)>| -> BTreeMap<String, f64> {
-        m.iter()
-            .filter(|(_, (_, n))| *n > 0)
-            .map(|(r, (c, _))| (r.column().to_string(), *c))
-            .collect()
-    };
-    let sig = |v: &VariantRuns| -> Vec<f64> {
-        points
-            .iter()
-            .map(|p| v.mean(p.c, p.r) - reference.mean(p.c, p.r))
-            .collect()
-    };
-    let nref = opt.refit.len();
-    let refit_bounds: Vec<Option<(f64, f64)>> = opt
-        .refit
-        .iter()
-        .zip(&dir_values)
-        .map(|((path, _), (cur, probe))| {
-            // Keep the refitted parameter inside its calibration range (the config's factor
-            // range when it has one, else +-50 % of the value).
-            let (lo, hi) = model
-                .scene()
-                .calibration
-                .factors
-                .iter()
-                .find(|f| &f.parameter == path)
-                .map_or((cur * 0.5, cur * 1.5), |f| (f.low, f.high));
-            let a = (lo - cur) / (probe - cur);
-            let b = (hi - cur) / (probe - cur);
-            Some((a.min(b), a.max(b)))
-        })
-        .collect();
-    let all_points = |_: usize| true;
-    let dirs0: Vec<Vec<f64>> = dir_runs.iter().map(sig).collect();
-    let s0 = Surrogate {
+    let fitting = selection::Fitting {
         points: &points,
-        base: points.iter().map(|p| base.mean(p.c, p.r)).collect(),
-        var_sim: var_sim.clone(),
-        dirs: dirs0.clone(),
+        base: &base,
+        reference: &reference,
+        dir_runs: &dir_runs,
+        dir_values: &dir_values,
+        refit: &opt.refit,
+        var_sim: points.iter().map(|p| var_mean(p.c, p.r)).collect(),
+        refit_bounds: refit_bounds(model, &opt.refit, &dir_values),
+        chi2_before: uncertainty::chi2_by_response(&res_before),
+        nc,
     };
-    let x0 = s0.fit(&vec![0.0; nref], &refit_bounds, &all_points);
-    let chi2_m0 = s0.chi2(&x0, &all_points);
-    let dof0 = points.len() as i64 - nref as i64;
-    let held_out = |s: &Surrogate, start: &[f64], bounds: &[Option<(f64, f64)>]| -> Option<f64> {
-        if nc < 2 {
-            return None;
-        }
-        let mut total = 0.0;
-        for c in 0..nc {
-            let train = |i: usize| points[i].c != c;
-            let test = |i: usize| points[i].c == c;
-            let x = s.fit(start, bounds, &train);
-            total += s.chi2(&x, &test);
-        }
-        Some(total / points.len() as f64)
-    };
-    let refit_params = |x: &[f64]| -> BTreeMap<String, serde_json::Value> {
-        opt.refit
-            .iter()
-            .zip(&dir_values)
-            .zip(x)
-            .map(|(((path, _), (cur, probe)), xj)| {
-                (
-                    path.clone(),
-                    serde_json::json!(round_sig(cur + xj * (probe - cur))),
-                )
-            })
-            .collect()
-    };
-    let recalibration = CandidateResult {
-        effect: "recalibration".into(),
-        parameters: refit_params(&x0),
-        chi2_per_dof: (dof0 > 0).then(|| chi2_m0 / dof0 as f64),
-        chi2: chi2_m0,
-        delta_ic: points.len() as f64 * (chi2_m0.max(1e-300) / gap_before.chi2.max(1e-300)).ln()
-            + 2.0 * nref as f64,
-        p_value: chi2_p(chi2_m0, dof0),
-        significant: false,
-        signature: Vec::new(),
-        held_out_chi2_per_point: held_out(&s0, &vec![0.0; nref], &refit_bounds),
-        chi2_by_response: by_name(&chi2_of(&s0, &x0)),
-        worsens: Vec::new(),
-        at_bound: false,
-    };
+    let (m0, recalibration) = fitting.recalibration(&gap_before);
     // Family-wise 1 % (Bonferroni): the replicate scatter of piles of 30-60 seeds is
     // heavy-tailed (pairs of one config agreeing to 1 kg/m^3 while another pair differs
     // by 27), which makes a Gaussian F test anti-conservative; at 5 % the CI-reduced null
     // case named an effect.
     let alpha = FAMILY_ALPHA / cands.len().max(1) as f64;
-    let mut results = Vec::new();
-    let mut fits = Vec::new();
-    for (e, runs) in cands.iter().zip(&cand_runs) {
-        let mut dirs = dirs0.clone();
-        dirs.push(sig(runs));
-        let s1 = Surrogate {
-            points: &points,
-            base: s0.base.clone(),
-            var_sim: var_sim.clone(),
-            dirs,
-        };
-        let mut bounds = refit_bounds.clone();
-        let mut start1 = vec![0.0; nref];
-        let span = e.span(model);
-        match (&e.parameter, span) {
-            (Some(p), Some((cur, probe))) => {
-                let a = (p.range[0] - cur) / (probe - cur);
-                let b = (p.range[1] - cur) / (probe - cur);
-                bounds.push(Some((a.min(b), a.max(b))));
-                start1.push(0.0);
-            }
-            _ => {
-                bounds.push(None); // a discrete variant is on (x = 1) or not at all
-                start1.push(1.0);
-            }
-        }
-        let x1 = s1.fit(&start1, &bounds, &all_points);
-        let chi2_1 = s1.chi2(&x1, &all_points);
-        let dof1 = dof0 - 1;
-        let drop = (chi2_m0 - chi2_1).max(0.0);
-        // Extra-sum-of-squares F test (nested weighted least squares): F = drop / (chi2_1 /
-        // dof1) ~ F(1, dof1). It estimates the residual scale instead of trusting the
-        // replicate variances, which two replicates per condition estimate poorly.
-        let p = (dof1 > 0).then(|| {
-            let f = drop / (chi2_1 / dof1 as f64).max(1e-300);
-            FisherSnedecor::new(1.0, dof1 as f64).map_or(f64::NAN, |d| 1.0 - d.cdf(f))
-        });
-        // AIC with the residual scale estimated: N ln(chi2 / N) + 2 k.
-        let npts = points.len() as f64;
-        let delta_ic = npts * (chi2_1.max(1e-300) / chi2_m0.max(1e-300)).ln() + 2.0;
-        let mut params = refit_params(&x1[..nref]);
-        let xe = x1[nref];
-        match span {
-            Some((cur, probe)) => {
-                params.insert(
-                    e.parameter.as_ref().expect("continuous").name.into(),
-                    serde_json::json!(round_sig(cur + xe * (probe - cur))),
-                );
-            }
-            _ => {
-                params.insert("variant".into(), serde_json::json!(e.variant_label(model)));
-            }
-        }
-        let signature = points
-            .iter()
-            .zip(s1.dirs.last().expect("effect direction"))
-            .map(|(pt, d)| (pt.c, pt.r, *d))
-            .collect();
-        // Naming guards: no response made worse, no parameter fitted at its bound.
-        let after = chi2_of(&s1, &x1);
-        let worsens: Vec<String> = responses_made_worse(&chi2_before, &after)
-            .iter()
-            .map(|r| r.column().to_string())
-            .collect();
-        let at_bound = match bounds[nref] {
-            Some((lo, hi)) => {
-                let tol = 1e-6 * (hi - lo).abs().max(1e-12);
-                (xe - lo).abs() <= tol || (xe - hi).abs() <= tol
-            }
-            None => false,
-        };
-        results.push(CandidateResult {
-            effect: e.name.into(),
-            parameters: params,
-            chi2_per_dof: (dof1 > 0).then(|| chi2_1 / dof1 as f64),
-            chi2: chi2_1,
-            delta_ic,
-            p_value: p,
-            significant: dof1 > 0
-                && p.is_some_and(|p| p < alpha)
-                && delta_ic < 0.0
-                && worsens.is_empty()
-                && !at_bound,
-            signature,
-            held_out_chi2_per_point: held_out(&s1, &start1, &bounds),
-            chi2_by_response: by_name(&after),
-            worsens,
-            at_bound,
-        });
-        fits.push(x1);
-    }
+    let (results, fits): (Vec<CandidateResult>, Vec<Vec<f64>>) = cands
+        .iter()
+        .zip(&cand_runs)
+        .map(|(e, runs)| fitting.candidate(model, e, runs, &m0, alpha))
+        .unzip();
 
     // Name.
-    let best = results
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| r.significant)
-        .min_by(|a, b| a.1.chi2.total_cmp(&b.1.chi2))
-        .map(|(i, _)| i);
-    let ambiguous: Vec<usize> = match best {
-        Some(b) => (0..results.len())
-            .filter(|&i| {
-                i != b && results[i].significant && results[i].chi2 - results[b].chi2 < 2.0
-            })
-            .collect(),
-        None => Vec::new(),
-    };
-    // The discriminating measurement: where two tied models' fitted predictions differ most
-    // in units of the simulation uncertainty of a difference of two means.
-    let suggest = |a: usize, b: usize| -> serde_json::Value {
-        let pred = |k: usize, c: usize, r: Response| -> f64 {
-            let x = &fits[k];
-            let mut y = base.mean(c, r);
-            for (j, xj) in x.iter().enumerate() {
-                let v: &VariantRuns = if j < nref {
-                    &dir_runs[j]
-                } else {
-                    &cand_runs[k]
-                };
-                y += xj * (v.mean(c, r) - reference.mean(c, r));
-            }
-            y
-        };
-        let mut bestp = (0usize, Response::ReposeAngleDeg, -1.0, 0.0, 0.0);
-        for c in 0..nc {
-            for r in Response::ALL {
-                let (ya, yb) = (pred(a, c, r), pred(b, c, r));
-                let s = (2.0 * var_mean(c, r)).sqrt().max(1e-12);
-                let score = (ya - yb).abs() / s;
-                if score > bestp.2 {
-                    bestp = (c, r, score, ya, yb);
-                }
-            }
-        }
-        let (c, r, score, ya, yb) = bestp;
-        let cond = &meas.conditions[c].condition;
-        serde_json::json!({
-            "test": "repose_lift",
-            "lift_speed_mm_s": cond.lift_speed_mm_s,
-            "cylinder_diameter_mm": cond.cylinder_diameter_mm,
-            "fill_count": cond.fill_count,
-            "response": r.column(),
-            "predictions": { results[a].effect.clone(): ya, results[b].effect.clone(): yb },
-            "difference_in_sigma": score,
-            "why": format!("the fitted {} and {} models differ most here: measure {} at {} with more replicates", results[a].effect, results[b].effect, r.column(), cond.label()),
-        })
-    };
-    let suggested = match (best, ambiguous.first()) {
-        (Some(b), Some(&o)) => Some(suggest(b, o)),
-        (None, _) if results.len() >= 2 => {
-            // Nothing significant: the two best candidates, to tell what would separate them.
-            let mut order: Vec<usize> = (0..results.len()).collect();
-            order.sort_by(|a, b| results[*a].chi2.total_cmp(&results[*b].chi2));
-            Some(suggest(order[0], order[1]))
-        }
-        _ => None,
-    };
+    let (best, ambiguous) = selection::name(&results);
+    let suggested = selection::pair_to_separate(&results, best, &ambiguous)
+        .map(|pair| fitting.suggest(meas, &results, &fits, &cand_runs, &var_mean, pair));
 
     // Add and show the gap shrink.
     let (augmented, named) = match best {
-        Some(b) => {
-            let e = &cands[b];
-            let x1 = &fits[b];
-            let mut cfg = model.clone();
-            for (((path, _), (cur, probe)), xj) in opt.refit.iter().zip(&dir_values).zip(x1) {
-                cfg = cfg.with_model_parameter(path, round_sig(cur + xj * (probe - cur)))?;
-            }
-            cfg = match e.span(model) {
-                Some((cur, probe)) => e.apply(&cfg, round_sig(cur + x1[nref] * (probe - cur)))?,
-                None => e.apply(&cfg, 0.0)?,
-            };
-            (Some(cfg), Some(e.name.to_string()))
-        }
+        Some(b) => (
+            Some(augment(
+                model,
+                &opt.refit,
+                &dir_values,
+                &cands[b],
+                &fits[b],
+            )?),
+            Some(cands[b].name.to_string()),
+        ),
         None => (None, None),
     };
     let (gap_after, res_after) = match &augmented {
@@ -835,78 +462,24 @@ pub fn diagnose(
             )?;
             let after = simulate_variant("augmented", cfg, meas, opt, 0)?;
             simulations += per_variant;
-            let ra = residuals(&after, &var_mean);
-            (gap(&ra, nref + 1), ra)
+            let ra = uncertainty::residuals(&points, meas, &after, &var_mean);
+            (gap(&ra, opt.refit.len() + 1), ra)
         }
         None => (gap_before.clone(), res_before.clone()),
     };
-    // Which response carries the gap, and the candidates the naming guards set aside.
-    let carrier = gap_before
-        .by_response
-        .iter()
-        .max_by(|a, b| a.1.chi2.total_cmp(&b.1.chi2))
-        .map(|(r, g)| {
-            format!(
-                "the gap is carried by {r}: chi^2 {:.1} of {:.1}",
-                g.chi2, gap_before.chi2
-            )
-        })
-        .unwrap_or_default();
-    let guarded: Vec<String> = results
-        .iter()
-        .filter_map(|r| {
-            if r.at_bound {
-                Some(format!(
-                    "{} fitted at a bound of its range (it stands in for something the candidates do not contain)",
-                    r.effect
-                ))
-            } else if !r.worsens.is_empty() {
-                Some(format!(
-                    "{} would make {} worse",
-                    r.effect,
-                    r.worsens.join(" and ")
-                ))
-            } else {
-                None
-            }
-        })
-        .collect();
-    let guarded = if guarded.is_empty() {
-        String::new()
-    } else {
-        format!("; not named: {}", guarded.join("; "))
-    };
-    let verdict = match (&named, ambiguous.is_empty()) {
-        (Some(n), true) => format!(
-            "missing effect: {n} (F-test p = {:.2e}, dAIC = {:.1}); chi^2/dof {:.2} -> {:.2} with it added",
-            results[best.expect("named")].p_value.unwrap_or(f64::NAN),
-            results[best.expect("named")].delta_ic,
-            gap_before.chi2_per_dof.unwrap_or(f64::NAN),
-            gap_after.chi2_per_dof.unwrap_or(f64::NAN)
-        ),
-        (Some(n), false) => format!(
-            "ambiguous: {n} explains the gap best, but {} explain(s) it about as well; the suggested measurement tells them apart",
-            ambiguous.iter().map(|i| results[*i].effect.clone()).collect::<Vec<_>>().join(", ")
-        ),
-        (None, _) if recalibration.p_value.is_some_and(|p| p > 0.05) => format!(
-            "no missing effect detected: re-calibrating {} alone makes the model consistent (chi^2/dof {:.2}, p = {:.3}); no candidate improves it significantly",
-            opt.refit.iter().map(|r| r.0.clone()).collect::<Vec<_>>().join(", "),
-            recalibration.chi2_per_dof.unwrap_or(f64::NAN),
-            recalibration.p_value.unwrap_or(f64::NAN)
-        ),
-        (None, _) if dof0 <= 1 => format!(
-            "not identifiable: {} measured point(s) leave no degrees of freedom to test a candidate beside {} refitted parameter(s); measure more conditions{}",
-            points.len(),
-            nref,
-            if suggested.is_some() { " (see the suggested measurement)" } else { "" }
-        ),
-        (None, _) => "a gap remains that no candidate explains significantly: the missing physics is not among the candidates, or the data cannot separate them".into(),
-    };
-    let verdict = if carrier.is_empty() {
-        format!("{verdict}{guarded}")
-    } else {
-        format!("{verdict} ({carrier}){guarded}")
-    };
+    let verdict = selection::verdict(&selection::VerdictInputs {
+        named: named.as_deref(),
+        best,
+        ambiguous: &ambiguous,
+        results: &results,
+        recalibration: &recalibration,
+        refit: &opt.refit,
+        gap_before: &gap_before,
+        gap_after: &gap_after,
+        points: points.len(),
+        dof0: m0.dof,
+        suggested: suggested.is_some(),
+    });
     let d = Diagnosis {
         named_effect: named,
         ambiguous_with: ambiguous
@@ -924,14 +497,105 @@ pub fn diagnose(
         measurement_sd,
         simulation_sd: sd.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
         simulation_sd_by_condition: sd_c.iter().map(|((c, r), s)| (*c, *r, *s)).collect(),
-        simulation_mean_sd_between_sets: between
-            .iter()
-            .map(|(r, v)| (r.column().into(), v.sqrt()))
-            .collect(),
+        simulation_mean_sd_between_sets: between_sd,
         simulations,
         wall_time_s: start.elapsed().as_secs_f64(),
     };
     finish(d)
+}
+
+/// A candidate record with nothing fitted (the model as given).
+fn unfitted(name: &str, gap: &Gap) -> CandidateResult {
+    CandidateResult {
+        effect: name.into(),
+        parameters: BTreeMap::new(),
+        chi2_per_dof: gap.chi2_per_dof,
+        chi2: gap.chi2,
+        delta_ic: 0.0,
+        p_value: None,
+        significant: false,
+        signature: Vec::new(),
+        held_out_chi2_per_point: None,
+        chi2_by_response: BTreeMap::new(),
+        worsens: Vec::new(),
+        at_bound: false,
+    }
+}
+
+/// The runs of each refitted parameter's step, and its (current, probe) values.
+type RefitSteps = (Vec<VariantRuns>, Vec<(f64, f64)>);
+
+/// Simulate a step of each refitted parameter (`opt.refit`: path and step) at every
+/// condition.
+fn simulate_refit_steps(
+    model: &Config,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+) -> anyhow::Result<RefitSteps> {
+    let mut dir_runs = Vec::new();
+    let mut dir_values = Vec::new();
+    for (path, step) in &opt.refit {
+        let cur = model
+            .parameter(path)
+            .ok_or_else(|| anyhow::anyhow!("--refit: `{path}` is not a model parameter"))?;
+        let probe = cur + step;
+        let cfg = model
+            .with_model_parameter(path, probe)
+            .map_err(|e| anyhow::anyhow!("--refit {path}: a step to {probe}: {e}"))?;
+        dir_runs.push(simulate_variant(
+            &format!("refit:{path}={probe}"),
+            &cfg,
+            meas,
+            opt,
+            SIGNATURE_SEEDS,
+        )?);
+        dir_values.push((cur, probe));
+    }
+    Ok((dir_runs, dir_values))
+}
+
+/// Coded bounds of each refitted parameter: its calibration range (the config's factor
+/// range when it has one, else +-50 % of the value) in units of its probe step.
+fn refit_bounds(
+    model: &Config,
+    refit: &[(String, f64)],
+    dir_values: &[(f64, f64)],
+) -> Vec<Option<(f64, f64)>> {
+    refit
+        .iter()
+        .zip(dir_values)
+        .map(|((path, _), (cur, probe))| {
+            let (lo, hi) = model
+                .scene()
+                .calibration
+                .factors
+                .iter()
+                .find(|f| &f.parameter == path)
+                .map_or((cur * 0.5, cur * 1.5), |f| (f.low, f.high));
+            let a = (lo - cur) / (probe - cur);
+            let b = (hi - cur) / (probe - cur);
+            Some((a.min(b), a.max(b)))
+        })
+        .collect()
+}
+
+/// Step 4: the model with effect `e` at its fitted value and the refitted parameters at
+/// theirs (coded `x`: the refitted ones, then e's).
+fn augment(
+    model: &Config,
+    refit: &[(String, f64)],
+    dir_values: &[(f64, f64)],
+    e: &effects::Effect,
+    x: &[f64],
+) -> anyhow::Result<Config> {
+    let mut cfg = model.clone();
+    for (((path, _), (cur, probe)), xj) in refit.iter().zip(dir_values).zip(x) {
+        cfg = cfg.with_model_parameter(path, round_sig(cur + xj * (probe - cur)))?;
+    }
+    Ok(match e.span(model) {
+        Some((cur, probe)) => e.apply(&cfg, round_sig(cur + x[refit.len()] * (probe - cur)))?,
+        None => e.apply(&cfg, 0.0)?,
+    })
 }
 
 pub(crate) fn fmt_opt(v: Option<f64>, prec: usize) -> String {
@@ -940,6 +604,8 @@ pub(crate) fn fmt_opt(v: Option<f64>, prec: usize) -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::gap::{Point, chi2_p, pooled_sd};
+    use super::surrogate::Surrogate;
     use super::*;
 
     fn pt(c: usize, m: f64, var_m: f64) -> Point {

@@ -41,8 +41,8 @@ pub fn free_fall_gpu(ctx: &GpuContext, n: usize) -> impl FnMut(u32) + '_ {
 }
 
 use crate::config::Config;
-use crate::cpu::dem::{Wall, World};
 use crate::gpu::dem::{Capacity, DemBatch, DemPipelines};
+use crate::state::{Wall, World};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 

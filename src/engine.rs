@@ -1,7 +1,7 @@
 //! The engine interface: what the host logic of a run needs from an engine (the CPU
 //! reference or the GPU pipeline), the chunk schedule both follow, and a meter.
 
-use crate::cpu::dem::{SimError, World};
+use crate::state::{SimError, World};
 
 /// Steps between two looks of the host at a run (factory insertions, rest and lift
 /// tests, progress, snapshots): the GPU path syncs its mirror this often, and the CPU

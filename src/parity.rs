@@ -134,8 +134,8 @@ pub fn free_fall(ctx: &GpuContext, n: usize, steps: u32, dt: f32, seed: u64) -> 
 }
 
 use crate::config::Config;
-use crate::cpu::dem::World;
 use crate::gpu::dem::{Capacity, DemBatch, DemPipelines};
+use crate::state::World;
 use glam::{Quat, Vec3};
 
 /// Parity tolerance of one contact law evaluation relative to the body's load scale

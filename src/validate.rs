@@ -7,10 +7,11 @@
 //! 3.25e-4 s, case 2), too coarse to test a 1 % restitution tolerance.
 
 use crate::config::{Config, PairCoefficients, RollingRadius};
-use crate::cpu::dem::{Wall, World};
-use crate::physics::contact::{LawOptions, PairParams, hertz_contact_time, rayleigh_time};
+use crate::physics::contact::{LawOptions, PairParams};
+use crate::physics::time_scales::{hertz_contact_time, rayleigh_time};
 use crate::scene::factory::{Factory, Region, SizeSampler};
 use crate::scene::template::{custom_template, seed_template, sphere_template};
+use crate::state::{Wall, World};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 

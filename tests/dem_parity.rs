@@ -138,11 +138,11 @@ fn worlds_of_a_batch_never_interact_and_runs_are_deterministic() {
     let a = parity::pour_state(&cfg, 120, 1).expect("pour a");
     let b = parity::pour_state(&cfg, 120, 2).expect("pour b");
     let r = max_radius(&a).max(max_radius(&b));
-    let cap = |w: &gpudem::cpu::dem::World| Capacity {
+    let cap = |w: &gpudem::state::World| Capacity {
         clumps: w.bodies.len(),
         spheres: w.sphere_count(),
     };
-    let run = |worlds: Vec<gpudem::cpu::dem::World>| {
+    let run = |worlds: Vec<gpudem::state::World>| {
         let caps: Vec<Capacity> = worlds.iter().map(cap).collect();
         let mut batch = DemBatch::new(&ctx, &pipes, worlds, &caps, r, 0.2 * r).expect("batch");
         for _ in 0..8 {

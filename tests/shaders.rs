@@ -275,7 +275,7 @@ fn every_shared_wgsl_constant_equals_its_host_twin() {
         ("WALL_SLOTS", format!("{}u", dem::WALL_SLOTS)),
         ("MAX_WALLS", format!("{}u", dem::MAX_WALLS)),
         ("CELL_CAP", format!("{}u", dem::CELL_CAP)),
-        ("MAX_SPEED", format!("{:?}", gpudem::cpu::dem::MAX_SPEED)),
+        ("MAX_SPEED", format!("{:?}", gpudem::state::MAX_SPEED)),
         ("ST_CELL_NEED", format!("{}u", status::CELL_NEED)),
         ("ST_NBR_NEED", format!("{}u", status::NBR_NEED)),
         ("ST_BAD_CLUMP", format!("{}u", status::BAD_CLUMP)),

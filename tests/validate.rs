@@ -64,9 +64,9 @@ fn five_hundred_poured_clumps_settle_without_explosion_or_escape() {
 
 #[test]
 fn a_too_large_time_step_stops_with_step_body_and_cause() {
-    use gpudem::cpu::dem::{Wall, World};
     use gpudem::physics::contact::{LawOptions, PairParams};
     use gpudem::scene::template::sphere_template;
+    use gpudem::state::{Wall, World};
     let cfg = gpudem::config::Config::embedded_default();
     let s = cfg.scene();
     let pw = PairParams::new(

@@ -79,7 +79,12 @@ pub fn row(cfg: &Config, layout: ShapeLayout, n: u32) -> Result<TemplateRow, Cmd
         .fold(f64::INFINITY, f64::min)
         * scale;
     let dt = s.simulation.time_step_rayleigh_fraction
-        * crate::physics::contact::rayleigh_time(rmin, density, m.shear_modulus, m.poisson_ratio);
+        * crate::physics::time_scales::rayleigh_time(
+            rmin,
+            density,
+            m.shear_modulus,
+            m.poisson_ratio,
+        );
     Ok(TemplateRow {
         layout: layout.name().into(),
         spheres: n,

@@ -325,8 +325,12 @@ fn model_rules(s: &SceneFile) -> Vec<Violation> {
         // the stability limit of the explicit integration.
         let m = &s.materials.seed;
         let r = s.particles.thickness.min / 2.0;
-        let t_r =
-            crate::physics::contact::rayleigh_time(r, m.density, m.shear_modulus, m.poisson_ratio);
+        let t_r = crate::physics::time_scales::rayleigh_time(
+            r,
+            m.density,
+            m.shear_modulus,
+            m.poisson_ratio,
+        );
         c.fail(
             "simulation.time_step_rayleigh_fraction",
             f,
@@ -681,7 +685,7 @@ fn model_rules(s: &SceneFile) -> Vec<Violation> {
         && f <= 1.0
         && sim.max_time > 0.0
     {
-        let dt = f * crate::physics::contact::rayleigh_time(
+        let dt = f * crate::physics::time_scales::rayleigh_time(
             r,
             m.density,
             m.shear_modulus,

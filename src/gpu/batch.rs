@@ -6,8 +6,8 @@
 
 use super::context::GpuContext;
 use super::dem::{BatchProfile, Capacity, DemBatch, DemError, DemPipelines};
-use crate::cpu::dem::{SimError, World};
 use crate::engine::{CHUNK, Sim};
+use crate::state::{SimError, World};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 enum Msg {

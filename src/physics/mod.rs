@@ -1,3 +1,4 @@
 //! Contact physics shared by the CPU reference and (as WGSL twins) the GPU pipeline.
 
 pub mod contact;
+pub mod time_scales;

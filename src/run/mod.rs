@@ -20,9 +20,9 @@ mod phases;
 pub use phases::run_repose_on;
 
 use crate::config::Config;
-use crate::cpu::dem::World;
 use crate::engine::{CpuSim, Meter, Metered, Sim, contacts_per_sphere};
 use crate::scene::rig;
+use crate::state::World;
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};

@@ -8,10 +8,10 @@ use super::{
     mean_ke, settling_verdict, write_vtk,
 };
 use crate::config::{Config, RigTest};
-use crate::cpu::dem::{SimError, Wall};
 use crate::engine::{CHUNK, Sim};
 use crate::scene::factory::Factory;
 use crate::scene::rig::Rig;
+use crate::state::{SimError, Wall};
 use glam::Vec3;
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -7,7 +7,7 @@
 
 use super::template::{Layout, TemplateError, layout_template, random_orientation};
 use crate::config::SizeDistribution;
-use crate::cpu::dem::World;
+use crate::state::World;
 use glam::Vec3;
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, Normal};
@@ -226,13 +226,7 @@ impl Factory {
                     let mut hits = Vec::new();
                     world.walls.iter().all(|wl| {
                         hits.clear();
-                        crate::cpu::dem::wall_contacts(
-                            wl,
-                            c,
-                            e.radius,
-                            world.time as f32,
-                            &mut hits,
-                        );
+                        crate::state::wall_contacts(wl, c, e.radius, world.time as f32, &mut hits);
                         hits.is_empty()
                     })
                 });

@@ -4,8 +4,9 @@
 use super::factory::{Factory, Region, SizeSampler};
 use super::template::{Layout, inscribed_layout, layout_template, seed_spheres, surface_deviation};
 use crate::config::{Config, ShapeLayout, ShapeMatch};
-use crate::cpu::dem::{Wall, World};
-use crate::physics::contact::{LawOptions, PairParams, rayleigh_time};
+use crate::physics::contact::{LawOptions, PairParams};
+use crate::physics::time_scales::rayleigh_time;
+use crate::state::{Wall, World};
 use glam::Vec3;
 
 /// How the mean seed's clump compares with the seed it stands for (reported in

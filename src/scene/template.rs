@@ -21,43 +21,8 @@
 
 use faer::{Mat, Side};
 use glam::{Mat3, Quat, Vec3};
-use serde::Serialize;
 
-/// One sphere of a clump, in the body (principal) frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Element {
-    /// Centre relative to the clump's centre of mass, m.
-    pub offset: [f32; 3],
-    /// Radius, m.
-    pub radius: f32,
-}
-
-/// A clump template with its mass properties.
-#[derive(Debug, Clone, Serialize)]
-pub struct ClumpTemplate {
-    /// Spheres, body frame.
-    pub elements: Vec<Element>,
-    /// Density used, kg/m^3.
-    pub density: f64,
-    /// Volume of the sphere union, m^3.
-    pub volume: f64,
-    /// Mass = density x union volume, kg.
-    pub mass: f64,
-    /// Principal moments of inertia about the centre of mass, kg m^2 (ascending).
-    pub inertia: [f64; 3],
-    /// Volume of the shape approximated (pi/4 L W T), m^3.
-    pub shape_volume: f64,
-    /// (union - shape) / shape.
-    pub volume_error: f64,
-    /// Extents of the union along the principal axes, sorted descending, m.
-    pub extents: [f64; 3],
-    /// Extents of the shape (L, W, T sorted descending), m.
-    pub shape_extents: [f64; 3],
-    /// Relative extents errors, same order.
-    pub extents_error: [f64; 3],
-    /// Estimated relative error of the voxel integration of the volume.
-    pub integration_error: f64,
-}
+pub use crate::state::{ClumpTemplate, Element};
 
 /// Why a template could not be made.
 #[derive(Debug, thiserror::Error)]

@@ -2,7 +2,7 @@
 //! structs in `shaders/shared/dem.wgsl` (offsets tested against naga in `tests/shaders.rs`),
 //! and the encodings of walls and bodies into them. No wgpu here.
 
-use crate::cpu::dem::Wall;
+use crate::state::Wall;
 use bytemuck::{Pod, Zeroable};
 
 /// Neighbour slots per sphere. WGSL twin: `NBR_CAP` in `shaders/shared/dem.wgsl`.
@@ -211,7 +211,7 @@ pub(super) fn encode_walls(walls: &[Wall]) -> Result<([GpuWall; MAX_WALLS], u32)
 }
 
 /// A mirror body in the shader's encoding (`w_world` is derived on the GPU: zero here).
-pub(super) fn gpu_clump(b: &crate::cpu::dem::Body) -> GpuClump {
+pub(super) fn gpu_clump(b: &crate::state::Body) -> GpuClump {
     GpuClump {
         pos: [b.pos.x, b.pos.y, b.pos.z, b.mass],
         vel: [b.vel.x, b.vel.y, b.vel.z, 0.0],

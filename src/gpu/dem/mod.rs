@@ -45,7 +45,7 @@ pub use pipelines::{DemPipelines, STEP_STAGES};
 
 use super::context::GpuContext;
 use super::stage_timer::StageTimer;
-use crate::cpu::dem::{SimError, World};
+use crate::state::{SimError, World};
 use buffers::Buffers;
 use glam::Vec3;
 use layout::{encode_walls, gpu_clump};

@@ -13,7 +13,7 @@ impl DemBatch<'_> {
     pub fn load_history(
         &mut self,
         wi: usize,
-        history: &crate::cpu::dem::IntMap<(u32, u32), Vec3>,
+        history: &crate::state::IntMap<(u32, u32), Vec3>,
     ) -> Result<usize, DemError> {
         self.push()?;
         let slot = self.slots[wi];
@@ -38,9 +38,9 @@ impl DemBatch<'_> {
                 continue;
             }
             let a = a as usize;
-            if b >= crate::cpu::dem::WALL_KEY {
-                let wk = ((b - crate::cpu::dem::WALL_KEY) / 8) as usize;
-                let f = ((b - crate::cpu::dem::WALL_KEY) % 8) as usize;
+            if b >= crate::state::WALL_KEY {
+                let wk = ((b - crate::state::WALL_KEY) / 8) as usize;
+                let f = ((b - crate::state::WALL_KEY) % 8) as usize;
                 let s = slot_of_wall[wk] + f;
                 wall_hist[(a * ws + s) * 3..(a * ws + s) * 3 + 3].copy_from_slice(&v.to_array());
                 masks[a][2] |= 1 << s;

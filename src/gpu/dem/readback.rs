@@ -87,7 +87,7 @@ impl DemBatch<'_> {
                 let what = if bad == 1 {
                     "has a non-finite state (NaN or inf)".to_string()
                 } else {
-                    format!("moves faster than {} m/s", crate::cpu::dem::MAX_SPEED)
+                    format!("moves faster than {} m/s", crate::state::MAX_SPEED)
                 };
                 let c = st[status::BAD_CLUMP] as usize;
                 let slot = self.slots[wi];
@@ -180,10 +180,7 @@ impl DemBatch<'_> {
                     let loaded = (aux[i][2] >> (s0 + f)) & 1 == 1;
                     if loaded && v != Vec3::ZERO {
                         out.push((
-                            (
-                                i as u32,
-                                crate::cpu::dem::WALL_KEY + wk as u32 * 8 + f as u32,
-                            ),
+                            (i as u32, crate::state::WALL_KEY + wk as u32 * 8 + f as u32),
                             v,
                         ));
                     }

@@ -1,0 +1,393 @@
+//! The simulation state both engines advance and every layer above them reads: the world
+//! (clump templates, bodies, walls, materials, contact history), its walls' geometry, and
+//! the errors a step can end in. The CPU reference's integrator (`crate::cpu::dem`) and
+//! the GPU runner (`crate::gpu::dem`, whose mirrors are these worlds) both work on it; the
+//! scene layer builds it. It depends only on the contact law's parameter types.
+
+use crate::physics::contact::{LawOptions, PairParams};
+use glam::{Quat, Vec3};
+use serde::Serialize;
+
+/// One sphere of a clump, in the body (principal) frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Element {
+    /// Centre relative to the clump's centre of mass, m.
+    pub offset: [f32; 3],
+    /// Radius, m.
+    pub radius: f32,
+}
+
+/// A clump template with its mass properties.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClumpTemplate {
+    /// Spheres, body frame.
+    pub elements: Vec<Element>,
+    /// Density used, kg/m^3.
+    pub density: f64,
+    /// Volume of the sphere union, m^3.
+    pub volume: f64,
+    /// Mass = density x union volume, kg.
+    pub mass: f64,
+    /// Principal moments of inertia about the centre of mass, kg m^2 (ascending).
+    pub inertia: [f64; 3],
+    /// Volume of the shape approximated (pi/4 L W T), m^3.
+    pub shape_volume: f64,
+    /// (union - shape) / shape.
+    pub volume_error: f64,
+    /// Extents of the union along the principal axes, sorted descending, m.
+    pub extents: [f64; 3],
+    /// Extents of the shape (L, W, T sorted descending), m.
+    pub shape_extents: [f64; 3],
+    /// Relative extents errors, same order.
+    pub extents_error: [f64; 3],
+    /// Estimated relative error of the voxel integration of the volume.
+    pub integration_error: f64,
+}
+
+/// HashMap for small integer keys (cells, sphere-id pairs): rustc-hash's Fx hash, several
+/// times faster than the default SipHash, whose DoS resistance these keys do not need.
+pub type IntMap<K, V> = rustc_hash::FxHashMap<K, V>;
+
+/// A wall (aluminium in the paper's rig).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Wall {
+    /// Infinite plane through `point` with unit `normal` pointing into the free side.
+    Plane {
+        /// A point of the plane, m.
+        point: Vec3,
+        /// Unit normal towards the particles.
+        normal: Vec3,
+    },
+    /// Finite hollow cylinder with a vertical axis: inner radius, wall thickness, height,
+    /// both rims; moves with constant `velocity` from its initial bottom height `z0`.
+    Cylinder {
+        /// Axis position (x, y), m.
+        axis: [f32; 2],
+        /// Bottom rim height at t = 0, m.
+        z0: f32,
+        /// Height, m.
+        height: f32,
+        /// Inner radius, m.
+        inner_radius: f32,
+        /// Wall thickness, m.
+        thickness: f32,
+        /// Prescribed velocity, m/s.
+        velocity: Vec3,
+        /// Time at which the motion starts, s (before it the wall is at rest).
+        start_time: f32,
+    },
+    /// Axis-aligned box seen from inside (six planes, particles inside).
+    Box {
+        /// Lower corner, m.
+        lo: Vec3,
+        /// Upper corner, m.
+        hi: Vec3,
+    },
+}
+
+impl Wall {
+    /// Faces with their own tangential history: 1 for a plane or cylinder, 6 for a box
+    /// (face ids as in [`WallHit`]).
+    pub fn faces(&self) -> usize {
+        match self {
+            Wall::Box { .. } => 6,
+            Wall::Plane { .. } | Wall::Cylinder { .. } => 1,
+        }
+    }
+}
+
+/// One sphere-wall contact: (unit normal from wall to sphere, overlap (m), contact point
+/// (m), wall velocity (m/s), face id). Face ids: 0 for a plane or cylinder; 2k (lower) and
+/// 2k + 1 (upper) along axis k for a box. The history is keyed by face id, so a sphere in
+/// a box corner keeps each face's spring whatever else it touches.
+pub type WallHit = (Vec3, f32, Vec3, Vec3, u32);
+
+/// Contacts of a sphere (centre `c`, radius `r`) with a wall at time `t`, appended to `out`.
+pub fn wall_contacts(w: &Wall, c: Vec3, r: f32, t: f32, out: &mut Vec<WallHit>) {
+    match *w {
+        Wall::Plane { point, normal } => {
+            let d = (c - point).dot(normal);
+            if d < r {
+                out.push((normal, r - d, c - normal * d, Vec3::ZERO, 0));
+            }
+        }
+        Wall::Box { lo, hi } => {
+            for k in 0..3 {
+                let mut n = Vec3::ZERO;
+                n[k] = 1.0;
+                let d = c[k] - lo[k];
+                if d < r {
+                    let mut p = c;
+                    p[k] = lo[k];
+                    out.push((n, r - d, p, Vec3::ZERO, 2 * k as u32));
+                }
+                let d = hi[k] - c[k];
+                if d < r {
+                    let mut p = c;
+                    p[k] = hi[k];
+                    out.push((-n, r - d, p, Vec3::ZERO, 2 * k as u32 + 1));
+                }
+            }
+        }
+        Wall::Cylinder {
+            axis,
+            z0,
+            height,
+            inner_radius,
+            thickness,
+            velocity,
+            start_time,
+        } => {
+            let moved = velocity * (t - start_time).max(0.0);
+            let vel = if t >= start_time {
+                velocity
+            } else {
+                Vec3::ZERO
+            };
+            let ax = Vec3::new(axis[0], axis[1], 0.0) + Vec3::new(moved.x, moved.y, 0.0);
+            let zb = z0 + moved.z;
+            let rel = c - ax;
+            let rho = (rel.x * rel.x + rel.y * rel.y).sqrt();
+            let radial = if rho > 1e-12 {
+                Vec3::new(rel.x / rho, rel.y / rho, 0.0)
+            } else {
+                Vec3::X
+            };
+            // Closest point of the wall's (rho, z) rectangle to the centre.
+            let (r0, r1, za, zt) = (inner_radius, inner_radius + thickness, zb, zb + height);
+            let qr = rho.clamp(r0, r1);
+            let qz = c.z.clamp(za, zt);
+            let (n2, dist) = if qr == rho && qz == c.z {
+                // Centre inside the wall: push out through the nearest face.
+                let faces = [
+                    (rho - r0, Vec3::ZERO - radial),
+                    (r1 - rho, radial),
+                    (c.z - za, -Vec3::Z),
+                    (zt - c.z, Vec3::Z),
+                ];
+                let (d, n) = faces
+                    .iter()
+                    .cloned()
+                    .fold(
+                        (f32::INFINITY, Vec3::Z),
+                        |a, b| if b.0 < a.0 { b } else { a },
+                    );
+                (n, -d)
+            } else {
+                let dr = rho - qr;
+                let dz = c.z - qz;
+                let len = (dr * dr + dz * dz).sqrt();
+                (radial * (dr / len) + Vec3::Z * (dz / len), len)
+            };
+            if dist < r {
+                let p = c - n2 * dist;
+                out.push((n2, r - dist, p, vel, 0));
+            }
+        }
+    }
+}
+
+/// One rigid clump.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Body {
+    /// Centre of mass, m.
+    pub pos: Vec3,
+    /// Velocity, m/s.
+    pub vel: Vec3,
+    /// Orientation (body -> world).
+    pub q: Quat,
+    /// Angular velocity in the body frame, rad/s.
+    pub w_body: Vec3,
+    /// Index of its template.
+    pub template: u32,
+    /// Mass, kg.
+    pub mass: f32,
+    /// Principal inertia, kg m^2.
+    pub inertia: Vec3,
+    /// First sphere's global index.
+    pub first_sphere: u32,
+}
+
+impl Body {
+    /// Angular velocity in the world frame.
+    pub fn w_world(&self) -> Vec3 {
+        self.q * self.w_body
+    }
+
+    /// Translational kinetic energy, J.
+    pub fn translational_kinetic_energy(&self) -> f64 {
+        0.5 * f64::from(self.mass) * f64::from(self.vel.length_squared())
+    }
+
+    /// Kinetic energy, J (f64 for sums over many bodies).
+    pub fn kinetic_energy(&self) -> f64 {
+        let w = self.w_body;
+        self.translational_kinetic_energy()
+            + 0.5
+                * f64::from(
+                    self.inertia.x * w.x * w.x
+                        + self.inertia.y * w.y * w.y
+                        + self.inertia.z * w.z * w.z,
+                )
+    }
+}
+
+/// Why a run stopped.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum SimError {
+    /// A non-finite or exploding state.
+    #[error("step {step} (t = {time:.6} s): body {body} {what}; likely cause: {cause}")]
+    Unstable {
+        /// Step.
+        step: u64,
+        /// Simulated time, s.
+        time: f64,
+        /// Body index.
+        body: usize,
+        /// What was seen.
+        what: String,
+        /// Likely cause.
+        cause: String,
+    },
+    /// The engine itself failed (a GPU buffer overflowed, the device was lost).
+    #[error("{0}")]
+    Engine(String),
+}
+
+/// Speed above which a seed is taken to have exploded, m/s (free fall from 1 m is 4.4 m/s).
+pub const MAX_SPEED: f32 = 50.0;
+
+/// The reference world.
+#[derive(Clone)]
+pub struct World {
+    /// Clump templates.
+    pub templates: Vec<ClumpTemplate>,
+    /// Bodies.
+    pub bodies: Vec<Body>,
+    /// Walls.
+    pub walls: Vec<Wall>,
+    /// Gravity, m/s^2.
+    pub gravity: Vec3,
+    /// Time step, s.
+    pub dt: f32,
+    /// Simulated time, s (f64: 1e6 steps of 1e-5 s lose digits in f32).
+    pub time: f64,
+    /// Steps taken.
+    pub steps: u64,
+    /// Seed-seed pair.
+    pub seed_seed: PairParams,
+    /// Seed-wall pair.
+    pub seed_wall: PairParams,
+    /// Law options.
+    pub options: LawOptions,
+    /// Tangential history per contact, keyed (sphere a, sphere b) with a < b, or
+    /// (sphere, WALL_KEY + wall * 8 + face) for walls.
+    pub history: IntMap<(u32, u32), Vec3>,
+    /// Contacts in the last step.
+    pub contacts: usize,
+    /// Forces on bodies in the last step (world), N.
+    pub forces: Vec<Vec3>,
+    /// Torques on bodies in the last step (world), N m.
+    pub torques: Vec<Vec3>,
+    /// Per body, the sum of its contact forces' magnitudes in the last step, N: the scale
+    /// of the rounding in `forces` (parity tolerances are relative to it).
+    pub force_scale: Vec<f32>,
+    /// Per body, the sum of its contact torques' magnitudes (|lever x f| + |rolling|), N m.
+    pub torque_scale: Vec<f32>,
+}
+
+/// Offset of wall keys in the history map.
+pub const WALL_KEY: u32 = 0x8000_0000;
+
+impl World {
+    /// An empty world.
+    pub fn new(
+        gravity: Vec3,
+        dt: f32,
+        seed_seed: PairParams,
+        seed_wall: PairParams,
+        options: LawOptions,
+    ) -> World {
+        World {
+            templates: Vec::new(),
+            bodies: Vec::new(),
+            walls: Vec::new(),
+            gravity,
+            dt,
+            time: 0.0,
+            steps: 0,
+            seed_seed,
+            seed_wall,
+            options,
+            history: IntMap::default(),
+            contacts: 0,
+            forces: Vec::new(),
+            torques: Vec::new(),
+            force_scale: Vec::new(),
+            torque_scale: Vec::new(),
+        }
+    }
+
+    /// Total spheres.
+    pub fn sphere_count(&self) -> usize {
+        self.bodies
+            .last()
+            .map(|b| (b.first_sphere as usize) + self.templates[b.template as usize].elements.len())
+            .unwrap_or(0)
+    }
+
+    /// Add a template; returns its index.
+    pub fn add_template(&mut self, t: ClumpTemplate) -> u32 {
+        self.templates.push(t);
+        (self.templates.len() - 1) as u32
+    }
+
+    /// Add a body of template `t` at `pos` with orientation `q` and velocity `vel`.
+    pub fn add_body(&mut self, t: u32, pos: Vec3, q: Quat, vel: Vec3, w_body: Vec3) -> usize {
+        let tpl = &self.templates[t as usize];
+        let first = self.sphere_count() as u32;
+        self.bodies.push(Body {
+            pos,
+            vel,
+            q,
+            w_body,
+            template: t,
+            mass: tpl.mass as f32,
+            inertia: Vec3::new(
+                tpl.inertia[0] as f32,
+                tpl.inertia[1] as f32,
+                tpl.inertia[2] as f32,
+            ),
+            first_sphere: first,
+        });
+        self.bodies.len() - 1
+    }
+
+    /// World positions and radii of every sphere, with their body.
+    pub fn spheres(&self) -> Vec<(Vec3, f32, u32)> {
+        let mut out = Vec::with_capacity(self.sphere_count());
+        for (bi, b) in self.bodies.iter().enumerate() {
+            for e in &self.templates[b.template as usize].elements {
+                out.push((
+                    b.pos + b.q * Vec3::from_array(e.offset),
+                    e.radius,
+                    bi as u32,
+                ));
+            }
+        }
+        out
+    }
+
+    /// Total kinetic energy, J.
+    pub fn kinetic_energy(&self) -> f64 {
+        self.bodies.iter().map(Body::kinetic_energy).sum()
+    }
+
+    /// Total translational kinetic energy, J.
+    pub fn translational_kinetic_energy(&self) -> f64 {
+        self.bodies
+            .iter()
+            .map(Body::translational_kinetic_energy)
+            .sum()
+    }
+}

@@ -1,0 +1,155 @@
+//! Stage 5: the verification runs at the optimum, each response against its measured
+//! value and its prediction.
+
+use super::*;
+
+impl Chain<'_> {
+    pub(super) fn verify(
+        &mut self,
+        optimum: &BTreeMap<String, f64>,
+        coded: &[f64],
+        analyses: &[Analysis],
+        predicted: &[f64],
+    ) -> anyhow::Result<Verification> {
+        let jobs: Vec<Job> = (0..4)
+            .map(|i| Job {
+                cfg: None,
+                index: i,
+                factors: optimum.clone(),
+                seed: self.cfg.scene().simulation.seed + 300 + i as u64,
+            })
+            .collect();
+        let points = self.run_points("verification", &jobs)?;
+        let angles: Vec<f64> = points
+            .iter()
+            .map(|p| {
+                p.run
+                    .angle_deg
+                    .expect("a finished lifting-cylinder run has an angle")
+            })
+            .collect();
+        let (mean, std) = mean_std(&angles);
+        let target_angle = self.cfg.scene().measured.repose_angle_deg;
+        let fill_bulk: Vec<f64> = points
+            .iter()
+            .map(|p| {
+                p.bulk_run
+                    .as_ref()
+                    .unwrap_or(&p.run)
+                    .bulk_density_kg_m3
+                    .unwrap_or(f64::NAN)
+            })
+            .collect();
+        let responses: Vec<ResponseCheck> = self
+            .responses
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let values: Vec<f64> = points.iter().map(|p| p.values[k]).collect();
+                let (m, sd) = mean_std(&values);
+                let measured = self.targets[k];
+                ResponseCheck {
+                    response: r.name().into(),
+                    unit: r.unit().into(),
+                    measured,
+                    predicted: predicted[k],
+                    mean: m,
+                    std: sd,
+                    relative_error_percent: 100.0 * (m - measured).abs() / measured,
+                    values,
+                }
+            })
+            .collect();
+        let verification = Verification {
+            mean_angle_deg: mean,
+            std_angle_deg: std,
+            relative_error_percent: 100.0 * (mean - target_angle).abs() / target_angle,
+            bulk_density_kg_m3: mean_std(&fill_bulk).0,
+            angles_deg: angles.clone(),
+            responses,
+        };
+        for i in 0..4 {
+            let src = self
+                .opt
+                .out
+                .join("runs")
+                .join(format!("verification_{i:02}"))
+                .join("pile_0.png");
+            let _ = std::fs::copy(&src, self.charts.join(format!("verification_pile_{i}.png")));
+        }
+        self.md.push_str(
+            "## 5. Verification\n\n| response | runs | mean +/- sd | predicted | measured | relative error % |\n|---|---|---|---|---|---|\n",
+        );
+        for c in &verification.responses {
+            self.md.push_str(&format!(
+                "| {} ({}) | {} | {:.2} +/- {:.2} | {:.2} | {} | {:.2} |\n",
+                c.response,
+                c.unit,
+                fmt_list(&c.values, 2),
+                c.mean,
+                c.std,
+                c.predicted,
+                c.measured,
+                c.relative_error_percent
+            ));
+        }
+        self.md.push('\n');
+        for (k, c) in verification.responses.clone().iter().enumerate() {
+            let n = c.values.len();
+            let pi = analyses[k].prediction_interval(coded, n);
+            self.judge(
+                "verification",
+                &format!("the {} surface predicts the verification runs", c.response),
+                pi.is_some_and(|(lo, hi)| (lo..=hi).contains(&c.mean)),
+                match pi {
+                    Some((lo, hi)) => format!(
+                        "mean of {n} runs {:.2} against the 95 % prediction interval [{lo:.2}, {hi:.2}] {}",
+                        c.mean, c.unit
+                    ),
+                    None => "no prediction interval (no residual degrees of freedom)".into(),
+                },
+            );
+            // Does the verified model reach the measured value? A 95 % t interval of the
+            // runs' mean (n - 1 degrees of freedom).
+            let half = if n > 1 {
+                use statrs::distribution::{ContinuousCDF, StudentsT};
+                StudentsT::new(0.0, 1.0, (n - 1) as f64)
+                    .map(|t| t.inverse_cdf(0.975))
+                    .unwrap_or(f64::NAN)
+                    * c.std
+                    / (n as f64).sqrt()
+            } else {
+                f64::NAN
+            };
+            self.judge(
+                "verification",
+                &format!(
+                    "the measured {} lies within the runs' 95 % interval",
+                    c.response
+                ),
+                (c.mean - c.measured).abs() <= half,
+                format!(
+                    "measured {} against {:.2} +/- {half:.2} {}",
+                    c.measured, c.mean, c.unit
+                ),
+            );
+        }
+        if !self.responses.contains(&ResponseKind::ReposeAngle) {
+            self.md.push_str(&format!(
+                "\nThe angle (not calibrated): {} deg, mean {mean:.2} +/- {std:.2} against the measured {target_angle}.\n",
+                fmt_list(&angles, 2)
+            ));
+        }
+        if !self.responses.contains(&ResponseKind::BulkDensity) {
+            self.md.push_str(&format!(
+                "\nBulk density (not calibrated; {}): {:.0} kg/m^3 against the measured {}.\n",
+                crate::run::FILL_HEIGHT_METHOD,
+                verification.bulk_density_kg_m3,
+                self.cfg.scene().measured.bulk_density
+            ));
+        }
+        self.stages
+            .push(serde_json::json!({"stage": "verification", "runs": points}));
+        Ok(verification)
+    }
+}

@@ -66,11 +66,11 @@ pub struct SimParams {
     pub n_buckets: u32,
     /// Padding.
     pub _pad3: u32,
-    /// Dispatch grid over spheres (workgroups along x).
+    /// Dispatch grid over the sphere slots in use (workgroups along x; set at each upload).
     pub sphere_gx: u32,
     /// ... along y.
     pub sphere_gy: u32,
-    /// Dispatch grid over clumps, x.
+    /// Dispatch grid over the clump slots in use, x.
     pub clump_gx: u32,
     /// ... y.
     pub clump_gy: u32,

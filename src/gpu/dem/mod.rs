@@ -76,6 +76,15 @@ pub enum DemError {
         /// What to do.
         hint: &'static str,
     },
+    /// A world cannot be encoded for the shaders (too many walls, a wall slot beyond
+    /// capacity).
+    #[error("world {world}: {message}")]
+    World {
+        /// World index in the batch.
+        world: usize,
+        /// What and why.
+        message: String,
+    },
     /// A world's state blew up.
     #[error("world {world}: {source}")]
     Unstable {

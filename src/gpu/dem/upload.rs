@@ -138,11 +138,8 @@ impl DemBatch<'_> {
             }
             any_changed |= changed;
             wp.push(
-                world_params(w, self.active[wi], slot).map_err(|e| DemError::Limit {
-                    what: format!("world {wi}: {e}"),
-                    needed: 0,
-                    allowed: 0,
-                })?,
+                world_params(w, self.active[wi], slot)
+                    .map_err(|message| DemError::World { world: wi, message })?,
             );
         }
         q.write_buffer(&self.bufs.worlds, 0, bytemuck::cast_slice(&wp));
@@ -156,6 +153,31 @@ impl DemBatch<'_> {
         if any_changed {
             self.needs_pose = true;
         }
+        self.size_grids();
         Ok(())
+    }
+
+    /// Size the per-sphere and per-clump dispatches to the slots in use: up to the last
+    /// body of the last active world, not every slot reserved (a filling world's unused
+    /// capacity, finished worlds at the end of the batch). Slots beyond cost nothing then;
+    /// slots below that are free or masked still return at once.
+    fn size_grids(&mut self) {
+        let (mut spheres, mut clumps) = (0usize, 0usize);
+        for (wi, w) in self.worlds.iter().enumerate() {
+            if self.active[wi] {
+                let slot = &self.slots[wi];
+                spheres = spheres.max(slot.sphere_base + w.sphere_count());
+                clumps = clumps.max(slot.clump_base + w.bodies.len());
+            }
+        }
+        let (sgx, sgy) = super::grid(self.ctx, spheres);
+        let (cgx, cgy) = super::grid(self.ctx, clumps);
+        let p = &mut self.params;
+        if (p.sphere_gx, p.sphere_gy, p.clump_gx, p.clump_gy) != (sgx, sgy, cgx, cgy) {
+            (p.sphere_gx, p.sphere_gy, p.clump_gx, p.clump_gy) = (sgx, sgy, cgx, cgy);
+            self.ctx
+                .queue
+                .write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        }
     }
 }

@@ -16,8 +16,8 @@
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let i = linear_index(gid, params.sphere_gx);
-    if (i >= params.n_spheres) {
+    let i = live_sphere(gid);
+    if (i == NO_SLOT) {
         return;
     }
     let info = sphere_info[i];

@@ -47,8 +47,8 @@ fn place_spheres(c: u32, cl: Clump, info: vec4<u32>) -> bool {
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let c = linear_index(gid, params.clump_gx);
-    if (c >= params.n_clumps) {
+    let c = live_clump(gid);
+    if (c == NO_SLOT) {
         return;
     }
     let info = clump_info[c];
@@ -97,8 +97,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
 
 @compute @workgroup_size(64)
 fn pose(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let c = linear_index(gid, params.clump_gx);
-    if (c >= params.n_clumps) {
+    let c = live_clump(gid);
+    if (c == NO_SLOT) {
         return;
     }
     let info = clump_info[c];

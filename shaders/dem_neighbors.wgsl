@@ -17,8 +17,8 @@
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let c = linear_index(gid, params.clump_gx);
-    if (c >= params.n_clumps) {
+    let c = live_clump(gid);
+    if (c == NO_SLOT) {
         return;
     }
     let info = clump_info[c];

@@ -216,9 +216,9 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
         size_of::<SimParams>(),
         &fields!(SimParams;
             "n_spheres" => n_spheres, "n_clumps" => n_clumps, "n_worlds" => n_worlds,
-            "n_buckets" => n_buckets, "_pad3" => _pad3, "sphere_gx" => sphere_gx,
+            "n_buckets" => n_buckets, "n_live_spheres" => n_live_spheres, "sphere_gx" => sphere_gx,
             "sphere_gy" => sphere_gy, "clump_gx" => clump_gx, "clump_gy" => clump_gy,
-            "bucket_gx" => bucket_gx, "bucket_gy" => bucket_gy, "_pad0" => _pad0,
+            "bucket_gx" => bucket_gx, "bucket_gy" => bucket_gy, "n_live_clumps" => n_live_clumps,
             "cell_size" => cell_size, "skin" => skin, "_pad1" => _pad1),
     );
     assert_every_field(
@@ -275,6 +275,7 @@ fn every_shared_wgsl_constant_equals_its_host_twin() {
         ("WALL_SLOTS", format!("{}u", dem::WALL_SLOTS)),
         ("MAX_WALLS", format!("{}u", dem::MAX_WALLS)),
         ("CELL_CAP", format!("{}u", dem::CELL_CAP)),
+        ("NO_SLOT", format!("{:#x}u", dem::NO_SLOT)),
         ("MAX_SPEED", format!("{:?}", gpudem::state::MAX_SPEED)),
         ("ST_CELL_NEED", format!("{}u", status::CELL_NEED)),
         ("ST_NBR_NEED", format!("{}u", status::NBR_NEED)),

@@ -29,14 +29,14 @@ struct SimParams {
     n_clumps: u32,       // clump slots over all worlds
     n_worlds: u32,
     n_buckets: u32,      // hash buckets over all worlds
-    _pad3: u32,
+    n_live_spheres: u32, // entries of live_spheres (the per-sphere stages' invocations)
     sphere_gx: u32,      // dispatch grid (workgroups along x, y) over spheres
     sphere_gy: u32,
     clump_gx: u32,       // ... over clumps
     clump_gy: u32,
     bucket_gx: u32,      // ... over hash buckets
     bucket_gy: u32,
-    _pad0: u32,
+    n_live_clumps: u32,  // entries of live_clumps (the per-clump stages' invocations)
     cell_size: f32,      // m, >= largest sphere diameter + skin
     skin: f32,           // m, Verlet margin of the neighbour lists
     _pad1: f32,
@@ -122,6 +122,31 @@ struct Clump {
 // (loaded springs in springs_in, 0, wall slots with a loaded spring (bit mask),
 // contacts: pairs | walls << 16)
 @group(0) @binding(20) var<storage, read_write> sphere_aux: array<vec4<u32>>;
+// the sphere and clump slots the per-sphere and per-clump stages visit, one invocation
+// each: those of the active worlds' bodies (set by the host at each upload), so reserved
+// capacity and finished worlds cost nothing
+@group(0) @binding(21) var<storage, read_write> live_spheres: array<u32>;
+@group(0) @binding(22) var<storage, read_write> live_clumps: array<u32>;
+
+const NO_SLOT: u32 = 0xffffffffu;
+
+// The sphere slot of this invocation of a per-sphere stage, or NO_SLOT.
+fn live_sphere(gid: vec3<u32>) -> u32 {
+    let k = linear_index(gid, params.sphere_gx);
+    if (k >= params.n_live_spheres) {
+        return NO_SLOT;
+    }
+    return live_spheres[k];
+}
+
+// The clump slot of this invocation of a per-clump stage, or NO_SLOT.
+fn live_clump(gid: vec3<u32>) -> u32 {
+    let k = linear_index(gid, params.clump_gx);
+    if (k >= params.n_live_clumps) {
+        return NO_SLOT;
+    }
+    return live_clumps[k];
+}
 
 fn cell_coord(p: vec3<f32>) -> vec3<i32> {
     return vec3<i32>(floor(p / params.cell_size));

@@ -7,7 +7,7 @@ use super::*;
 /// `BINDINGS[i]` in `shaders/shared/dem.wgsl` (checked by `tests/shaders.rs`); the layout
 /// (a uniform, then [`STORAGE_BUFFERS`] storage buffers) and both bind groups follow it.
 /// `springs_in` / `springs_out` are the two spring tables, swapped between the groups.
-pub const BINDINGS: [&str; 21] = [
+pub const BINDINGS: [&str; 23] = [
     "params",
     "worlds",
     "world_steps",
@@ -29,6 +29,8 @@ pub const BINDINGS: [&str; 21] = [
     "world_flags",
     "sphere_cell",
     "sphere_aux",
+    "live_spheres",
+    "live_clumps",
 ];
 
 pub(super) struct Buffers {
@@ -53,6 +55,8 @@ pub(super) struct Buffers {
     pub(super) world_flags: wgpu::Buffer,
     pub(super) sphere_cell: wgpu::Buffer,
     pub(super) sphere_aux: wgpu::Buffer,
+    pub(super) live_spheres: wgpu::Buffer,
+    pub(super) live_clumps: wgpu::Buffer,
     pub(super) indirect: wgpu::Buffer,
 }
 
@@ -122,6 +126,8 @@ impl Buffers {
             world_flags: make("world_flags", n_worlds * 8)?,
             sphere_cell: make("sphere_cell", ns * 4)?,
             sphere_aux: make("sphere_aux", ns * 16)?,
+            live_spheres: make("live_spheres", ns * 4)?,
+            live_clumps: make("live_clumps", nc * 4)?,
             indirect: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("indirect"),
                 size: 48,
@@ -188,6 +194,8 @@ impl Buffers {
             "world_flags" => &self.world_flags,
             "sphere_cell" => &self.sphere_cell,
             "sphere_aux" => &self.sphere_aux,
+            "live_spheres" => &self.live_spheres,
+            "live_clumps" => &self.live_clumps,
             _ => unreachable!("{name} is not in BINDINGS"),
         }
     }

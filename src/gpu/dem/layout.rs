@@ -25,7 +25,10 @@ pub const CELL_CAP: u32 = 32;
 pub const STEPS_PER_SUBMIT: u32 = 100;
 /// Storage buffers one stage binds (the pipeline's single bind group: every entry of
 /// `BINDINGS` but the uniform `params`).
-pub const STORAGE_BUFFERS: u32 = 20;
+pub const STORAGE_BUFFERS: u32 = 22;
+/// An invocation of a per-sphere or per-clump stage with no slot (beyond the live lists).
+/// WGSL twin: `NO_SLOT`.
+pub const NO_SLOT: u32 = u32::MAX;
 /// Start time standing for "never" (a finite number: shader compilers may assume no inf).
 pub const NEVER: f32 = 1.0e30;
 
@@ -64,8 +67,8 @@ pub struct SimParams {
     pub n_worlds: u32,
     /// Hash buckets over all worlds.
     pub n_buckets: u32,
-    /// Padding.
-    pub _pad3: u32,
+    /// Entries of `live_spheres`: the invocations of the per-sphere stages.
+    pub n_live_spheres: u32,
     /// Dispatch grid over the sphere slots in use (workgroups along x; set at each upload).
     pub sphere_gx: u32,
     /// ... along y.
@@ -78,8 +81,8 @@ pub struct SimParams {
     pub bucket_gx: u32,
     /// ... y.
     pub bucket_gy: u32,
-    /// Padding.
-    pub _pad0: u32,
+    /// Entries of `live_clumps`: the invocations of the per-clump stages.
+    pub n_live_clumps: u32,
     /// Cell edge, m (>= largest sphere diameter + skin).
     pub cell_size: f32,
     /// Verlet skin, m.

@@ -183,6 +183,8 @@ pub struct DemBatch<'a> {
     needs_pose: bool,
     /// Per-stage timestamps of sampled steps (off unless asked for).
     timer: Option<StageTimer>,
+    /// Per world, (active, bodies) as of the last upload of the live slot lists.
+    live_key: Vec<(bool, usize)>,
 }
 
 fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {
@@ -241,14 +243,14 @@ impl<'a> DemBatch<'a> {
             n_clumps: nc as u32,
             n_worlds: worlds.len() as u32,
             n_buckets: nb as u32,
-            _pad3: 0,
+            n_live_spheres: 0,
             sphere_gx: sgx,
             sphere_gy: sgy,
             clump_gx: cgx,
             clump_gy: cgy,
             bucket_gx: bgx,
             bucket_gy: bgy,
-            _pad0: 0,
+            n_live_clumps: 0,
             cell_size: 2.0 * max_radius + skin,
             skin,
             _pad1: [0.0; 2],
@@ -274,6 +276,7 @@ impl<'a> DemBatch<'a> {
             synced: vec![Vec::new(); n],
             needs_pose: true,
             timer: None,
+            live_key: Vec::new(),
         })
     }
 

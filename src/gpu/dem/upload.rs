@@ -157,27 +157,38 @@ impl DemBatch<'_> {
         Ok(())
     }
 
-    /// Size the per-sphere and per-clump dispatches to the slots in use: up to the last
-    /// body of the last active world, not every slot reserved (a filling world's unused
-    /// capacity, finished worlds at the end of the batch). Slots beyond cost nothing then;
-    /// slots below that are free or masked still return at once.
+    /// The slots the per-sphere and per-clump stages visit: every body of every active
+    /// world (one invocation each), not every slot reserved, so a filling world's unused
+    /// capacity and the finished worlds of a batch cost nothing. Uploaded, and the grids
+    /// sized, when the set changed.
     fn size_grids(&mut self) {
-        let (mut spheres, mut clumps) = (0usize, 0usize);
+        let live: Vec<(bool, usize)> = self
+            .worlds
+            .iter()
+            .enumerate()
+            .map(|(wi, w)| (self.active[wi], w.bodies.len()))
+            .collect();
+        if self.live_key == live {
+            return;
+        }
+        let (mut spheres, mut clumps) = (Vec::new(), Vec::new());
         for (wi, w) in self.worlds.iter().enumerate() {
             if self.active[wi] {
                 let slot = &self.slots[wi];
-                spheres = spheres.max(slot.sphere_base + w.sphere_count());
-                clumps = clumps.max(slot.clump_base + w.bodies.len());
+                let (s0, c0) = (slot.sphere_base as u32, slot.clump_base as u32);
+                spheres.extend(s0..s0 + w.sphere_count() as u32);
+                clumps.extend(c0..c0 + w.bodies.len() as u32);
             }
         }
-        let (sgx, sgy) = super::grid(self.ctx, spheres);
-        let (cgx, cgy) = super::grid(self.ctx, clumps);
+        let q = &self.ctx.queue;
+        q.write_buffer(&self.bufs.live_spheres, 0, bytemuck::cast_slice(&spheres));
+        q.write_buffer(&self.bufs.live_clumps, 0, bytemuck::cast_slice(&clumps));
+        let (sgx, sgy) = super::grid(self.ctx, spheres.len());
+        let (cgx, cgy) = super::grid(self.ctx, clumps.len());
         let p = &mut self.params;
-        if (p.sphere_gx, p.sphere_gy, p.clump_gx, p.clump_gy) != (sgx, sgy, cgx, cgy) {
-            (p.sphere_gx, p.sphere_gy, p.clump_gx, p.clump_gy) = (sgx, sgy, cgx, cgy);
-            self.ctx
-                .queue
-                .write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
-        }
+        (p.sphere_gx, p.sphere_gy, p.clump_gx, p.clump_gy) = (sgx, sgy, cgx, cgy);
+        (p.n_live_spheres, p.n_live_clumps) = (spheres.len() as u32, clumps.len() as u32);
+        q.write_buffer(&self.bufs.params, 0, bytemuck::bytes_of(&self.params));
+        self.live_key = live;
     }
 }

@@ -11,8 +11,8 @@
 //! `simulation.rest_kinetic_energy_per_seed`,
 //! checked every 100 steps, and at least 0.05 s after the phase began.
 //!
-//! Both engines run these phases through the [`Sim`] trait: the host looks at the world
-//! every [`CHUNK`] steps (factory insertions, rest and lift tests, progress, snapshots).
+//! Both engines run these phases through the [`crate::engine::Sim`] trait: the host looks at the world
+//! every [`crate::engine::CHUNK`] steps (factory insertions, rest and lift tests, progress, snapshots).
 //! On the GPU, [`run_repose_batch`] runs many such runs as one batch of worlds.
 
 mod phases;

@@ -9,6 +9,8 @@ use bytemuck::{Pod, Zeroable};
 /// Measured: a filling bed of 5-sphere seed clumps needs up to ~35 partners within the
 /// skin (a clump's spheres overlap, so a neighbouring clump brings 3-4 of them).
 pub const NBR_CAP: u32 = 56;
+// `dem_forces` marks the touching partners in a 64-bit mask over the list slots.
+const _: () = assert!(NBR_CAP <= 64);
 /// Loaded tangential springs per sphere (pair contacts with a non-zero spring). WGSL:
 /// `SPRING_CAP`. A sphere of a 5-sphere seed clump in a bed touches a few spheres of a
 /// few clumps (1-3 measured on average); overflow is flagged per world, never dropped.

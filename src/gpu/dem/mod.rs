@@ -183,8 +183,8 @@ pub struct DemBatch<'a> {
     needs_pose: bool,
     /// Per-stage timestamps of sampled steps (off unless asked for).
     timer: Option<StageTimer>,
-    /// Per world, (active, bodies) as of the last upload of the live slot lists.
-    live_key: Vec<(bool, usize)>,
+    /// Per world, (active, bodies, spheres) as of the last upload of the live slot lists.
+    live_key: Vec<(bool, usize, usize)>,
 }
 
 fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {

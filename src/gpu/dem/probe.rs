@@ -4,6 +4,17 @@
 use super::*;
 
 impl DemBatch<'_> {
+    /// Mark every world as rebuilding this step (`on`), or none, without a `dem_tick`: for
+    /// running list stages alone.
+    pub(super) fn set_all_rebuilding(&self, on: bool) {
+        let flags: Vec<u32> = (0..2 * self.worlds.len())
+            .map(|k| u32::from(on && k % 2 == 1))
+            .collect();
+        self.ctx
+            .queue
+            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+    }
+
     /// Upload the mirrors, then load world `wi`'s tangential history from a CPU-reference
     /// map (`World::history` keys) into the spring tables, so a GPU step can start from a
     /// CPU state with loaded springs (the neighbour lists are rebuilt at the next step).
@@ -98,11 +109,7 @@ impl DemBatch<'_> {
     /// the buckets are emptied again by `dem_forces`'s rule in a pass of its own).
     pub fn rebuild_lists(&mut self) -> Result<(), DemError> {
         self.push()?;
-        let nw = self.worlds.len();
-        let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(k % 2 == 1)).collect();
-        self.ctx
-            .queue
-            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        self.set_all_rebuilding(true);
         let p = self.params;
         let pp = self.pipes;
         let mut enc = self
@@ -130,11 +137,7 @@ impl DemBatch<'_> {
             .queue
             .write_buffer(&self.bufs.cell_count, 0, bytemuck::cast_slice(&zeros));
         // The lists are fresh: no request is left.
-        self.ctx.queue.write_buffer(
-            &self.bufs.world_flags,
-            0,
-            bytemuck::cast_slice(&vec![0u32; 2 * nw]),
-        );
+        self.set_all_rebuilding(false);
         self.finish();
         let st = self.read_status();
         if st[status::CELL_NEED] != 0 {
@@ -155,11 +158,7 @@ impl DemBatch<'_> {
     /// CPU mirror. Panics on another name.
     pub fn run_list_stage(&mut self, name: &str) -> Result<(), DemError> {
         self.push()?;
-        let nw = self.worlds.len();
-        let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(k % 2 == 1)).collect();
-        self.ctx
-            .queue
-            .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
+        self.set_all_rebuilding(true);
         let (_, pipe, _, g) = self
             .rebuild_stages()
             .into_iter()

@@ -35,13 +35,6 @@ impl DemBatch<'_> {
     pub fn profile_stages(&mut self, reps: u32) -> Vec<(String, f64)> {
         let p = self.params;
         let pp = self.pipes;
-        let nw = self.worlds.len();
-        let set_rebuilding = |on: bool| {
-            let flags: Vec<u32> = (0..2 * nw).map(|k| u32::from(on && k % 2 == 1)).collect();
-            self.ctx
-                .queue
-                .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
-        };
         let time = |seq: &[(&wgpu::ComputePipeline, (u32, u32))], with_tick: bool| -> f64 {
             self.finish();
             let t0 = std::time::Instant::now();
@@ -72,10 +65,10 @@ impl DemBatch<'_> {
             t0.elapsed().as_secs_f64() * 1000.0 / f64::from(reps.max(1))
         };
         let sg = (p.sphere_gx, p.sphere_gy);
-        set_rebuilding(false);
+        self.set_all_rebuilding(false);
         let forces = time(&[(&pp.forces, sg)], false);
         let tick = time(&[], true);
-        set_rebuilding(true);
+        self.set_all_rebuilding(true);
         let bg = (p.bucket_gx, p.bucket_gy);
         let bin_forces = time(&[(&pp.bin, sg), (&pp.forces, sg)], false);
         let sorted = time(
@@ -91,7 +84,7 @@ impl DemBatch<'_> {
             ],
             false,
         );
-        set_rebuilding(false);
+        self.set_all_rebuilding(false);
         let integrate = time(&[(&pp.integrate, (p.clump_gx, p.clump_gy))], false);
         vec![
             ("dem_tick".into(), tick),

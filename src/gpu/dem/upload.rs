@@ -162,11 +162,11 @@ impl DemBatch<'_> {
     /// capacity and the finished worlds of a batch cost nothing. Uploaded, and the grids
     /// sized, when the set changed.
     fn size_grids(&mut self) {
-        let live: Vec<(bool, usize)> = self
+        let live: Vec<(bool, usize, usize)> = self
             .worlds
             .iter()
             .enumerate()
-            .map(|(wi, w)| (self.active[wi], w.bodies.len()))
+            .map(|(wi, w)| (self.active[wi], w.bodies.len(), w.sphere_count()))
             .collect();
         if self.live_key == live {
             return;

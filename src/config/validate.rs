@@ -303,6 +303,11 @@ fn calibration_responses(s: &SceneFile, c: &mut Checker) {
 }
 
 /// Every rule of the model itself (not the calibration factors' ranges).
+///
+/// Long by design (about 400 lines): a flat list of independent rules, each a few lines
+/// that name the field, the value and the rule, in the order of the config's sections, so
+/// that one place holds everything a scene must satisfy and a new field's rule goes next
+/// to its neighbours. Nothing in it branches on another rule's outcome.
 fn model_rules(s: &SceneFile) -> Vec<Violation> {
     let mut c = Checker { found: Vec::new() };
 

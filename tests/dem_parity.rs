@@ -272,6 +272,35 @@ fn parity_and_bench_commands_print_the_json_the_checks_read() {
             "a dense bed has contacts"
         );
     }
+    // The scene bench on the GPU times every stage of sampled real steps (timestamp
+    // queries; lavapipe has them): each stage present, sampled, finite, and the stages
+    // that run every step take time.
+    let o = std::process::Command::new(bin)
+        .args([
+            "bench",
+            "--scene",
+            "tests/data/tiny_calibration.toml",
+            "--sim-time",
+            "0.05",
+            "--backend",
+            "gpu",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let r = &v["results"][0];
+    assert!(r["gpu_stage_samples"].as_u64().unwrap() > 0, "{r}");
+    let st = r["gpu_stage_ms"].as_object().expect("gpu_stage_ms");
+    assert_eq!(st.len(), gpudem::gpu::dem::STEP_STAGES.len(), "{r}");
+    for k in gpudem::gpu::dem::STEP_STAGES {
+        let ms = st[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {r}"));
+        assert!(ms.is_finite() && ms >= 0.0, "{k}: {ms}");
+    }
+    for k in ["dem_tick", "dem_forces", "dem_integrate"] {
+        assert!(st[k].as_f64().unwrap() > 0.0, "{k} runs every step: {r}");
+    }
     let o = std::process::Command::new(bin)
         .args(["bench", "--spheres", "0"])
         .output()
@@ -279,12 +308,22 @@ fn parity_and_bench_commands_print_the_json_the_checks_read() {
     assert_eq!(o.status.code(), Some(2), "a zero size is refused");
 }
 
+/// 300 clumps of `cfg` poured with `seed` and stepped 600 times on the CPU reference: an
+/// irregular bed in the making.
+fn poured_bed(cfg: &Config, seed: u64) -> gpudem::state::World {
+    let mut w = parity::pour_state(cfg, 300, seed).expect("pour");
+    for _ in 0..600 {
+        w.step().expect("stable");
+    }
+    w
+}
+
 /// `dem_bin` + `dem_sort_cells` + `dem_neighbors` against their CPU mirror (a brute-force
 /// pair search from the same positions): two worlds of a poured bed in one batch, over
 /// three seeds. Each list, sorted, must equal the mirror's entry for entry (the same f32
 /// test decides every pair, so no tolerance; a partner listed twice or missed fails), and
 /// no list may name a sphere of the other world. The GPU's order (cells, then ids) is
-/// checked by the determinism tests.
+/// checked by `lists_do_not_depend_on_the_order_binning_filled_the_buckets`.
 #[test]
 fn list_stages_match_a_brute_force_pair_search() {
     let Some(ctx) = common::gpu_or_skip("list_stages_match_a_brute_force_pair_search") else {
@@ -296,10 +335,7 @@ fn list_stages_match_a_brute_force_pair_search() {
         // A dense lattice bed (every sphere listed many times; regular positions put many
         // cells in the same buckets' reach) and a pour after some steps (irregular).
         let a = gpudem::bench::dense_bed(1500 + 500 * seed as usize);
-        let mut b = parity::pour_state(&cfg, 300, seed).expect("pour");
-        for _ in 0..600 {
-            b.step().expect("stable");
-        }
+        let b = poured_bed(&cfg, seed);
         let r = max_radius(&a).max(max_radius(&b));
         let skin = gpudem::run::SKIN_FRACTION * r;
         let caps: Vec<Capacity> = [&a, &b]
@@ -424,10 +460,7 @@ fn lists_do_not_depend_on_the_order_binning_filled_the_buckets() {
     let pipes = DemPipelines::new(&ctx).expect("pipelines");
     let cfg = paper();
     for seed in [1u64, 2, 3] {
-        let mut w = parity::pour_state(&cfg, 300, seed).expect("pour");
-        for _ in 0..600 {
-            w.step().expect("stable");
-        }
+        let w = poured_bed(&cfg, seed);
         let r = max_radius(&w);
         let cap = Capacity {
             clumps: w.bodies.len(),

@@ -2,6 +2,10 @@
 
 use super::*;
 
+/// One dispatch of a step: the pipeline, the byte offset of its indirect size written by
+/// `dem_tick` (None: direct), and the direct grid.
+type Dispatch<'p> = (&'p wgpu::ComputePipeline, Option<u64>, (u32, u32));
+
 impl DemBatch<'_> {
     pub(super) fn dispatch(
         &self,
@@ -32,23 +36,24 @@ impl DemBatch<'_> {
 
     /// The dispatches of one step in order ([`STEP_STAGES`]): (pipeline, byte offset of the
     /// indirect size written by `dem_tick`, or None and the direct grid).
-    pub(super) fn step_dispatches(&self) -> Vec<(&wgpu::ComputePipeline, Option<u64>, (u32, u32))> {
+    /// Called once per recorded step, so it builds an array, not a Vec.
+    pub(super) fn step_dispatches(&self) -> [Dispatch<'_>; STEP_STAGES.len()] {
         let p = &self.params;
         let pp = self.pipes;
-        let mut out = vec![(&pp.tick, None, (1, 1))];
-        for (_, pipe, offset, g) in self.rebuild_stages() {
-            out.push((pipe, Some(offset), g));
-        }
-        out.push((&pp.forces, None, (p.sphere_gx, p.sphere_gy)));
-        out.push((&pp.integrate, None, (p.clump_gx, p.clump_gy)));
-        out
+        let [bin, sort, nbr] = self
+            .rebuild_stages()
+            .map(|(_, pipe, off, g)| (pipe, Some(off), g));
+        [
+            (&pp.tick, None, (1, 1)),
+            bin,
+            sort,
+            nbr,
+            (&pp.forces, None, (p.sphere_gx, p.sphere_gy)),
+            (&pp.integrate, None, (p.clump_gx, p.clump_gy)),
+        ]
     }
 
-    pub(super) fn record_dispatch(
-        &self,
-        pass: &mut wgpu::ComputePass,
-        d: (&wgpu::ComputePipeline, Option<u64>, (u32, u32)),
-    ) {
+    pub(super) fn record_dispatch(&self, pass: &mut wgpu::ComputePass, d: Dispatch<'_>) {
         match d {
             (pipe, Some(offset), _) => {
                 pass.set_pipeline(pipe);

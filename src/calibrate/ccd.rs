@@ -67,25 +67,7 @@ impl<'a> Chain<'a> {
         self.md.push_str(&format!(
             "## 3. Rotatable central composite design (alpha {alpha:.4}, 9 centre points with different seeds)\n\n"
         ));
-        let mut inscribed = Vec::new();
-        for (f, r) in sel.iter().zip(ranges) {
-            let n = inscribed_range(*r, (f.low, f.high), alpha);
-            if n != *r {
-                self.md.push_str(&format!(
-                    "- {}: the steepest path's range [{:.4}, {:.4}] would put an axial point at {:.4} or {:.4}, outside its screening range [{:.4}, {:.4}]; the design is inscribed there: range [{:.4}, {:.4}], axial points at its screening limits at most.\n",
-                    f.symbol,
-                    r.0,
-                    r.1,
-                    (r.0 + r.1) / 2.0 - alpha * (r.1 - r.0) / 2.0,
-                    (r.0 + r.1) / 2.0 + alpha * (r.1 - r.0) / 2.0,
-                    f.low,
-                    f.high,
-                    n.0,
-                    n.1
-                ));
-            }
-            inscribed.push(n);
-        }
+        let inscribed = self.inscribe(&sel, ranges, alpha);
         let ranges = &inscribed[..];
         let (mut points, mut coded) = (Vec::new(), Vec::new());
         let mut reps = 0u32;
@@ -148,11 +130,80 @@ impl<'a> Chain<'a> {
                 why.join("; ")
             ));
         };
+        self.surface_charts(chosen, &analyses)?;
+        for ((r, an), (supported, se, target)) in
+            self.responses.clone().iter().zip(&analyses).zip(&verdicts)
+        {
+            self.judge(
+                "ccd",
+                &format!("the {} surface is supported by its runs", r.column()),
+                *supported,
+                format!(
+                    "model p {}, predicted R^2 {}, lack of fit p {}, {} run(s) in {reps} replicate(s), pure-error standard error per design point {} {} (target {target}){}",
+                    an.model_p().map_or("-".into(), |p| format!("{p:.4}")),
+                    an.pred_r2.map_or("-".into(), |q| format!("{q:.3}")),
+                    an.anova.iter().find(|a| a.source == "Lack of Fit").and_then(|a| a.p).map_or("-".into(), |p| format!("{p:.3}")),
+                    points.len(),
+                    se.map_or("-".into(), |e| format!("{e:.2}")),
+                    r.unit(),
+                    if *supported {
+                        String::new()
+                    } else if se.is_some_and(|e| e <= *target) {
+                        "; the surface is flat within its noise: more replicates would not change it".into()
+                    } else if reps >= max_reps {
+                        format!("; still unsupported after calibration.max_ccd_replicates = {max_reps}: the optimum below fits noise as much as the response, and more replicates (or a larger rig) are needed")
+                    } else {
+                        "; the surface is flat within its noise".into()
+                    }
+                ),
+            );
+        }
+        self.md.push('\n');
+        let per_response: Vec<_> = self
+            .responses
+            .iter()
+            .zip(&analyses)
+            .zip(&verdicts)
+            .map(|((r, a), v)| serde_json::json!({"response": r.name(), "analysis": a, "supported": v.0, "standard_error_per_point": v.1, "standard_error_target": v.2}))
+            .collect();
+        self.stages.push(serde_json::json!({"stage": "ccd", "runs": points, "replicates": reps, "analysis": analyses[0], "responses": per_response, "ranges": ranges}));
+        Ok((analyses, inscribed))
+    }
+
+    /// Each chosen factor's CCD range: the steepest path's, narrowed where an axial point
+    /// (at `alpha`) would leave the factor's screening range ([`inscribed_range`]), each
+    /// narrowing said in the report.
+    fn inscribe(&mut self, sel: &[&Factor], ranges: &[(f64, f64)], alpha: f64) -> Vec<(f64, f64)> {
+        let mut inscribed = Vec::new();
+        for (f, r) in sel.iter().zip(ranges) {
+            let n = inscribed_range(*r, (f.low, f.high), alpha);
+            if n != *r {
+                self.md.push_str(&format!(
+                "- {}: the steepest path's range [{:.4}, {:.4}] would put an axial point at {:.4} or {:.4}, outside its screening range [{:.4}, {:.4}]; the design is inscribed there: range [{:.4}, {:.4}], axial points at its screening limits at most.\n",
+                f.symbol,
+                r.0,
+                r.1,
+                (r.0 + r.1) / 2.0 - alpha * (r.1 - r.0) / 2.0,
+                (r.0 + r.1) / 2.0 + alpha * (r.1 - r.0) / 2.0,
+                f.low,
+                f.high,
+                n.0,
+                n.1
+            ));
+            }
+            inscribed.push(n);
+        }
+        inscribed
+    }
+
+    /// The CCD's charts (predicted vs actual, contours and 3D surfaces with the target
+    /// level, for every pair of chosen factors) and each surface's analysis in the report.
+    fn surface_charts(&mut self, chosen: &[String], analyses: &[Analysis]) -> anyhow::Result<()> {
         for ((r, an), &target) in self
             .responses
             .clone()
             .iter()
-            .zip(&analyses)
+            .zip(analyses)
             .zip(&self.targets.clone())
         {
             let tag = match r {
@@ -197,42 +248,6 @@ impl<'a> Chain<'a> {
                 an.to_text()
             ));
         }
-        for ((r, an), (supported, se, target)) in
-            self.responses.clone().iter().zip(&analyses).zip(&verdicts)
-        {
-            self.judge(
-                "ccd",
-                &format!("the {} surface is supported by its runs", r.column()),
-                *supported,
-                format!(
-                    "model p {}, predicted R^2 {}, lack of fit p {}, {} run(s) in {reps} replicate(s), pure-error standard error per design point {} {} (target {target}){}",
-                    an.model_p().map_or("-".into(), |p| format!("{p:.4}")),
-                    an.pred_r2.map_or("-".into(), |q| format!("{q:.3}")),
-                    an.anova.iter().find(|a| a.source == "Lack of Fit").and_then(|a| a.p).map_or("-".into(), |p| format!("{p:.3}")),
-                    points.len(),
-                    se.map_or("-".into(), |e| format!("{e:.2}")),
-                    r.unit(),
-                    if *supported {
-                        String::new()
-                    } else if se.is_some_and(|e| e <= *target) {
-                        "; the surface is flat within its noise: more replicates would not change it".into()
-                    } else if reps >= max_reps {
-                        format!("; still unsupported after calibration.max_ccd_replicates = {max_reps}: the optimum below fits noise as much as the response, and more replicates (or a larger rig) are needed")
-                    } else {
-                        "; the surface is flat within its noise".into()
-                    }
-                ),
-            );
-        }
-        self.md.push('\n');
-        let per_response: Vec<_> = self
-            .responses
-            .iter()
-            .zip(&analyses)
-            .zip(&verdicts)
-            .map(|((r, a), v)| serde_json::json!({"response": r.name(), "analysis": a, "supported": v.0, "standard_error_per_point": v.1, "standard_error_target": v.2}))
-            .collect();
-        self.stages.push(serde_json::json!({"stage": "ccd", "runs": points, "replicates": reps, "analysis": analyses[0], "responses": per_response, "ranges": ranges}));
-        Ok((analyses, inscribed))
+        Ok(())
     }
 }

@@ -5,11 +5,13 @@
 //! checks every field and returns a [`Config`] only when all rules hold, otherwise every
 //! broken rule as a [`ConfigError`] naming the field path, the value and the rule.
 
+mod effects;
 mod validate;
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+pub use effects::*;
 pub use validate::{ConfigError, Violation};
 
 /// The paper's full scene, embedded so that `gpudem` runs without any file.
@@ -155,191 +157,6 @@ pub struct Particles {
     pub width: SizeDistribution,
     /// Thickness T (extrusion), m.
     pub thickness: SizeDistribution,
-}
-
-/// What a clump template is matched to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ShapeMatch {
-    /// The elliptical cylinder's extents and volume at the particle density.
-    Extents,
-    /// Scaled so the mean seed weighs the measured 1000-seed weight / 1000 (at the
-    /// particle density): the seed's mass is right, its size too large.
-    MeasuredMass,
-    /// The extents kept, and the clump's density set so that the mean seed weighs the
-    /// measured 1000-seed weight / 1000: what DEM users do when a clump underfills the
-    /// real particle. Size and mass right; the density is an effective one (the 5-sphere
-    /// ginseng template: 1108 kg/m^3 for the measured 878).
-    MeasuredMassDensity,
-}
-
-impl ShapeMatch {
-    /// The config spelling.
-    pub fn name(self) -> &'static str {
-        match self {
-            ShapeMatch::Extents => "extents",
-            ShapeMatch::MeasuredMass => "measured_mass",
-            ShapeMatch::MeasuredMassDensity => "measured_mass_density",
-        }
-    }
-}
-
-/// How a clump's spheres are laid out in the seed's elliptical cylinder.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ShapeLayout {
-    /// Spheres of radius T/2 in the mid-plane on the inset ellipse (axis points, centre,
-    /// then an even ring): the extents are exact, the rim rounded, so the volume stays
-    /// ~22-33 % short whatever the count.
-    #[default]
-    Ring,
-    /// Greedy inscribed-sphere fill: sphere by sphere (in mirror-symmetric sets), the
-    /// inscribed sphere that covers the most of the seed's still uncovered volume, radii
-    /// at least T/6. Every sphere lies inside the seed; more spheres fill the rim's
-    /// corners, so the volume error and surface deviation shrink with the count, and the
-    /// smallest sphere (the time step) with them.
-    Inscribed,
-}
-
-impl ShapeLayout {
-    fn is_default(&self) -> bool {
-        *self == ShapeLayout::Ring
-    }
-
-    /// The config spelling.
-    pub fn name(self) -> &'static str {
-        match self {
-            ShapeLayout::Ring => "ring",
-            ShapeLayout::Inscribed => "inscribed",
-        }
-    }
-}
-
-/// Effect `shape`: clump resolution.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ShapeEffect {
-    /// Spheres per seed clump, >= 1 (1 = volume-equivalent sphere).
-    pub spheres_per_seed: u32,
-    /// What the template matches.
-    #[serde(rename = "match")]
-    pub match_: ShapeMatch,
-    /// How the spheres are laid out (default `ring`).
-    #[serde(default, skip_serializing_if = "ShapeLayout::is_default")]
-    pub layout: ShapeLayout,
-}
-
-/// Effect `size_distribution`: the measured size spread.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SizeDistributionEffect {
-    /// Off: every seed has the mean size.
-    pub enabled: bool,
-    /// Scale on Table 1's standard deviations, >= 0.
-    pub std_scale: f64,
-}
-
-/// Rolling friction law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RollingModel {
-    /// EDEM's standard rolling friction: torque mu_r F_n R against the relative rotation.
-    ConstantDirectionalTorque,
-}
-
-/// Radius used in the rolling torque.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RollingRadius {
-    /// EDEM: distance from the particle's centre of mass to the contact point.
-    ContactDistance,
-    /// R1 R2 / (R1 + R2).
-    EffectiveRadius,
-}
-
-/// Effect `rolling_friction`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RollingFrictionEffect {
-    /// Off: no rolling torque at all.
-    pub enabled: bool,
-    /// The law.
-    pub model: RollingModel,
-    /// The radius in the torque.
-    pub radius: RollingRadius,
-    /// Keep the torque's component along the contact normal, so that it also resists the
-    /// bodies' relative spin about the normal: `true` (default) is EDEM's CDT, a torque
-    /// against the whole relative rotation; `false` is LIGGGHTS 3.8's CDT default, which
-    /// removes that (torsion) part and resists rolling alone.
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
-    pub torsion: bool,
-}
-
-fn yes() -> bool {
-    true
-}
-
-fn is_true(b: &bool) -> bool {
-    *b
-}
-
-/// Cohesion law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum CohesionLaw {
-    /// Simplified JKR (EDEM's "linear cohesion"): an attractive normal force
-    /// F_c = k A with A = pi delta R* the Hertz contact area (a^2 = R* delta), acting while
-    /// the spheres overlap.
-    #[default]
-    LinearJkr,
-}
-
-/// Effect `cohesion`: the liquid bridges of moist seeds (the sprouted seeds hold 45 %
-/// water), seed against seed, and with `walls` seed against the aluminium too.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct CohesionEffect {
-    /// Off: no attraction.
-    pub enabled: bool,
-    /// The law.
-    #[serde(default)]
-    pub law: CohesionLaw,
-    /// Cohesion energy density k, J/m^3 (>= 0); the force is k times the contact area.
-    pub energy_density: f64,
-    /// The same attraction between seeds and walls (moist seeds sticking to the
-    /// aluminium; R* is then the sphere's radius). Default false: seed against seed only.
-    #[serde(default, skip_serializing_if = "is_false")]
-    pub walls: bool,
-}
-
-fn is_false(b: &bool) -> bool {
-    !*b
-}
-
-impl Default for CohesionEffect {
-    fn default() -> Self {
-        CohesionEffect {
-            enabled: false,
-            law: CohesionLaw::LinearJkr,
-            energy_density: 0.0,
-            walls: false,
-        }
-    }
-}
-
-/// Named, switchable parts of the model.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Effects {
-    /// Clump resolution.
-    pub shape: ShapeEffect,
-    /// Size spread.
-    pub size_distribution: SizeDistributionEffect,
-    /// Rolling resistance.
-    pub rolling_friction: RollingFrictionEffect,
-    /// Cohesion of moist seeds (absent in a config: off).
-    #[serde(default)]
-    pub cohesion: CohesionEffect,
 }
 
 /// Normal/tangential contact law.

@@ -281,6 +281,70 @@ fn simulate_variant(
     ))
 }
 
+/// Say on stderr what a diagnosis will run (runs per model variant, the variants, the
+/// most runs) and how long the CPU-reference probe estimates it takes.
+fn announce_plan(
+    model: &Config,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+    candidates: usize,
+) -> anyhow::Result<()> {
+    let nc = meas.conditions.len();
+    let per_variant = nc * opt.replicates;
+    eprintln!(
+        "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
+         variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {} candidate(s), \
+         and the augmented model: at most {} runs",
+        opt.replicates,
+        opt.refit.len(),
+        candidates,
+        per_variant * (3 + opt.refit.len() + candidates)
+    );
+    let mut est = 0.0;
+    for mc in &meas.conditions {
+        est += crate::run::estimate_run_seconds(&condition_config(
+            model,
+            opt.profile,
+            &mc.condition,
+        )?)?
+        .0;
+    }
+    let per_variant_s = est * opt.replicates as f64 / opt.runner.threads.max(1) as f64;
+    eprintln!(
+        "gpudem: diagnose estimate (CPU-reference probe, {} threads): ~{:.0} s per variant, ~{:.0} min at most (cohesive variants run ~2-3x longer)",
+        opt.runner.threads,
+        per_variant_s,
+        per_variant_s * (3 + opt.refit.len() + candidates) as f64 / 60.0
+    );
+    Ok(())
+}
+
+/// Write the augmented model (`model_augmented.toml`, the effect `named` added and the
+/// calibrated parameters refitted), simulate it at every condition and return its
+/// residuals against the measured `points`.
+fn simulate_augmented(
+    model: &Config,
+    cfg: &Config,
+    named: Option<&str>,
+    meas: &Measurements,
+    opt: &DiagnoseOptions,
+    points: &[gap::Point],
+    var_mean: &dyn Fn(usize, Response) -> f64,
+) -> anyhow::Result<Vec<gap::PointResidual>> {
+    crate::util::write_atomically(
+        &opt.report_dir.join("model_augmented.toml"),
+        format!(
+            "# gpudem diagnose: the model of {} with the effect `{}` added (fitted) and the calibrated parameters refitted with it.\n{}",
+            model.source,
+            named.unwrap_or(""),
+            toml::to_string(cfg.scene())?
+        )
+        .as_bytes(),
+    )?;
+    let after = simulate_variant("augmented", cfg, meas, opt, 0)?;
+    Ok(uncertainty::residuals(points, meas, &after, var_mean))
+}
+
 /// Run a diagnosis of `model` against `meas`.
 pub fn diagnose(
     model: &Config,
@@ -302,31 +366,7 @@ pub fn diagnose(
     }
     let nc = meas.conditions.len();
     let per_variant = nc * opt.replicates;
-    eprintln!(
-        "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
-         variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {} candidate(s), \
-         and the augmented model: at most {} runs",
-        opt.replicates,
-        opt.refit.len(),
-        cands.len(),
-        per_variant * (3 + opt.refit.len() + cands.len())
-    );
-    let mut est = 0.0;
-    for mc in &meas.conditions {
-        est += crate::run::estimate_run_seconds(&condition_config(
-            model,
-            opt.profile,
-            &mc.condition,
-        )?)?
-        .0;
-    }
-    let per_variant_s = est * opt.replicates as f64 / opt.runner.threads.max(1) as f64;
-    eprintln!(
-        "gpudem: diagnose estimate (CPU-reference probe, {} threads): ~{:.0} s per variant, ~{:.0} min at most (cohesive variants run ~2-3x longer)",
-        opt.runner.threads,
-        per_variant_s,
-        per_variant_s * (3 + opt.refit.len() + cands.len()) as f64 / 60.0
-    );
+    announce_plan(model, meas, opt, cands.len())?;
 
     let (measurement_sd, points) = uncertainty::measured_points(meas);
     let base = simulate_variant("model", model, meas, opt, 0)?;
@@ -450,19 +490,9 @@ pub fn diagnose(
     };
     let (gap_after, res_after) = match &augmented {
         Some(cfg) => {
-            crate::util::write_atomically(
-                &opt.report_dir.join("model_augmented.toml"),
-                format!(
-                    "# gpudem diagnose: the model of {} with the effect `{}` added (fitted) and the calibrated parameters refitted with it.\n{}",
-                    model.source,
-                    named.as_deref().unwrap_or(""),
-                    toml::to_string(cfg.scene())?
-                )
-                .as_bytes(),
-            )?;
-            let after = simulate_variant("augmented", cfg, meas, opt, 0)?;
             simulations += per_variant;
-            let ra = uncertainty::residuals(&points, meas, &after, &var_mean);
+            let ra =
+                simulate_augmented(model, cfg, named.as_deref(), meas, opt, &points, &var_mean)?;
             (gap(&ra, opt.refit.len() + 1), ra)
         }
         None => (gap_before.clone(), res_before.clone()),

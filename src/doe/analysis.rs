@@ -8,144 +8,9 @@ use super::fit::{AnovaRow, Coefficient, Fit, RunDiagnostic, fit};
 use super::model::{ModelSpec, Term, build_terms};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::path::Path;
 
-/// Columns that describe runs, never factors or responses.
-pub const META_COLUMNS: [&str; 6] = ["std_order", "run_order", "run", "no", "point_type", "block"];
-
-/// A numeric table read from CSV.
-#[derive(Debug, Clone)]
-pub struct Table {
-    /// Column names, in file order.
-    pub names: Vec<String>,
-    /// Rows of values (meta columns that are not numeric are kept as NaN).
-    pub rows: Vec<Vec<f64>>,
-    /// File name for messages.
-    pub file: String,
-}
-
-/// Largest magnitude a CSV value may have: sums of squares of a few thousand such values
-/// stay far inside double precision (1e100 squared is 1e200; f64 overflows at 1.8e308).
-pub const MAX_MAGNITUDE: f64 = 1e100;
-
-impl Table {
-    /// Read a CSV with a header row. Every non-meta cell must be a finite number.
-    pub fn read_csv(path: &Path) -> Result<Table, DoeError> {
-        let text = crate::util::read_text_bounded(path, crate::util::limits::CSV_BYTES, "CSV")
-            .map_err(|e| DoeError::Read(e.to_string()))?;
-        Self::parse_csv(&text, &path.display().to_string())
-    }
-
-    /// Parse CSV text (see [`Table::read_csv`]).
-    pub fn parse_csv(text: &str, file: &str) -> Result<Table, DoeError> {
-        let mut rdr = csv::ReaderBuilder::new()
-            .trim(csv::Trim::All)
-            .flexible(false)
-            .from_reader(text.as_bytes());
-        let err = |row: usize, column: &str, reason: String| DoeError::Csv {
-            file: file.to_string(),
-            row,
-            column: column.to_string(),
-            reason,
-        };
-        let headers = rdr
-            .headers()
-            .map_err(|e| err(1, "", format!("bad header: {e}")))?
-            .clone();
-        let names: Vec<String> = headers.iter().map(str::to_string).collect();
-        if names.is_empty() || (names.len() == 1 && names[0].is_empty()) {
-            return Err(err(
-                1,
-                "",
-                "the file is empty: expected a header row of column names, then data rows".into(),
-            ));
-        }
-        for (i, n) in names.iter().enumerate() {
-            if n.eq_ignore_ascii_case("intercept") {
-                return Err(err(
-                    1,
-                    n,
-                    "`Intercept` is the name of the model's constant term; rename the column"
-                        .into(),
-                ));
-            }
-            if n.is_empty() {
-                return Err(err(1, &format!("#{}", i + 1), "empty column name".into()));
-            }
-            if names[..i].iter().any(|m| m.eq_ignore_ascii_case(n)) {
-                return Err(err(
-                    1,
-                    n,
-                    "column name used twice (names are compared case-insensitively)".into(),
-                ));
-            }
-            if n.contains('*') || n.contains('^') || n.contains(',') {
-                return Err(err(
-                    1,
-                    n,
-                    "factor names may not contain '*', '^' or ','".into(),
-                ));
-            }
-        }
-        let mut rows = Vec::new();
-        for (r, rec) in rdr.records().enumerate() {
-            let line = r + 2;
-            let rec = rec.map_err(|e| err(line, "", format!("{e}")))?;
-            let mut row = Vec::with_capacity(names.len());
-            for (c, cell) in rec.iter().enumerate() {
-                let meta = META_COLUMNS.contains(&names[c].to_lowercase().as_str());
-                if cell.is_empty() {
-                    if meta {
-                        row.push(f64::NAN);
-                        continue;
-                    }
-                    return Err(err(line, &names[c], "missing value".into()));
-                }
-                match cell.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v.abs() > MAX_MAGNITUDE && !meta => {
-                        return Err(err(
-                            line,
-                            &names[c],
-                            format!(
-                                "{cell}: magnitude above {MAX_MAGNITUDE:e}, whose squares overflow the sums of squares; rescale the column"
-                            ),
-                        ));
-                    }
-                    Ok(v) if v.is_finite() => row.push(v),
-                    _ if meta => row.push(f64::NAN),
-                    _ => {
-                        return Err(err(
-                            line,
-                            &names[c],
-                            format!("{cell:?} is not a finite number"),
-                        ));
-                    }
-                }
-            }
-            rows.push(row);
-        }
-        if rows.is_empty() {
-            return Err(err(2, "", "no data rows after the header".into()));
-        }
-        Ok(Table {
-            names,
-            rows,
-            file: file.to_string(),
-        })
-    }
-
-    fn col(&self, name: &str) -> Result<usize, DoeError> {
-        self.names
-            .iter()
-            .position(|n| n == name)
-            .ok_or_else(|| DoeError::Csv {
-                file: self.file.clone(),
-                row: 1,
-                column: name.to_string(),
-                reason: format!("no such column (columns: {})", self.names.join(", ")),
-            })
-    }
-}
+pub use super::saved_model::SavedModel;
+pub use super::table::{MAX_MAGNITUDE, META_COLUMNS, Table};
 
 /// How factor columns are given.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -203,154 +68,6 @@ pub struct ActualCoefficient {
     pub term: String,
     /// Coefficient multiplying the term in actual units.
     pub estimate: f64,
-}
-
-/// Everything `doe optimize` needs to predict: the model in coded units plus its ranges.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct SavedModel {
-    /// Response name.
-    pub response: String,
-    /// Factor names.
-    pub factors: Vec<String>,
-    /// Ranges (low, high) per factor, actual units, when known.
-    pub ranges: Option<Vec<(f64, f64)>>,
-    /// Term exponents, in coefficient order.
-    pub terms: Vec<Term>,
-    /// Term names.
-    pub term_names: Vec<String>,
-    /// Coded coefficients.
-    pub coefficients: Vec<f64>,
-    /// Smallest and largest observed response (default desirability limits).
-    pub response_range: (f64, f64),
-    /// Largest |coded| value of each factor in the design (the design region).
-    pub design_extent: Vec<f64>,
-}
-
-impl SavedModel {
-    /// Check that the file describes a model that can be evaluated: at least one factor,
-    /// names unique and non-empty, one coefficient and one name per term, each term with
-    /// one exponent per factor (at most 6), finite coefficients, ranges (if any) one
-    /// finite low < high per factor, a finite response range low <= high and one
-    /// positive finite design extent per factor. Each broken rule is named with its field.
-    pub fn check(&self) -> Result<(), DoeError> {
-        let k = self.factors.len();
-        let bad = |field: &str, rule: String| Err(DoeError::Model(format!("{field}: {rule}")));
-        if k == 0 {
-            return bad(
-                "factors",
-                "is empty; a model needs at least one factor".into(),
-            );
-        }
-        for (i, f) in self.factors.iter().enumerate() {
-            if f.trim().is_empty() {
-                return bad(&format!("factors[{i}]"), "is an empty name".into());
-            }
-            if self.factors[..i].iter().any(|g| g.eq_ignore_ascii_case(f)) {
-                return bad(&format!("factors[{i}]"), format!("{f:?} is used twice"));
-            }
-        }
-        if self.terms.is_empty() {
-            return bad("terms", "is empty".into());
-        }
-        if self.coefficients.len() != self.terms.len() {
-            return bad(
-                "coefficients",
-                format!(
-                    "has {} values for {} terms; there must be one per term",
-                    self.coefficients.len(),
-                    self.terms.len()
-                ),
-            );
-        }
-        if self.term_names.len() != self.terms.len() {
-            return bad(
-                "term_names",
-                format!(
-                    "has {} names for {} terms; there must be one per term",
-                    self.term_names.len(),
-                    self.terms.len()
-                ),
-            );
-        }
-        for (i, t) in self.terms.iter().enumerate() {
-            if t.powers.len() != k {
-                return bad(
-                    &format!("terms[{i}].powers"),
-                    format!("has {} exponents for {k} factors", t.powers.len()),
-                );
-            }
-            if t.degree() > 6 {
-                return bad(
-                    &format!("terms[{i}].powers"),
-                    format!("degree {} is above 6", t.degree()),
-                );
-            }
-            if self.terms[..i].contains(t) {
-                return bad(
-                    &format!("terms[{i}]"),
-                    "is the same term as an earlier one".into(),
-                );
-            }
-        }
-        if let Some((i, c)) = self
-            .coefficients
-            .iter()
-            .enumerate()
-            .find(|(_, c)| !c.is_finite())
-        {
-            return bad(&format!("coefficients[{i}]"), format!("{c} is not finite"));
-        }
-        if let Some(r) = &self.ranges {
-            if r.len() != k {
-                return bad("ranges", format!("has {} ranges for {k} factors", r.len()));
-            }
-            for (i, (lo, hi)) in r.iter().enumerate() {
-                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                    return bad(
-                        &format!("ranges[{i}]"),
-                        format!("[{lo}, {hi}]: needs finite low < high"),
-                    );
-                }
-            }
-        }
-        let (lo, hi) = self.response_range;
-        if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
-            return bad(
-                "response_range",
-                format!("[{lo}, {hi}]: needs finite low <= high"),
-            );
-        }
-        if self.design_extent.len() != k {
-            return bad(
-                "design_extent",
-                format!("has {} values for {k} factors", self.design_extent.len()),
-            );
-        }
-        if let Some((i, e)) = self
-            .design_extent
-            .iter()
-            .enumerate()
-            .find(|(_, e)| !(**e > 0.0 && **e <= crate::doe::optimize::MAX_CODED_REGION))
-        {
-            return bad(
-                &format!("design_extent[{i}]"),
-                format!(
-                    "{e}: must be > 0 and at most {} coded units",
-                    crate::doe::optimize::MAX_CODED_REGION
-                ),
-            );
-        }
-        Ok(())
-    }
-
-    /// Prediction at a coded point.
-    pub fn predict(&self, x: &[f64]) -> f64 {
-        self.terms
-            .iter()
-            .zip(&self.coefficients)
-            .map(|(t, b)| b * t.eval(x))
-            .sum()
-    }
 }
 
 /// The analysis report. JSON keys read by checks: `coefficients`, `anova`, `r2`, `adj_r2`,
@@ -513,34 +230,7 @@ pub fn analyze(table: &Table, req: &AnalysisRequest) -> Result<Analysis, DoeErro
         .map(|r| fi.iter().map(|&c| r[c]).collect())
         .collect();
 
-    // Ranges: given, or (actual data) the min/max of each column.
-    let mut ranges: Option<Vec<(f64, f64)>> = None;
-    if !req.ranges.is_empty() || req.units == Units::Actual {
-        let mut v = Vec::new();
-        for (j, f) in factors.iter().enumerate() {
-            let r = match req.ranges.get(f) {
-                Some(r) => *r,
-                None if req.units == Units::Actual => {
-                    let lo = raw.iter().map(|r| r[j]).fold(f64::INFINITY, f64::min);
-                    let hi = raw.iter().map(|r| r[j]).fold(f64::NEG_INFINITY, f64::max);
-                    (lo, hi)
-                }
-                None => {
-                    return Err(DoeError::Data(format!(
-                        "--ranges gives some factors but not {f:?}: give all or none"
-                    )));
-                }
-            };
-            if r.0.partial_cmp(&r.1) != Some(std::cmp::Ordering::Less) {
-                return Err(DoeError::Data(format!(
-                    "range of {f:?} = {}:{}: low must be below high",
-                    r.0, r.1
-                )));
-            }
-            v.push(r);
-        }
-        ranges = Some(v);
-    }
+    let ranges = factor_ranges(req, &factors, &raw)?;
     let x: Vec<Vec<f64>> = match (req.units, &ranges) {
         (Units::Actual, Some(rg)) => raw
             .iter()
@@ -560,91 +250,11 @@ pub fn analyze(table: &Table, req: &AnalysisRequest) -> Result<Analysis, DoeErro
         None => (fit(&factors, &terms, &x, &y)?, Vec::new()),
     };
 
-    // Screening effects: every factor at exactly two levels (+-c) apart from centre points.
-    let two_level = (0..factors.len()).all(|j| {
-        let mut lv: Vec<f64> = x.iter().map(|r| r[j]).filter(|v| v.abs() > 1e-9).collect();
-        lv.sort_by(f64::total_cmp);
-        lv.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
-        lv.len() == 2 && (lv[0] + lv[1]).abs() < 1e-9
-    });
-    let sst = f.anova_row("Total").map(|r| r.ss).unwrap_or(f64::NAN);
-    let effects = two_level.then(|| {
-        let mut e: Vec<Effect> = f
-            .terms
-            .iter()
-            .enumerate()
-            .filter(|(_, t)| t.degree() == 1)
-            .map(|(j, t)| {
-                let name = t.name(&factors);
-                let level = x
-                    .iter()
-                    .map(|r| r[t.powers.iter().position(|p| *p == 1).unwrap()].abs())
-                    .fold(0.0, f64::max);
-                let ss = f.anova_row(&name).map(|r| r.ss).unwrap_or(0.0);
-                Effect {
-                    factor: name,
-                    effect: 2.0 * level * f.coefficients[j].estimate,
-                    ss,
-                    contribution_percent: 100.0 * ss / sst,
-                    rank: None,
-                    p: f.coefficients[j].p,
-                    dummy: false,
-                }
-            })
-            .collect();
-        // Dummy columns: contrast estimates (valid for the orthogonal two-level designs).
-        for d in &req.dummies {
-            let c = table.col(d).expect("checked");
-            let xs: Vec<f64> = table.rows.iter().map(|r| r[c]).collect();
-            let sxx: f64 = xs.iter().map(|v| v * v).sum();
-            let b = xs.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>() / sxx;
-            let ss = b * b * sxx;
-            let level = xs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            e.push(Effect {
-                factor: d.clone(),
-                effect: 2.0 * level * b,
-                ss,
-                contribution_percent: 100.0 * ss / sst,
-                rank: None,
-                p: None,
-                dummy: true,
-            });
-        }
-        let mut order: Vec<usize> = (0..e.len()).filter(|&i| !e[i].dummy).collect();
-        order.sort_by(|&a, &b| e[b].ss.total_cmp(&e[a].ss));
-        for (r, &i) in order.iter().enumerate() {
-            e[i].rank = Some(r + 1);
-        }
-        e
-    });
+    let effects = screening_effects(&f, &factors, &x, &y, table, &req.dummies);
 
-    let coefficients_actual = ranges.as_ref().map(|rg| {
-        to_actual(
-            &f.terms,
-            &f.coefficients
-                .iter()
-                .map(|c| c.estimate)
-                .collect::<Vec<_>>(),
-            rg,
-        )
-        .into_iter()
-        .map(|(pw, v)| ActualCoefficient {
-            term: Term { powers: pw }.name(&factors),
-            estimate: v,
-        })
-        .collect::<Vec<_>>()
-    });
-    // Order actual coefficients like the coded ones where the term exists in both.
-    let coefficients_actual = coefficients_actual.map(|mut v| {
-        let pos = |n: &str| {
-            f.coefficients
-                .iter()
-                .position(|c| c.term == n)
-                .unwrap_or(usize::MAX)
-        };
-        v.sort_by_key(|c| pos(&c.term));
-        v
-    });
+    let coefficients_actual = ranges
+        .as_ref()
+        .map(|rg| actual_coefficients(&f, &factors, rg));
 
     let ymin = y.iter().cloned().fold(f64::INFINITY, f64::min);
     let ymax = y.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
@@ -684,6 +294,138 @@ pub fn analyze(table: &Table, req: &AnalysisRequest) -> Result<Analysis, DoeErro
         coded_runs: x,
         fit: f,
     })
+}
+
+/// The factors' (low, high) ranges in actual units: as given, or for actual data the
+/// min/max of each column; None for coded data without ranges.
+fn factor_ranges(
+    req: &AnalysisRequest,
+    factors: &[String],
+    raw: &[Vec<f64>],
+) -> Result<Option<Vec<(f64, f64)>>, DoeError> {
+    if !req.ranges.is_empty() || req.units == Units::Actual {
+        let mut v = Vec::new();
+        for (j, f) in factors.iter().enumerate() {
+            let r = match req.ranges.get(f) {
+                Some(r) => *r,
+                None if req.units == Units::Actual => {
+                    let lo = raw.iter().map(|r| r[j]).fold(f64::INFINITY, f64::min);
+                    let hi = raw.iter().map(|r| r[j]).fold(f64::NEG_INFINITY, f64::max);
+                    (lo, hi)
+                }
+                None => {
+                    return Err(DoeError::Data(format!(
+                        "--ranges gives some factors but not {f:?}: give all or none"
+                    )));
+                }
+            };
+            if r.0.partial_cmp(&r.1) != Some(std::cmp::Ordering::Less) {
+                return Err(DoeError::Data(format!(
+                    "range of {f:?} = {}:{}: low must be below high",
+                    r.0, r.1
+                )));
+            }
+            v.push(r);
+        }
+        return Ok(Some(v));
+    }
+    Ok(None)
+}
+
+/// Screening effects (two-level designs: every factor at exactly two levels +-c apart
+/// from centre points; None otherwise): each main effect 2 c b with its sum of squares,
+/// contribution and rank, and each dummy column's contrast estimate.
+fn screening_effects(
+    f: &Fit,
+    factors: &[String],
+    x: &[Vec<f64>],
+    y: &[f64],
+    table: &Table,
+    dummies: &[String],
+) -> Option<Vec<Effect>> {
+    let two_level = (0..factors.len()).all(|j| {
+        let mut lv: Vec<f64> = x.iter().map(|r| r[j]).filter(|v| v.abs() > 1e-9).collect();
+        lv.sort_by(f64::total_cmp);
+        lv.dedup_by(|a, b| (*a - *b).abs() < 1e-9);
+        lv.len() == 2 && (lv[0] + lv[1]).abs() < 1e-9
+    });
+    let sst = f.anova_row("Total").map(|r| r.ss).unwrap_or(f64::NAN);
+    two_level.then(|| {
+        let mut e: Vec<Effect> = f
+            .terms
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.degree() == 1)
+            .map(|(j, t)| {
+                let name = t.name(factors);
+                let level = x
+                    .iter()
+                    .map(|r| r[t.powers.iter().position(|p| *p == 1).unwrap()].abs())
+                    .fold(0.0, f64::max);
+                let ss = f.anova_row(&name).map(|r| r.ss).unwrap_or(0.0);
+                Effect {
+                    factor: name,
+                    effect: 2.0 * level * f.coefficients[j].estimate,
+                    ss,
+                    contribution_percent: 100.0 * ss / sst,
+                    rank: None,
+                    p: f.coefficients[j].p,
+                    dummy: false,
+                }
+            })
+            .collect();
+        // Dummy columns: contrast estimates (valid for the orthogonal two-level designs).
+        for d in dummies {
+            let c = table.col(d).expect("checked");
+            let xs: Vec<f64> = table.rows.iter().map(|r| r[c]).collect();
+            let sxx: f64 = xs.iter().map(|v| v * v).sum();
+            let b = xs.iter().zip(y).map(|(a, b)| a * b).sum::<f64>() / sxx;
+            let ss = b * b * sxx;
+            let level = xs.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            e.push(Effect {
+                factor: d.clone(),
+                effect: 2.0 * level * b,
+                ss,
+                contribution_percent: 100.0 * ss / sst,
+                rank: None,
+                p: None,
+                dummy: true,
+            });
+        }
+        let mut order: Vec<usize> = (0..e.len()).filter(|&i| !e[i].dummy).collect();
+        order.sort_by(|&a, &b| e[b].ss.total_cmp(&e[a].ss));
+        for (r, &i) in order.iter().enumerate() {
+            e[i].rank = Some(r + 1);
+        }
+        e
+    })
+}
+
+/// The model's coefficients in actual units, ordered like the coded ones where the term
+/// exists in both.
+fn actual_coefficients(f: &Fit, factors: &[String], rg: &[(f64, f64)]) -> Vec<ActualCoefficient> {
+    let mut v: Vec<ActualCoefficient> = to_actual(
+        &f.terms,
+        &f.coefficients
+            .iter()
+            .map(|c| c.estimate)
+            .collect::<Vec<_>>(),
+        rg,
+    )
+    .into_iter()
+    .map(|(pw, v)| ActualCoefficient {
+        term: Term { powers: pw }.name(factors),
+        estimate: v,
+    })
+    .collect();
+    let pos = |n: &str| {
+        f.coefficients
+            .iter()
+            .position(|c| c.term == n)
+            .unwrap_or(usize::MAX)
+    };
+    v.sort_by_key(|c| pos(&c.term));
+    v
 }
 
 fn fmt_opt(v: Option<f64>, prec: usize) -> String {

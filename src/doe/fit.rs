@@ -17,7 +17,6 @@
 use super::DoeError;
 use super::model::Term;
 use faer::Mat;
-use faer::linalg::solvers::DenseSolveCore;
 use serde::Serialize;
 use statrs::distribution::{ContinuousCDF, FisherSnedecor, StudentsT};
 
@@ -150,47 +149,95 @@ fn design_matrix(terms: &[Term], x: &[Vec<f64>]) -> Mat<f64> {
     Mat::from_fn(x.len(), terms.len(), |i, j| terms[j].eval(&x[i]))
 }
 
-/// Relative singular-value threshold below which columns count as dependent.
+/// A column counts as a combination of the columns before it when its part outside their
+/// span (|R_jj| of the QR factorisation) is below this fraction of its own length: f64
+/// rounding leaves ~1e-15 there, a real design far more than 1e-9.
 const RANK_TOL: f64 = 1e-9;
 
-fn rank_deficient(m: &Mat<f64>) -> bool {
-    match m.singular_values() {
-        Ok(sv) => {
-            let max = sv.iter().cloned().fold(0.0, f64::max);
-            let min = sv.iter().cloned().fold(f64::INFINITY, f64::min);
-            max == 0.0 || min <= RANK_TOL * max
+/// The least-squares pieces of a design matrix X (n x p, full column rank): X = Q R with
+/// Q n x p orthonormal and R p x p upper triangular (faer's Householder QR).
+struct Qr {
+    q: Mat<f64>,
+    r: Mat<f64>,
+}
+
+impl Qr {
+    fn of(x: &Mat<f64>) -> Qr {
+        let qr = x.qr();
+        Qr {
+            q: qr.compute_thin_Q(),
+            r: qr.thin_R().to_owned(),
         }
-        Err(_) => true,
+    }
+
+    /// The first column that is a combination of the columns before it (see
+    /// [`RANK_TOL`]), with its coefficients on them: R[..j, ..j] c = R[..j, j].
+    fn first_dependent(&self, x: &Mat<f64>) -> Option<(usize, Vec<f64>)> {
+        let p = self.r.ncols();
+        let j = (0..p).find(|&j| {
+            let norm = x.col(j).norm_l2();
+            norm == 0.0 || self.r[(j, j)].abs() <= RANK_TOL * norm
+        })?;
+        let mut c = Mat::from_fn(j, 1, |i, _| self.r[(i, j)]);
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            self.r.get(..j, ..j),
+            c.as_mut(),
+            faer::Par::Seq,
+        );
+        Some((j, (0..j).map(|i| c[(i, 0)]).collect()))
+    }
+
+    /// Least-squares coefficients: R b = Q' y (solved, not inverted).
+    fn solve(&self, y: &Mat<f64>) -> Mat<f64> {
+        let mut b = self.q.transpose() * y;
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            self.r.as_ref(),
+            b.as_mut(),
+            faer::Par::Seq,
+        );
+        b
+    }
+
+    /// (X'X)^-1 = R^-1 R^-T, for the coefficients' standard errors and the prediction
+    /// variances.
+    fn xtx_inv(&self) -> Mat<f64> {
+        let p = self.r.ncols();
+        let mut r_inv = Mat::<f64>::identity(p, p);
+        faer::linalg::triangular_solve::solve_upper_triangular_in_place(
+            self.r.as_ref(),
+            r_inv.as_mut(),
+            faer::Par::Seq,
+        );
+        &r_inv * r_inv.transpose()
+    }
+
+    /// Leverages h_ii = x_i' (X'X)^-1 x_i = |row i of Q|^2.
+    fn leverages(&self) -> Vec<f64> {
+        (0..self.q.nrows())
+            .map(|i| (0..self.q.ncols()).map(|j| self.q[(i, j)].powi(2)).sum())
+            .collect()
     }
 }
 
-/// Find the first term whose column is a combination of earlier ones, and those it aliases.
-fn aliasing(terms: &[Term], factors: &[String], x: &[Vec<f64>]) -> Option<String> {
-    let full = design_matrix(terms, x);
-    for j in 1..terms.len() {
-        let sub = Mat::from_fn(full.nrows(), j + 1, |r, c| full[(r, c)]);
-        if rank_deficient(&sub) {
-            // Regress column j on the earlier ones to name its aliases.
-            let prev = Mat::from_fn(full.nrows(), j, |r, c| full[(r, c)]);
-            let xtx = prev.transpose() * &prev;
-            let xty = prev.transpose() * Mat::from_fn(full.nrows(), 1, |r, _| full[(r, j)]);
-            let b = xtx.partial_piv_lu().inverse() * xty;
-            let aliases: Vec<String> = (0..j)
-                .filter(|&c| b[(c, 0)].abs() > 1e-6)
-                .map(|c| format!("{:+.3} {}", b[(c, 0)], terms[c].name(factors)))
-                .collect();
-            return Some(format!(
-                "term {} is aliased: its column equals {} over these runs",
-                terms[j].name(factors),
-                if aliases.is_empty() {
-                    "zero".to_string()
-                } else {
-                    aliases.join(" ")
-                }
-            ));
+/// The first term whose column is a combination of earlier ones, and those it aliases, as
+/// the message of the error that refuses the fit.
+fn aliasing(terms: &[Term], factors: &[String], x: &Mat<f64>, qr: &Qr) -> Option<String> {
+    let (j, c) = qr.first_dependent(x)?;
+    let aliases: Vec<String> = c
+        .iter()
+        .enumerate()
+        .filter(|(_, v)| v.abs() > 1e-6)
+        .map(|(k, v)| format!("{v:+.3} {}", terms[k].name(factors)))
+        .collect();
+    Some(format!(
+        "term {} is aliased: its column equals {} over these runs",
+        terms[j].name(factors),
+        if aliases.is_empty() {
+            "zero".to_string()
+        } else {
+            aliases.join(" ")
         }
-    }
-    None
+    ))
 }
 
 /// Groups of runs with identical factor settings (replicates), as lists of row indices.
@@ -234,13 +281,14 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
             "the response is constant ({mean}) over all {n} runs: nothing to fit"
         )));
     }
-    if let Some(msg) = aliasing(terms, factors, x) {
+    let xm = design_matrix(terms, x);
+    let qr = Qr::of(&xm);
+    if let Some(msg) = aliasing(terms, factors, &xm, &qr) {
         return Err(DoeError::Singular(msg));
     }
-    let xm = design_matrix(terms, x);
     let ym = Mat::from_fn(n, 1, |i, _| y[i]);
-    let xtx_inv = (xm.transpose() * &xm).partial_piv_lu().inverse();
-    let b = &xtx_inv * (xm.transpose() * &ym);
+    let b = qr.solve(&ym);
+    let xtx_inv = qr.xtx_inv();
     let yhat = &xm * &b;
     let resid: Vec<f64> = (0..n).map(|i| y[i] - yhat[(i, 0)]).collect();
     let sse: f64 = resid.iter().map(|e| e * e).sum();
@@ -248,27 +296,9 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
     let mse = (df_res > 0).then(|| sse / df_res as f64);
     let mse_pos = mse.filter(|m| *m > 0.0);
 
-    // Leverages h_ii = x_i' (X'X)^-1 x_i.
-    let hat = &xm * &xtx_inv * xm.transpose();
-    let leverage: Vec<f64> = (0..n).map(|i| hat[(i, i)]).collect();
+    let leverage = qr.leverages();
 
-    let tc = t_crit(df_res);
-    let coefficients: Vec<Coefficient> = (0..p)
-        .map(|j| {
-            let est = b[(j, 0)];
-            let se = mse.map(|m| (m * xtx_inv[(j, j)]).sqrt());
-            let t = se.filter(|s| *s > 0.0).map(|s| est / s);
-            Coefficient {
-                term: terms[j].name(factors),
-                estimate: est,
-                std_error: se,
-                t,
-                p: t.and_then(|t| t_p(t, df_res)),
-                ci95_low: se.zip(tc).map(|(s, c)| est - c * s),
-                ci95_high: se.zip(tc).map(|(s, c)| est + c * s),
-            }
-        })
-        .collect();
+    let coefficients = coefficient_table(factors, terms, &b, &xtx_inv, mse, df_res);
 
     let ssm = sst - sse;
     let dfm = p - 1;
@@ -319,7 +349,104 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
         p: None,
         note: (df_res == 0).then(|| no_res.to_string()),
     });
-    // Lack of fit / pure error from replicated settings.
+    anova.extend(lack_of_fit_rows(x, y, sse, df_res));
+    anova.push(AnovaRow {
+        source: "Total".into(),
+        ss: sst,
+        df: n - 1,
+        ms: None,
+        f: None,
+        p: None,
+        note: None,
+    });
+
+    let r2 = 1.0 - sse / sst;
+    let adj_r2 = mse.map(|m| 1.0 - m / (sst / (n - 1) as f64));
+    let press = if leverage.iter().all(|h| *h < 1.0 - 1e-10) {
+        Some(
+            resid
+                .iter()
+                .zip(&leverage)
+                .map(|(e, h)| (e / (1.0 - h)).powi(2))
+                .sum::<f64>(),
+        )
+    } else {
+        None
+    };
+    let pred_r2 = press.map(|pr| 1.0 - pr / sst).filter(|v| v.is_finite());
+    let yhat_v: Vec<f64> = (0..n).map(|i| yhat[(i, 0)]).collect();
+    let range = yhat_v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+        - yhat_v.iter().cloned().fold(f64::INFINITY, f64::min);
+    let adeq_precision = mse_pos
+        .map(|m| range / (p as f64 * m / n as f64).sqrt())
+        .filter(|v| v.is_finite());
+    let std_dev = mse.map(f64::sqrt);
+    // CV % is undefined for a response whose mean is zero (reported as "-").
+    let cv_percent = std_dev
+        .map(|s| 100.0 * s / mean.abs())
+        .filter(|v| v.is_finite());
+
+    let diagnostics = run_diagnostics(y, &yhat_v, &resid, &leverage, df_res, mse, p);
+
+    Ok(Fit {
+        factors: factors.to_vec(),
+        terms: terms.to_vec(),
+        coefficients,
+        anova,
+        n,
+        df_residual: df_res,
+        mse,
+        r2,
+        adj_r2,
+        pred_r2,
+        press,
+        adeq_precision,
+        cv_percent,
+        std_dev,
+        mean,
+        diagnostics,
+        xtx_inv: (0..p)
+            .map(|i| (0..p).map(|j| xtx_inv[(i, j)]).collect())
+            .collect(),
+    })
+}
+
+/// Each term's estimate with its standard error sqrt(MSE (X'X)^-1_jj), t, p and 95 %
+/// interval (Student's t on the residual degrees of freedom).
+fn coefficient_table(
+    factors: &[String],
+    terms: &[Term],
+    b: &Mat<f64>,
+    xtx_inv: &Mat<f64>,
+    mse: Option<f64>,
+    df_res: usize,
+) -> Vec<Coefficient> {
+    let tc = t_crit(df_res);
+    (0..terms.len())
+        .map(|j| {
+            let est = b[(j, 0)];
+            let se = mse.map(|m| (m * xtx_inv[(j, j)]).sqrt());
+            let t = se.filter(|s| *s > 0.0).map(|s| est / s);
+            Coefficient {
+                term: terms[j].name(factors),
+                estimate: est,
+                std_error: se,
+                t,
+                p: t.and_then(|t| t_p(t, df_res)),
+                ci95_low: se.zip(tc).map(|(s, c)| est - c * s),
+                ci95_high: se.zip(tc).map(|(s, c)| est + c * s),
+            }
+        })
+        .collect()
+}
+
+/// The Lack of Fit and Pure Error rows of the ANOVA (Design-Expert's split of the
+/// residual): pure error from the replicated settings of `x`, lack of fit the rest of the
+/// residual sum of squares `sse` on `df_res` degrees of freedom. Without replicates, one
+/// Lack of Fit row that says why it cannot be tested.
+fn lack_of_fit_rows(x: &[Vec<f64>], y: &[f64], sse: f64, df_res: usize) -> Vec<AnovaRow> {
+    let undefined = |why: &str| Some(why.to_string());
+    let mut anova = Vec::new();
     let groups = replicate_groups(x);
     let df_pe: usize = groups.iter().map(|g| g.len() - 1).sum();
     let sspe: f64 = groups
@@ -381,43 +508,23 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
             note: None,
         });
     }
-    anova.push(AnovaRow {
-        source: "Total".into(),
-        ss: sst,
-        df: n - 1,
-        ms: None,
-        f: None,
-        p: None,
-        note: None,
-    });
+    anova
+}
 
-    let r2 = 1.0 - sse / sst;
-    let adj_r2 = mse.map(|m| 1.0 - m / (sst / (n - 1) as f64));
-    let press = if leverage.iter().all(|h| *h < 1.0 - 1e-10) {
-        Some(
-            resid
-                .iter()
-                .zip(&leverage)
-                .map(|(e, h)| (e / (1.0 - h)).powi(2))
-                .sum::<f64>(),
-        )
-    } else {
-        None
-    };
-    let pred_r2 = press.map(|pr| 1.0 - pr / sst).filter(|v| v.is_finite());
-    let yhat_v: Vec<f64> = (0..n).map(|i| yhat[(i, 0)]).collect();
-    let range = yhat_v.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
-        - yhat_v.iter().cloned().fold(f64::INFINITY, f64::min);
-    let adeq_precision = mse_pos
-        .map(|m| range / (p as f64 * m / n as f64).sqrt())
-        .filter(|v| v.is_finite());
-    let std_dev = mse.map(f64::sqrt);
-    // CV % is undefined for a response whose mean is zero (reported as "-").
-    let cv_percent = std_dev
-        .map(|s| 100.0 * s / mean.abs())
-        .filter(|v| v.is_finite());
-
-    let diagnostics = (0..n)
+/// Per-run diagnostics (Design-Expert's "Diagnostics" report): residual, leverage,
+/// externally studentized residual and Cook's distance, from the fit's residuals `resid`,
+/// leverages, residual degrees of freedom, mean square error and term count `p`.
+fn run_diagnostics(
+    y: &[f64],
+    yhat: &[f64],
+    resid: &[f64],
+    leverage: &[f64],
+    df_res: usize,
+    mse: Option<f64>,
+    p: usize,
+) -> Vec<RunDiagnostic> {
+    let mse_pos = mse.filter(|m| *m > 0.0);
+    (0..y.len())
         .map(|i| {
             let h = leverage[i];
             let e = resid[i];
@@ -434,36 +541,14 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
             RunDiagnostic {
                 run: i,
                 actual: y[i],
-                predicted: yhat_v[i],
+                predicted: yhat[i],
                 residual: e,
                 leverage: h,
                 externally_studentized: ext,
                 cooks_distance: cooks,
             }
         })
-        .collect();
-
-    Ok(Fit {
-        factors: factors.to_vec(),
-        terms: terms.to_vec(),
-        coefficients,
-        anova,
-        n,
-        df_residual: df_res,
-        mse,
-        r2,
-        adj_r2,
-        pred_r2,
-        press,
-        adeq_precision,
-        cv_percent,
-        std_dev,
-        mean,
-        diagnostics,
-        xtx_inv: (0..p)
-            .map(|i| (0..p).map(|j| xtx_inv[(i, j)]).collect())
-            .collect(),
-    })
+        .collect()
 }
 
 impl Fit {

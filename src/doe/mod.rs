@@ -1,6 +1,6 @@
 //! Design of experiments and response-surface statistics, pure host code: designs
 //! ([`design`]), model terms ([`model`]), least squares with ANOVA ([`fit`]), the analysis
-//! of a CSV of runs ([`analysis`]), desirability optimisation ([`optimize`]) and charts
+//! of a CSV of runs ([`table`], [`analysis`], [`saved_model`]), desirability optimisation ([`optimize`]) and charts
 //! ([`charts`]). Reproduces the paper's Tables 9 and 13 and Eq. 5 (see `tests/doe_paper.rs`).
 
 pub mod analysis;
@@ -9,6 +9,8 @@ pub mod design;
 pub mod fit;
 pub mod model;
 pub mod optimize;
+pub mod saved_model;
+pub mod table;
 
 /// Why a design, an analysis or an optimisation was refused.
 #[derive(Debug, thiserror::Error)]

@@ -106,57 +106,11 @@ pub enum MeasureError {
 }
 
 /// Otsu's threshold of an 8-bit image as a level in [0, 1], like Matlab's graythresh:
-/// the level maximising the between-class variance of the 256-bin histogram.
+/// the level maximising the between-class variance of the 256-bin histogram
+/// (`imageproc::contrast::otsu_level`, the first maximum), bin t mapped to t / 255 as
+/// graythresh maps its 1-based bin k to (k - 1) / (N - 1).
 pub fn otsu(img: &GrayImage) -> f64 {
-    let mut hist = [0u64; 256];
-    for p in img.pixels() {
-        hist[p.0[0] as usize] += 1;
-    }
-    let total: u64 = hist.iter().sum();
-    let sum_all: f64 = hist
-        .iter()
-        .enumerate()
-        .map(|(i, h)| i as f64 * *h as f64)
-        .sum();
-    let (mut w0, mut sum0, mut best, mut best_t) = (0.0f64, 0.0f64, -1.0f64, 0usize);
-    for (t, h) in hist.iter().enumerate() {
-        w0 += *h as f64;
-        sum0 += t as f64 * *h as f64;
-        let w1 = total as f64 - w0;
-        if w0 == 0.0 || w1 == 0.0 {
-            continue;
-        }
-        let (m0, m1) = (sum0 / w0, (sum_all - sum0) / w1);
-        let var = w0 * w1 * (m0 - m1).powi(2);
-        if var > best {
-            best = var;
-            best_t = t;
-        }
-    }
-    // graythresh returns (k - 1) / (N - 1) for the 1-based bin k: here bin t -> t / 255.
-    best_t as f64 / 255.0
-}
-
-fn median3(img: &GrayImage) -> GrayImage {
-    let (w, h) = img.dimensions();
-    let mut out = img.clone();
-    let mut v = [0u8; 9];
-    for y in 0..h {
-        for x in 0..w {
-            let mut k = 0;
-            for dy in -1i32..=1 {
-                for dx in -1i32..=1 {
-                    let xx = (x as i32 + dx).clamp(0, w as i32 - 1) as u32;
-                    let yy = (y as i32 + dy).clamp(0, h as i32 - 1) as u32;
-                    v[k] = img.get_pixel(xx, yy).0[0];
-                    k += 1;
-                }
-            }
-            v.sort_unstable();
-            out.put_pixel(x, y, Luma([v[4]]));
-        }
-    }
-    out
+    f64::from(imageproc::contrast::otsu_level(img)) / 255.0
 }
 
 /// Least-squares plane a + b x + c y through the pixels where `use_px` holds.
@@ -269,46 +223,36 @@ fn binarize(img: &GrayImage, opt: &MeasureOptions) -> (Vec<bool>, f64, usize) {
     (mask, t, plate_rows)
 }
 
-/// Keep the largest 8-connected component; returns (mask, its size, other components).
+/// Keep the largest 8-connected component (`imageproc::region_labelling`); returns
+/// (mask, its size, other components). Of equal largest ones, the last in raster order.
 fn largest_component(mask: &[bool], w: usize, h: usize) -> (Vec<bool>, usize, usize) {
-    let mut label = vec![0u32; mask.len()];
+    use imageproc::region_labelling::{Connectivity, connected_components};
+    let img = GrayImage::from_fn(w as u32, h as u32, |x, y| {
+        Luma([if mask[y as usize * w + x as usize] {
+            255
+        } else {
+            0
+        }])
+    });
+    let labels = connected_components(&img, Connectivity::Eight, Luma([0u8]));
     let mut sizes = vec![0usize];
-    let mut stack = Vec::new();
-    for start in 0..mask.len() {
-        if !mask[start] || label[start] != 0 {
-            continue;
+    for l in labels.pixels() {
+        let l = l.0[0] as usize;
+        if l >= sizes.len() {
+            sizes.resize(l + 1, 0);
         }
-        let l = sizes.len() as u32;
-        sizes.push(0);
-        stack.push(start);
-        label[start] = l;
-        while let Some(i) = stack.pop() {
-            sizes[l as usize] += 1;
-            let (x, y) = ((i % w) as i64, (i / w) as i64);
-            for dy in -1..=1i64 {
-                for dx in -1..=1i64 {
-                    let (xx, yy) = (x + dx, y + dy);
-                    if xx < 0 || yy < 0 || xx >= w as i64 || yy >= h as i64 {
-                        continue;
-                    }
-                    let j = yy as usize * w + xx as usize;
-                    if mask[j] && label[j] == 0 {
-                        label[j] = l;
-                        stack.push(j);
-                    }
-                }
-            }
-        }
+        sizes[l] += 1;
     }
     let best = (1..sizes.len()).max_by_key(|&l| sizes[l]).unwrap_or(0);
-    let keep: Vec<bool> = label
-        .iter()
-        .map(|&l| l != 0 && l as usize == best)
+    let keep: Vec<bool> = labels
+        .pixels()
+        .map(|l| l.0[0] != 0 && l.0[0] as usize == best)
         .collect();
+    let components = sizes.iter().skip(1).filter(|n| **n > 0).count();
     (
         keep,
         if best == 0 { 0 } else { sizes[best] },
-        sizes.len().saturating_sub(2),
+        components.saturating_sub(1),
     )
 }
 
@@ -398,7 +342,7 @@ pub fn measure(
         )));
     }
     if opt.median {
-        gray = median3(&gray);
+        gray = imageproc::filter::median_filter(&gray, 1, 1);
     }
     if opt.flatten_background {
         gray = flatten(&gray, opt.dark_pile);

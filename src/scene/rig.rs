@@ -76,26 +76,7 @@ pub struct Rig {
 pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     let s = cfg.scene();
     let m = &s.materials;
-    let rolling = s.effects.rolling_friction.enabled;
-    let coh = &s.effects.cohesion;
-    let pp = PairParams::new(&m.seed, &m.seed, &s.interactions.seed_seed, rolling)
-        .with_cohesion(if coh.enabled { coh.energy_density } else { 0.0 });
-    let pw = PairParams::new(
-        &m.seed,
-        &m.aluminium,
-        &s.interactions.seed_aluminium,
-        rolling,
-    )
-    .with_cohesion(if coh.enabled && coh.walls {
-        coh.energy_density
-    } else {
-        0.0
-    });
-    let opt = LawOptions {
-        rolling_radius: s.effects.rolling_friction.radius,
-        rolling_torsion: s.effects.rolling_friction.torsion,
-        clamp_attractive: s.contact.clamp_attractive_normal_force,
-    };
+    let (pp, pw, opt) = contact_laws(s);
     let n = s.effects.shape.spheres_per_seed;
     let p = &s.particles;
     let layout = match s.effects.shape.layout {
@@ -105,45 +86,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
                 .map_err(|e| e.to_string())?,
         )),
     };
-    let mean = layout_template(
-        p.length.mean,
-        p.width.mean,
-        p.thickness.mean,
-        &layout,
-        m.seed.density,
-        48,
-    )
-    .map_err(|e| e.to_string())?;
-    let mean_spheres = seed_spheres(p.length.mean, p.width.mean, p.thickness.mean, &layout)
-        .map_err(|e| e.to_string())?;
-    let (deviation, _) =
-        surface_deviation(&mean_spheres, p.length.mean, p.width.mean, p.thickness.mean);
-    let measured_mass = s.measured.thousand_seed_weight / 1000.0;
-    let (size_scale, density) = match s.effects.shape.match_ {
-        ShapeMatch::Extents => (1.0, m.seed.density),
-        ShapeMatch::MeasuredMass => ((measured_mass / mean.mass).cbrt(), m.seed.density),
-        ShapeMatch::MeasuredMassDensity => (1.0, m.seed.density * measured_mass / mean.mass),
-    };
-    let clump_volume = mean.volume * size_scale.powi(3);
-    let template = TemplateFit {
-        match_: s.effects.shape.match_.name().into(),
-        spheres: n,
-        layout: s.effects.shape.layout.name().into(),
-        surface_deviation_m: deviation,
-        smallest_radius_m: mean
-            .elements
-            .iter()
-            .map(|e| f64::from(e.radius))
-            .fold(f64::INFINITY, f64::min),
-        size_scale,
-        clump_volume_m3: clump_volume,
-        shape_volume_m3: mean.shape_volume,
-        volume_error: clump_volume / mean.shape_volume - 1.0,
-        clump_mass_kg: clump_volume * density,
-        measured_mass_kg: measured_mass,
-        mass_error: clump_volume * density / measured_mass - 1.0,
-        effective_density_kg_m3: density,
-    };
+    let (template, size_scale, density) = template_fit(s, &layout)?;
     // Time step from the smallest sphere any seed can have.
     let smallest = layout_template(
         p.length.min,
@@ -160,24 +103,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         .map(|e| f64::from(e.radius))
         .fold(f64::INFINITY, f64::min)
         * size_scale;
-    let mut max_sphere_radius = 0.0f64;
-    // The largest seed's bounding radius (centre of mass to the farthest sphere surface), m.
-    let mut max_bound = 0.0f64;
-    for l in [p.length.min, p.length.max] {
-        for wd in [p.width.min, p.width.max] {
-            for t in [p.thickness.min, p.thickness.max] {
-                let mut d = [l, wd, t];
-                d.sort_by(|a, b| b.total_cmp(a));
-                let tpl = layout_template(d[0], d[1], d[2], &layout, m.seed.density, 16)
-                    .map_err(|e| e.to_string())?;
-                for e in &tpl.elements {
-                    max_sphere_radius = max_sphere_radius.max(f64::from(e.radius));
-                    let reach = Vec3::from_array(e.offset).length() + e.radius;
-                    max_bound = max_bound.max(f64::from(reach));
-                }
-            }
-        }
-    }
+    let (max_sphere_radius, max_bound) = size_extremes(p, &layout, m.seed.density)?;
     let max_sphere_radius = (max_sphere_radius * size_scale * 1.02) as f32;
     let dt = s.simulation.time_step_rayleigh_fraction
         * rayleigh_time(rmin, density, m.seed.shear_modulus, m.seed.poisson_ratio);
@@ -256,6 +182,113 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         template,
         max_sphere_radius,
     })
+}
+
+/// The seed-seed and seed-wall contact parameters and the law's options, from the
+/// materials, interactions and the effects switched on (rolling friction, cohesion).
+fn contact_laws(s: &crate::config::SceneFile) -> (PairParams, PairParams, LawOptions) {
+    let m = &s.materials;
+    let rolling = s.effects.rolling_friction.enabled;
+    let coh = &s.effects.cohesion;
+    let pp = PairParams::new(&m.seed, &m.seed, &s.interactions.seed_seed, rolling)
+        .with_cohesion(if coh.enabled { coh.energy_density } else { 0.0 });
+    let pw = PairParams::new(
+        &m.seed,
+        &m.aluminium,
+        &s.interactions.seed_aluminium,
+        rolling,
+    )
+    .with_cohesion(if coh.enabled && coh.walls {
+        coh.energy_density
+    } else {
+        0.0
+    });
+    let opt = LawOptions {
+        rolling_radius: s.effects.rolling_friction.radius,
+        rolling_torsion: s.effects.rolling_friction.torsion,
+        clamp_attractive: s.contact.clamp_attractive_normal_force,
+    };
+    (pp, pw, opt)
+}
+
+/// The mean seed's template against the shape and the measured seed (volume, mass and
+/// surface errors), with the size scale and the effective density the shape's `match`
+/// rule gives.
+fn template_fit(
+    s: &crate::config::SceneFile,
+    layout: &Layout,
+) -> Result<(TemplateFit, f64, f64), String> {
+    let (m, p) = (&s.materials, &s.particles);
+    let n = s.effects.shape.spheres_per_seed;
+    let mean = layout_template(
+        p.length.mean,
+        p.width.mean,
+        p.thickness.mean,
+        layout,
+        m.seed.density,
+        48,
+    )
+    .map_err(|e| e.to_string())?;
+    let mean_spheres = seed_spheres(p.length.mean, p.width.mean, p.thickness.mean, layout)
+        .map_err(|e| e.to_string())?;
+    let (deviation, _) =
+        surface_deviation(&mean_spheres, p.length.mean, p.width.mean, p.thickness.mean);
+    let measured_mass = s.measured.thousand_seed_weight / 1000.0;
+    let (size_scale, density) = match s.effects.shape.match_ {
+        ShapeMatch::Extents => (1.0, m.seed.density),
+        ShapeMatch::MeasuredMass => ((measured_mass / mean.mass).cbrt(), m.seed.density),
+        ShapeMatch::MeasuredMassDensity => (1.0, m.seed.density * measured_mass / mean.mass),
+    };
+    let clump_volume = mean.volume * size_scale.powi(3);
+    let template = TemplateFit {
+        match_: s.effects.shape.match_.name().into(),
+        spheres: n,
+        layout: s.effects.shape.layout.name().into(),
+        surface_deviation_m: deviation,
+        smallest_radius_m: mean
+            .elements
+            .iter()
+            .map(|e| f64::from(e.radius))
+            .fold(f64::INFINITY, f64::min),
+        size_scale,
+        clump_volume_m3: clump_volume,
+        shape_volume_m3: mean.shape_volume,
+        volume_error: clump_volume / mean.shape_volume - 1.0,
+        clump_mass_kg: clump_volume * density,
+        measured_mass_kg: measured_mass,
+        mass_error: clump_volume * density / measured_mass - 1.0,
+        effective_density_kg_m3: density,
+    };
+    Ok((template, size_scale, density))
+}
+
+/// Over the extreme sizes (every corner of the length, width and thickness ranges): the
+/// largest sphere radius of a template and the largest bounding radius (centre of mass to
+/// the farthest sphere surface), m, before any size scale.
+fn size_extremes(
+    p: &crate::config::Particles,
+    layout: &Layout,
+    density: f64,
+) -> Result<(f64, f64), String> {
+    let mut max_sphere_radius = 0.0f64;
+    // The largest seed's bounding radius (centre of mass to the farthest sphere surface), m.
+    let mut max_bound = 0.0f64;
+    for l in [p.length.min, p.length.max] {
+        for wd in [p.width.min, p.width.max] {
+            for t in [p.thickness.min, p.thickness.max] {
+                let mut d = [l, wd, t];
+                d.sort_by(|a, b| b.total_cmp(a));
+                let tpl = layout_template(d[0], d[1], d[2], layout, density, 16)
+                    .map_err(|e| e.to_string())?;
+                for e in &tpl.elements {
+                    max_sphere_radius = max_sphere_radius.max(f64::from(e.radius));
+                    let reach = Vec3::from_array(e.offset).length() + e.radius;
+                    max_bound = max_bound.max(f64::from(reach));
+                }
+            }
+        }
+    }
+    Ok((max_sphere_radius, max_bound))
 }
 
 /// The factory region's radius when `rig.factory.region_radius` is not set, m: the bore's

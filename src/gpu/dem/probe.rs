@@ -151,19 +151,40 @@ impl DemBatch<'_> {
         Ok(())
     }
 
-    /// Run one neighbour-list stage (`dem_bin`, `dem_sort_cells` or `dem_neighbors`) alone
-    /// now, every world marked as rebuilding, on the state as the last upload, step or
-    /// stage left it (uploading the mirrors first and placing the spheres if needed), and
-    /// leave the buckets as the stage left them: for tests that check a stage against its
-    /// CPU mirror. Panics on another name.
-    pub fn run_list_stage(&mut self, name: &str) -> Result<(), DemError> {
+    /// Run one stage of the step alone now, for every world, on the state as the last
+    /// upload, step or stage left it (uploading the mirrors first and placing the spheres
+    /// if needed): for tests that check a stage against its CPU mirror.
+    /// - `dem_bin`, `dem_sort_cells`, `dem_neighbors`: every world marked as rebuilding;
+    ///   the buckets are left as the stage left them.
+    /// - `dem_forces`, `dem_integrate`: no world rebuilding, each world's step counter at 1
+    ///   (what `dem_tick` gives the first step after an upload, so the walls stand where
+    ///   they are at the world's time); the spring tables are not swapped, so
+    ///   `dem_forces`'s springs are read with `read_springs(wi, true)`.
+    ///
+    /// Panics on another name.
+    pub fn run_stage(&mut self, name: &str) -> Result<(), DemError> {
         self.push()?;
-        self.set_all_rebuilding(true);
-        let (_, pipe, _, g) = self
-            .rebuild_stages()
-            .into_iter()
-            .find(|s| s.0 == name)
-            .unwrap_or_else(|| panic!("{name} is not a neighbour-list stage"));
+        let list = self.rebuild_stages().into_iter().find(|s| s.0 == name);
+        let (pipe, g) = match (list, name) {
+            (Some((_, pipe, _, g)), _) => {
+                self.set_all_rebuilding(true);
+                (pipe, g)
+            }
+            (None, "dem_forces" | "dem_integrate") => {
+                self.set_all_rebuilding(false);
+                let ones = vec![1u32; self.worlds.len()];
+                self.ctx
+                    .queue
+                    .write_buffer(&self.bufs.world_steps, 0, bytemuck::cast_slice(&ones));
+                let p = self.params;
+                if name == "dem_forces" {
+                    (&self.pipes.forces, (p.sphere_gx, p.sphere_gy))
+                } else {
+                    (&self.pipes.integrate, (p.clump_gx, p.clump_gy))
+                }
+            }
+            _ => panic!("{name} is not a stage run alone"),
+        };
         let mut enc = self
             .ctx
             .device
@@ -184,6 +205,145 @@ impl DemBatch<'_> {
         self.needs_pose = false;
         self.finish();
         Ok(())
+    }
+
+    /// The spheres of world `wi` as the GPU holds them: centre (m), radius (m), clump
+    /// (world-local).
+    pub fn read_spheres(&self, wi: usize) -> Vec<(Vec3, f32, u32)> {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let st = self.read_range::<[f32; 4]>(&self.bufs.sphere_state, slot.sphere_base * 2, ns * 2);
+        let info = self.read_range::<[u32; 4]>(&self.bufs.sphere_info, slot.sphere_base, ns);
+        (0..ns)
+            .map(|s| {
+                let p = st[2 * s];
+                (
+                    Vec3::new(p[0], p[1], p[2]),
+                    p[3],
+                    info[s][0] - slot.clump_base as u32,
+                )
+            })
+            .collect()
+    }
+
+    /// The sphere velocities of world `wi` as the GPU holds them, m/s.
+    pub fn read_sphere_velocities(&self, wi: usize) -> Vec<Vec3> {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let st = self.read_range::<[f32; 4]>(&self.bufs.sphere_state, slot.sphere_base * 2, ns * 2);
+        (0..ns)
+            .map(|s| Vec3::from_slice(&st[2 * s + 1][..3]))
+            .collect()
+    }
+
+    /// The clump states of world `wi` as the GPU holds them.
+    pub fn read_clumps(&self, wi: usize) -> Vec<GpuClump> {
+        let slot = self.slots[wi];
+        self.read_range::<GpuClump>(
+            &self.bufs.clumps,
+            slot.clump_base,
+            self.worlds[wi].bodies.len(),
+        )
+    }
+
+    /// The loaded springs of world `wi`'s spheres (world-local partner, tangential
+    /// displacement m), as many per sphere as its count word says: from the table the
+    /// next step reads (`written` false: the last step's springs) or the one `dem_forces`
+    /// writes (`written` true: after [`run_stage`](Self::run_stage)`("dem_forces")`).
+    pub fn read_springs(&self, wi: usize, written: bool) -> Vec<Vec<(u32, Vec3)>> {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let cap = SPRING_CAP as usize;
+        let table = if written { 1 - self.cur } else { self.cur };
+        let sp = self.read_range::<[f32; 4]>(
+            &self.bufs.springs[table],
+            slot.sphere_base * cap,
+            ns * cap,
+        );
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
+        (0..ns)
+            .map(|i| {
+                sp[i * cap..i * cap + (aux[i][0] as usize).min(cap)]
+                    .iter()
+                    .map(|e| {
+                        (
+                            e[3] as u32 - slot.sphere_base as u32,
+                            Vec3::new(e[0], e[1], e[2]),
+                        )
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The wall-face springs of world `wi`'s spheres by history slot (m; zero where the
+    /// sphere's mask says no spring is loaded).
+    pub fn read_wall_springs(&self, wi: usize) -> Vec<Vec<Vec3>> {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let ws = WALL_SLOTS as usize;
+        let used: usize = self.worlds[wi].walls.iter().map(|w| w.faces()).sum();
+        let wh =
+            self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
+        (0..ns)
+            .map(|i| {
+                (0..used)
+                    .map(|s| {
+                        if (aux[i][2] >> s) & 1 == 1 {
+                            Vec3::from_slice(&wh[(i * ws + s) * 3..(i * ws + s) * 3 + 3])
+                        } else {
+                            Vec3::ZERO
+                        }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// What `dem_forces` wrote for world `wi`'s spheres: force (N), torque about the
+    /// clump's centre (N m), pair contacts, wall-face contacts.
+    pub fn read_sphere_loads(&self, wi: usize) -> Vec<(Vec3, Vec3, u32, u32)> {
+        let slot = self.slots[wi];
+        let ns = self.worlds[wi].sphere_count();
+        let raw = self.read_range::<[f32; 4]>(&self.bufs.sphere_load, slot.sphere_base * 2, ns * 2);
+        let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
+        (0..ns)
+            .map(|s| {
+                (
+                    Vec3::from_slice(&raw[2 * s][..3]),
+                    Vec3::from_slice(&raw[2 * s + 1][..3]),
+                    aux[s][3] & 0xffff,
+                    aux[s][3] >> 16,
+                )
+            })
+            .collect()
+    }
+
+    /// Overwrite world `wi`'s sphere loads (force N, torque N m, per sphere): for the
+    /// stage-alone test of `dem_integrate`. Panics on a wrong count.
+    pub fn write_sphere_loads(&self, wi: usize, loads: &[(Vec3, Vec3)]) {
+        let slot = self.slots[wi];
+        assert_eq!(
+            loads.len(),
+            self.worlds[wi].sphere_count(),
+            "one load per sphere"
+        );
+        let raw: Vec<[f32; 4]> = loads
+            .iter()
+            .flat_map(|(f, t)| [f.extend(0.0).to_array(), t.extend(0.0).to_array()])
+            .collect();
+        self.ctx.queue.write_buffer(
+            &self.bufs.sphere_load,
+            (slot.sphere_base * 32) as u64,
+            bytemuck::cast_slice(&raw),
+        );
+        self.finish();
+    }
+
+    /// Whether world `wi` has asked for a neighbour-list rebuild (its request word).
+    pub fn rebuild_requested(&self, wi: usize) -> bool {
+        self.read_range::<u32>(&self.bufs.world_flags, 2 * wi, 1)[0] != 0
     }
 
     /// The hash buckets of world `wi`: for each, the sphere ids it holds (world-local),

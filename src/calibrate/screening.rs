@@ -47,83 +47,8 @@ impl Chain<'_> {
             .iter()
             .map(|a| a.effects.clone().unwrap_or_default())
             .collect();
-        // Each real factor's largest contribution over the responses, and whether it is
-        // significant for any.
-        let mut ranked: Vec<(String, f64, bool)> = symbols
-            .iter()
-            .map(|f| {
-                let of = |e: &Vec<crate::doe::analysis::Effect>| {
-                    e.iter().find(|x| &x.factor == f && !x.dummy).cloned()
-                };
-                let contrib = effects
-                    .iter()
-                    .filter_map(of)
-                    .map(|e| e.contribution_percent)
-                    .fold(0.0, f64::max);
-                let sig = effects
-                    .iter()
-                    .filter_map(of)
-                    .any(|e| e.p.is_some_and(|p| p < 0.05));
-                (f.clone(), contrib, sig)
-            })
-            .collect();
-        ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
-        let mut chosen: Vec<String> = ranked.iter().filter(|r| r.2).map(|r| r.0.clone()).collect();
-        let rule = if chosen.len() < 2 {
-            chosen = ranked.iter().take(3).map(|r| r.0.clone()).collect();
-            "fewer than two factors had p < 0.05: the three with the largest contribution"
-        } else {
-            chosen.truncate(3);
-            "factors with p < 0.05 against the residual (dummies and curvature pooled) for any response, at most the three with the largest contribution"
-        };
-        let md = &mut self.md;
-        md.push_str("## 1. Plackett-Burman screening\n\n| run | ");
-        md.push_str(&used_names.join(" | "));
-        md.push_str(&format!(
-            " | {} |\n|",
-            self.responses
-                .iter()
-                .map(|r| format!("{} ({})", r.column(), r.unit()))
-                .collect::<Vec<_>>()
-                .join(" | ")
-        ));
-        md.push_str(&"---|".repeat(used_names.len() + 1 + self.responses.len()));
-        md.push('\n');
-        for (i, (p, c)) in points.iter().zip(&pb.runs).enumerate() {
-            md.push_str(&format!(
-                "| {} | {} | {} |\n",
-                i + 1,
-                c.iter()
-                    .map(|v| format!("{v:+.0}"))
-                    .collect::<Vec<_>>()
-                    .join(" | "),
-                p.values
-                    .iter()
-                    .map(|v| format!("{v:.2}"))
-                    .collect::<Vec<_>>()
-                    .join(" | ")
-            ));
-        }
-        for (r, eff) in self.responses.iter().zip(&effects) {
-            md.push_str(&format!(
-                "\nEffects on {} ({}):\n\n| factor | effect | SS | contribution % | rank | p |\n|---|---|---|---|---|---|\n",
-                r.column(),
-                r.unit()
-            ));
-            for e in eff {
-                md.push_str(&format!(
-                    "| {}{} | {:.3} | {:.3} | {:.1} | {} | {} |\n",
-                    e.factor,
-                    if e.dummy { " (dummy)" } else { "" },
-                    e.effect,
-                    e.ss,
-                    e.contribution_percent,
-                    e.rank.map(|r| r.to_string()).unwrap_or("-".into()),
-                    e.p.map(|p| format!("{p:.4}")).unwrap_or("-".into())
-                ));
-            }
-        }
-        md.push_str(&format!("\nDecision: significant factors **{}** ({rule}). The others stay at the config's values. Charts: `charts/screening_pareto*.png`.\n\n", chosen.join(", ")));
+        let (ranked, chosen, rule) = choose(&symbols, &effects);
+        self.screening_report(&used_names, &points, &pb.runs, &effects, &chosen, rule);
         let significant = ranked.iter().filter(|r| r.2).count();
         let dummy_share: Vec<String> = self
             .responses
@@ -171,4 +96,109 @@ impl Chain<'_> {
             centre,
         })
     }
+
+    /// The screening's section of the report: the runs, each response's effects and the
+    /// decision.
+    fn screening_report(
+        &mut self,
+        used_names: &[String],
+        points: &[Point],
+        runs: &[Vec<f64>],
+        effects: &[Vec<crate::doe::analysis::Effect>],
+        chosen: &[String],
+        rule: &str,
+    ) {
+        let md = &mut self.md;
+        md.push_str("## 1. Plackett-Burman screening\n\n| run | ");
+        md.push_str(&used_names.join(" | "));
+        md.push_str(&format!(
+            " | {} |\n|",
+            self.responses
+                .iter()
+                .map(|r| format!("{} ({})", r.column(), r.unit()))
+                .collect::<Vec<_>>()
+                .join(" | ")
+        ));
+        md.push_str(&"---|".repeat(used_names.len() + 1 + self.responses.len()));
+        md.push('\n');
+        for (i, (p, c)) in points.iter().zip(runs).enumerate() {
+            md.push_str(&format!(
+                "| {} | {} | {} |\n",
+                i + 1,
+                c.iter()
+                    .map(|v| format!("{v:+.0}"))
+                    .collect::<Vec<_>>()
+                    .join(" | "),
+                p.values
+                    .iter()
+                    .map(|v| format!("{v:.2}"))
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            ));
+        }
+        for (r, eff) in self.responses.iter().zip(effects) {
+            md.push_str(&format!(
+                "\nEffects on {} ({}):\n\n| factor | effect | SS | contribution % | rank | p |\n|---|---|---|---|---|---|\n",
+                r.column(),
+                r.unit()
+            ));
+            for e in eff {
+                md.push_str(&format!(
+                    "| {}{} | {:.3} | {:.3} | {:.1} | {} | {} |\n",
+                    e.factor,
+                    if e.dummy { " (dummy)" } else { "" },
+                    e.effect,
+                    e.ss,
+                    e.contribution_percent,
+                    e.rank.map(|r| r.to_string()).unwrap_or("-".into()),
+                    e.p.map(|p| format!("{p:.4}")).unwrap_or("-".into())
+                ));
+            }
+        }
+        md.push_str(&format!("\nDecision: significant factors **{}** ({rule}). The others stay at the config's values. Charts: `charts/screening_pareto*.png`.\n\n", chosen.join(", ")));
+    }
+}
+
+/// A factor of the screening: its symbol, its largest contribution over the responses
+/// (% of the total sum of squares) and whether it is significant for any.
+type Ranked = (String, f64, bool);
+
+/// The factors the screening keeps: each real factor's largest contribution over the
+/// responses and whether it is significant (p < 0.05) for any, ranked by contribution;
+/// the significant ones (at most three), or the three largest when fewer than two are
+/// significant, with the rule that chose them.
+fn choose(
+    symbols: &[String],
+    effects: &[Vec<crate::doe::analysis::Effect>],
+) -> (Vec<Ranked>, Vec<String>, &'static str) {
+    // Each real factor's largest contribution over the responses, and whether it is
+    // significant for any.
+    let mut ranked: Vec<(String, f64, bool)> = symbols
+        .iter()
+        .map(|f| {
+            let of = |e: &Vec<crate::doe::analysis::Effect>| {
+                e.iter().find(|x| &x.factor == f && !x.dummy).cloned()
+            };
+            let contrib = effects
+                .iter()
+                .filter_map(of)
+                .map(|e| e.contribution_percent)
+                .fold(0.0, f64::max);
+            let sig = effects
+                .iter()
+                .filter_map(of)
+                .any(|e| e.p.is_some_and(|p| p < 0.05));
+            (f.clone(), contrib, sig)
+        })
+        .collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut chosen: Vec<String> = ranked.iter().filter(|r| r.2).map(|r| r.0.clone()).collect();
+    let rule = if chosen.len() < 2 {
+        chosen = ranked.iter().take(3).map(|r| r.0.clone()).collect();
+        "fewer than two factors had p < 0.05: the three with the largest contribution"
+    } else {
+        chosen.truncate(3);
+        "factors with p < 0.05 against the residual (dummies and curvature pooled) for any response, at most the three with the largest contribution"
+    };
+    (ranked, chosen, rule)
 }

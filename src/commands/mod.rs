@@ -294,9 +294,32 @@ pub fn calibrate(
     // The backend is part of the identity: GPU and CPU runs are the same physics but not
     // the same bits, and one calibration must not mix them.
     let hash = format!("{} {:?} {}", run_cfg.hash_hex(), profile, backend.name());
+    claim_out_folder(&out, &hash_file, &hash)?;
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), threads)?;
+    let rep = crate::calibrate::calibrate(
+        &run_cfg,
+        &crate::calibrate::CalibrateOptions {
+            out: out.clone(),
+            threads,
+            gpu,
+        },
+    )?;
+    print_calibration(&rep, &cfg, &out);
+    Ok(())
+}
+
+/// Claim `out` for the calibration whose identity is `hash` (config, profile, backend):
+/// a new folder records it in `hash_file`; one holding the same identity is resumed; one
+/// holding another is refused.
+fn claim_out_folder(out: &Path, hash_file: &Path, hash: &str) -> Result<(), CmdError> {
     let held = if hash_file.exists() {
         Some(
-            crate::util::read_text_bounded(&hash_file, 4096, "calibration identity")
+            crate::util::read_text_bounded(hash_file, 4096, "calibration identity")
                 .map_err(|e| CmdError::BadInput(format!("--out: {e}")))?,
         )
     } else {
@@ -312,20 +335,26 @@ pub fn calibrate(
         }
         Some(_) => eprintln!("gpudem: resuming the calibration in {}", out.display()),
         None => {
-            crate::util::write_atomically(&hash_file, hash.as_bytes()).map_err(CmdError::Other)?
+            crate::util::write_atomically(hash_file, hash.as_bytes()).map_err(CmdError::Other)?
         }
     }
-    let threads = threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
-    // Plan, with an estimate from a short throughput probe (300 steps of the filling rig).
+    Ok(())
+}
+
+/// Say on stderr which engine runs the chain, its plan (design points per stage, the run
+/// count range) and the time a short CPU-reference throughput probe (300 steps of the
+/// filling rig) estimates.
+fn announce_calibration_plan(
+    run_cfg: &Config,
+    profile: Profile,
+    gpu: Option<&crate::calibrate::GpuEngine<'_>>,
+    threads: usize,
+) -> Result<(), CmdError> {
     let s = run_cfg.scene();
     let spheres = (s.rig.factory.count * s.effects.shape.spheres_per_seed) as f64;
     let (per_run, per_sphere_step) =
-        crate::run::estimate_run_seconds(&run_cfg).map_err(CmdError::Other)?;
-    let (fewest, most) = crate::calibrate::planned_runs(&run_cfg);
+        crate::run::estimate_run_seconds(run_cfg).map_err(CmdError::Other)?;
+    let (fewest, most) = crate::calibrate::planned_runs(run_cfg);
     let cal = &s.calibration;
     let bulk = match (
         &cal.bulk_density_rig,
@@ -341,7 +370,7 @@ pub fn calibrate(
     };
     let per_point = 1 + usize::from(bulk.is_some());
     let point_s = per_run + bulk.map_or(0.0, |b| b.0);
-    let engine = match &gpu {
+    let engine = match gpu {
         Some(g) => format!(
             "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe the GPU chain measured ~4x slower than the CPU one on the 30-seed fixture; a hardware GPU was not measured)",
             g.ctx.describe()
@@ -373,14 +402,12 @@ pub fn calibrate(
         point_s * (most / per_point) as f64 / threads as f64 / 60.0,
         per_sphere_step
     );
-    let rep = crate::calibrate::calibrate(
-        &run_cfg,
-        &crate::calibrate::CalibrateOptions {
-            out: out.clone(),
-            threads,
-            gpu,
-        },
-    )?;
+    Ok(())
+}
+
+/// Print the calibration's outcome: the parameters, each response's verification, the
+/// responses not calibrated, the warnings and the evidence count.
+fn print_calibration(rep: &crate::calibrate::CalibrationReport, cfg: &Config, out: &Path) {
     println!(
         "calibrated: {}",
         rep.final_parameters
@@ -425,7 +452,6 @@ pub fn calibrate(
         rep.evidence.len(),
         out.join("report.md").display()
     );
-    Ok(())
 }
 
 /// `gpudem validate [--json]`: the analytic cases of the CPU reference.

@@ -22,6 +22,12 @@ use glam::{Quat, Vec3};
 impl World {
     /// Compute forces and torques on every body (world frame) for the current state,
     /// updating the contact history.
+    ///
+    /// Long by design (about 165 lines): it is the oracle the shaders are read against,
+    /// so the grid, the pair loop, the wall loop and the sums stay in one pass in the order
+    /// they are summed (which fixes the f32 result); split into helpers, the order of
+    /// the sums would hide across calls. The stage mirrors in `cpu::forces` and
+    /// `cpu::integrate` are the per-stage view.
     pub fn compute_forces(&mut self) {
         let n = self.bodies.len();
         let mut force = vec![Vec3::ZERO; n];

@@ -111,6 +111,44 @@ fn bad(source: &str, line: usize, column: &str, value: &str, rule: &str) -> anyh
     anyhow::anyhow!("{source}: line {line}, column `{column}` = {value:?}: {rule}")
 }
 
+/// The header's rules: known columns, each once, `test` and at least one response.
+fn check_headers(headers: &[String], header_line: usize, source: &str) -> anyhow::Result<()> {
+    const KNOWN: [&str; 7] = [
+        "test",
+        "lift_speed_mm_s",
+        "cylinder_diameter_mm",
+        "fill_count",
+        "repose_angle_deg",
+        "bulk_density_kg_m3",
+        "replicate",
+    ];
+    for (i, h) in headers.iter().enumerate() {
+        if headers[..i].contains(h) {
+            anyhow::bail!(
+                "{source}: line {header_line}, column `{h}` appears twice (columns {} and {}); each column may appear once",
+                headers.iter().position(|g| g == h).unwrap_or(0) + 1,
+                i + 1
+            );
+        }
+        if !KNOWN.contains(&h.as_str()) {
+            anyhow::bail!(
+                "{source}: unknown column `{h}` (known: {})",
+                KNOWN.join(", ")
+            );
+        }
+    }
+    if !headers.iter().any(|h| h == "test") {
+        anyhow::bail!("{source}: the column `test` is missing");
+    }
+    if !Response::ALL
+        .iter()
+        .any(|r| headers.iter().any(|h| h == r.column()))
+    {
+        anyhow::bail!("{source}: no response column (repose_angle_deg and/or bulk_density_kg_m3)");
+    }
+    Ok(())
+}
+
 impl Measurements {
     /// Read and check a CSV file.
     pub fn load(path: &Path) -> anyhow::Result<Measurements> {
@@ -140,41 +178,7 @@ impl Measurements {
             .lines()
             .position(|l| !l.starts_with('#') && !l.trim().is_empty())
             .map_or(1, |k| k + 1);
-        const KNOWN: [&str; 7] = [
-            "test",
-            "lift_speed_mm_s",
-            "cylinder_diameter_mm",
-            "fill_count",
-            "repose_angle_deg",
-            "bulk_density_kg_m3",
-            "replicate",
-        ];
-        for (i, h) in headers.iter().enumerate() {
-            if headers[..i].contains(h) {
-                anyhow::bail!(
-                    "{source}: line {header_line}, column `{h}` appears twice (columns {} and {}); each column may appear once",
-                    headers.iter().position(|g| g == h).unwrap_or(0) + 1,
-                    i + 1
-                );
-            }
-            if !KNOWN.contains(&h.as_str()) {
-                anyhow::bail!(
-                    "{source}: unknown column `{h}` (known: {})",
-                    KNOWN.join(", ")
-                );
-            }
-        }
-        if !headers.iter().any(|h| h == "test") {
-            anyhow::bail!("{source}: the column `test` is missing");
-        }
-        if !Response::ALL
-            .iter()
-            .any(|r| headers.iter().any(|h| h == r.column()))
-        {
-            anyhow::bail!(
-                "{source}: no response column (repose_angle_deg and/or bulk_density_kg_m3)"
-            );
-        }
+        check_headers(&headers, header_line, source)?;
         let col = |name: &str| headers.iter().position(|h| h == name);
         let mut conditions: Vec<MeasuredCondition> = Vec::new();
         for rec in rd.records() {

@@ -346,6 +346,11 @@ fn simulate_augmented(
 }
 
 /// Run a diagnosis of `model` against `meas`.
+///
+/// About 170 lines, a fifth of them comments: the five steps of the module docs in order,
+/// each a call into `uncertainty`, `selection` or a simulation, kept in one body so that
+/// the statistical choices (which runs a signature is taken against, which spread is the
+/// floor, the family-wise level) are stated where the values meet.
 pub fn diagnose(
     model: &Config,
     meas: &Measurements,
@@ -398,29 +403,13 @@ pub fn diagnose(
         Ok(d)
     };
     if gap_before.p_value.is_some_and(|p| p > 0.05) {
-        let d = Diagnosis {
-            named_effect: None,
-            ambiguous_with: Vec::new(),
-            gap_after: gap_before.clone(),
-            verdict: format!(
-                "no missing effect detected: the model is consistent with the measurements (chi^2/dof = {:.2}, p = {:.3} > 0.05)",
-                gap_before.chi2_per_dof.unwrap_or(f64::NAN),
-                gap_before.p_value.unwrap_or(f64::NAN)
-            ),
-            recalibration: unfitted("recalibration", &gap_before),
-            gap_before,
-            candidates: Vec::new(),
-            suggested_measurement: None,
-            residuals_after: res_before.clone(),
-            residuals_before: res_before,
-            measurement_sd,
+        return finish(Diagnosis {
             simulation_sd: sd0.iter().map(|(r, s)| (r.column().into(), *s)).collect(),
-            simulation_sd_by_condition: Vec::new(),
             simulation_mean_sd_between_sets: between_sd,
             simulations,
             wall_time_s: start.elapsed().as_secs_f64(),
-        };
-        return finish(d);
+            ..consistent(gap_before, res_before, measurement_sd)
+        });
     }
 
     // Signatures: refitted calibrated parameters, then the candidates.
@@ -532,6 +521,37 @@ pub fn diagnose(
         wall_time_s: start.elapsed().as_secs_f64(),
     };
     finish(d)
+}
+
+/// The diagnosis when the model is consistent with the measurements (no gap, nothing
+/// fitted); the simulation spreads, counts and wall time are the caller's.
+fn consistent(
+    gap_before: Gap,
+    res_before: Vec<gap::PointResidual>,
+    measurement_sd: BTreeMap<String, (f64, bool)>,
+) -> Diagnosis {
+    Diagnosis {
+        named_effect: None,
+        ambiguous_with: Vec::new(),
+        gap_after: gap_before.clone(),
+        verdict: format!(
+            "no missing effect detected: the model is consistent with the measurements (chi^2/dof = {:.2}, p = {:.3} > 0.05)",
+            gap_before.chi2_per_dof.unwrap_or(f64::NAN),
+            gap_before.p_value.unwrap_or(f64::NAN)
+        ),
+        recalibration: unfitted("recalibration", &gap_before),
+        gap_before,
+        candidates: Vec::new(),
+        suggested_measurement: None,
+        residuals_after: res_before.clone(),
+        residuals_before: res_before,
+        measurement_sd,
+        simulation_sd: BTreeMap::new(),
+        simulation_sd_by_condition: Vec::new(),
+        simulation_mean_sd_between_sets: BTreeMap::new(),
+        simulations: 0,
+        wall_time_s: 0.0,
+    }
 }
 
 /// A candidate record with nothing fitted (the model as given).

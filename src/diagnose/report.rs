@@ -27,103 +27,8 @@ pub(super) fn write_report(
         opt.profile,
         d.simulations
     ));
-    md.push_str("## 1. Where the model and the measurements disagree\n\n");
-    for (k, (sd, default)) in &d.measurement_sd {
-        md.push_str(&format!(
-            "- measurement uncertainty of `{k}`: {sd:.3} per replicate{}\n",
-            if *default {
-                " (**stated default**: a condition with one replicate carries no spread of its own)"
-            } else {
-                " (pooled replicate spread)"
-            }
-        ));
-    }
-    for (k, sd) in &d.simulation_sd {
-        md.push_str(&format!(
-            "- simulation replicate spread of `{k}`: {sd:.3} (pooled); standard deviation of a simulated mean between two independent sets of the model: {:.3} (the floor of its uncertainty)\n",
-            d.simulation_mean_sd_between_sets.get(k).copied().unwrap_or(f64::NAN)
-        ));
-    }
-    md.push_str("\n| condition | response | measured | simulated | sigma | z |\n|---|---|---|---|---|---|\n");
-    for p in &d.residuals_before {
-        md.push_str(&format!(
-            "| {} | {} | {:.2} | {:.2} | {:.2} | {:+.2} |\n",
-            p.label,
-            p.response.column(),
-            p.measured,
-            p.simulated,
-            p.sigma,
-            p.z
-        ));
-    }
-    md.push_str(&format!(
-        "\nchi^2 = {:.2} on {} points, chi^2/dof = {}, p = {}; weighted RMSE of relative residuals {:.2} %.\n\n",
-        d.gap_before.chi2,
-        d.gap_before.dof,
-        fmt_opt(d.gap_before.chi2_per_dof, 2),
-        fmt_opt(d.gap_before.p_value, 4),
-        d.gap_before.rmse
-    ));
-    md.push_str("By response:\n\n| response | points | chi^2 before | RMSE before % | chi^2 after | RMSE after % |\n|---|---|---|---|---|---|\n");
-    for (r, g) in &d.gap_before.by_response {
-        let after = d.gap_after.by_response.get(r);
-        md.push_str(&format!(
-            "| {r} | {} | {:.2} | {:.2} | {} | {} |\n",
-            g.points,
-            g.chi2,
-            g.rmse,
-            fmt_opt(after.map(|a| a.chi2), 2),
-            fmt_opt(after.map(|a| a.rmse), 2)
-        ));
-    }
-    md.push('\n');
-    if !d.candidates.is_empty() {
-        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: extra-sum-of-squares F test against the re-calibration alone (F(1, dof)), family-wise 1 % split over the candidates (Bonferroni); dAIC = N ln(chi^2_1/chi^2_0) + 2 charges the extra parameter 2. Never named, whatever the test says: a fit that makes a response worse than the model as given (its chi^2 up by more than 2 sqrt(2 n) and above n, n its points), or one whose parameter sits at a bound of its physical range.\n\n");
-        md.push_str("| model | fitted parameters | chi^2 | chi^2 by response | chi^2/dof | dAIC | p | held-out chi^2/point | guards | significant |\n|---|---|---|---|---|---|---|---|---|---|\n");
-        for c in std::iter::once(&d.recalibration).chain(&d.candidates) {
-            let by = c
-                .chi2_by_response
-                .iter()
-                .map(|(r, x)| format!("{r} {x:.2}"))
-                .collect::<Vec<_>>()
-                .join("; ");
-            let guards = match (c.at_bound, c.worsens.is_empty()) {
-                (true, _) => "at its bound".to_string(),
-                (false, false) => format!("worsens {}", c.worsens.join(", ")),
-                _ => "-".to_string(),
-            };
-            md.push_str(&format!(
-                "| {} | {} | {:.2} | {by} | {} | {:.2} | {} | {} | {guards} | {} |\n",
-                c.effect,
-                c.parameters
-                    .iter()
-                    .map(|(k, v)| format!(
-                        "{k} = {}",
-                        match v.as_f64() {
-                            Some(x) => format!("{x:.4}"),
-                            None => v.to_string(),
-                        }
-                    ))
-                    .collect::<Vec<_>>()
-                    .join("; "),
-                c.chi2,
-                fmt_opt(c.chi2_per_dof, 2),
-                c.delta_ic,
-                c.p_value.map_or("n/a".into(), |p| format!("{p:.2e}")),
-                fmt_opt(c.held_out_chi2_per_point, 2),
-                if c.significant { "yes" } else { "no" }
-            ));
-        }
-        md.push_str("\nCandidates: ");
-        md.push_str(
-            &cands
-                .iter()
-                .map(|e| format!("`{}` ({})", e.name, e.description))
-                .collect::<Vec<_>>()
-                .join("; "),
-        );
-        md.push_str("\n\n");
-    }
+    md.push_str(&gap_section(d));
+    md.push_str(&candidates_section(d, cands));
     md.push_str("## 3. Name it\n\n");
     md.push_str(&format!(
         "Named: **{}**{}.\n\n",
@@ -176,6 +81,117 @@ pub(super) fn write_report(
     crate::util::write_atomically(&dir.join("diagnosis.md"), md.as_bytes())?;
     charts(d, dir)?;
     Ok(())
+}
+
+/// Section 1 of diagnosis.md: the uncertainties, the residual per point, the gap in all
+/// and by response.
+fn gap_section(d: &Diagnosis) -> String {
+    let mut md = String::new();
+    md.push_str("## 1. Where the model and the measurements disagree\n\n");
+    for (k, (sd, default)) in &d.measurement_sd {
+        md.push_str(&format!(
+            "- measurement uncertainty of `{k}`: {sd:.3} per replicate{}\n",
+            if *default {
+                " (**stated default**: a condition with one replicate carries no spread of its own)"
+            } else {
+                " (pooled replicate spread)"
+            }
+        ));
+    }
+    for (k, sd) in &d.simulation_sd {
+        md.push_str(&format!(
+            "- simulation replicate spread of `{k}`: {sd:.3} (pooled); standard deviation of a simulated mean between two independent sets of the model: {:.3} (the floor of its uncertainty)\n",
+            d.simulation_mean_sd_between_sets.get(k).copied().unwrap_or(f64::NAN)
+        ));
+    }
+    md.push_str("\n| condition | response | measured | simulated | sigma | z |\n|---|---|---|---|---|---|\n");
+    for p in &d.residuals_before {
+        md.push_str(&format!(
+            "| {} | {} | {:.2} | {:.2} | {:.2} | {:+.2} |\n",
+            p.label,
+            p.response.column(),
+            p.measured,
+            p.simulated,
+            p.sigma,
+            p.z
+        ));
+    }
+    md.push_str(&format!(
+        "\nchi^2 = {:.2} on {} points, chi^2/dof = {}, p = {}; weighted RMSE of relative residuals {:.2} %.\n\n",
+        d.gap_before.chi2,
+        d.gap_before.dof,
+        fmt_opt(d.gap_before.chi2_per_dof, 2),
+        fmt_opt(d.gap_before.p_value, 4),
+        d.gap_before.rmse
+    ));
+    md.push_str("By response:\n\n| response | points | chi^2 before | RMSE before % | chi^2 after | RMSE after % |\n|---|---|---|---|---|---|\n");
+    for (r, g) in &d.gap_before.by_response {
+        let after = d.gap_after.by_response.get(r);
+        md.push_str(&format!(
+            "| {r} | {} | {:.2} | {:.2} | {} | {} |\n",
+            g.points,
+            g.chi2,
+            g.rmse,
+            fmt_opt(after.map(|a| a.chi2), 2),
+            fmt_opt(after.map(|a| a.rmse), 2)
+        ));
+    }
+    md.push('\n');
+    md
+}
+
+/// Section 2 of diagnosis.md: each candidate's fit, test and guards (empty when no
+/// candidate was fitted).
+fn candidates_section(d: &Diagnosis, cands: &[effects::Effect]) -> String {
+    let mut md = String::new();
+    if !d.candidates.is_empty() {
+        md.push_str("## 2. Which effect\n\nEach candidate is fitted jointly with the refitted calibrated parameters (linear local design between the simulated settings). Test: extra-sum-of-squares F test against the re-calibration alone (F(1, dof)), family-wise 1 % split over the candidates (Bonferroni); dAIC = N ln(chi^2_1/chi^2_0) + 2 charges the extra parameter 2. Never named, whatever the test says: a fit that makes a response worse than the model as given (its chi^2 up by more than 2 sqrt(2 n) and above n, n its points), or one whose parameter sits at a bound of its physical range.\n\n");
+        md.push_str("| model | fitted parameters | chi^2 | chi^2 by response | chi^2/dof | dAIC | p | held-out chi^2/point | guards | significant |\n|---|---|---|---|---|---|---|---|---|---|\n");
+        for c in std::iter::once(&d.recalibration).chain(&d.candidates) {
+            let by = c
+                .chi2_by_response
+                .iter()
+                .map(|(r, x)| format!("{r} {x:.2}"))
+                .collect::<Vec<_>>()
+                .join("; ");
+            let guards = match (c.at_bound, c.worsens.is_empty()) {
+                (true, _) => "at its bound".to_string(),
+                (false, false) => format!("worsens {}", c.worsens.join(", ")),
+                _ => "-".to_string(),
+            };
+            md.push_str(&format!(
+                "| {} | {} | {:.2} | {by} | {} | {:.2} | {} | {} | {guards} | {} |\n",
+                c.effect,
+                c.parameters
+                    .iter()
+                    .map(|(k, v)| format!(
+                        "{k} = {}",
+                        match v.as_f64() {
+                            Some(x) => format!("{x:.4}"),
+                            None => v.to_string(),
+                        }
+                    ))
+                    .collect::<Vec<_>>()
+                    .join("; "),
+                c.chi2,
+                fmt_opt(c.chi2_per_dof, 2),
+                c.delta_ic,
+                c.p_value.map_or("n/a".into(), |p| format!("{p:.2e}")),
+                fmt_opt(c.held_out_chi2_per_point, 2),
+                if c.significant { "yes" } else { "no" }
+            ));
+        }
+        md.push_str("\nCandidates: ");
+        md.push_str(
+            &cands
+                .iter()
+                .map(|e| format!("`{}` ({})", e.name, e.description))
+                .collect::<Vec<_>>()
+                .join("; "),
+        );
+        md.push_str("\n\n");
+    }
+    md
 }
 
 fn charts(d: &Diagnosis, dir: &Path) -> anyhow::Result<()> {

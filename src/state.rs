@@ -257,6 +257,27 @@ pub enum SimError {
 /// Speed above which a seed is taken to have exploded, m/s (free fall from 1 m is 4.4 m/s).
 pub const MAX_SPEED: f32 = 50.0;
 
+impl World {
+    /// The likely cause of a blow-up of this world, for [`SimError::Unstable`]. With
+    /// cohesion and rolling friction both on it names their interplay: the constant
+    /// directional rolling torque is mu_r times a normal force that cohesion makes many seed
+    /// weights, and it reverses with the spin, so each step jolts the seeds' spins by
+    /// torque dt / inertia. Measured on the 30-seed rig (tests/data/tiny_calibration.toml)
+    /// at k = 2e5 J/m^3: 3 of 3 runs blew up at 0.4 Rayleigh times (0 of 3 with rolling
+    /// friction off), 0 of 4 at 0.2; at 3e5 and 0.2 the fills never came to rest.
+    pub fn unstable_cause(&self) -> String {
+        let base = "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping";
+        let k = self.seed_seed.cohesion.max(self.seed_wall.cohesion);
+        if k > 0.0 && self.seed_seed.mu_r.max(self.seed_wall.mu_r) > 0.0 {
+            format!(
+                "{base}; with cohesion (k = {k:.3e} J/m^3) and rolling friction both on, the rolling torques (mu_r times normal forces that cohesion makes many seed weights) jolt the spins every step: lower the time step (0.2 Rayleigh times held at k = 2e5 J/m^3 on the 30-seed rig, 0.4 did not) or the cohesion"
+            )
+        } else {
+            base.to_string()
+        }
+    }
+}
+
 /// The reference world.
 #[derive(Clone)]
 pub struct World {
@@ -389,5 +410,45 @@ impl World {
             .iter()
             .map(Body::translational_kinetic_energy)
             .sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn world(mu_r: f32, cohesion: f32) -> World {
+        let p = PairParams {
+            e_star: 2.4e6,
+            g_star: 0.9e6,
+            beta: -0.3,
+            mu_s: 0.7,
+            mu_r,
+            cohesion,
+        };
+        World::new(
+            Vec3::new(0.0, 0.0, -9.81),
+            1e-5,
+            p,
+            p,
+            LawOptions {
+                rolling_radius: crate::config::RollingRadius::ContactDistance,
+                rolling_torsion: true,
+                clamp_attractive: false,
+            },
+        )
+    }
+
+    /// The blow-up message names the cohesion and rolling-friction interplay only when
+    /// both are on (it is the measured cause there, and misleading elsewhere).
+    #[test]
+    fn an_unstable_cohesive_rolling_world_names_its_likely_cause() {
+        let both = world(0.5, 2.0e5).unstable_cause();
+        assert!(both.contains("cohesion (k = 2.000e5 J/m^3)") && both.contains("rolling"));
+        for (mu_r, k) in [(0.5, 0.0), (0.0, 2.0e5), (0.0, 0.0)] {
+            let c = world(mu_r, k).unstable_cause();
+            assert!(!c.contains("cohesion"), "mu_r {mu_r}, k {k}: {c}");
+            assert!(c.starts_with("time step too large"), "{c}");
+        }
     }
 }

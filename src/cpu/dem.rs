@@ -216,8 +216,12 @@ impl World {
                     step: self.steps,
                     time: self.time,
                     body: i,
-                    what: if finite { format!("moves at {:.1} m/s (> {MAX_SPEED} m/s)", b.vel.length()) } else { "has a non-finite state (NaN or inf)".into() },
-                    cause: "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping".into(),
+                    what: if finite {
+                        format!("moves at {:.1} m/s (> {MAX_SPEED} m/s)", b.vel.length())
+                    } else {
+                        "has a non-finite state (NaN or inf)".into()
+                    },
+                    cause: self.unstable_cause(),
                 });
             }
         }

@@ -103,7 +103,7 @@ impl DemBatch<'_> {
                         time: w.time,
                         body,
                         what: format!("{what} (within the last {steps} steps)"),
-                        cause: "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping".into(),
+                        cause: w.unstable_cause(),
                     },
                 ));
             }

@@ -47,12 +47,16 @@ pub mod measurements;
 mod report;
 mod selection;
 pub mod selftest;
+mod simulate;
 mod surrogate;
 mod uncertainty;
 
 use gap::gap;
 pub use gap::{Gap, PointResidual, ResponseGap, responses_made_worse};
 use report::write_report;
+pub use simulate::condition_config;
+pub(crate) use simulate::simulate_variant_means;
+use simulate::{announce_plan, simulate_augmented, simulate_refit_steps, simulate_variant};
 use uncertainty::VariantRuns;
 
 use crate::calibrate::{CalibrateOptions, PlannedRun};
@@ -185,164 +189,6 @@ pub struct Diagnosis {
     pub simulations: usize,
     /// Wall time of this invocation, s.
     pub wall_time_s: f64,
-}
-
-/// The config of one measured condition.
-pub fn condition_config(
-    model: &Config,
-    profile: SceneProfile,
-    c: &Condition,
-) -> anyhow::Result<Config> {
-    let s = model.scene();
-    let d_model_mm = s.rig.cylinder_inner_diameter * 1000.0;
-    let d_mm = c.cylinder_diameter_mm.unwrap_or(d_model_mm);
-    let ratio = d_mm / d_model_mm;
-    let (g, count_ref, height) = match profile {
-        SceneProfile::Quick => {
-            let q = crate::scene::quick::QUICK_RIG;
-            (
-                q.diameter / s.rig.cylinder_inner_diameter,
-                f64::from(q.seeds),
-                q.height,
-            )
-        }
-        SceneProfile::AsWritten => (1.0, f64::from(s.rig.factory.count), s.rig.cylinder_height),
-    };
-    let count = match c.fill_count {
-        Some(n) => n * count_ref / f64::from(s.rig.factory.count),
-        None => count_ref * ratio * ratio,
-    };
-    let speed = c.lift_speed_mm_s.map_or(s.rig.lift_speed, |v| v / 1000.0);
-    // The quick plate at the model's diameter, wider with the cylinder.
-    let plate = crate::scene::quick::QUICK_RIG.plate * ratio.max(1.0);
-    Ok(model.modified(|s| {
-        s.rig.cylinder_inner_diameter = g * d_mm / 1000.0;
-        s.rig.factory.count = count.round().max(10.0) as u32;
-        s.rig.cylinder_height = height;
-        s.rig.lift_speed = speed;
-        if profile == SceneProfile::Quick {
-            s.rig.plate_size = plate;
-            s.simulation.max_time = s
-                .simulation
-                .max_time
-                .min(crate::scene::quick::QUICK_RIG.max_time);
-        }
-    })?)
-}
-
-/// Simulate `model` at every condition with the options' replicates (through the
-/// resumable runner). `label` names the variant in runs.jsonl.
-pub(crate) fn simulate_variant_means(
-    label: &str,
-    model: &Config,
-    meas: &Measurements,
-    opt: &DiagnoseOptions,
-    seed_offset: u64,
-) -> anyhow::Result<Vec<BTreeMap<Response, f64>>> {
-    let v = simulate_variant(label, model, meas, opt, seed_offset)?;
-    Ok((0..meas.conditions.len())
-        .map(|c| Response::ALL.iter().map(|r| (*r, v.mean(c, *r))).collect())
-        .collect())
-}
-
-fn simulate_variant(
-    label: &str,
-    model: &Config,
-    meas: &Measurements,
-    opt: &DiagnoseOptions,
-    seed_offset: u64,
-) -> anyhow::Result<VariantRuns> {
-    let mut runs = Vec::new();
-    for (ci, mc) in meas.conditions.iter().enumerate() {
-        let cfg = condition_config(model, opt.profile, &mc.condition)?;
-        for r in 0..opt.replicates {
-            let mut labels = BTreeMap::new();
-            labels.insert("condition".into(), ci as f64);
-            labels.insert("replicate".into(), r as f64);
-            runs.push(PlannedRun {
-                key: format!("{}:{label}/c{ci}/r{r}", opt.engine),
-                cfg: cfg.clone(),
-                seed: opt.seed_base + seed_offset + 1000 * ci as u64 + r as u64 + 1,
-                labels,
-            });
-        }
-    }
-    eprintln!(
-        "gpudem: diagnose: {label}: {} runs ({} conditions x {} replicates)",
-        runs.len(),
-        meas.conditions.len(),
-        opt.replicates
-    );
-    let recs = crate::calibrate::run_planned("diagnose", &runs, &opt.runner)?;
-    Ok(VariantRuns::from_records(
-        &recs,
-        meas.conditions.len(),
-        opt.replicates,
-    ))
-}
-
-/// Say on stderr what a diagnosis will run (runs per model variant, the variants, the
-/// most runs) and how long the CPU-reference probe estimates it takes.
-fn announce_plan(
-    model: &Config,
-    meas: &Measurements,
-    opt: &DiagnoseOptions,
-    candidates: usize,
-) -> anyhow::Result<()> {
-    let nc = meas.conditions.len();
-    let per_variant = nc * opt.replicates;
-    eprintln!(
-        "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
-         variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {} candidate(s), \
-         and the augmented model: at most {} runs",
-        opt.replicates,
-        opt.refit.len(),
-        candidates,
-        per_variant * (3 + opt.refit.len() + candidates)
-    );
-    let mut est = 0.0;
-    for mc in &meas.conditions {
-        est += crate::run::estimate_run_seconds(&condition_config(
-            model,
-            opt.profile,
-            &mc.condition,
-        )?)?
-        .0;
-    }
-    let per_variant_s = est * opt.replicates as f64 / opt.runner.threads.max(1) as f64;
-    eprintln!(
-        "gpudem: diagnose estimate (CPU-reference probe, {} threads): ~{:.0} s per variant, ~{:.0} min at most (cohesive variants run ~2-3x longer)",
-        opt.runner.threads,
-        per_variant_s,
-        per_variant_s * (3 + opt.refit.len() + candidates) as f64 / 60.0
-    );
-    Ok(())
-}
-
-/// Write the augmented model (`model_augmented.toml`, the effect `named` added and the
-/// calibrated parameters refitted), simulate it at every condition and return its
-/// residuals against the measured `points`.
-fn simulate_augmented(
-    model: &Config,
-    cfg: &Config,
-    named: Option<&str>,
-    meas: &Measurements,
-    opt: &DiagnoseOptions,
-    points: &[gap::Point],
-    var_mean: &dyn Fn(usize, Response) -> f64,
-) -> anyhow::Result<Vec<gap::PointResidual>> {
-    crate::util::write_atomically(
-        &opt.report_dir.join("model_augmented.toml"),
-        format!(
-            "# gpudem diagnose: the model of {} with the effect `{}` added (fitted) and the calibrated parameters refitted with it.\n{}",
-            model.source,
-            named.unwrap_or(""),
-            toml::to_string(cfg.scene())?
-        )
-        .as_bytes(),
-    )?;
-    let after = simulate_variant("augmented", cfg, meas, opt, 0)?;
-    Ok(uncertainty::residuals(points, meas, &after, var_mean))
 }
 
 /// Run a diagnosis of `model` against `meas`.
@@ -570,38 +416,6 @@ fn unfitted(name: &str, gap: &Gap) -> CandidateResult {
         worsens: Vec::new(),
         at_bound: false,
     }
-}
-
-/// The runs of each refitted parameter's step, and its (current, probe) values.
-type RefitSteps = (Vec<VariantRuns>, Vec<(f64, f64)>);
-
-/// Simulate a step of each refitted parameter (`opt.refit`: path and step) at every
-/// condition.
-fn simulate_refit_steps(
-    model: &Config,
-    meas: &Measurements,
-    opt: &DiagnoseOptions,
-) -> anyhow::Result<RefitSteps> {
-    let mut dir_runs = Vec::new();
-    let mut dir_values = Vec::new();
-    for (path, step) in &opt.refit {
-        let cur = model
-            .parameter(path)
-            .ok_or_else(|| anyhow::anyhow!("--refit: `{path}` is not a model parameter"))?;
-        let probe = cur + step;
-        let cfg = model
-            .with_model_parameter(path, probe)
-            .map_err(|e| anyhow::anyhow!("--refit {path}: a step to {probe}: {e}"))?;
-        dir_runs.push(simulate_variant(
-            &format!("refit:{path}={probe}"),
-            &cfg,
-            meas,
-            opt,
-            SIGNATURE_SEEDS,
-        )?);
-        dir_values.push((cur, probe));
-    }
-    Ok((dir_runs, dir_values))
 }
 
 /// Coded bounds of each refitted parameter: its calibration range (the config's factor

@@ -265,3 +265,39 @@ fn prediction_interval_of_a_straight_line_is_the_textbook_one() {
     );
     assert!(a.model_p().is_some());
 }
+
+/// A saturated 2FI fit with coded values of 1e99 (an interaction column of 1e198): every
+/// sum of squares of its ANOVA is finite. tests/fuzz.rs found this case: the unscaled
+/// (X'X)^-1 entry of A*B underflowed to 0 and its partial sum of squares read 0/0 = NaN;
+/// the QR of the unit-length columns keeps it representable.
+#[test]
+fn extreme_coded_values_give_a_finite_anova() {
+    use gpudem::doe::fit::fit;
+    use gpudem::doe::model::build_terms;
+    let factors = vec!["A".to_string(), "B".to_string()];
+    let terms = build_terms(&ModelSpec::parse("2fi"), &factors).unwrap();
+    let x = vec![
+        vec![-1.0, 1e99],
+        vec![1e99, 0.0],
+        vec![1e99, 1e99],
+        vec![-1.0, 0.0],
+    ];
+    let y = [-1.0, -1.0, 0.0, -1.0];
+    match fit(&factors, &terms, &x, &y) {
+        Ok(f) => {
+            for row in &f.anova {
+                assert!(row.ss.is_finite(), "{}: SS {}", row.source, row.ss);
+                assert!(
+                    row.ms.is_none_or(f64::is_finite),
+                    "{}: MS {:?}",
+                    row.source,
+                    row.ms
+                );
+            }
+            for c in &f.coefficients {
+                assert!(c.estimate.is_finite(), "{}: {}", c.term, c.estimate);
+            }
+        }
+        Err(e) => panic!("a full-rank design was refused: {e}"),
+    }
+}

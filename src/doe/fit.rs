@@ -154,41 +154,57 @@ fn design_matrix(terms: &[Term], x: &[Vec<f64>]) -> Mat<f64> {
 /// rounding leaves ~1e-15 there, a real design far more than 1e-9.
 const RANK_TOL: f64 = 1e-9;
 
-/// The least-squares pieces of a design matrix X (n x p, full column rank): X = Q R with
-/// Q n x p orthonormal and R p x p upper triangular (faer's Householder QR).
+/// The least-squares pieces of a design matrix X (n x p, full column rank), with its
+/// columns scaled to unit length first: X = Q R D, D = diag(column lengths), Q n x p
+/// orthonormal, R p x p upper triangular (faer's Householder QR of X D^-1). The scaling
+/// keeps R^-1 representable when the columns' magnitudes are extreme (coded values of
+/// 1e99 give a 1e198 interaction column, whose unscaled (X'X)^-1 entry underflows to 0 and
+/// made a partial sum of squares 0/0, found by tests/fuzz.rs).
 struct Qr {
     q: Mat<f64>,
     r: Mat<f64>,
+    /// Column lengths (1 for a zero column).
+    d: Vec<f64>,
 }
 
 impl Qr {
     fn of(x: &Mat<f64>) -> Qr {
-        let qr = x.qr();
+        let d: Vec<f64> = (0..x.ncols())
+            .map(|j| {
+                let n = x.col(j).norm_l2();
+                if n > 0.0 && n.is_finite() { n } else { 1.0 }
+            })
+            .collect();
+        let xs = Mat::from_fn(x.nrows(), x.ncols(), |i, j| x[(i, j)] / d[j]);
+        let qr = xs.qr();
         Qr {
             q: qr.compute_thin_Q(),
             r: qr.thin_R().to_owned(),
+            d,
         }
     }
 
     /// The first column that is a combination of the columns before it (see
-    /// [`RANK_TOL`]), with its coefficients on them: R[..j, ..j] c = R[..j, j].
+    /// [`RANK_TOL`]), with its coefficients on them in X's units:
+    /// c = D^-1 R[..j, ..j]^-1 R[..j, j] d_j.
     fn first_dependent(&self, x: &Mat<f64>) -> Option<(usize, Vec<f64>)> {
         let p = self.r.ncols();
-        let j = (0..p).find(|&j| {
-            let norm = x.col(j).norm_l2();
-            norm == 0.0 || self.r[(j, j)].abs() <= RANK_TOL * norm
-        })?;
+        let j = (0..p).find(|&j| x.col(j).norm_l2() == 0.0 || self.r[(j, j)].abs() <= RANK_TOL)?;
         let mut c = Mat::from_fn(j, 1, |i, _| self.r[(i, j)]);
         faer::linalg::triangular_solve::solve_upper_triangular_in_place(
             self.r.get(..j, ..j),
             c.as_mut(),
             faer::Par::Seq,
         );
-        Some((j, (0..j).map(|i| c[(i, 0)]).collect()))
+        Some((
+            j,
+            (0..j).map(|i| c[(i, 0)] / self.d[i] * self.d[j]).collect(),
+        ))
     }
 
-    /// Least-squares coefficients: R b = Q' y (solved, not inverted).
-    fn solve(&self, y: &Mat<f64>) -> Mat<f64> {
+    /// Least-squares coefficients in the scaled columns: R b_s = Q' y (solved, not
+    /// inverted); X's own coefficients are b_j = b_s,j / d_j.
+    fn solve_scaled(&self, y: &Mat<f64>) -> Mat<f64> {
         let mut b = self.q.transpose() * y;
         faer::linalg::triangular_solve::solve_upper_triangular_in_place(
             self.r.as_ref(),
@@ -198,9 +214,8 @@ impl Qr {
         b
     }
 
-    /// (X'X)^-1 = R^-1 R^-T, for the coefficients' standard errors and the prediction
-    /// variances.
-    fn xtx_inv(&self) -> Mat<f64> {
+    /// (X_s'X_s)^-1 = R^-1 R^-T of the scaled columns; X's own is D^-1 (...) D^-1.
+    fn xtx_inv_scaled(&self) -> Mat<f64> {
         let p = self.r.ncols();
         let mut r_inv = Mat::<f64>::identity(p, p);
         faer::linalg::triangular_solve::solve_upper_triangular_in_place(
@@ -287,9 +302,11 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
         return Err(DoeError::Singular(msg));
     }
     let ym = Mat::from_fn(n, 1, |i, _| y[i]);
-    let b = qr.solve(&ym);
-    let xtx_inv = qr.xtx_inv();
-    let yhat = &xm * &b;
+    let bs = qr.solve_scaled(&ym);
+    let xs_inv = qr.xtx_inv_scaled();
+    let b = Mat::from_fn(p, 1, |j, _| bs[(j, 0)] / qr.d[j]);
+    let xtx_inv = Mat::from_fn(p, p, |i, j| xs_inv[(i, j)] / qr.d[i] / qr.d[j]);
+    let yhat = &qr.q * (qr.q.transpose() * &ym);
     let resid: Vec<f64> = (0..n).map(|i| y[i] - yhat[(i, 0)]).collect();
     let sse: f64 = resid.iter().map(|e| e * e).sum();
     let df_res = n - p;
@@ -328,7 +345,8 @@ pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Res
         note: note_of(),
     });
     for j in 1..p {
-        let ss = b[(j, 0)].powi(2) / xtx_inv[(j, j)];
+        // b_j^2 / (X'X)^-1_jj, scale-free in the scaled columns (no underflow).
+        let ss = bs[(j, 0)].powi(2) / xs_inv[(j, j)];
         let f = f_of(ss);
         anova.push(AnovaRow {
             source: terms[j].name(factors),

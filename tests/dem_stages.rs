@@ -51,14 +51,7 @@ fn list_stages_match_a_brute_force_pair_search() {
         let b = poured_bed(&cfg, seed);
         let r = max_radius(&a).max(max_radius(&b));
         let skin = gpudem::run::SKIN_FRACTION * r;
-        let caps: Vec<Capacity> = [&a, &b]
-            .iter()
-            .map(|w| Capacity {
-                clumps: w.bodies.len(),
-                spheres: w.sphere_count(),
-            })
-            .collect();
-        let mut batch = DemBatch::new(&ctx, &pipes, vec![a, b], &caps, r, skin).expect("batch");
+        let mut batch = batch_of(&ctx, &pipes, vec![a, b], skin);
         batch.rebuild_lists().expect("rebuild");
         for wi in 0..2 {
             let (lists, pos) = batch.read_lists(wi);
@@ -108,14 +101,7 @@ fn sort_cells_stage_matches_its_cpu_mirror() {
         let a = gpudem::bench::dense_bed(1000);
         let b = gpudem::bench::dense_bed(2000);
         let r = max_radius(&a).max(max_radius(&b));
-        let caps: Vec<Capacity> = [&a, &b]
-            .iter()
-            .map(|w| Capacity {
-                clumps: w.bodies.len(),
-                spheres: w.sphere_count(),
-            })
-            .collect();
-        let mut batch = DemBatch::new(&ctx, &pipes, vec![a, b], &caps, r, 0.2 * r).expect("batch");
+        let mut batch = batch_of(&ctx, &pipes, vec![a, b], 0.2 * r);
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
         let mut written = Vec::new();
         for wi in 0..2 {
@@ -175,11 +161,7 @@ fn lists_do_not_depend_on_the_order_binning_filled_the_buckets() {
     for seed in [1u64, 2, 3] {
         let w = poured_bed(&cfg, seed);
         let r = max_radius(&w);
-        let cap = Capacity {
-            clumps: w.bodies.len(),
-            spheres: w.sphere_count(),
-        };
-        let mut batch = DemBatch::new(&ctx, &pipes, vec![w], &[cap], r, 0.2 * r).expect("batch");
+        let mut batch = batch_of(&ctx, &pipes, vec![w], 0.2 * r);
         batch.run_stage("dem_bin").expect("bin");
         let filled = batch.read_buckets(0);
         let mut rng = rand::rngs::StdRng::seed_from_u64(seed);

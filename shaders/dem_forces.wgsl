@@ -9,6 +9,8 @@
 // id, in list order, so a cursor finds them; a rebuilt list is searched) and the new ones
 // written to `springs_out`
 // (only non-zero springs take a slot; a pair that separates simply is not written).
+// Under EPSD a spring also has a rolling half (the rolling spring's torque), at the same
+// index plus `params.roll_springs` (walls: `wall_roll_get`/`wall_roll_set`).
 //!include shared/index.wgsl
 //!include shared/dem.wgsl
 //!include shared/contact.wgsl
@@ -36,6 +38,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rolling_radius = worlds[wi].rolling_radius;
     let rolling_torsion = worlds[wi].rolling_torsion;
     let clamp_att = worlds[wi].clamp_attractive;
+    let rolling_model = worlds[wi].rolling_model;
+    let epsd = rolling_model == ROLLING_EPSD;
+    let roll_base = params.roll_springs;
     let si = sphere_state[2u * i];
     let ci_pos = clumps[info.x].pos;
     let ci_vel = clumps[info.x].vel.xyz;
@@ -113,6 +118,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         // order, which is this step's unless the lists were rebuilt, so search forward
         // from the cursor first and wrap round only when that fails.
         var h = vec3<f32>(0.0);
+        var rh = vec3<f32>(0.0);
         var found = n_old;
         for (var q = o; q < n_old; q++) {
             if (u32(springs_in[sbase + q].w) == j) {
@@ -130,12 +136,18 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         }
         if (found < n_old) {
             h = springs_in[sbase + found].xyz;
+            if (epsd) {
+                rh = springs_in[roll_base + sbase + found].xyz;
+            }
             o = found + 1u;
         }
-        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_radius, rolling_torsion, clamp_att, h);
-        if (any(out.hist != vec3<f32>(0.0))) {
+        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_model, rolling_radius, rolling_torsion, clamp_att, h, rh);
+        if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
             if (n_new < SPRING_CAP) {
                 springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(j));
+                if (epsd) {
+                    springs_out[roll_base + sbase + n_new] = vec4<f32>(out.roll_hist, 0.0);
+                }
             }
             n_new++;
         }
@@ -170,6 +182,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             if (!h.hit) {
                 if ((old_wm & bit) != 0u) {
                     wall_hist_set(hk, vec3<f32>(0.0));
+                    if (epsd) {
+                        wall_roll_set(hk, vec3<f32>(0.0));
+                    }
                 }
                 continue;
             }
@@ -179,12 +194,19 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                 h.normal, h.overlap, vi - h.vel, si.w, ci_w, ci_pos.w,
                 length(h.point - ci_pos.xyz), si.w, -1.0, dt);
             var hold = vec3<f32>(0.0);
+            var rhold = vec3<f32>(0.0);
             if ((old_wm & bit) != 0u) {
                 hold = wall_hist_get(hk);
+                if (epsd) {
+                    rhold = wall_roll_get(hk);
+                }
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_radius, rolling_torsion, clamp_att, hold);
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, hold, rhold);
             wall_hist_set(hk, out.hist);
-            if (any(out.hist != vec3<f32>(0.0))) {
+            if (epsd) {
+                wall_roll_set(hk, out.roll_hist);
+            }
+            if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
                 wm |= bit;
             }
             force += out.force;

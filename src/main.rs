@@ -173,7 +173,7 @@ enum Command {
         /// Scene size: quick (the quick rig, 100 seeds, at the model's own condition) or paper (as written).
         #[arg(long, value_enum, default_value_t = commands::Profile::Quick)]
         profile: commands::Profile,
-        /// Candidate effects (default: all six: cohesion, size_distribution, wall_friction, shape, particle_mass, rolling_model).
+        /// Candidate effects (default: all seven: cohesion, size_distribution, wall_friction, shape, particle_mass, rolling_model, rolling_law).
         #[arg(long, value_delimiter = ',')]
         candidates: Option<Vec<String>>,
         /// Calibrated parameters refitted with each candidate (config paths; default: the

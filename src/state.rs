@@ -4,7 +4,7 @@
 //! the GPU runner (`crate::gpu::dem`, whose mirrors are these worlds) both work on it; the
 //! scene layer builds it. It depends only on the contact law's parameter types.
 
-use crate::physics::contact::{LawOptions, PairParams};
+use crate::physics::contact::{ContactHistory, LawOptions, PairParams};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 
@@ -301,9 +301,10 @@ pub struct World {
     pub seed_wall: PairParams,
     /// Law options.
     pub options: LawOptions,
-    /// Tangential history per contact, keyed (sphere a, sphere b) with a < b, or
-    /// (sphere, WALL_KEY + wall * 8 + face) for walls.
-    pub history: IntMap<(u32, u32), Vec3>,
+    /// History per contact (tangential displacement; the rolling spring under EPSD),
+    /// keyed (sphere a, sphere b) with a < b, or (sphere, WALL_KEY + wall * 8 + face) for
+    /// walls.
+    pub history: IntMap<(u32, u32), ContactHistory>,
     /// Contacts in the last step.
     pub contacts: usize,
     /// Forces on bodies in the last step (world), N.
@@ -432,6 +433,7 @@ mod tests {
             p,
             p,
             LawOptions {
+                rolling_model: crate::config::RollingModel::ConstantDirectionalTorque,
                 rolling_radius: crate::config::RollingRadius::ContactDistance,
                 rolling_torsion: true,
                 clamp_attractive: false,

@@ -6,7 +6,7 @@
 //! step of the 2 mm sphere (3.1e-5 s) gives only ~10 steps in its 1 m/s impact (t_c =
 //! 3.25e-4 s, case 2), too coarse to test a 1 % restitution tolerance.
 
-use crate::config::{Config, PairCoefficients, RollingRadius};
+use crate::config::{Config, PairCoefficients, RollingModel, RollingRadius};
 use crate::physics::contact::{LawOptions, PairParams};
 use crate::physics::time_scales::{hertz_contact_time, rayleigh_time};
 use crate::scene::factory::{Factory, Region, SizeSampler};
@@ -90,6 +90,7 @@ fn pair(
 
 fn options(clamp: bool) -> LawOptions {
     LawOptions {
+        rolling_model: RollingModel::ConstantDirectionalTorque,
         rolling_radius: RollingRadius::ContactDistance,
         rolling_torsion: true,
         clamp_attractive: clamp,
@@ -386,10 +387,11 @@ pub fn incline_cases() -> Vec<Case> {
     ]
 }
 
-/// Case 5: a sphere rolling on the plate decelerates at (5/7) mu_r g / R (rad/s^2).
-pub fn rolling_case() -> Case {
+/// A sphere of radius R resting on the plate under the rolling law `model` (seed-aluminium
+/// friction 0.55, rolling friction `mu_r`), started at the static Hertz overlap and
+/// settled for 0.01 s.
+fn sphere_on_plate(model: RollingModel, mu_r: f64) -> World {
     let m = mats();
-    let mu_r = 0.41;
     let tpl = sphere_template(R, m.seed.density, 64);
     let pw = pair(&m.seed, &m.al, 0.2, 0.55, mu_r);
     let dt = 0.2
@@ -404,7 +406,10 @@ pub fn rolling_case() -> Case {
         dt as f32,
         pw,
         pw,
-        options(false),
+        LawOptions {
+            rolling_model: model,
+            ..options(false)
+        },
     );
     w.walls.push(Wall::Plane {
         point: Vec3::ZERO,
@@ -423,6 +428,13 @@ pub fn rolling_case() -> Case {
     while w.time < 0.01 {
         w.step().expect("stable");
     }
+    w
+}
+
+/// The angular deceleration (rad/s^2) of a sphere set rolling at 0.1 m/s on the plate
+/// under `model`, measured from 5 to 20 ms after the start.
+fn rolling_deceleration(model: RollingModel, mu_r: f64) -> f64 {
+    let mut w = sphere_on_plate(model, mu_r);
     let v0 = 0.1f32;
     w.bodies[0].vel = Vec3::new(v0, 0.0, 0.0);
     w.bodies[0].w_body = w.bodies[0].q.inverse() * Vec3::new(0.0, v0 / R as f32, 0.0);
@@ -435,15 +447,96 @@ pub fn rolling_case() -> Case {
             t1 = w.time;
         }
     }
-    let alpha = (w1 - f64::from(w.bodies[0].w_world().y)) / (w.time - t1);
-    let expected = 5.0 / 7.0 * mu_r * 9.81 / R;
+    (w1 - f64::from(w.bodies[0].w_world().y)) / (w.time - t1)
+}
+
+/// Case 5: a sphere rolling on the plate decelerates at (5/7) mu_r g / R (rad/s^2).
+pub fn rolling_case() -> Case {
+    let mu_r = 0.41;
     relative_case(
         "rolling sphere: angular deceleration (5/7) mu_r g / R",
-        alpha,
-        expected,
+        rolling_deceleration(RollingModel::ConstantDirectionalTorque, mu_r),
+        5.0 / 7.0 * mu_r * 9.81 / R,
         0.02,
         "rad/s^2, CDT torque mu_r F_n R_i",
     )
+}
+
+/// Case 5b: the elastic-plastic spring-dashpot rolling law (EPSD). A rolling sphere
+/// mobilises the spring fully, so it decelerates as under CDT; on an incline it rolls
+/// down at (5/7) g (sin a - mu_r cos a) where tan a > mu_r (30 deg, mu_r = 0.41) and
+/// stands where tan a < mu_r (15 deg), with its spin at rest far below the CDT's
+/// per-step reversal mu_r F_n R dt / I (the CDT torque flips with the sign of the spin
+/// at every step; a spring at rest holds a steady torque).
+pub fn epsd_rolling_cases() -> Vec<Case> {
+    let mu_r = 0.41;
+    let g = 9.81f64;
+    let epsd = RollingModel::ElasticPlasticSpringDashpot;
+    // Gravity tilted by `deg`; returns (speed at 30 ms, its time, speed and angular speed
+    // at 100 ms, that time, dt).
+    let incline = |model: RollingModel, deg: f64| {
+        let mut w = sphere_on_plate(model, mu_r);
+        let a = deg.to_radians();
+        w.gravity = Vec3::new((g * a.sin()) as f32, 0.0, (-g * a.cos()) as f32);
+        let t0 = w.time;
+        let (mut v1, mut t1) = (0.0, 0.0);
+        while w.time < t0 + 0.1 {
+            w.step().expect("stable");
+            if t1 == 0.0 && w.time >= t0 + 0.03 {
+                v1 = f64::from(w.bodies[0].vel.x);
+                t1 = w.time;
+            }
+        }
+        let b = &w.bodies[0];
+        (
+            v1,
+            t1,
+            f64::from(b.vel.x),
+            f64::from(b.w_world().length()),
+            w.time,
+            f64::from(w.dt),
+        )
+    };
+    let (v1, t1, v2, _, t2, _) = incline(epsd, 30.0);
+    let a30 = 30f64.to_radians();
+    let a_exp = 5.0 / 7.0 * g * (a30.sin() - mu_r * a30.cos());
+    let (_, _, v_hold, w_hold, _, dt) = incline(epsd, 15.0);
+    let (_, _, _, w_cdt, _, _) = incline(RollingModel::ConstantDirectionalTorque, 15.0);
+    // The CDT's per-step change of spin at rest: mu_r m g cos a R dt / (2/5 m R^2).
+    let a15 = 15f64.to_radians();
+    let reversal = mu_r * g * a15.cos() * dt / (0.4 * R);
+    vec![
+        relative_case(
+            "EPSD rolling sphere: angular deceleration (5/7) mu_r g / R",
+            rolling_deceleration(epsd, mu_r),
+            5.0 / 7.0 * mu_r * 9.81 / R,
+            0.02,
+            "rad/s^2, the rolling spring at full mobilisation mu_r F_n R",
+        ),
+        relative_case(
+            "EPSD sphere on a 30 deg incline (tan > mu_r = 0.41): rolls at (5/7) g (sin a - mu_r cos a)",
+            (v2 - v1) / (t2 - t1),
+            a_exp,
+            0.02,
+            "m/s^2",
+        ),
+        case(
+            "EPSD sphere on a 15 deg incline (tan < mu_r): speed after 0.1 s (m/s)",
+            v_hold.abs(),
+            0.0,
+            1e-4,
+            "m/s, held by the rolling spring",
+        ),
+        case(
+            "EPSD sphere held on the 15 deg incline: spin after 0.1 s against the CDT's per-step reversal mu_r g cos a dt / (0.4 R)",
+            w_hold / reversal,
+            0.0,
+            0.05,
+            &format!(
+                "ratio; spin {w_hold:.2e} rad/s under EPSD, {w_cdt:.2e} rad/s under CDT, reversal {reversal:.2e} rad/s (a spring at rest holds its torque; 0.05: far below the CDT's chatter, which is of the order of the reversal)"
+            ),
+        ),
+    ]
 }
 
 /// Case 6: torque-free asymmetric clump: energy and angular momentum; intermediate axis.
@@ -599,6 +692,7 @@ pub fn run_all(pour_clumps: u32, pour_time: f64) -> (Vec<Case>, PourStats) {
     cases.push(cohesion_case());
     cases.extend(incline_cases());
     cases.push(rolling_case());
+    cases.extend(epsd_rolling_cases());
     cases.extend(free_rotation_cases());
     cases.extend(template_cases());
     let (pc, st) = pour_cases(pour_clumps, pour_time);

@@ -194,6 +194,36 @@ fn several_problems_are_reported_together() {
     assert_eq!(violations(&text).len(), 2);
 }
 
+/// The rolling law is a named option of the config: EPSD parses, changes the config's
+/// hash (a run store must not mix the two laws), and an unknown law is refused with the
+/// known ones named.
+#[test]
+fn the_rolling_law_is_a_named_option() {
+    let cdt = Config::from_toml_str(GINSENG_REPOSE_TOML, "test").unwrap();
+    let text = with(
+        "model = \"constant_directional_torque\"",
+        "model = \"elastic_plastic_spring_dashpot\"",
+    );
+    let epsd = Config::from_toml_str(&text, "test").unwrap();
+    assert_eq!(
+        epsd.scene().effects.rolling_friction.model,
+        gpudem::config::RollingModel::ElasticPlasticSpringDashpot
+    );
+    assert_ne!(epsd.hash_hex(), cdt.hash_hex());
+    let bad = with(
+        "model = \"constant_directional_torque\"",
+        "model = \"epsd\"",
+    );
+    match Config::from_toml_str(&bad, "test") {
+        Err(ConfigError::Parse { message, .. }) => assert!(
+            message.contains("elastic_plastic_spring_dashpot")
+                && message.contains("constant_directional_torque"),
+            "{message}"
+        ),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+}
+
 #[test]
 fn unknown_field_is_rejected() {
     let text = with("seed = 1\n", "seed = 1\nsede = 2\n");

@@ -127,6 +127,33 @@ fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
     assert!(r.pass, "parity with the LIGGGHTS rolling form failed");
 }
 
+/// The elastic-plastic spring-dashpot rolling law (EPSD): the rolling springs live in the
+/// spring tables' second half, loaded from the CPU state for the one-step check (which
+/// then compares them too) and carried from step to step on the pipeline.
+#[test]
+fn pipeline_matches_cpu_reference_with_the_epsd_rolling_law() {
+    let Some(ctx) = common::gpu_or_skip("pipeline_matches_cpu_reference_with_the_epsd_rolling_law")
+    else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper()
+        .modified(|s| {
+            s.effects.rolling_friction.model =
+                gpudem::config::RollingModel::ElasticPlasticSpringDashpot;
+        })
+        .expect("config");
+    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
+    print_checks(&r);
+    assert!(
+        r.checks
+            .iter()
+            .any(|c| c.quantity.contains("rolling spring history")),
+        "the one-step check compared no rolling springs"
+    );
+    assert!(r.pass, "parity with the EPSD rolling law failed");
+}
+
 #[test]
 fn worlds_of_a_batch_never_interact_and_runs_are_deterministic() {
     let Some(ctx) = common::gpu_or_skip("worlds_of_a_batch_never_interact") else {

@@ -10,6 +10,7 @@ use glam::Vec3;
 use gpudem::config::Config;
 use gpudem::gpu::dem::{Capacity, DemBatch, DemPipelines, max_radius};
 use gpudem::parity;
+use gpudem::physics::contact::ContactHistory;
 use std::path::Path;
 
 fn paper() -> Config {
@@ -224,9 +225,9 @@ fn batch_of<'a>(
 /// `dem_forces` alone against its CPU mirror `cpu::forces::dem_forces`, over three seeds:
 /// two worlds in one batch, each with the CPU state's springs loaded (pairs and walls) and
 /// its lists rebuilt: a pour landing in the cylinder (plate and bore), and a lattice bed
-/// in a box (six faces) after 300 steps, with cohesion against seeds and walls, the
-/// effective-radius rolling form without torsion and the attractive clamp (every law
-/// option the first does not take). The mirror runs on the inputs read back
+/// in a box (six faces) after 300 steps of the EPSD rolling law (so rolling springs are
+/// loaded too), with cohesion against seeds and walls, the effective-radius rolling form
+/// without torsion and the attractive clamp (every law option the first does not take). The mirror runs on the inputs read back
 /// from the GPU (spheres as placed, clumps, lists, springs), so only the stage differs.
 ///
 /// Contact counts must be equal (the same f32 overlap test decides each). Forces, torques
@@ -241,7 +242,7 @@ fn batch_of<'a>(
 /// and torques at most 0.10.
 #[test]
 fn forces_stage_matches_its_cpu_mirror() {
-    use gpudem::config::RollingRadius;
+    use gpudem::config::{RollingModel, RollingRadius};
     use gpudem::cpu::forces::{ForceClump, ForcesIn, dem_forces};
     let Some(ctx) = common::gpu_or_skip("forces_stage_matches_its_cpu_mirror") else {
         return;
@@ -255,6 +256,7 @@ fn forces_stage_matches_its_cpu_mirror() {
     for seed in 1u64..=4 {
         let a = stepped_pour(&cfg, seed, BED_STEPS);
         let mut b = gpudem::bench::dense_bed(1000 + 500 * seed as usize);
+        b.options.rolling_model = RollingModel::ElasticPlasticSpringDashpot;
         for _ in 0..300 {
             b.step().expect("stable");
         }
@@ -307,7 +309,8 @@ fn forces_stage_matches_its_cpu_mirror() {
             let got_walls = batch.read_wall_springs(wi);
             let at = |i: usize| format!("seed {seed} world {wi} sphere {i}");
             let mut seen = (0u32, 0u32, 0usize, 0usize);
-            let mut worst = (0.0f32, 0.0f32, 0.0f32);
+            let mut worst = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
+            let mut rolling = 0usize;
             for (i, m) in want.iter().enumerate() {
                 let (f, t, pairs, walls) = got[i];
                 assert_eq!((pairs, walls), (m.pairs, m.walls), "{}: contacts", at(i));
@@ -334,50 +337,69 @@ fn forces_stage_matches_its_cpu_mirror() {
                 let h_scale = m
                     .springs
                     .iter()
-                    .map(|s| s.1.length())
-                    .chain(m.wall_springs.iter().map(|h| h.length()))
+                    .map(|s| s.1.tangential.length())
+                    .chain(m.wall_springs.iter().map(|h| h.tangential.length()))
+                    .fold(0.0f32, f32::max);
+                let r_scale = m
+                    .springs
+                    .iter()
+                    .map(|s| s.1.rolling.length())
+                    .chain(m.wall_springs.iter().map(|h| h.rolling.length()))
                     .fold(0.0f32, f32::max);
                 let partners: Vec<u32> = got_springs[i].iter().map(|s| s.0).collect();
                 let want_partners: Vec<u32> = m.springs.iter().map(|s| s.0).collect();
                 assert_eq!(partners, want_partners, "{}: spring partners", at(i));
+                // Rolling springs at full mobilisation scale with F_n, as sliding
+                // tangential ones do, so they carry the same overlap rounding.
                 let tol_h = (REL + m.overlap_rounding) * h_scale;
-                for (g, c) in got_springs[i].iter().zip(&m.springs) {
-                    worst.2 = worst
-                        .2
-                        .max((g.1 - c.1).length() / tol_h.max(f32::MIN_POSITIVE));
-                    assert!(
-                        (g.1 - c.1).length() <= tol_h,
-                        "{}: spring with {}: {} vs {}",
-                        at(i),
-                        c.0,
-                        g.1,
-                        c.1
+                let tol_r = (REL + m.overlap_rounding) * r_scale;
+                let mut check = |g: &ContactHistory, c: &ContactHistory, what: &str| {
+                    let (dh, dr) = (
+                        (g.tangential - c.tangential).length(),
+                        (g.rolling - c.rolling).length(),
                     );
-                }
-                for (s, (g, c)) in got_walls[i].iter().zip(&m.wall_springs).enumerate() {
-                    worst.2 = worst
-                        .2
-                        .max((*g - *c).length() / tol_h.max(f32::MIN_POSITIVE));
+                    worst.2 = worst.2.max(dh / tol_h.max(f32::MIN_POSITIVE));
+                    worst.3 = worst.3.max(dr / tol_r.max(f32::MIN_POSITIVE));
                     assert!(
-                        (*g - *c).length() <= tol_h,
-                        "{}: wall slot {s} spring {g} vs {c}",
+                        dh <= tol_h && dr <= tol_r,
+                        "{}: {what}: gpu {g:?} vs cpu {c:?}",
                         at(i)
                     );
+                };
+                for (g, c) in got_springs[i].iter().zip(&m.springs) {
+                    check(&g.1, &c.1, &format!("spring with {}", c.0));
                 }
+                for (s, (g, c)) in got_walls[i].iter().zip(&m.wall_springs).enumerate() {
+                    check(g, c, &format!("wall slot {s} spring"));
+                }
+                rolling += m
+                    .springs
+                    .iter()
+                    .filter(|s| s.1.rolling != Vec3::ZERO)
+                    .count();
                 seen.0 += m.pairs;
                 seen.1 += m.walls;
                 seen.2 += m.springs.len();
-                seen.3 += usize::from(m.wall_springs.iter().any(|h| *h != Vec3::ZERO));
+                seen.3 += usize::from(m.wall_springs.iter().any(|h| !h.is_zero()));
             }
             eprintln!(
                 "seed {seed} world {wi}: (pairs, walls, springs, spheres with wall springs) \
-                 {seen:?}; largest force, torque and spring errors {:.3}, {:.3}, {:.3} of their \
-                 tolerance",
-                worst.0, worst.1, worst.2
+                 {seen:?}, {rolling} rolling springs; largest force, torque, spring and \
+                 rolling-spring errors {:.3}, {:.3}, {:.3}, {:.3} of their tolerance",
+                worst.0, worst.1, worst.2, worst.3
+            );
+            // The EPSD world must load and write rolling springs, the CDT world none.
+            assert!(
+                if wi == 1 {
+                    rolling > 1000
+                } else {
+                    rolling == 0
+                },
+                "seed {seed} world {wi}: {rolling} rolling springs"
             );
             // Nothing compared is no test: pairs, walls and loaded springs of both kinds
             // (the pour: a landing layer; the lattice bed: thousands of pairs in a box).
-            let least = [(15, 15, 15, 15), (2000, 100, 2000, 50)][wi];
+            let least = [(15, 15, 15, 15), (1500, 100, 1500, 50)][wi];
             assert!(
                 seen.0 > least.0 && seen.1 > least.1 && seen.2 > least.2 && seen.3 > least.3,
                 "seed {seed} world {wi}: too little to compare (pairs, walls, springs, \

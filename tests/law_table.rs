@@ -1,15 +1,18 @@
 //! Kernel-level check of the contact law: the WGSL `hertz_mindlin` of
 //! shaders/shared/contact.wgsl (through the `law_table` stage) against the Rust law of
 //! src/physics/contact.rs on thousands of random cases covering sticking and sliding
-//! contacts, rolling friction with both torque radii, particle pairs and walls, cohesion, and
+//! contacts, rolling friction in both laws (CDT and EPSD, the EPSD spring loaded from a
+//! random history) with both torque radii, particle pairs and walls, cohesion, and
 //! the attractive-force clamp on and off. Runs on the software adapter in CI.
 
 mod common;
 
 use glam::Vec3;
-use gpudem::config::{Config, RollingRadius};
+use gpudem::config::{Config, RollingModel, RollingRadius};
 use gpudem::gpu::law_table::{LawCase, evaluate};
-use gpudem::physics::contact::{ContactInput, LawOptions, PairParams, hertz_mindlin};
+use gpudem::physics::contact::{
+    ContactHistory, ContactInput, LawOptions, PairParams, hertz_mindlin,
+};
 use rand::{RngExt, SeedableRng};
 
 /// Relative tolerance of each output against its own scale: both sides evaluate the same
@@ -70,6 +73,9 @@ fn cases(seed: u64, n: usize) -> Vec<LawCase> {
                 log_uniform(&mut rng, 1e-2, 100.0),
                 log_uniform(&mut rng, 1e-9, 1e-4),
             );
+            // Rolling springs from far below to far above the cap mu_r F_n R (about
+            // 1e-10 to 1e-5 N m over the cases' overlaps).
+            let sr = log_uniform(&mut rng, 1e-14, 1e-5);
             let input = ContactInput {
                 normal,
                 overlap: log_uniform(&mut rng, 1e-8, 1e-4),
@@ -90,6 +96,12 @@ fn cases(seed: u64, n: usize) -> Vec<LawCase> {
                 input,
                 pair,
                 options: LawOptions {
+                    // Independent of the other patterns (11 is prime to all of them).
+                    rolling_model: if k % 11 < 5 {
+                        RollingModel::ElasticPlasticSpringDashpot
+                    } else {
+                        RollingModel::ConstantDirectionalTorque
+                    },
                     rolling_radius: if k % 2 == 0 {
                         RollingRadius::ContactDistance
                     } else {
@@ -100,9 +112,12 @@ fn cases(seed: u64, n: usize) -> Vec<LawCase> {
                     clamp_attractive: k % 6 >= 3,
                 },
                 history: if k % 8 == 0 {
-                    Vec3::ZERO
+                    ContactHistory::ZERO
                 } else {
-                    vec(&mut rng, sh)
+                    ContactHistory {
+                        tangential: vec(&mut rng, sh),
+                        rolling: vec(&mut rng, sr),
+                    }
                 },
             }
         })
@@ -126,7 +141,7 @@ fn slip_margin(c: &LawCase) -> f64 {
         f_n = f_n.max(0.0);
     }
     let v_t = v - v_n * n;
-    let h = c.history.as_dvec3();
+    let h = c.history.tangential.as_dvec3();
     let h = h - h.dot(n) * n + v_t * f64::from(i.dt);
     let s_t = 8.0 * f64::from(p.g_star) * sqrt_rd;
     let f_t = -s_t * h + k * (s_t * f64::from(i.m_eff)).sqrt() * v_t;
@@ -164,11 +179,12 @@ fn the_wgsl_law_matches_the_rust_law_on_random_cases() {
             let fn_el = 4.0 / 3.0 * c.pair.e_star * (i.r_eff * i.overlap).sqrt() * i.overlap;
             let f_scale = out.force.length().max(fn_el) + f32::MIN_POSITIVE;
             let h_scale = h
+                .tangential
                 .length()
-                .max(c.history.length())
+                .max(c.history.tangential.length())
                 .max(i.v_rel.length() * i.dt)
                 + f32::MIN_POSITIVE;
-            let t_scale = out.rolling_torque.length() + 1e-30;
+            let t_scale = out.rolling_torque.length() + c.history.rolling.length() + 1e-30;
             assert!(
                 close(g.force, out.force, f_scale),
                 "seed {seed} case {k}: force gpu {:?} cpu {:?} ({c:?})",
@@ -176,8 +192,13 @@ fn the_wgsl_law_matches_the_rust_law_on_random_cases() {
                 out.force
             );
             assert!(
-                close(g.history, h, h_scale),
+                close(g.history.tangential, h.tangential, h_scale),
                 "seed {seed} case {k}: history gpu {:?} cpu {h:?} ({c:?})",
+                g.history
+            );
+            assert!(
+                close(g.history.rolling, h.rolling, t_scale),
+                "seed {seed} case {k}: rolling history gpu {:?} cpu {h:?} ({c:?})",
                 g.history
             );
             assert!(

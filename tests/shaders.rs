@@ -219,7 +219,8 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
             "n_buckets" => n_buckets, "n_live_spheres" => n_live_spheres, "sphere_gx" => sphere_gx,
             "sphere_gy" => sphere_gy, "clump_gx" => clump_gx, "clump_gy" => clump_gy,
             "bucket_gx" => bucket_gx, "bucket_gy" => bucket_gy, "n_live_clumps" => n_live_clumps,
-            "cell_size" => cell_size, "skin" => skin, "_pad1" => _pad1),
+            "cell_size" => cell_size, "skin" => skin, "roll_springs" => roll_springs,
+            "roll_walls" => roll_walls),
     );
     assert_every_field(
         "dem_forces",
@@ -235,7 +236,8 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
             "gravity" => gravity, "dt" => dt, "t0" => t0, "enabled" => enabled,
             "n_walls" => n_walls, "rolling_radius" => rolling_radius,
             "clamp_attractive" => clamp_attractive, "table_base" => table_base,
-            "table_mask" => table_mask, "rolling_torsion" => rolling_torsion, "seed_seed" => seed_seed,
+            "table_mask" => table_mask, "rolling_torsion" => rolling_torsion,
+            "rolling_model" => rolling_model, "_pad" => _pad, "seed_seed" => seed_seed,
             "seed_seed_r" => seed_seed_r, "seed_wall" => seed_wall,
             "seed_wall_r" => seed_wall_r, "walls" => walls),
     );
@@ -286,6 +288,8 @@ fn every_shared_wgsl_constant_equals_its_host_twin() {
         ("ST_SPRING_NEED", format!("{}u", status::SPRING_NEED)),
         ("ST_WORLDS", format!("{}u", status::WORDS)),
         ("ST_PER_WORLD", format!("{}u", status::PER_WORLD)),
+        ("ROLLING_CDT", format!("{}u", dem::ROLLING_CDT)),
+        ("ROLLING_EPSD", format!("{}u", dem::ROLLING_EPSD)),
         (
             "WORKGROUP_SIZE",
             format!("{}u", gpudem::gpu::context::WORKGROUP_SIZE),

@@ -45,6 +45,11 @@ fn rolling_sphere_decelerates_at_the_constant_torque_rate() {
 }
 
 #[test]
+fn epsd_rolling_law() {
+    check(&validate::epsd_rolling_cases());
+}
+
+#[test]
 fn torque_free_clump_conserves_energy_and_momentum_and_flips_about_the_intermediate_axis() {
     check(&validate::free_rotation_cases());
 }
@@ -76,6 +81,7 @@ fn a_too_large_time_step_stops_with_step_body_and_cause() {
         true,
     );
     let opt = LawOptions {
+        rolling_model: gpudem::config::RollingModel::ConstantDirectionalTorque,
         rolling_radius: gpudem::config::RollingRadius::ContactDistance,
         rolling_torsion: true,
         clamp_attractive: false,

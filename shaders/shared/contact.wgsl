@@ -1,7 +1,8 @@
 // Shared: the contact law, a line-by-line translation of hertz_mindlin() in
-// src/physics/contact.rs (EDEM Hertz-Mindlin no-slip, Coulomb cap, CDT rolling friction, linear cohesion;
-// formulas and sources are documented there). Contract: reads the geometry, the relative
-// motion, the pair parameters and the tangential history; returns the force and rolling
+// src/physics/contact.rs (EDEM Hertz-Mindlin no-slip, Coulomb cap, CDT or EPSD rolling
+// friction, linear cohesion; formulas and sources are documented there). Contract: reads
+// the geometry, the relative motion, the pair parameters and the history (tangential
+// displacement; the rolling spring's torque under EPSD); returns the force and rolling
 // torque on body 1 and the updated history.
 
 struct ContactIn {
@@ -20,13 +21,19 @@ struct ContactIn {
 struct ContactOut {
     force: vec3<f32>,
     rolling: vec3<f32>,
-    hist: vec3<f32>,
+    hist: vec3<f32>,      // tangential displacement, m
+    roll_hist: vec3<f32>, // the rolling spring's torque on body 1 (EPSD; zero under CDT), N m
 }
 
+const ROLLING_CDT: u32 = 0u;
+const ROLLING_EPSD: u32 = 1u;
+
 // pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off);
-// cohesion: cohesion energy density k, J/m^3 (0 = off).
-fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, rolling_radius: u32,
-                 rolling_torsion: u32, clamp_attractive: u32, history: vec3<f32>) -> ContactOut {
+// cohesion: cohesion energy density k, J/m^3 (0 = off); rolling_model: ROLLING_CDT or
+// ROLLING_EPSD.
+fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, rolling_model: u32,
+                 rolling_radius: u32, rolling_torsion: u32, clamp_attractive: u32,
+                 history: vec3<f32>, roll_history: vec3<f32>) -> ContactOut {
     let e_star = pair.x;
     let g_star = pair.y;
     let beta = pair.z;
@@ -70,23 +77,42 @@ fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, roll
             dh = unit * lim;
         }
     }
-    var rolling = vec3<f32>(0.0);
-    let w = length(inp.w_rel);
-    if (mu_r > 0.0 && w > 1e-12) {
-        var r = inp.lever1;
-        if (rolling_radius == 1u) {
-            if (inp.radius2 >= 0.0) {
-                r = inp.radius1 * inp.radius2 / (inp.radius1 + inp.radius2);
-            } else {
-                r = inp.radius1;
-            }
+    var r = inp.lever1;
+    if (rolling_radius == 1u) {
+        if (inp.radius2 >= 0.0) {
+            r = inp.radius1 * inp.radius2 / (inp.radius1 + inp.radius2);
+        } else {
+            r = inp.radius1;
         }
-        rolling = -mu_r * abs(f_n) * r * (inp.w_rel / w);
-        if (rolling_torsion == 0u) {
-            rolling = rolling - dot(rolling, n) * n;
+    }
+    var rolling = vec3<f32>(0.0);
+    var roll_hist = vec3<f32>(0.0);
+    if (rolling_model == ROLLING_EPSD) {
+        if (mu_r > 0.0) {
+            var w_r = inp.w_rel;
+            if (rolling_torsion == 0u) {
+                w_r = w_r - dot(w_r, n) * n;
+            }
+            let k_r = s_t * r * r;
+            var m = roll_history - k_r * inp.dt * w_r;
+            let m_max = mu_r * abs(f_n) * r;
+            let m_len = length(m);
+            if (m_len > m_max) {
+                m *= m_max / m_len;
+            }
+            rolling = m;
+        }
+        roll_hist = rolling;
+    } else {
+        let w = length(inp.w_rel);
+        if (mu_r > 0.0 && w > 1e-12) {
+            rolling = -mu_r * abs(f_n) * r * (inp.w_rel / w);
+            if (rolling_torsion == 0u) {
+                rolling = rolling - dot(rolling, n) * n;
+            }
         }
     }
     // Cohesion (simplified JKR): attraction k pi R* delta, after the friction and rolling limits.
     let f_nc = f_n - cohesion * 3.14159265358979 * inp.r_eff * inp.overlap;
-    return ContactOut(f_nc * n + f_t, rolling, dh);
+    return ContactOut(f_nc * n + f_t, rolling, dh, roll_hist);
 }

@@ -39,8 +39,8 @@ struct SimParams {
     n_live_clumps: u32,  // entries of live_clumps (the per-clump stages' invocations)
     cell_size: f32,      // m, >= largest sphere diameter + skin
     skin: f32,           // m, Verlet margin of the neighbour lists
-    _pad1: f32,
-    _pad2: f32,
+    roll_springs: u32,   // vec4 offset of the rolling springs (EPSD) in the spring tables
+    roll_walls: u32,     // f32 offset of the rolling wall springs in wall_hist
 }
 
 // A wall. a.w: kind (0 none, 1 plane, 2 cylinder, 3 box); b.w: first history slot.
@@ -65,6 +65,8 @@ struct WorldParams {
     table_base: u32,     // this world's first hash bucket
     table_mask: u32,     // its bucket count - 1 (a power of two)
     rolling_torsion: u32, // 1: the rolling torque keeps its normal part (EDEM), 0: removed
+    rolling_model: u32,  // ROLLING_CDT (0) or ROLLING_EPSD (1)
+    _pad: array<u32, 3>,
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
     seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     seed_wall: vec4<f32>,
@@ -171,6 +173,19 @@ fn rebuilding(world: u32) -> bool {
 fn is_finite3(v: vec3<f32>) -> bool {
     let b = bitcast<vec3<u32>>(v) & vec3<u32>(0x7f800000u);
     return all(b != vec3<u32>(0x7f800000u));
+}
+
+// The rolling half of a wall slot's history (EPSD), N m.
+fn wall_roll_get(k: u32) -> vec3<f32> {
+    let b = params.roll_walls + 3u * k;
+    return vec3<f32>(wall_hist[b], wall_hist[b + 1u], wall_hist[b + 2u]);
+}
+
+fn wall_roll_set(k: u32, v: vec3<f32>) {
+    let b = params.roll_walls + 3u * k;
+    wall_hist[b] = v.x;
+    wall_hist[b + 1u] = v.y;
+    wall_hist[b + 2u] = v.z;
 }
 
 fn wall_hist_get(k: u32) -> vec3<f32> {

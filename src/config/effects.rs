@@ -92,6 +92,21 @@ pub struct SizeDistributionEffect {
 pub enum RollingModel {
     /// EDEM's standard rolling friction: torque mu_r F_n R against the relative rotation.
     ConstantDirectionalTorque,
+    /// Elastic-plastic spring-dashpot (Ai et al. 2011, type C, as LIGGGHTS's `epsd2`, no
+    /// rolling dashpot): a rolling spring of stiffness S_t R^2 whose torque is remembered
+    /// per contact and capped at mu_r F_n R. The torque of a resting contact stays put
+    /// instead of reversing at every step (see src/physics/contact.rs).
+    ElasticPlasticSpringDashpot,
+}
+
+impl RollingModel {
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            RollingModel::ConstantDirectionalTorque => "constant_directional_torque",
+            RollingModel::ElasticPlasticSpringDashpot => "elastic_plastic_spring_dashpot",
+        }
+    }
 }
 
 /// Radius used in the rolling torque.

@@ -15,7 +15,7 @@
 //!   energy and angular momentum within 2.1e-5 and 1.1e-5 relative over 1e4 steps at
 //!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
-use crate::physics::contact::{ContactInput, hertz_mindlin};
+use crate::physics::contact::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::state::{Body, IntMap, MAX_SPEED, SimError, WALL_KEY, World, wall_contacts};
 use glam::{Quat, Vec3};
 
@@ -59,7 +59,7 @@ impl World {
         }
         let mut stencils: Vec<Option<[u32; 27]>> = vec![None; cells.len()];
         let w_world: Vec<Vec3> = self.bodies.iter().map(Body::w_world).collect();
-        let mut new_history: IntMap<(u32, u32), Vec3> =
+        let mut new_history: IntMap<(u32, u32), ContactHistory> =
             IntMap::with_capacity_and_hasher(self.history.len(), Default::default());
         let mut contacts = 0usize;
         let t = self.time as f32;
@@ -119,7 +119,7 @@ impl World {
                     let vi = body_i.vel + wi.cross(cp - body_i.pos);
                     let vj = body_j.vel + wj.cross(cp - body_j.pos);
                     let k = (i as u32, j);
-                    let mut hist = self.history.get(&k).copied().unwrap_or(Vec3::ZERO);
+                    let mut hist = self.history.get(&k).copied().unwrap_or_default();
                     let out = hertz_mindlin(
                         &ContactInput {
                             normal: nrm,
@@ -157,7 +157,7 @@ impl World {
                     contacts += 1;
                     let vi = body_i.vel + wi.cross(cp - body_i.pos);
                     let k = (i as u32, WALL_KEY + (wk as u32) * 8 + face);
-                    let mut hist = self.history.get(&k).copied().unwrap_or(Vec3::ZERO);
+                    let mut hist = self.history.get(&k).copied().unwrap_or_default();
                     let out = hertz_mindlin(
                         &ContactInput {
                             normal: nrm,

@@ -10,7 +10,7 @@
 //! is non-zero. The law is `physics::contact::hertz_mindlin`, the CPU reference's own.
 //! Arithmetic is f32 like the GPU; the stage-alone test compares within f32 rounding.
 
-use crate::physics::contact::{ContactInput, hertz_mindlin};
+use crate::physics::contact::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::state::{World, wall_contacts};
 use glam::Vec3;
 
@@ -40,10 +40,10 @@ pub struct ForcesIn<'a> {
     pub clumps: &'a [ForceClump],
     /// Per sphere: its neighbour list (world-local partner ids, in the stage's order).
     pub lists: &'a [Vec<u32>],
-    /// Per sphere: the last step's springs (partner, tangential displacement in m).
-    pub springs: &'a [Vec<(u32, Vec3)>],
-    /// Per sphere: the last step's wall-face springs by history slot (m; zero: none).
-    pub wall_springs: &'a [Vec<Vec3>],
+    /// Per sphere: the last step's springs (partner, history).
+    pub springs: &'a [Vec<(u32, ContactHistory)>],
+    /// Per sphere: the last step's wall-face springs by history slot (zero: none).
+    pub wall_springs: &'a [Vec<ContactHistory>],
 }
 
 /// What `dem_forces` writes for one sphere.
@@ -53,10 +53,10 @@ pub struct SphereLoad {
     pub force: Vec3,
     /// Torque of those contacts about its clump's centre, N m.
     pub torque: Vec3,
-    /// Its new non-zero springs (partner, m), in evaluation order.
-    pub springs: Vec<(u32, Vec3)>,
-    /// Its new wall-face springs by slot, m (zero where there is no contact).
-    pub wall_springs: Vec<Vec3>,
+    /// Its new non-zero springs (partner, history), in evaluation order.
+    pub springs: Vec<(u32, ContactHistory)>,
+    /// Its new wall-face springs by slot (zero where there is no contact).
+    pub wall_springs: Vec<ContactHistory>,
     /// Sum of the contact force magnitudes, N: the scale of `force`'s rounding error.
     pub force_scale: f32,
     /// Sum of |lever| |force| + |rolling torque| over the contacts, N m: the scale of
@@ -94,7 +94,7 @@ pub fn dem_forces(inp: &ForcesIn<'_>) -> Vec<SphereLoad> {
                 force: Vec3::ZERO,
                 torque: Vec3::ZERO,
                 springs: Vec::new(),
-                wall_springs: vec![Vec3::ZERO; slots],
+                wall_springs: vec![ContactHistory::ZERO; slots],
                 force_scale: 0.0,
                 torque_scale: 0.0,
                 force_rounding: 0.0,
@@ -127,7 +127,7 @@ pub fn dem_forces(inp: &ForcesIn<'_>) -> Vec<SphereLoad> {
                 let mut h = inp.springs[i]
                     .iter()
                     .find(|s| s.0 == j)
-                    .map_or(Vec3::ZERO, |s| s.1);
+                    .map_or(ContactHistory::ZERO, |s| s.1);
                 let law = hertz_mindlin(
                     &ContactInput {
                         normal: nrm,
@@ -145,7 +145,7 @@ pub fn dem_forces(inp: &ForcesIn<'_>) -> Vec<SphereLoad> {
                     &w.options,
                     &mut h,
                 );
-                if h != Vec3::ZERO {
+                if !h.is_zero() {
                     out.springs.push((j, h));
                 }
                 let lever = cp - c_i.pos;

@@ -3,14 +3,14 @@
 //! discrete variant), and exists on both engines (the config parts it sets are read by the
 //! CPU reference and the WGSL pipeline alike; see `tests/dem_parity.rs`).
 
-use crate::config::{Config, ConfigError, RollingRadius, ShapeMatch};
+use crate::config::{Config, ConfigError, RollingModel, RollingRadius, ShapeMatch};
 use serde::Serialize;
 
 /// One candidate effect.
 #[derive(Debug, Clone, Serialize)]
 pub struct Effect {
     /// Name (`cohesion`, `size_distribution`, `wall_friction`, `shape`, `particle_mass`,
-    /// `rolling_model`).
+    /// `rolling_model`, `rolling_law`).
     pub name: &'static str,
     /// What it is, physically.
     pub description: &'static str,
@@ -76,7 +76,12 @@ pub fn all() -> Vec<Effect> {
         },
         Effect {
             name: "rolling_model",
-            description: "rolling-resistance form: the radius of the constant directional torque switched between EDEM's contact distance and the effective radius R1 R2/(R1+R2) (the elastic-plastic spring-dashpot and viscous rolling laws are not implemented)",
+            description: "rolling-resistance form: the radius of the rolling torque switched between EDEM's contact distance and the effective radius R1 R2/(R1+R2)",
+            parameter: None,
+        },
+        Effect {
+            name: "rolling_law",
+            description: "rolling-resistance law: EDEM's constant directional torque switched with the elastic-plastic spring-dashpot law (EPSD, Ai et al. 2011 type C, as LIGGGHTS's epsd2: a rolling spring S_t R^2 capped at mu_r F_n R), which holds a resting contact's torque steady instead of reversing it every step (the viscous rolling law is not implemented)",
             parameter: None,
         },
     ]
@@ -178,6 +183,10 @@ impl Effect {
             "particle_mass" => cfg.modified(|s| {
                 s.effects.shape.match_ = other_mass_match(s.effects.shape.match_);
             }),
+            "rolling_law" => cfg.modified(|s| {
+                let m = &mut s.effects.rolling_friction.model;
+                *m = other_rolling_law(*m);
+            }),
             "rolling_model" => cfg.modified(|s| {
                 let r = &mut s.effects.rolling_friction.radius;
                 *r = match *r {
@@ -205,6 +214,14 @@ impl Effect {
                 other_mass_match(s.effects.shape.match_).name(),
                 s.effects.shape.match_.name()
             ),
+            "rolling_law" => {
+                let m = s.effects.rolling_friction.model;
+                format!(
+                    "rolling law {} instead of {}",
+                    other_rolling_law(m).name(),
+                    m.name()
+                )
+            }
             "rolling_model" => match s.effects.rolling_friction.radius {
                 RollingRadius::ContactDistance => {
                     "rolling radius R1 R2/(R1+R2) instead of the contact distance".into()
@@ -215,6 +232,14 @@ impl Effect {
             },
             _ => String::new(),
         }
+    }
+}
+
+/// The other rolling law of `rolling_law`.
+fn other_rolling_law(m: RollingModel) -> RollingModel {
+    match m {
+        RollingModel::ConstantDirectionalTorque => RollingModel::ElasticPlasticSpringDashpot,
+        RollingModel::ElasticPlasticSpringDashpot => RollingModel::ConstantDirectionalTorque,
     }
 }
 

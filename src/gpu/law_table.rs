@@ -3,8 +3,8 @@
 
 use super::context::GpuContext;
 use super::shaders::compute_pipeline;
-use crate::config::RollingRadius;
-use crate::physics::contact::{ContactInput, LawOptions, PairParams};
+use crate::config::{RollingModel, RollingRadius};
+use crate::physics::contact::{ContactHistory, ContactInput, LawOptions, PairParams};
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
 use wgpu::util::DeviceExt;
@@ -22,7 +22,7 @@ pub struct LawTableParams {
     pub _pad: [u32; 2],
 }
 
-/// One case of the table: the law's input, pair, options and tangential history.
+/// One case of the table: the law's input, pair, options and history.
 #[derive(Debug, Clone, Copy)]
 pub struct LawCase {
     /// Geometry and motion (`radius2` = infinity for a wall, as on the CPU; the GPU's
@@ -32,8 +32,8 @@ pub struct LawCase {
     pub pair: PairParams,
     /// Law options.
     pub options: LawOptions,
-    /// Tangential history before the step, m.
-    pub history: Vec3,
+    /// History before the step.
+    pub history: ContactHistory,
 }
 
 /// What the WGSL law returned for one case.
@@ -43,8 +43,8 @@ pub struct LawResult {
     pub force: Vec3,
     /// Rolling torque on body 1, N m.
     pub rolling: Vec3,
-    /// Updated tangential history, m.
-    pub history: Vec3,
+    /// Updated history.
+    pub history: ContactHistory,
 }
 
 /// Evaluate the WGSL law on every case (one dispatch, one readback).
@@ -59,7 +59,7 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
         grid_x: grid.0,
         _pad: [0; 2],
     };
-    let mut data: Vec<Vec4> = Vec::with_capacity(7 * cases.len());
+    let mut data: Vec<Vec4> = Vec::with_capacity(8 * cases.len());
     for c in cases {
         let i = &c.input;
         let r2 = if i.radius2.is_finite() {
@@ -73,6 +73,7 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
         data.push(Vec4::new(i.lever1, i.radius1, r2, i.dt));
         data.push(
             c.history
+                .tangential
                 .extend(if c.options.rolling_torsion { 1.0 } else { 0.0 }),
         );
         data.push(Vec4::new(
@@ -90,6 +91,10 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
             },
             if c.options.clamp_attractive { 1.0 } else { 0.0 },
         ));
+        data.push(c.history.rolling.extend(match c.options.rolling_model {
+            RollingModel::ConstantDirectionalTorque => 0.0,
+            RollingModel::ElasticPlasticSpringDashpot => 1.0,
+        }));
     }
     let pipeline = compute_pipeline(device, "law_table", "main", None);
     let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
@@ -104,7 +109,7 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
     });
     let output = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("law_table.results"),
-        size: (3 * cases.len() * std::mem::size_of::<Vec4>()) as u64,
+        size: (4 * cases.len() * std::mem::size_of::<Vec4>()) as u64,
         usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
         mapped_at_creation: false,
     });
@@ -139,12 +144,15 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
         pass.dispatch_workgroups(grid.0, grid.1, 1);
     }
     ctx.queue.submit([enc.finish()]);
-    let out = super::read_buffer::<Vec4>(ctx, &output, 3 * cases.len());
-    out.chunks(3)
+    let out = super::read_buffer::<Vec4>(ctx, &output, 4 * cases.len());
+    out.chunks(4)
         .map(|r| LawResult {
             force: r[0].truncate(),
             rolling: r[1].truncate(),
-            history: r[2].truncate(),
+            history: ContactHistory {
+                tangential: r[2].truncate(),
+                rolling: r[3].truncate(),
+            },
         })
         .collect()
 }

@@ -135,6 +135,7 @@ pub fn free_fall(ctx: &GpuContext, n: usize, steps: u32, dt: f32, seed: u64) -> 
 
 use crate::config::Config;
 use crate::gpu::dem::{Capacity, DemBatch, DemPipelines};
+use crate::physics::contact::ContactHistory;
 use crate::state::World;
 use glam::{Quat, Vec3};
 
@@ -445,23 +446,27 @@ impl PourRun<'_> {
         }
         checks.extend(sc);
         let gh = batch.read_history(0);
-        let ch: Vec<((u32, u32), Vec3)> = {
+        let ch: Vec<((u32, u32), ContactHistory)> = {
             let mut v: Vec<_> = cpu
                 .history
                 .iter()
-                .filter(|(_, v)| **v != Vec3::ZERO)
+                .filter(|(_, v)| !v.is_zero())
                 .map(|(k, v)| (*k, *v))
                 .collect();
             v.sort_by_key(|e| e.0);
             v
         };
-        let gmap: std::collections::HashMap<(u32, u32), Vec3> = gh.iter().cloned().collect();
+        let gmap: std::collections::HashMap<(u32, u32), ContactHistory> =
+            gh.iter().cloned().collect();
         let (mut hmax, mut hscale, mut unmatched) = (0.0f64, 0.0f64, 0usize);
+        let (mut rmax, mut rscale) = (0.0f64, 0.0f64);
         for (k, v) in &ch {
             match gmap.get(k) {
                 Some(gv) => {
-                    hmax = hmax.max(f64::from((*gv - *v).length()));
-                    hscale = hscale.max(f64::from(v.length()));
+                    hmax = hmax.max(f64::from((gv.tangential - v.tangential).length()));
+                    hscale = hscale.max(f64::from(v.tangential.length()));
+                    rmax = rmax.max(f64::from((gv.rolling - v.rolling).length()));
+                    rscale = rscale.max(f64::from(v.rolling.length()));
                 }
                 None => unmatched += 1,
             }
@@ -475,6 +480,16 @@ impl PourRun<'_> {
             1e-4 * hscale,
             "1e-4 of the largest spring: a spring at the Coulomb limit is rescaled by F_n, which carries the load tolerance, and the spring of a sliding contact is sensitive to it",
         ));
+        if self.w0.options.rolling_model == crate::config::RollingModel::ElasticPlasticSpringDashpot
+        {
+            checks.push(check(
+                "one step: rolling spring history (N m)",
+                rmax,
+                rscale,
+                1e-4 * rscale,
+                "1e-4 of the largest rolling spring: a spring at full mobilisation is rescaled by F_n, which carries the load tolerance (as the tangential springs)",
+            ));
+        }
         checks.push(check(
             "one step: contacts with a spring on one side only (count)",
             (unmatched + missing) as f64,
@@ -545,7 +560,8 @@ impl PourRun<'_> {
             "1 % of the contacts: a contact whose overlap is within the trajectory deviation of zero may exist on one side only",
         ));
         let gh = batch.read_history(0);
-        let gmap: std::collections::HashMap<(u32, u32), Vec3> = gh.iter().cloned().collect();
+        let gmap: std::collections::HashMap<(u32, u32), Vec3> =
+            gh.iter().map(|(k, v)| (*k, v.tangential)).collect();
         let base_dx = cpu_b
             .bodies
             .iter()
@@ -555,7 +571,12 @@ impl PourRun<'_> {
         let base_dh = cpu
             .history
             .iter()
-            .filter_map(|(k, v)| cpu_b.history.get(k).map(|u| f64::from((*u - *v).length())))
+            .filter_map(|(k, v)| {
+                cpu_b
+                    .history
+                    .get(k)
+                    .map(|u| f64::from((u.tangential - v.tangential).length()))
+            })
             .fold(0.0f64, f64::max);
         log::info!(
             "chaos baseline (CPU vs CPU perturbed by one rounding): position {base_dx:.3e} m, spring {base_dh:.3e} m"
@@ -563,9 +584,14 @@ impl PourRun<'_> {
         let mut devs = Vec::new();
         let mut hscale = 0.0f64;
         let mut worst = (0.0f64, String::new());
-        for (k, v) in cpu.history.iter().filter(|(_, v)| **v != Vec3::ZERO) {
+        for (k, v) in cpu
+            .history
+            .iter()
+            .map(|(k, v)| (k, v.tangential))
+            .filter(|(_, v)| *v != Vec3::ZERO)
+        {
             if let Some(gv) = gmap.get(k) {
-                let d = f64::from((*gv - *v).length());
+                let d = f64::from((*gv - v).length());
                 if d > worst.0 {
                     worst = (d, format!("{k:?}: gpu {gv:?} cpu {v:?}"));
                 }

@@ -1,5 +1,6 @@
-//! The contact law: EDEM's Hertz-Mindlin (no slip) with Coulomb friction and the constant
-//! directional torque (CDT) rolling friction.
+//! The contact law: EDEM's Hertz-Mindlin (no slip) with Coulomb friction, and rolling
+//! friction as the constant directional torque (CDT, EDEM's standard) or the
+//! elastic-plastic spring-dashpot law (EPSD, type C).
 //!
 //! Source: EDEM 2.x-2023 Theory Reference Guide, "Hertz-Mindlin (no slip) contact model"
 //! and "Rolling friction"; Tsuji, Tanaka & Ishida (1992) for the damping form;
@@ -20,6 +21,15 @@
 //! - rolling (CDT): tau = -mu_r F_n R_i w_hat, w_hat the unit relative angular velocity,
 //!   R_i the distance from the body's centre of mass to the contact point (EDEM), or
 //!   R1 R2 / (R1 + R2) as an option.
+//! - rolling (EPSD, `effects.rolling_friction.model = "elastic_plastic_spring_dashpot"`;
+//!   Ai, Chen, Rotter & Ooi (2011), "Assessment of rolling resistance models in discrete
+//!   element simulations", model type C; the form of LIGGGHTS 3.8's `rolling_model epsd2`,
+//!   which has no rolling dashpot): a rolling spring whose torque is the contact's history,
+//!   M <- M - k_r w_r dt with k_r = S_t R_r^2 (S_t the tangential stiffness above, R_r the
+//!   rolling radius), capped at |M| <= mu_r |F_n| R_r (full mobilisation, where the law
+//!   turns into the CDT torque). w_r is the relative rotation, less its normal (torsion)
+//!   part when `torsion` is off. A resting contact holds a steady torque instead of the
+//!   CDT's full torque reversing with the sign of a tiny rotation at every step.
 //! - cohesion (effect `cohesion`, simplified JKR: EDEM Theory Reference Guide, "Linear
 //!   Cohesion"): an attractive normal force F_c = k A, k the cohesion energy density
 //!   (J/m^3) and A = pi a^2 = pi R* delta the Hertz contact area (a^2 = R* delta). It is
@@ -33,7 +43,7 @@
 //! caller applies -force and the opposite rolling torque to body 2, and the lever-arm
 //! torques to both.
 
-use crate::config::{PairCoefficients, RollingRadius};
+use crate::config::{PairCoefficients, RollingModel, RollingRadius};
 use glam::Vec3;
 
 /// Damping ratio from the coefficient of restitution, EDEM/Tsuji form:
@@ -100,6 +110,8 @@ impl PairParams {
 /// Options of the law that change the answer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LawOptions {
+    /// The rolling friction law.
+    pub rolling_model: RollingModel,
     /// Which radius the rolling torque uses.
     pub rolling_radius: RollingRadius,
     /// Keep the rolling torque's component along the normal (EDEM); `false` removes it
@@ -134,6 +146,36 @@ pub struct ContactInput {
     pub dt: f32,
 }
 
+/// What a contact remembers from one step to the next (zero: a new contact).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContactHistory {
+    /// Accumulated tangential displacement delta_t, m.
+    pub tangential: Vec3,
+    /// The rolling spring's torque on body 1 (EPSD; zero under CDT), N m.
+    pub rolling: Vec3,
+}
+
+impl ContactHistory {
+    /// No memory: a contact that has just begun.
+    pub const ZERO: ContactHistory = ContactHistory {
+        tangential: Vec3::ZERO,
+        rolling: Vec3::ZERO,
+    };
+
+    /// A history with only a tangential displacement (m), as under CDT.
+    pub fn tangential(t: Vec3) -> ContactHistory {
+        ContactHistory {
+            tangential: t,
+            rolling: Vec3::ZERO,
+        }
+    }
+
+    /// True when the contact remembers nothing (it need not be stored).
+    pub fn is_zero(&self) -> bool {
+        self.tangential == Vec3::ZERO && self.rolling == Vec3::ZERO
+    }
+}
+
 /// What a contact law writes.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct ContactOutput {
@@ -145,13 +187,14 @@ pub struct ContactOutput {
     pub normal_force: f32,
 }
 
-/// Hertz-Mindlin (no slip) + CDT rolling friction + linear (simplified JKR) cohesion. `history` is the tangential
-/// displacement delta_t (m), read and updated.
+/// Hertz-Mindlin (no slip) + rolling friction (CDT or EPSD) + linear (simplified JKR)
+/// cohesion. `history` (the tangential displacement, and the rolling spring's torque under
+/// EPSD) is read and updated.
 pub fn hertz_mindlin(
     inp: &ContactInput,
     p: &PairParams,
     opt: &LawOptions,
-    history: &mut Vec3,
+    history: &mut ContactHistory,
 ) -> ContactOutput {
     let n = inp.normal;
     let sqrt_rd = (inp.r_eff * inp.overlap).sqrt();
@@ -169,7 +212,8 @@ pub fn hertz_mindlin(
     }
     // Tangential: rotate the history into the current tangent plane, advance, cap.
     let v_t = inp.v_rel - v_n * n;
-    let mut dt_hist = *history - history.dot(n) * n;
+    let old = history.tangential;
+    let mut dt_hist = old - old.dot(n) * n;
     dt_hist += v_t * inp.dt;
     let s_t = 8.0 * p.g_star * sqrt_rd;
     let ft_spring = -s_t * dt_hist;
@@ -193,24 +237,48 @@ pub fn hertz_mindlin(
             dt_hist = dt_hist.normalize_or_zero() * lim;
         }
     }
-    *history = dt_hist;
-    // Rolling friction: constant directional torque against the relative rotation.
+    history.tangential = dt_hist;
+    let r = match opt.rolling_radius {
+        RollingRadius::ContactDistance => inp.lever1,
+        RollingRadius::EffectiveRadius => {
+            if inp.radius2.is_finite() {
+                inp.radius1 * inp.radius2 / (inp.radius1 + inp.radius2)
+            } else {
+                inp.radius1
+            }
+        }
+    };
     let mut rolling_torque = Vec3::ZERO;
-    let w = inp.w_rel.length();
-    if p.mu_r > 0.0 && w > 1e-12 {
-        let r = match opt.rolling_radius {
-            RollingRadius::ContactDistance => inp.lever1,
-            RollingRadius::EffectiveRadius => {
-                if inp.radius2.is_finite() {
-                    inp.radius1 * inp.radius2 / (inp.radius1 + inp.radius2)
-                } else {
-                    inp.radius1
+    match opt.rolling_model {
+        RollingModel::ConstantDirectionalTorque => {
+            // A constant torque against the relative rotation; no rolling memory.
+            history.rolling = Vec3::ZERO;
+            let w = inp.w_rel.length();
+            if p.mu_r > 0.0 && w > 1e-12 {
+                rolling_torque = -p.mu_r * f_n.abs() * r * (inp.w_rel / w);
+                if !opt.rolling_torsion {
+                    rolling_torque -= rolling_torque.dot(n) * n;
                 }
             }
-        };
-        rolling_torque = -p.mu_r * f_n.abs() * r * (inp.w_rel / w);
-        if !opt.rolling_torsion {
-            rolling_torque -= rolling_torque.dot(n) * n;
+        }
+        RollingModel::ElasticPlasticSpringDashpot => {
+            // A rolling spring k_r = S_t R_r^2 loaded by the relative rotation, capped at
+            // full mobilisation mu_r |F_n| R_r (no cap above zero: rolling friction off).
+            if p.mu_r > 0.0 {
+                let mut w_r = inp.w_rel;
+                if !opt.rolling_torsion {
+                    w_r -= w_r.dot(n) * n;
+                }
+                let k_r = s_t * r * r;
+                let mut m = history.rolling - k_r * inp.dt * w_r;
+                let m_max = p.mu_r * f_n.abs() * r;
+                let m_len = m.length();
+                if m_len > m_max {
+                    m *= m_max / m_len;
+                }
+                rolling_torque = m;
+            }
+            history.rolling = rolling_torque;
         }
     }
     // Cohesion: attraction k pi R* delta along -n, after the friction and rolling limits.
@@ -262,6 +330,7 @@ mod tests {
     fn cohesion_subtracts_k_times_the_hertz_contact_area() {
         let (p, inp) = (pair(0.0), resting(Vec3::ZERO));
         let opt = LawOptions {
+            rolling_model: RollingModel::ConstantDirectionalTorque,
             rolling_radius: RollingRadius::ContactDistance,
             rolling_torsion: true,
             clamp_attractive: false,
@@ -269,7 +338,7 @@ mod tests {
         let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f64).sqrt() * (2.0e-4f64).powf(1.5);
         let k = 8000.0;
         let attraction = k * std::f64::consts::PI * 1.2e-3 * 2.0e-4;
-        let (mut h1, mut h2) = (Vec3::ZERO, Vec3::ZERO);
+        let (mut h1, mut h2) = (ContactHistory::ZERO, ContactHistory::ZERO);
         let plain = hertz_mindlin(&inp, &p, &opt, &mut h1);
         let moist = hertz_mindlin(&inp, &p.with_cohesion(k), &opt, &mut h2);
         assert!((f64::from(plain.normal_force) - hertz).abs() < 1e-5 * hertz);
@@ -291,11 +360,12 @@ mod tests {
         let (p, inp) = (pair(0.4), resting(Vec3::new(3.0, 0.0, 4.0)));
         let law = |torsion: bool| {
             let opt = LawOptions {
+                rolling_model: RollingModel::ConstantDirectionalTorque,
                 rolling_radius: RollingRadius::ContactDistance,
                 rolling_torsion: torsion,
                 clamp_attractive: false,
             };
-            let mut history = Vec3::ZERO;
+            let mut history = ContactHistory::ZERO;
             hertz_mindlin(&inp, &p, &opt, &mut history)
         };
         let (with, without) = (law(true), law(false));
@@ -304,5 +374,68 @@ mod tests {
         let tol = 1e-5 * m;
         assert!((with.rolling_torque - Vec3::new(-0.6 * m, 0.0, -0.8 * m)).length() < tol);
         assert!((without.rolling_torque - Vec3::new(-0.6 * m, 0.0, 0.0)).length() < tol);
+    }
+
+    /// EPSD against its closed forms: from no history, one step loads the rolling spring
+    /// by -k_r w dt with k_r = S_t R^2 = 8 G* sqrt(R* delta) R^2 (well below the cap); a
+    /// spring loaded beyond the cap comes back at mu_r |F_n| R along its own direction;
+    /// torsion off drops the increment's normal part only; CDT keeps no rolling memory.
+    #[test]
+    fn epsd_loads_a_rolling_spring_and_caps_it_at_full_mobilisation() {
+        let p = pair(0.4);
+        let opt = |model, torsion| LawOptions {
+            rolling_model: model,
+            rolling_radius: RollingRadius::ContactDistance,
+            rolling_torsion: torsion,
+            clamp_attractive: false,
+        };
+        let epsd = RollingModel::ElasticPlasticSpringDashpot;
+        let w = Vec3::new(0.3, 0.0, 0.4);
+        let inp = resting(w);
+        let (r, sqrt_rd) = (2.3e-3f64, (1.2e-3f64 * 2.0e-4).sqrt());
+        let k_r = 8.0 * 0.9e6 * sqrt_rd * r * r;
+        let hertz = 4.0 / 3.0 * 2.4e6 * sqrt_rd * 2.0e-4;
+        let cap = 0.4 * hertz * r;
+        // One step from rest: -k_r w dt, 1e-5 of the cap-free value (f32 rounding).
+        let mut h = ContactHistory::ZERO;
+        let out = hertz_mindlin(&inp, &p, &opt(epsd, true), &mut h);
+        let want = -k_r * 1e-5 * w.as_dvec3();
+        assert!(
+            want.length() < 1e-3 * cap,
+            "the test case must stay below the cap"
+        );
+        assert!((out.rolling_torque.as_dvec3() - want).length() < 1e-5 * want.length());
+        assert_eq!(h.rolling, out.rolling_torque);
+        // Torsion off: the increment loses its normal (z) part.
+        let mut h = ContactHistory::ZERO;
+        let out = hertz_mindlin(&inp, &p, &opt(epsd, false), &mut h);
+        let want = -k_r * 1e-5 * glam::DVec3::new(0.3, 0.0, 0.0);
+        assert!((out.rolling_torque.as_dvec3() - want).length() < 1e-5 * want.length());
+        // Beyond the cap: scaled back onto it, direction kept.
+        let big = Vec3::new(3.0, -4.0, 0.0) * (10.0 * cap as f32);
+        let mut h = ContactHistory {
+            tangential: Vec3::ZERO,
+            rolling: big,
+        };
+        let out = hertz_mindlin(&resting(Vec3::ZERO), &p, &opt(epsd, true), &mut h);
+        let got = out.rolling_torque.as_dvec3();
+        assert!(
+            (got.length() - cap).abs() < 1e-5 * cap,
+            "{} vs {cap}",
+            got.length()
+        );
+        assert!(got.normalize().dot(big.as_dvec3().normalize()) > 1.0 - 1e-6);
+        // CDT clears any rolling memory.
+        let mut h = ContactHistory {
+            tangential: Vec3::ZERO,
+            rolling: big,
+        };
+        hertz_mindlin(
+            &inp,
+            &p,
+            &opt(RollingModel::ConstantDirectionalTorque, true),
+            &mut h,
+        );
+        assert_eq!(h.rolling, Vec3::ZERO);
     }
 }

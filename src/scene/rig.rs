@@ -204,6 +204,7 @@ fn contact_laws(s: &crate::config::SceneFile) -> (PairParams, PairParams, LawOpt
         0.0
     });
     let opt = LawOptions {
+        rolling_model: s.effects.rolling_friction.model,
         rolling_radius: s.effects.rolling_friction.radius,
         rolling_torsion: s.effects.rolling_friction.torsion,
         clamp_attractive: s.contact.clamp_attractive_normal_force,

@@ -97,6 +97,8 @@ impl Buffers {
             }))
         };
         let cap = NBR_CAP as usize;
+        // Tangential springs, and rolling springs (EPSD) after them where some world uses EPSD.
+        let halves = if params.roll_springs > 0 { 2 } else { 1 };
         let bufs = Buffers {
             params: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("params"),
@@ -117,10 +119,10 @@ impl Buffers {
             nbr: make("nbr", ns * cap * 4)?,
             nbr_count: make("nbr_count", ns * 4)?,
             springs: [
-                make("springs", ns * SPRING_CAP as usize * 16)?,
-                make("springs", ns * SPRING_CAP as usize * 16)?,
+                make("springs", ns * SPRING_CAP as usize * 16 * halves)?,
+                make("springs", ns * SPRING_CAP as usize * 16 * halves)?,
             ],
-            wall_hist: make("wall_hist", ns * WALL_SLOTS as usize * 12)?,
+            wall_hist: make("wall_hist", ns * WALL_SLOTS as usize * 12 * halves)?,
             cell_count: make("cell_count", nb * 4)?,
             cell_slots: make("cell_slots", nb * CELL_CAP as usize * 4)?,
             world_flags: make("world_flags", n_worlds * 8)?,

@@ -31,6 +31,11 @@ pub const STORAGE_BUFFERS: u32 = 22;
 /// An invocation of a per-sphere or per-clump stage with no slot (beyond the live lists).
 /// WGSL twin: `NO_SLOT`.
 pub const NO_SLOT: u32 = u32::MAX;
+/// Rolling laws in `WorldParams::rolling_model`. WGSL twins: `ROLLING_CDT`, `ROLLING_EPSD`
+/// in `shaders/shared/contact.wgsl`.
+pub const ROLLING_CDT: u32 = 0;
+/// See [`ROLLING_CDT`].
+pub const ROLLING_EPSD: u32 = 1;
 /// Start time standing for "never" (a finite number: shader compilers may assume no inf).
 pub const NEVER: f32 = 1.0e30;
 
@@ -89,8 +94,13 @@ pub struct SimParams {
     pub cell_size: f32,
     /// Verlet skin, m.
     pub skin: f32,
-    /// Padding.
-    pub _pad1: [f32; 2],
+    /// Where the rolling springs (EPSD) start in each spring table, in vec4 entries: the
+    /// tables hold `n_spheres * SPRING_CAP` tangential springs (partner id in w) and, when
+    /// some world uses EPSD, as many rolling springs after them at the same index plus this
+    /// offset. 0 when no world uses EPSD (the tables then hold no rolling half).
+    pub roll_springs: u32,
+    /// The same for the wall history, in f32 entries of `wall_hist`.
+    pub roll_walls: u32,
 }
 
 /// A wall in the shader's encoding. WGSL twin: `Wall`.
@@ -129,6 +139,10 @@ pub struct WorldParams {
     pub table_mask: u32,
     /// 1: the rolling torque keeps its normal (torsion) part (EDEM); 0: removed (LIGGGHTS).
     pub rolling_torsion: u32,
+    /// Rolling law: [`ROLLING_CDT`] or [`ROLLING_EPSD`].
+    pub rolling_model: u32,
+    /// Padding to 16 bytes.
+    pub _pad: [u32; 3],
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
     /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).

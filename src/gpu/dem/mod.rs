@@ -235,6 +235,10 @@ impl<'a> DemBatch<'a> {
             ns += cap.spheres;
             nb += table;
         }
+        // The rolling halves of the spring tables exist only where some world needs them.
+        let rolling_springs = worlds.iter().any(|w| {
+            w.options.rolling_model == crate::config::RollingModel::ElasticPlasticSpringDashpot
+        });
         let (sgx, sgy) = grid(ctx, ns);
         let (cgx, cgy) = grid(ctx, nc);
         let (bgx, bgy) = grid(ctx, nb);
@@ -253,7 +257,16 @@ impl<'a> DemBatch<'a> {
             n_live_clumps: 0,
             cell_size: 2.0 * max_radius + skin,
             skin,
-            _pad1: [0.0; 2],
+            roll_springs: if rolling_springs {
+                (ns * SPRING_CAP as usize) as u32
+            } else {
+                0
+            },
+            roll_walls: if rolling_springs {
+                (ns * WALL_SLOTS as usize * 3) as u32
+            } else {
+                0
+            },
         };
         let (bufs, bg0, bg1) = Buffers::new(ctx, pipes, &params, worlds.len(), nc, ns, nb)?;
         let n = worlds.len();

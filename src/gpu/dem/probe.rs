@@ -2,6 +2,7 @@
 //! run the list stages alone, read or write buckets and lists.
 
 use super::*;
+use crate::physics::contact::ContactHistory;
 
 impl DemBatch<'_> {
     /// Mark every world as rebuilding this step (`on`), or none, without a `dem_tick`: for
@@ -15,7 +16,7 @@ impl DemBatch<'_> {
             .write_buffer(&self.bufs.world_flags, 0, bytemuck::cast_slice(&flags));
     }
 
-    /// Upload the mirrors, then load world `wi`'s tangential history from a CPU-reference
+    /// Upload the mirrors, then load world `wi`'s contact history from a CPU-reference
     /// map (`World::history` keys) into the spring tables, so a GPU step can start from a
     /// CPU state with loaded springs (the neighbour lists are rebuilt at the next step).
     /// Returns how many pair entries will be dropped there because their spheres are
@@ -24,7 +25,7 @@ impl DemBatch<'_> {
     pub fn load_history(
         &mut self,
         wi: usize,
-        history: &crate::state::IntMap<(u32, u32), Vec3>,
+        history: &crate::state::IntMap<(u32, u32), ContactHistory>,
     ) -> Result<usize, DemError> {
         self.push()?;
         let slot = self.slots[wi];
@@ -33,8 +34,9 @@ impl DemBatch<'_> {
         let ns = spheres.len();
         let cap = SPRING_CAP as usize;
         let ws = WALL_SLOTS as usize;
-        let mut tables: Vec<Vec<(u32, Vec3)>> = vec![Vec::new(); ns];
+        let mut tables: Vec<Vec<(u32, ContactHistory)>> = vec![Vec::new(); ns];
         let mut wall_hist = vec![0.0f32; ns * ws * 3];
+        let mut wall_roll = vec![0.0f32; ns * ws * 3];
         let mut masks = vec![[0u32; 4]; ns];
         let mut slot_of_wall = Vec::new();
         let mut s0 = 0usize;
@@ -45,7 +47,7 @@ impl DemBatch<'_> {
         let skin = self.params.skin;
         let mut missing = 0;
         for (&(a, b), v) in history {
-            if *v == Vec3::ZERO {
+            if v.is_zero() {
                 continue;
             }
             let a = a as usize;
@@ -53,7 +55,9 @@ impl DemBatch<'_> {
                 let wk = ((b - crate::state::WALL_KEY) / 8) as usize;
                 let f = ((b - crate::state::WALL_KEY) % 8) as usize;
                 let s = slot_of_wall[wk] + f;
-                wall_hist[(a * ws + s) * 3..(a * ws + s) * 3 + 3].copy_from_slice(&v.to_array());
+                let k = (a * ws + s) * 3;
+                wall_hist[k..k + 3].copy_from_slice(&v.tangential.to_array());
+                wall_roll[k..k + 3].copy_from_slice(&v.rolling.to_array());
                 masks[a][2] |= 1 << s;
                 continue;
             }
@@ -68,6 +72,7 @@ impl DemBatch<'_> {
             tables[b].push(((slot.sphere_base + a) as u32, *v));
         }
         let mut sp = vec![[0.0f32; 4]; ns * cap];
+        let mut roll = vec![[0.0f32; 4]; ns * cap];
         for (i, t) in tables.iter_mut().enumerate() {
             if t.len() > cap {
                 return Err(DemError::Overflow {
@@ -80,7 +85,9 @@ impl DemBatch<'_> {
             // Any order serves (the shader searches a table); ascending keeps it unique.
             t.sort_by_key(|e| e.0);
             for (k, (j, v)) in t.iter().enumerate() {
-                sp[i * cap + k] = [v.x, v.y, v.z, *j as f32];
+                let (h, r) = (v.tangential, v.rolling);
+                sp[i * cap + k] = [h.x, h.y, h.z, *j as f32];
+                roll[i * cap + k] = [r.x, r.y, r.z, 0.0];
             }
             masks[i][0] = t.len() as u32;
         }
@@ -95,6 +102,28 @@ impl DemBatch<'_> {
             (slot.sphere_base * ws * 12) as u64,
             bytemuck::cast_slice(&wall_hist),
         );
+        if self.params.roll_springs > 0 {
+            q.write_buffer(
+                &self.bufs.springs[self.cur],
+                ((self.params.roll_springs as usize + slot.sphere_base * cap) * 16) as u64,
+                bytemuck::cast_slice(&roll),
+            );
+            q.write_buffer(
+                &self.bufs.wall_hist,
+                ((self.params.roll_walls as usize + slot.sphere_base * ws * 3) * 4) as u64,
+                bytemuck::cast_slice(&wall_roll),
+            );
+        } else if tables
+            .iter()
+            .flatten()
+            .any(|(_, v)| v.rolling != Vec3::ZERO)
+            || wall_roll.iter().any(|x| *x != 0.0)
+        {
+            return Err(DemError::World {
+                world: wi,
+                message: "its history holds rolling springs (EPSD), but no world of the batch uses EPSD, so the spring tables have no rolling half".into(),
+            });
+        }
         q.write_buffer(
             &self.bufs.sphere_aux,
             (slot.sphere_base * 16) as u64,
@@ -250,25 +279,26 @@ impl DemBatch<'_> {
     /// displacement m), as many per sphere as its count word says: from the table the
     /// next step reads (`written` false: the last step's springs) or the one `dem_forces`
     /// writes (`written` true: after [`run_stage`](Self::run_stage)`("dem_forces")`).
-    pub fn read_springs(&self, wi: usize, written: bool) -> Vec<Vec<(u32, Vec3)>> {
+    pub fn read_springs(&self, wi: usize, written: bool) -> Vec<Vec<(u32, ContactHistory)>> {
         let slot = self.slots[wi];
         let ns = self.worlds[wi].sphere_count();
         let cap = SPRING_CAP as usize;
         let table = if written { 1 - self.cur } else { self.cur };
-        let sp = self.read_range::<[f32; 4]>(
-            &self.bufs.springs[table],
-            slot.sphere_base * cap,
-            ns * cap,
-        );
+        let (sp, roll) = self.read_spring_table(table, wi);
         let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         (0..ns)
             .map(|i| {
-                sp[i * cap..i * cap + (aux[i][0] as usize).min(cap)]
+                let n = (aux[i][0] as usize).min(cap);
+                sp[i * cap..i * cap + n]
                     .iter()
-                    .map(|e| {
+                    .zip(&roll[i * cap..i * cap + n])
+                    .map(|(e, r)| {
                         (
                             e[3] as u32 - slot.sphere_base as u32,
-                            Vec3::new(e[0], e[1], e[2]),
+                            ContactHistory {
+                                tangential: Vec3::new(e[0], e[1], e[2]),
+                                rolling: Vec3::new(r[0], r[1], r[2]),
+                            },
                         )
                     })
                     .collect()
@@ -276,24 +306,27 @@ impl DemBatch<'_> {
             .collect()
     }
 
-    /// The wall-face springs of world `wi`'s spheres by history slot (m; zero where the
+    /// The wall-face springs of world `wi`'s spheres by history slot (zero where the
     /// sphere's mask says no spring is loaded).
-    pub fn read_wall_springs(&self, wi: usize) -> Vec<Vec<Vec3>> {
+    pub fn read_wall_springs(&self, wi: usize) -> Vec<Vec<ContactHistory>> {
         let slot = self.slots[wi];
         let ns = self.worlds[wi].sphere_count();
         let ws = WALL_SLOTS as usize;
         let used: usize = self.worlds[wi].walls.iter().map(|w| w.faces()).sum();
-        let wh =
-            self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
+        let (wh, wr) = self.read_wall_table(wi);
         let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         (0..ns)
             .map(|i| {
                 (0..used)
                     .map(|s| {
                         if (aux[i][2] >> s) & 1 == 1 {
-                            Vec3::from_slice(&wh[(i * ws + s) * 3..(i * ws + s) * 3 + 3])
+                            let k = (i * ws + s) * 3;
+                            ContactHistory {
+                                tangential: Vec3::from_slice(&wh[k..k + 3]),
+                                rolling: Vec3::from_slice(&wr[k..k + 3]),
+                            }
                         } else {
-                            Vec3::ZERO
+                            ContactHistory::ZERO
                         }
                     })
                     .collect()

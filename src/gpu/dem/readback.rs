@@ -2,6 +2,7 @@
 //! springs for the parity checks.
 
 use super::*;
+use crate::physics::contact::ContactHistory;
 use bytemuck::Pod;
 use glam::Quat;
 
@@ -148,26 +149,28 @@ impl DemBatch<'_> {
     /// (sphere a, sphere b), a < b, world-local sphere ids; walls as
     /// (sphere, WALL_KEY + wall * 8 + face). Only non-zero entries. Pairs are read from
     /// sphere a's spring table (sphere b holds the same spring).
-    pub fn read_history(&self, wi: usize) -> Vec<((u32, u32), Vec3)> {
+    pub fn read_history(&self, wi: usize) -> Vec<((u32, u32), ContactHistory)> {
         let slot = self.slots[wi];
         let w = &self.worlds[wi];
         let ns = w.sphere_count();
         let cap = SPRING_CAP as usize;
-        let sp = self.read_range::<[f32; 4]>(
-            &self.bufs.springs[self.cur],
-            slot.sphere_base * cap,
-            ns * cap,
-        );
+        let (sp, roll) = self.read_spring_table(self.cur, wi);
         let aux = self.read_range::<[u32; 4]>(&self.bufs.sphere_aux, slot.sphere_base, ns);
         let ws = WALL_SLOTS as usize;
-        let wh =
-            self.read_range::<f32>(&self.bufs.wall_hist, slot.sphere_base * ws * 3, ns * ws * 3);
+        let (wh, wr) = self.read_wall_table(wi);
         let mut out = Vec::new();
         for i in 0..ns {
-            for e in &sp[i * cap..i * cap + (aux[i][0] as usize).min(cap)] {
+            let n = (aux[i][0] as usize).min(cap);
+            for (e, r) in sp[i * cap..i * cap + n]
+                .iter()
+                .zip(&roll[i * cap..i * cap + n])
+            {
                 let j = e[3] as usize - slot.sphere_base;
-                let v = Vec3::new(e[0], e[1], e[2]);
-                if i < j && v != Vec3::ZERO {
+                let v = ContactHistory {
+                    tangential: Vec3::new(e[0], e[1], e[2]),
+                    rolling: Vec3::new(r[0], r[1], r[2]),
+                };
+                if i < j && !v.is_zero() {
                     out.push(((i as u32, j as u32), v));
                 }
             }
@@ -176,9 +179,12 @@ impl DemBatch<'_> {
                 let faces = wall.faces();
                 for f in 0..faces {
                     let k = (i * ws + s0 + f) * 3;
-                    let v = Vec3::from_slice(&wh[k..k + 3]);
+                    let v = ContactHistory {
+                        tangential: Vec3::from_slice(&wh[k..k + 3]),
+                        rolling: Vec3::from_slice(&wr[k..k + 3]),
+                    };
                     let loaded = (aux[i][2] >> (s0 + f)) & 1 == 1;
-                    if loaded && v != Vec3::ZERO {
+                    if loaded && !v.is_zero() {
                         out.push((
                             (i as u32, crate::state::WALL_KEY + wk as u32 * 8 + f as u32),
                             v,
@@ -190,6 +196,47 @@ impl DemBatch<'_> {
         }
         out.sort_by_key(|e| e.0);
         out
+    }
+
+    /// World `wi`'s part of spring table `table`: the tangential entries (partner id in
+    /// w) and the rolling ones at the same index (zero where no world uses EPSD).
+    pub(super) fn read_spring_table(
+        &self,
+        table: usize,
+        wi: usize,
+    ) -> (Vec<[f32; 4]>, Vec<[f32; 4]>) {
+        let slot = self.slots[wi];
+        let cap = SPRING_CAP as usize;
+        let n = self.worlds[wi].sphere_count() * cap;
+        let first = slot.sphere_base * cap;
+        let buf = &self.bufs.springs[table];
+        let sp = self.read_range::<[f32; 4]>(buf, first, n);
+        let roll = if self.params.roll_springs > 0 {
+            self.read_range::<[f32; 4]>(buf, self.params.roll_springs as usize + first, n)
+        } else {
+            vec![[0.0; 4]; n]
+        };
+        (sp, roll)
+    }
+
+    /// World `wi`'s part of the wall history: tangential and rolling (zero where no world
+    /// uses EPSD), 3 floats per slot.
+    pub(super) fn read_wall_table(&self, wi: usize) -> (Vec<f32>, Vec<f32>) {
+        let slot = self.slots[wi];
+        let ws = WALL_SLOTS as usize;
+        let n = self.worlds[wi].sphere_count() * ws * 3;
+        let first = slot.sphere_base * ws * 3;
+        let wh = self.read_range::<f32>(&self.bufs.wall_hist, first, n);
+        let wr = if self.params.roll_springs > 0 {
+            self.read_range::<f32>(
+                &self.bufs.wall_hist,
+                self.params.roll_walls as usize + first,
+                n,
+            )
+        } else {
+            vec![0.0; n]
+        };
+        (wh, wr)
     }
 
     pub(super) fn read_range<T: Pod>(

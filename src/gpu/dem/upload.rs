@@ -1,7 +1,7 @@
 //! Host to GPU: what the host changed in the mirrors since the last upload.
 
 use super::*;
-use crate::config::RollingRadius;
+use crate::config::{RollingModel, RollingRadius};
 
 fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, String> {
     let (walls, n_walls) = encode_walls(&w.walls)?;
@@ -20,6 +20,11 @@ fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, Str
         table_base: slot.table_base,
         table_mask: slot.table_mask,
         rolling_torsion: u32::from(w.options.rolling_torsion),
+        rolling_model: match w.options.rolling_model {
+            RollingModel::ConstantDirectionalTorque => ROLLING_CDT,
+            RollingModel::ElasticPlasticSpringDashpot => ROLLING_EPSD,
+        },
+        _pad: [0; 3],
         seed_seed: pair(&w.seed_seed),
         seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),

@@ -264,13 +264,17 @@ impl World {
     /// weights, and it reverses with the spin, so each step jolts the seeds' spins by
     /// torque dt / inertia. Measured on the 30-seed rig (tests/data/tiny_calibration.toml)
     /// at k = 2e5 J/m^3: 3 of 3 runs blew up at 0.4 Rayleigh times (0 of 3 with rolling
-    /// friction off), 0 of 4 at 0.2; at 3e5 and 0.2 the fills never came to rest.
+    /// friction off), 0 of 4 at 0.2; at 3e5 and 0.2 the fills never came to rest. At 0.4
+    /// Rayleigh times, seeds 1-6: the CDT blew up 6 of 6 at 2e5 and 6 of 6 at 3e5; the
+    /// EPSD law (a rolling spring, no reversal) none (one 3e5 run ran out of time lifting).
     pub fn unstable_cause(&self) -> String {
         let base = "time step too large for the stiffness (lower simulation.time_step_rayleigh_fraction) or bodies inserted overlapping";
         let k = self.seed_seed.cohesion.max(self.seed_wall.cohesion);
-        if k > 0.0 && self.seed_seed.mu_r.max(self.seed_wall.mu_r) > 0.0 {
+        let cdt =
+            self.options.rolling_model == crate::config::RollingModel::ConstantDirectionalTorque;
+        if k > 0.0 && cdt && self.seed_seed.mu_r.max(self.seed_wall.mu_r) > 0.0 {
             format!(
-                "{base}; with cohesion (k = {k:.3e} J/m^3) and rolling friction both on, the rolling torques (mu_r times normal forces that cohesion makes many seed weights) jolt the spins every step: lower the time step (0.2 Rayleigh times held at k = 2e5 J/m^3 on the 30-seed rig, 0.4 did not) or the cohesion"
+                "{base}; with cohesion (k = {k:.3e} J/m^3) and the constant directional rolling torque both on, the rolling torques (mu_r times normal forces that cohesion makes many seed weights) reverse the spins every step: lower the time step (0.2 Rayleigh times held at k = 2e5 J/m^3 on the 30-seed rig, 0.4 did not), lower the cohesion, or use the spring rolling law (effects.rolling_friction.model = \"elastic_plastic_spring_dashpot\", which held k = 2e5 and 3e5 J/m^3 at 0.4 Rayleigh times on that rig where this law blew up in 12 of 12 runs)"
             )
         } else {
             base.to_string()
@@ -442,11 +446,21 @@ mod tests {
     }
 
     /// The blow-up message names the cohesion and rolling-friction interplay only when
-    /// both are on (it is the measured cause there, and misleading elsewhere).
+    /// both are on under the CDT (it is the measured cause there, and misleading
+    /// elsewhere), and then suggests the spring law.
     #[test]
     fn an_unstable_cohesive_rolling_world_names_its_likely_cause() {
         let both = world(0.5, 2.0e5).unstable_cause();
         assert!(both.contains("cohesion (k = 2.000e5 J/m^3)") && both.contains("rolling"));
+        assert!(both.contains("elastic_plastic_spring_dashpot"), "{both}");
+        // Under the spring law the CDT's reversal is not the cause: no such advice.
+        let mut epsd = world(0.5, 2.0e5);
+        epsd.options.rolling_model = crate::config::RollingModel::ElasticPlasticSpringDashpot;
+        let c = epsd.unstable_cause();
+        assert!(
+            !c.contains("cohesion") && c.starts_with("time step too large"),
+            "{c}"
+        );
         for (mu_r, k) in [(0.5, 0.0), (0.0, 2.0e5), (0.0, 0.0)] {
             let c = world(mu_r, k).unstable_cause();
             assert!(!c.contains("cohesion"), "mu_r {mu_r}, k {k}: {c}");

@@ -7,6 +7,8 @@
 # Not part of CI: a run takes 1-4 minutes on one core.
 #
 # Usage: benches/peers/run_peers.sh OUT_DIR [N_SEEDS]   (default 3 seeds)
+#        VARIANTS="on off epsd" benches/peers/run_peers.sh ...   (default "on off"; epsd:
+#        the EPSD rolling law, torsion removed, against LIGGGHTS's epsd2)
 #        python3 benches/peers/summarize.py OUT_DIR     (the table)
 # Needs: target/release/gpudem (cargo build --release), liggghts, python3.
 set -euo pipefail
@@ -20,18 +22,22 @@ primes=(10007 10009 10037 10039 10061 10067 10069 10079 10091 10093)
 # OpenMPI (under LIGGGHTS) refuses to run as root without these.
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
 mkdir -p "$out"
-for torsion in on off; do
-    cfg="$here/gpudem_spheres_250.toml"
-    [ "$torsion" = off ] && cfg="$here/gpudem_spheres_250_no_torsion.toml"
+for variant in ${VARIANTS:-on off}; do
+    case "$variant" in
+        on) cfg="$here/gpudem_spheres_250.toml"; torsion=on; rolling=cdt; tag="torsion_on" ;;
+        off) cfg="$here/gpudem_spheres_250_no_torsion.toml"; torsion=off; rolling=cdt; tag="torsion_off" ;;
+        epsd) cfg="$here/gpudem_spheres_250_epsd_no_torsion.toml"; torsion=off; rolling=epsd2; tag="epsd_torsion_off" ;;
+        *) echo "unknown variant $variant (on, off, epsd)" >&2; exit 2 ;;
+    esac
     for s in $(seq 1 "$n"); do
-        g="$out/gpudem_torsion_${torsion}_$s"
+        g="$out/gpudem_${tag}_$s"
         "$gpudem" run "$cfg" --backend cpu --seed "$s" --out "$g" --json > "$g.json" || true
-        l="$out/liggghts_torsion_${torsion}_$s"
+        l="$out/liggghts_${tag}_$s"
         mkdir -p "$l"
         python3 "$here/liggghts/make_tube_stl.py" > "$l/tube.stl"
         (cd "$l" && /usr/bin/time -f "%e" -o wall_s.txt liggghts \
             -in "$here/liggghts/in.repose_spheres" -var seed "${primes[$((s - 1))]}" \
-            -var torsion "$torsion" -var out . > screen.txt 2>&1)
+            -var torsion "$torsion" -var rolling "$rolling" -var out . > screen.txt 2>&1)
         for d in fill final; do
             "$gpudem" measure-pile "$l/$d.dump" --config "$cfg" --json > "$l/$d.json"
         done

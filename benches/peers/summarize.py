@@ -52,10 +52,13 @@ def welch(a, b):
 
 
 rows = {}
-for torsion in ("on", "off"):
+# Variants by the tag run_peers.sh gives their folders: torsion kept / removed (CDT), and
+# the EPSD law with torsion removed.
+VARIANTS = {"on": "torsion_on", "off": "torsion_off", "epsd, off": "epsd_torsion_off"}
+for torsion, tag in VARIANTS.items():
     for code in ("gpudem", "liggghts"):
         runs = []
-        for p in sorted(glob.glob(os.path.join(out, f"{code}_torsion_{torsion}_*"))):
+        for p in sorted(glob.glob(os.path.join(out, f"{code}_{tag}_*"))):
             if code == "gpudem" and p.endswith(".json"):
                 r = gpudem(p)
                 if r != "missing":
@@ -76,7 +79,7 @@ for (code, torsion), runs in rows.items():
 print()
 print("| torsion | code | n | angle mean +/- sd | bulk mean +/- sd | Welch t (angle, gpudem - LIGGGHTS) | Welch t (bulk) |")
 print("|---|---|---|---|---|---|---|")
-for torsion in ("on", "off"):
+for torsion in VARIANTS:
     vals = {}
     for code in ("gpudem", "liggghts"):
         ok = [r for _, r in rows[(code, torsion)] if r]

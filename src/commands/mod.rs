@@ -253,7 +253,7 @@ pub(crate) fn gpu_engine<'a>(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Profile {
     /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): the main job, two
-    /// responses, in about 38 min on 2 cores.
+    /// responses, in about 22 min on 2 cores (CPU reference; measured 22 min 28 s).
     Quick,
     /// The config's scene as written (the paper's 1400 seeds).
     Paper,
@@ -372,7 +372,7 @@ fn announce_calibration_plan(
     let point_s = per_run + bulk.map_or(0.0, |b| b.0);
     let engine = match gpu {
         Some(g) => format!(
-            "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe the GPU chain measured ~4x slower than the CPU one on the 30-seed fixture; a hardware GPU was not measured)",
+            "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe, 2 cores, 13 quick-rig worlds took 106 s as one GPU batch against 62 s on the CPU reference's 2 threads, December 2026; a hardware GPU was not measured)",
             g.ctx.describe()
         ),
         None => format!("the CPU reference with {threads} threads"),

@@ -189,6 +189,58 @@ impl Default for CohesionEffect {
     }
 }
 
+/// The effects `gpudem diagnose` can add to or switch in a model: each names one part of
+/// [`Effects`] (or of the interactions) and what it does is in `diagnose::effects`. The
+/// registry is this enum, so a new effect must be handled wherever effects are matched.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum EffectKind {
+    /// Cohesion of moist seeds, `effects.cohesion.energy_density` (J/m^3).
+    Cohesion,
+    /// The measured size spread, `effects.size_distribution.std_scale`.
+    SizeDistribution,
+    /// Seed-aluminium static and rolling friction scaled apart from seed-seed.
+    WallFriction,
+    /// Clump resolution, `effects.shape.spheres_per_seed` (discrete).
+    Shape,
+    /// The template's mass rule, `effects.shape.match` (discrete).
+    ParticleMass,
+    /// The rolling torque's radius, `effects.rolling_friction.radius` (discrete).
+    RollingModel,
+    /// The rolling law, `effects.rolling_friction.model` (discrete).
+    RollingLaw,
+}
+
+impl EffectKind {
+    /// Every effect, in report order.
+    pub const ALL: [EffectKind; 7] = [
+        EffectKind::Cohesion,
+        EffectKind::SizeDistribution,
+        EffectKind::WallFriction,
+        EffectKind::Shape,
+        EffectKind::ParticleMass,
+        EffectKind::RollingModel,
+        EffectKind::RollingLaw,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            EffectKind::Cohesion => "cohesion",
+            EffectKind::SizeDistribution => "size_distribution",
+            EffectKind::WallFriction => "wall_friction",
+            EffectKind::Shape => "shape",
+            EffectKind::ParticleMass => "particle_mass",
+            EffectKind::RollingModel => "rolling_model",
+            EffectKind::RollingLaw => "rolling_law",
+        }
+    }
+
+    /// The effect called `name`, if any.
+    pub fn from_name(name: &str) -> Option<EffectKind> {
+        EffectKind::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
 /// Named, switchable parts of the model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -3,14 +3,17 @@
 //! discrete variant), and exists on both engines (the config parts it sets are read by the
 //! CPU reference and the WGSL pipeline alike; see `tests/dem_parity.rs`).
 
-use crate::config::{Config, ConfigError, RollingModel, RollingRadius, ShapeMatch};
+use crate::config::{Config, ConfigError, EffectKind, RollingModel, RollingRadius, ShapeMatch};
 use serde::Serialize;
 
 /// One candidate effect.
 #[derive(Debug, Clone, Serialize)]
 pub struct Effect {
-    /// Name (`cohesion`, `size_distribution`, `wall_friction`, `shape`, `particle_mass`,
-    /// `rolling_model`, `rolling_law`).
+    /// Which effect (the registry is [`EffectKind`]).
+    #[serde(skip)]
+    pub kind: EffectKind,
+    /// Its name (`cohesion`, `size_distribution`, `wall_friction`, `shape`, `particle_mass`,
+    /// `rolling_model`, `rolling_law`): `kind.name()`.
     pub name: &'static str,
     /// What it is, physically.
     pub description: &'static str,
@@ -31,65 +34,69 @@ pub struct EffectParameter {
     pub off: f64,
 }
 
-/// Every effect, in report order.
+/// Every effect, in report order ([`EffectKind::ALL`]).
 pub fn all() -> Vec<Effect> {
-    vec![
-        Effect {
-            name: "cohesion",
-            description: "cohesion of moist seeds (45 % water): simplified JKR, an attractive normal force k A, A = pi R* delta the Hertz contact area (EDEM linear cohesion), seed against seed",
-            parameter: Some(EffectParameter {
+    EffectKind::ALL.into_iter().map(effect).collect()
+}
+
+/// The description and parameter of effect `kind`.
+pub fn effect(kind: EffectKind) -> Effect {
+    let (description, parameter) = match kind {
+        EffectKind::Cohesion => (
+            "cohesion of moist seeds (45 % water): simplified JKR, an attractive normal force k A, A = pi R* delta the Hertz contact area (EDEM linear cohesion), seed against seed",
+            Some(EffectParameter {
                 name: "effects.cohesion.energy_density",
                 unit: "J/m^3",
                 range: [0.0, 3.0e5],
                 off: 0.0,
             }),
-        },
-        Effect {
-            name: "size_distribution",
-            description: "the measured size spread of Table 1 (truncated normals of L, W, T); the parameter scales the standard deviations",
-            parameter: Some(EffectParameter {
+        ),
+        EffectKind::SizeDistribution => (
+            "the measured size spread of Table 1 (truncated normals of L, W, T); the parameter scales the standard deviations",
+            Some(EffectParameter {
                 name: "effects.size_distribution.std_scale",
                 unit: "-",
                 range: [0.0, 2.0],
                 off: 0.0,
             }),
-        },
-        Effect {
-            name: "wall_friction",
-            description: "seed-aluminium static and rolling friction fitted apart from seed-seed: one scale on both coefficients",
-            parameter: Some(EffectParameter {
+        ),
+        EffectKind::WallFriction => (
+            "seed-aluminium static and rolling friction fitted apart from seed-seed: one scale on both coefficients",
+            Some(EffectParameter {
                 name: "wall_friction_scale",
                 unit: "-",
                 range: [0.2, 2.0],
                 off: 1.0,
             }),
-        },
-        Effect {
-            name: "shape",
-            description: "clump resolution: the other multi-sphere approximation of the seed (5 <-> 3 spheres; 1 -> 3)",
-            parameter: None,
-        },
-        Effect {
-            name: "particle_mass",
-            description: "the seed's mass: a clump that underfills the seed (the 5-sphere template weighs 21 % less than the measured 52.5 mg) given the density that makes the mean seed weigh the measured thousand-seed weight, its size kept (or back to the particle density)",
-            parameter: None,
-        },
-        Effect {
-            name: "rolling_model",
-            description: "rolling-resistance form: the radius of the rolling torque switched between EDEM's contact distance and the effective radius R1 R2/(R1+R2)",
-            parameter: None,
-        },
-        Effect {
-            name: "rolling_law",
-            description: "rolling-resistance law: EDEM's constant directional torque switched with the elastic-plastic spring-dashpot law (EPSD, Ai et al. 2011 type C, as LIGGGHTS's epsd2: a rolling spring S_t R^2 capped at mu_r F_n R), which holds a resting contact's torque steady instead of reversing it every step (the viscous rolling law is not implemented)",
-            parameter: None,
-        },
-    ]
+        ),
+        EffectKind::Shape => (
+            "clump resolution: the other multi-sphere approximation of the seed (5 <-> 3 spheres; 1 -> 3)",
+            None,
+        ),
+        EffectKind::ParticleMass => (
+            "the seed's mass: a clump that underfills the seed (the 5-sphere template weighs 21 % less than the measured 52.5 mg) given the density that makes the mean seed weigh the measured thousand-seed weight, its size kept (or back to the particle density)",
+            None,
+        ),
+        EffectKind::RollingModel => (
+            "rolling-resistance form: the radius of the rolling torque switched between EDEM's contact distance and the effective radius R1 R2/(R1+R2)",
+            None,
+        ),
+        EffectKind::RollingLaw => (
+            "rolling-resistance law: EDEM's constant directional torque switched with the elastic-plastic spring-dashpot law (EPSD, Ai et al. 2011 type C, as LIGGGHTS's epsd2: a rolling spring S_t R^2 capped at mu_r F_n R), which holds a resting contact's torque steady instead of reversing it every step (the viscous rolling law is not implemented)",
+            None,
+        ),
+    };
+    Effect {
+        kind,
+        name: kind.name(),
+        description,
+        parameter,
+    }
 }
 
 /// The effect called `name`.
 pub fn by_name(name: &str) -> Option<Effect> {
-    all().into_iter().find(|e| e.name == name)
+    EffectKind::from_name(name).map(effect)
 }
 
 /// The effect called `name`, or the error naming the known ones.
@@ -106,19 +113,22 @@ impl Effect {
     /// The parameter's value in `cfg` (its baseline), None for a discrete effect.
     pub fn current(&self, cfg: &Config) -> Option<f64> {
         let s = cfg.scene();
-        match self.name {
-            "cohesion" => Some(if s.effects.cohesion.enabled {
+        match self.kind {
+            EffectKind::Cohesion => Some(if s.effects.cohesion.enabled {
                 s.effects.cohesion.energy_density
             } else {
                 0.0
             }),
-            "size_distribution" => Some(if s.effects.size_distribution.enabled {
+            EffectKind::SizeDistribution => Some(if s.effects.size_distribution.enabled {
                 s.effects.size_distribution.std_scale
             } else {
                 0.0
             }),
-            "wall_friction" => Some(1.0),
-            _ => None,
+            EffectKind::WallFriction => Some(1.0),
+            EffectKind::Shape
+            | EffectKind::ParticleMass
+            | EffectKind::RollingModel
+            | EffectKind::RollingLaw => None,
         }
     }
 
@@ -126,22 +136,26 @@ impl Effect {
     /// setting away from the baseline (the fit interpolates linearly between the two).
     pub fn probe(&self, cfg: &Config) -> Option<f64> {
         let cur = self.current(cfg)?;
-        Some(match self.name {
-            "cohesion" => {
+        Some(match self.kind {
+            EffectKind::Cohesion => {
                 if cur < 5.0e4 {
                     1.0e5
                 } else {
                     0.0
                 }
             }
-            "size_distribution" => {
+            EffectKind::SizeDistribution => {
                 if cur < 0.5 {
                     1.0
                 } else {
                     0.0
                 }
             }
-            _ => 0.5, // wall friction halved
+            EffectKind::WallFriction => 0.5, // halved
+            EffectKind::Shape
+            | EffectKind::ParticleMass
+            | EffectKind::RollingModel
+            | EffectKind::RollingLaw => return None,
         })
     }
 
@@ -163,58 +177,57 @@ impl Effect {
     /// `cfg` with the effect's parameter at `value` (continuous) or switched to its other
     /// variant (discrete; `value` ignored).
     pub fn apply(&self, cfg: &Config, value: f64) -> Result<Config, ConfigError> {
-        match self.name {
-            "cohesion" => cfg.modified(|s| {
+        match self.kind {
+            EffectKind::Cohesion => cfg.modified(|s| {
                 s.effects.cohesion.enabled = value > 0.0;
                 s.effects.cohesion.energy_density = value;
             }),
-            "size_distribution" => cfg.modified(|s| {
+            EffectKind::SizeDistribution => cfg.modified(|s| {
                 s.effects.size_distribution.enabled = value > 0.0;
                 s.effects.size_distribution.std_scale = value;
             }),
-            "wall_friction" => cfg.modified(|s| {
+            EffectKind::WallFriction => cfg.modified(|s| {
                 s.interactions.seed_aluminium.static_friction *= value;
                 s.interactions.seed_aluminium.rolling_friction *= value;
             }),
-            "shape" => cfg.modified(|s| {
+            EffectKind::Shape => cfg.modified(|s| {
                 let n = s.effects.shape.spheres_per_seed;
                 s.effects.shape.spheres_per_seed = if n == 3 { 5 } else { 3 };
             }),
-            "particle_mass" => cfg.modified(|s| {
+            EffectKind::ParticleMass => cfg.modified(|s| {
                 s.effects.shape.match_ = other_mass_match(s.effects.shape.match_);
             }),
-            "rolling_law" => cfg.modified(|s| {
+            EffectKind::RollingLaw => cfg.modified(|s| {
                 let m = &mut s.effects.rolling_friction.model;
                 *m = other_rolling_law(*m);
             }),
-            "rolling_model" => cfg.modified(|s| {
+            EffectKind::RollingModel => cfg.modified(|s| {
                 let r = &mut s.effects.rolling_friction.radius;
                 *r = match *r {
                     RollingRadius::ContactDistance => RollingRadius::EffectiveRadius,
                     RollingRadius::EffectiveRadius => RollingRadius::ContactDistance,
                 };
             }),
-            other => unreachable!("unknown effect {other}"),
         }
     }
 
     /// What the discrete variant is, in words, for `cfg`.
     pub fn variant_label(&self, cfg: &Config) -> String {
         let s = cfg.scene();
-        match self.name {
-            "shape" => {
+        match self.kind {
+            EffectKind::Shape => {
                 let n = s.effects.shape.spheres_per_seed;
                 format!(
                     "{} spheres per seed instead of {n}",
                     if n == 3 { 5 } else { 3 }
                 )
             }
-            "particle_mass" => format!(
+            EffectKind::ParticleMass => format!(
                 "template match {} instead of {}",
                 other_mass_match(s.effects.shape.match_).name(),
                 s.effects.shape.match_.name()
             ),
-            "rolling_law" => {
+            EffectKind::RollingLaw => {
                 let m = s.effects.rolling_friction.model;
                 format!(
                     "rolling law {} instead of {}",
@@ -222,7 +235,7 @@ impl Effect {
                     m.name()
                 )
             }
-            "rolling_model" => match s.effects.rolling_friction.radius {
+            EffectKind::RollingModel => match s.effects.rolling_friction.radius {
                 RollingRadius::ContactDistance => {
                     "rolling radius R1 R2/(R1+R2) instead of the contact distance".into()
                 }
@@ -230,7 +243,9 @@ impl Effect {
                     "rolling radius = contact distance instead of R1 R2/(R1+R2)".into()
                 }
             },
-            _ => String::new(),
+            EffectKind::Cohesion | EffectKind::SizeDistribution | EffectKind::WallFriction => {
+                String::new()
+            }
         }
     }
 }

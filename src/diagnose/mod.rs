@@ -113,7 +113,8 @@ pub struct DiagnoseOptions<'a> {
     /// Calibrated parameters refitted with every candidate (config paths), with the
     /// step of their probe.
     pub refit: Vec<(String, f64)>,
-    /// Seeds of the runs start here (replicate r of condition c: base + 1000 c + r + 1).
+    /// Seeds of the runs start here (replicate r of condition c: base + 1000 c + r + 1;
+    /// the self-test's truths from 90 000 + base).
     pub seed_base: u64,
     /// The engine's name, part of each run's identity (CPU and GPU runs are the same
     /// physics, not the same bits; one diagnosis never mixes them).

@@ -126,7 +126,8 @@ pub fn baseline(model: &Config) -> anyhow::Result<Config> {
     })?)
 }
 
-/// Build the synthetic measurements of `truth` (simulated with seeds from 90 000 up).
+/// Build the synthetic measurements of `truth` (simulated with seeds from 90 000 +
+/// `opt.seed_base` up, so a sweep of `seed_base` draws new truths as well as new model runs).
 pub fn synthesize(
     truth_cfg: &Config,
     plan: &SelftestPlan,
@@ -146,7 +147,7 @@ pub fn synthesize(
             runs.push(crate::calibrate::PlannedRun {
                 key: format!("{}:truth:{label}/c{ci}/r{r}", opt.engine),
                 cfg: cfg.clone(),
-                seed: 90_000 + 1000 * ci as u64 + r as u64 + 1,
+                seed: 90_000 + opt.seed_base + 1000 * ci as u64 + r as u64 + 1,
                 labels: BTreeMap::new(),
             });
         }
@@ -209,7 +210,7 @@ pub fn run(
                 e.apply(&base, truth.value)?
             }
         };
-        let meas = synthesize(&truth_cfg, plan, opt, 7 + k as u64, &label)?;
+        let meas = synthesize(&truth_cfg, plan, opt, 7 + opt.seed_base + k as u64, &label)?;
         let dir = opt.report_dir.join(&label);
         std::fs::create_dir_all(&dir)?;
         crate::util::write_atomically(&dir.join("measured.csv"), meas.to_csv().as_bytes())?;

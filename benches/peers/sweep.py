@@ -103,7 +103,8 @@ def main():
             per = ", ".join(f"{x:.1f}" for x in ang)
             print(f"{law:32} {k:8.3g} {per:40} {m:6.1f} +/- {sd:4.1f} {bm:6.0f} +/- {bs:3.0f} {bad}")
             for s in bad:
-                print(f"    seed {s}: {results[(law, k, s)].get('stop_reason', '?')}")
+                r = results[(law, k, s)]
+                print(f"    seed {s}: {r.get('reason') or r.get('stop_reason', '?')}")
             rows.append((law, k, m, sd))
     print("\nangle against k (each # is 1 deg above 20 deg; | marks +/- 1 sd):")
     for law, k, m, sd in rows:

@@ -267,3 +267,34 @@ fn other_mass_match(m: ShapeMatch) -> ShapeMatch {
         ShapeMatch::MeasuredMassDensity => ShapeMatch::Extents,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The registry round-trips every name, and each discrete effect switches the config
+    /// part it names there and back (so a variant is never a no-op).
+    #[test]
+    fn every_effect_resolves_by_name_and_each_variant_switches_and_back() {
+        let names: Vec<&str> = all().iter().map(|e| e.name).collect();
+        assert_eq!(names.len(), EffectKind::ALL.len());
+        for k in EffectKind::ALL {
+            assert_eq!(EffectKind::from_name(k.name()), Some(k));
+            assert_eq!(by_name(k.name()).map(|e| e.kind), Some(k));
+        }
+        assert!(resolve("no_such_effect").unwrap_err().contains("rolling_law"));
+        let cfg = Config::embedded_default();
+        for e in all().into_iter().filter(|e| e.parameter.is_none()) {
+            let once = e.apply(&cfg, 0.0).expect("variant");
+            assert_ne!(once.scene(), cfg.scene(), "{}: no change", e.name);
+            assert!(!e.variant_label(&cfg).is_empty(), "{}: no label", e.name);
+            let twice = e.apply(&once, 0.0).expect("back");
+            assert_eq!(twice.scene(), cfg.scene(), "{}: not its own inverse", e.name);
+        }
+        let epsd = effect(EffectKind::RollingLaw).apply(&cfg, 0.0).unwrap();
+        assert_eq!(
+            epsd.scene().effects.rolling_friction.model,
+            RollingModel::ElasticPlasticSpringDashpot
+        );
+    }
+}

@@ -282,14 +282,23 @@ mod tests {
             assert_eq!(EffectKind::from_name(k.name()), Some(k));
             assert_eq!(by_name(k.name()).map(|e| e.kind), Some(k));
         }
-        assert!(resolve("no_such_effect").unwrap_err().contains("rolling_law"));
+        assert!(
+            resolve("no_such_effect")
+                .unwrap_err()
+                .contains("rolling_law")
+        );
         let cfg = Config::embedded_default();
         for e in all().into_iter().filter(|e| e.parameter.is_none()) {
             let once = e.apply(&cfg, 0.0).expect("variant");
             assert_ne!(once.scene(), cfg.scene(), "{}: no change", e.name);
             assert!(!e.variant_label(&cfg).is_empty(), "{}: no label", e.name);
             let twice = e.apply(&once, 0.0).expect("back");
-            assert_eq!(twice.scene(), cfg.scene(), "{}: not its own inverse", e.name);
+            assert_eq!(
+                twice.scene(),
+                cfg.scene(),
+                "{}: not its own inverse",
+                e.name
+            );
         }
         let epsd = effect(EffectKind::RollingLaw).apply(&cfg, 0.0).unwrap();
         assert_eq!(

@@ -162,14 +162,6 @@ impl ContactHistory {
         rolling: Vec3::ZERO,
     };
 
-    /// A history with only a tangential displacement (m), as under CDT.
-    pub fn tangential(t: Vec3) -> ContactHistory {
-        ContactHistory {
-            tangential: t,
-            rolling: Vec3::ZERO,
-        }
-    }
-
     /// True when the contact remembers nothing (it need not be stored).
     pub fn is_zero(&self) -> bool {
         self.tangential == Vec3::ZERO && self.rolling == Vec3::ZERO

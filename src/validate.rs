@@ -340,23 +340,31 @@ fn settled_seed(mu_s: f64, mu_r: f64) -> World {
     w
 }
 
+/// Tilt `w`'s gravity (9.81 m/s^2) by `deg` about y and run it for 0.1 s; returns the
+/// first body's speed along x at 30 ms and that time (the incline cases' start of the
+/// acceleration window).
+fn tilt_and_run(w: &mut World, deg: f64) -> (f64, f64) {
+    let (g, a) = (9.81f64, deg.to_radians());
+    w.gravity = Vec3::new((g * a.sin()) as f32, 0.0, (-g * a.cos()) as f32);
+    let t0 = w.time;
+    let (mut v1, mut t1) = (0.0, 0.0);
+    while w.time < t0 + 0.1 {
+        w.step().expect("stable");
+        if t1 == 0.0 && w.time >= t0 + 0.03 {
+            v1 = f64::from(w.bodies[0].vel.x);
+            t1 = w.time;
+        }
+    }
+    (v1, t1)
+}
+
 /// Case 4: clump on an inclined plate (gravity tilted by the angle), rolling friction off.
 pub fn incline_cases() -> Vec<Case> {
     let mu = 0.55;
     let g = 9.81f64;
     let run = |deg: f64| {
         let mut w = settled_seed(mu, 0.0);
-        let a = deg.to_radians();
-        w.gravity = Vec3::new((g * a.sin()) as f32, 0.0, (-g * a.cos()) as f32);
-        let t0 = w.time;
-        let (mut v1, mut t1) = (0.0, 0.0);
-        while w.time < t0 + 0.1 {
-            w.step().expect("stable");
-            if t1 == 0.0 && w.time >= t0 + 0.03 {
-                v1 = f64::from(w.bodies[0].vel.x);
-                t1 = w.time;
-            }
-        }
+        let (v1, t1) = tilt_and_run(&mut w, deg);
         (
             f64::from(w.bodies[0].vel.x),
             v1,
@@ -476,17 +484,7 @@ pub fn epsd_rolling_cases() -> Vec<Case> {
     // at 100 ms, that time, dt).
     let incline = |model: RollingModel, deg: f64| {
         let mut w = sphere_on_plate(model, mu_r);
-        let a = deg.to_radians();
-        w.gravity = Vec3::new((g * a.sin()) as f32, 0.0, (-g * a.cos()) as f32);
-        let t0 = w.time;
-        let (mut v1, mut t1) = (0.0, 0.0);
-        while w.time < t0 + 0.1 {
-            w.step().expect("stable");
-            if t1 == 0.0 && w.time >= t0 + 0.03 {
-                v1 = f64::from(w.bodies[0].vel.x);
-                t1 = w.time;
-            }
-        }
+        let (v1, t1) = tilt_and_run(&mut w, deg);
         let b = &w.bodies[0];
         (
             v1,

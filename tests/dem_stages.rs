@@ -527,3 +527,28 @@ fn integrate_stage_matches_its_cpu_mirror() {
         }
     }
 }
+
+/// Rolling springs (EPSD) loaded into a batch whose worlds all use the CDT have no table
+/// half to go to: refused with the world and the reason, not dropped.
+#[test]
+fn rolling_springs_into_a_batch_without_epsd_are_refused() {
+    let Some(ctx) = common::gpu_or_skip("rolling_springs_into_a_batch_without_epsd") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let w = poured_bed(&paper(), 1);
+    let mut h = w.history.clone();
+    let key = *h
+        .iter()
+        .find(|(k, v)| k.1 < gpudem::state::WALL_KEY && !v.is_zero())
+        .expect("a loaded pair spring")
+        .0;
+    h.get_mut(&key).unwrap().rolling = Vec3::new(1e-9, 0.0, 0.0);
+    let skin = gpudem::run::SKIN_FRACTION * max_radius(&w);
+    let mut batch = batch_of(&ctx, &pipes, vec![w], skin);
+    let err = batch.load_history(0, &h).expect_err("refused").to_string();
+    assert!(
+        err.contains("world 0") && err.contains("rolling springs"),
+        "{err}"
+    );
+}

@@ -38,6 +38,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rolling_radius = worlds[wi].rolling_radius;
     let rolling_torsion = worlds[wi].rolling_torsion;
     let clamp_att = worlds[wi].clamp_attractive;
+    let limit = worlds[wi].tangential_limit;
     let rolling_model = worlds[wi].rolling_model;
     let epsd = rolling_model == ROLLING_EPSD;
     let roll_base = params.roll_springs;
@@ -141,7 +142,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             o = found + 1u;
         }
-        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_model, rolling_radius, rolling_torsion, clamp_att, h, rh);
+        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, h, rh);
         if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
             if (n_new < SPRING_CAP) {
                 springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(j));
@@ -201,7 +202,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     rhold = wall_roll_get(hk);
                 }
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, hold, rhold);
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
             wall_hist_set(hk, out.hist);
             if (epsd) {
                 wall_roll_set(hk, out.roll_hist);

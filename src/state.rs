@@ -441,6 +441,7 @@ mod tests {
                 rolling_radius: crate::config::RollingRadius::ContactDistance,
                 rolling_torsion: true,
                 clamp_attractive: false,
+                tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
             },
         )
     }

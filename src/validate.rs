@@ -94,6 +94,7 @@ fn options(clamp: bool) -> LawOptions {
         rolling_radius: RollingRadius::ContactDistance,
         rolling_torsion: true,
         clamp_attractive: clamp,
+        tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
     }
 }
 

@@ -224,6 +224,32 @@ fn the_rolling_law_is_a_named_option() {
     }
 }
 
+/// `contact.tangential_limit`: absent and written out as the default give the same model
+/// and hash (that the default is not serialised at all, so that existing run stores
+/// resume, is guarded by the pinned hash of `the_config_hash_is_canonical_versioned_and_pinned`);
+/// LIGGGHTS's form is a different model; a misspelt form is refused with the names that exist.
+#[test]
+fn the_tangential_limit_is_a_named_option_whose_default_keeps_the_hash() {
+    let base = Config::from_toml_str(GINSENG_REPOSE_TOML, "test").unwrap();
+    let line = "clamp_attractive_normal_force = false";
+    let spelled = |form: &str| with(line, &format!("{line}\ntangential_limit = \"{form}\""));
+    let default = Config::from_toml_str(&spelled("spring_and_damping"), "test").unwrap();
+    assert_eq!(default.hash_hex(), base.hash_hex());
+    let spring = Config::from_toml_str(&spelled("spring"), "test").unwrap();
+    assert_eq!(
+        spring.scene().contact.tangential_limit,
+        gpudem::config::TangentialLimit::Spring
+    );
+    assert_ne!(spring.hash_hex(), base.hash_hex());
+    match Config::from_toml_str(&spelled("liggghts"), "test") {
+        Err(ConfigError::Parse { message, .. }) => assert!(
+            message.contains("spring_and_damping") && message.contains("`spring`"),
+            "{message}"
+        ),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+}
+
 #[test]
 fn unknown_field_is_rejected() {
     let text = with("seed = 1\n", "seed = 1\nsede = 2\n");

@@ -105,9 +105,10 @@ fn parity_holds_over_a_sweep_of_seeds_and_two_scenes() {
     assert!(failed.is_empty(), "parity failed for {failed:?}");
 }
 
-/// The rolling form of LIGGGHTS's CDT (the peer comparison's): the effective radius
-/// R1 R2 / (R1 + R2) and no torsion part. Both options reach the shader through the world
-/// parameters; a flag lost on the way fails the one-step torque check.
+/// The contact forms of LIGGGHTS (the peer comparison's): the effective radius
+/// R1 R2 / (R1 + R2) and no torsion part in the CDT, and the Coulomb limit on the spring
+/// alone (`contact.tangential_limit = "spring"`). The options reach the shader through the
+/// world parameters; a flag lost on the way fails the one-step force or torque check.
 #[test]
 fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
     let Some(ctx) =
@@ -120,6 +121,7 @@ fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
         .modified(|s| {
             s.effects.rolling_friction.radius = gpudem::config::RollingRadius::EffectiveRadius;
             s.effects.rolling_friction.torsion = false;
+            s.contact.tangential_limit = gpudem::config::TangentialLimit::Spring;
         })
         .expect("config");
     let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");

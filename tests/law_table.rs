@@ -8,7 +8,7 @@
 mod common;
 
 use glam::Vec3;
-use gpudem::config::{Config, RollingModel, RollingRadius};
+use gpudem::config::{Config, RollingModel, RollingRadius, TangentialLimit};
 use gpudem::gpu::law_table::{LawCase, evaluate};
 use gpudem::physics::contact::{
     ContactHistory, ContactInput, LawOptions, PairParams, hertz_mindlin,
@@ -110,6 +110,12 @@ fn cases(seed: u64, n: usize) -> Vec<LawCase> {
                     // Independent of the radius and clamp patterns (k mod 5 enters).
                     rolling_torsion: k % 10 < 5,
                     clamp_attractive: k % 6 >= 3,
+                    // LIGGGHTS's limit on 6 cases in 13 (13 is prime to the others).
+                    tangential_limit: if k % 13 < 6 {
+                        TangentialLimit::Spring
+                    } else {
+                        TangentialLimit::SpringAndDamping
+                    },
                 },
                 history: if k % 8 == 0 {
                     ContactHistory::ZERO

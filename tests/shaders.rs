@@ -237,7 +237,8 @@ fn every_field_of_every_shared_struct_matches_its_wgsl_twin() {
             "n_walls" => n_walls, "rolling_radius" => rolling_radius,
             "clamp_attractive" => clamp_attractive, "table_base" => table_base,
             "table_mask" => table_mask, "rolling_torsion" => rolling_torsion,
-            "rolling_model" => rolling_model, "_pad" => _pad, "seed_seed" => seed_seed,
+            "rolling_model" => rolling_model,
+            "tangential_limit" => tangential_limit, "_pad" => _pad, "seed_seed" => seed_seed,
             "seed_seed_r" => seed_seed_r, "seed_wall" => seed_wall,
             "seed_wall_r" => seed_wall_r, "walls" => walls),
     );
@@ -290,6 +291,11 @@ fn every_shared_wgsl_constant_equals_its_host_twin() {
         ("ST_PER_WORLD", format!("{}u", status::PER_WORLD)),
         ("ROLLING_CDT", format!("{}u", dem::ROLLING_CDT)),
         ("ROLLING_EPSD", format!("{}u", dem::ROLLING_EPSD)),
+        (
+            "LIMIT_SPRING_AND_DAMPING",
+            format!("{}u", dem::LIMIT_SPRING_AND_DAMPING),
+        ),
+        ("LIMIT_SPRING", format!("{}u", dem::LIMIT_SPRING)),
         (
             "WORKGROUP_SIZE",
             format!("{}u", gpudem::gpu::context::WORKGROUP_SIZE),

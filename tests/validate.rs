@@ -85,6 +85,7 @@ fn a_too_large_time_step_stops_with_step_body_and_cause() {
         rolling_radius: gpudem::config::RollingRadius::ContactDistance,
         rolling_torsion: true,
         clamp_attractive: false,
+        tangential_limit: gpudem::config::TangentialLimit::SpringAndDamping,
     };
     let mut w = World::new(glam::Vec3::new(0.0, 0.0, -9.81), 2e-3, pw, pw, opt);
     w.walls.push(Wall::Plane {

@@ -27,12 +27,14 @@ struct ContactOut {
 
 const ROLLING_CDT: u32 = 0u;
 const ROLLING_EPSD: u32 = 1u;
+const LIMIT_SPRING_AND_DAMPING: u32 = 0u; // the Coulomb limit bounds spring plus dashpot
+const LIMIT_SPRING: u32 = 1u;             // the spring alone (LIGGGHTS's history model)
 
 // pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off);
 // cohesion: cohesion energy density k, J/m^3 (0 = off); rolling_model: ROLLING_CDT or
-// ROLLING_EPSD.
+// ROLLING_EPSD; limit: LIMIT_SPRING_AND_DAMPING or LIMIT_SPRING.
 fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, rolling_model: u32,
-                 rolling_radius: u32, rolling_torsion: u32, clamp_attractive: u32,
+                 rolling_radius: u32, rolling_torsion: u32, clamp_attractive: u32, limit: u32,
                  history: vec3<f32>, roll_history: vec3<f32>) -> ContactOut {
     let e_star = pair.x;
     let g_star = pair.y;
@@ -58,7 +60,18 @@ fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, roll
     var f_t = ft_spring + ft_damp;
     let cap = mu_s * abs(f_n);
     let ft_mag = length(f_t);
-    if (ft_mag > cap) {
+    if (limit == LIMIT_SPRING) {
+        // LIGGGHTS: the spring alone decides; sliding drops the dashpot.
+        let spring_mag = length(ft_spring);
+        if (spring_mag > cap) {
+            f_t = ft_spring * (cap / spring_mag);
+            if (s_t > 0.0) {
+                dh = -f_t / s_t;
+            } else {
+                dh = vec3<f32>(0.0);
+            }
+        }
+    } else if (ft_mag > cap) {
         if (ft_mag > 0.0) {
             f_t *= cap / ft_mag;
         }

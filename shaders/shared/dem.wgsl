@@ -66,7 +66,8 @@ struct WorldParams {
     table_mask: u32,     // its bucket count - 1 (a power of two)
     rolling_torsion: u32, // 1: the rolling torque keeps its normal part (EDEM), 0: removed
     rolling_model: u32,  // ROLLING_CDT (0) or ROLLING_EPSD (1)
-    _pad: array<u32, 3>,
+    tangential_limit: u32, // LIMIT_SPRING_AND_DAMPING (0) or LIMIT_SPRING (1)
+    _pad: array<u32, 2>,
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
     seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     seed_wall: vec4<f32>,

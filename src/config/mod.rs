@@ -175,6 +175,38 @@ pub struct Contact {
     pub law: ContactLaw,
     /// Clamp the damped normal force at zero (never attractive). EDEM does not.
     pub clamp_attractive_normal_force: bool,
+    /// What the Coulomb limit mu_s |F_n| bounds (default: the spring and damping force,
+    /// gpudem's form; not serialised when default, so config hashes keep their values).
+    #[serde(default, skip_serializing_if = "TangentialLimit::is_default")]
+    pub tangential_limit: TangentialLimit,
+}
+
+/// What the Coulomb limit of the tangential force bounds, and so when a contact slides.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TangentialLimit {
+    /// The tangential force, spring plus dashpot, is capped at mu_s |F_n| (gpudem's form
+    /// since the start; the spring is then set back to match the capped force).
+    #[default]
+    SpringAndDamping,
+    /// LIGGGHTS 3.8's `tangential_model history`: the contact slides when the spring alone
+    /// exceeds mu_s |F_n|; the force is then the spring scaled onto the limit and the
+    /// dashpot is dropped; below the limit it is spring plus dashpot.
+    Spring,
+}
+
+impl TangentialLimit {
+    fn is_default(&self) -> bool {
+        *self == TangentialLimit::default()
+    }
+
+    /// The name used in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            TangentialLimit::SpringAndDamping => "spring_and_damping",
+            TangentialLimit::Spring => "spring",
+        }
+    }
 }
 
 /// Dynamic particle factory.

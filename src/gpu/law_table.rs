@@ -3,7 +3,7 @@
 
 use super::context::GpuContext;
 use super::shaders::compute_pipeline;
-use crate::config::{RollingModel, RollingRadius};
+use crate::config::{RollingModel, RollingRadius, TangentialLimit};
 use crate::physics::contact::{ContactHistory, ContactInput, LawOptions, PairParams};
 use bytemuck::{Pod, Zeroable};
 use glam::{Vec3, Vec4};
@@ -59,7 +59,7 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
         grid_x: grid.0,
         _pad: [0; 2],
     };
-    let mut data: Vec<Vec4> = Vec::with_capacity(8 * cases.len());
+    let mut data: Vec<Vec4> = Vec::with_capacity(9 * cases.len());
     for c in cases {
         let i = &c.input;
         let r2 = if i.radius2.is_finite() {
@@ -95,6 +95,15 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
             RollingModel::ConstantDirectionalTorque => 0.0,
             RollingModel::ElasticPlasticSpringDashpot => 1.0,
         }));
+        data.push(Vec4::new(
+            match c.options.tangential_limit {
+                TangentialLimit::SpringAndDamping => 0.0,
+                TangentialLimit::Spring => 1.0,
+            },
+            0.0,
+            0.0,
+            0.0,
+        ));
     }
     let pipeline = compute_pipeline(device, "law_table", "main", None);
     let uniform = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {

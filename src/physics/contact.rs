@@ -17,7 +17,12 @@
 //!   tangential displacement (contact history)
 //! - tangential damping: F_t^d = -2 sqrt(5/6) beta sqrt(S_t m*) v_t
 //! - beta = ln e / sqrt(ln^2 e + pi^2) (negative, so the damping opposes the motion)
-//! - Coulomb: |F_t| <= mu_s |F_n|; when exceeded the spring is reset to the slip limit
+//! - Coulomb: |F_t| <= mu_s |F_n|; when exceeded the spring is reset to the slip limit.
+//!   `contact.tangential_limit` says what is bounded: the spring plus dashpot force
+//!   (default), or, as LIGGGHTS 3.8's `tangential_model history` does (read in its
+//!   source, `tangential_model_history.h`), the spring alone: the contact slides when
+//!   S_t |delta_t| > mu_s |F_n|, the force is then the spring scaled onto the limit with no
+//!   dashpot, and the spring is set to match it.
 //! - rolling (CDT): tau = -mu_r F_n R_i w_hat, w_hat the unit relative angular velocity,
 //!   R_i the distance from the body's centre of mass to the contact point (EDEM), or
 //!   R1 R2 / (R1 + R2) as an option.
@@ -43,7 +48,7 @@
 //! caller applies -force and the opposite rolling torque to body 2, and the lever-arm
 //! torques to both.
 
-use crate::config::{PairCoefficients, RollingModel, RollingRadius};
+use crate::config::{PairCoefficients, RollingModel, RollingRadius, TangentialLimit};
 use glam::Vec3;
 
 /// Damping ratio from the coefficient of restitution, EDEM/Tsuji form:
@@ -119,6 +124,8 @@ pub struct LawOptions {
     pub rolling_torsion: bool,
     /// Clamp the damped normal force at zero (EDEM does not).
     pub clamp_attractive: bool,
+    /// What the Coulomb limit bounds (see the module docs).
+    pub tangential_limit: TangentialLimit,
 }
 
 /// What a contact law reads.
@@ -213,7 +220,14 @@ pub fn hertz_mindlin(
     let mut f_t = ft_spring + ft_damp;
     let cap = p.mu_s * f_n.abs();
     let ft_mag = f_t.length();
-    if ft_mag > cap {
+    if opt.tangential_limit == TangentialLimit::Spring {
+        // LIGGGHTS: the spring alone decides; sliding drops the dashpot.
+        let spring_mag = ft_spring.length();
+        if spring_mag > cap {
+            f_t = ft_spring * (cap / spring_mag);
+            dt_hist = if s_t > 0.0 { -f_t / s_t } else { Vec3::ZERO };
+        }
+    } else if ft_mag > cap {
         // Sliding: the force sits at the Coulomb limit; the spring is reset to match it.
         if ft_mag > 0.0 {
             f_t *= cap / ft_mag;
@@ -326,6 +340,7 @@ mod tests {
             rolling_radius: RollingRadius::ContactDistance,
             rolling_torsion: true,
             clamp_attractive: false,
+            tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
         };
         let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f64).sqrt() * (2.0e-4f64).powf(1.5);
         let k = 8000.0;
@@ -356,6 +371,7 @@ mod tests {
                 rolling_radius: RollingRadius::ContactDistance,
                 rolling_torsion: torsion,
                 clamp_attractive: false,
+                tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
             };
             let mut history = ContactHistory::ZERO;
             hertz_mindlin(&inp, &p, &opt, &mut history)
@@ -380,6 +396,7 @@ mod tests {
             rolling_radius: RollingRadius::ContactDistance,
             rolling_torsion: torsion,
             clamp_attractive: false,
+            tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
         };
         let epsd = RollingModel::ElasticPlasticSpringDashpot;
         let w = Vec3::new(0.3, 0.0, 0.4);
@@ -429,5 +446,75 @@ mod tests {
             &mut h,
         );
         assert_eq!(h.rolling, Vec3::ZERO);
+    }
+
+    /// `contact.tangential_limit`, against the closed form on a contact sliding along x
+    /// (no normal motion, so F_n is the Hertz force and the limit mu_s F_n is known):
+    /// with the spring at 0.9 of the limit and a dashpot worth 0.2 of it, the default form
+    /// slides (|F_t| = limit) while LIGGGHTS's does not (F_t = spring + dashpot, 1.1 of the
+    /// limit, spring kept); with the spring at 1.5 of the limit LIGGGHTS's form gives the
+    /// spring's direction at the limit, no dashpot, and a spring set back to limit / S_t.
+    /// Tolerance 1e-5 relative: f32 rounding of a few operations.
+    #[test]
+    fn the_liggghts_limit_bounds_the_spring_alone_and_drops_the_dashpot_when_sliding() {
+        let p = pair(0.0);
+        let (r_eff, overlap, m_eff, dt) = (1.2e-3f64, 2.0e-4f64, 3.0e-5f64, 1e-5f64);
+        let sqrt_rd = (r_eff * overlap).sqrt();
+        let limit = 0.7 * 4.0 / 3.0 * 2.4e6 * sqrt_rd * overlap;
+        let s_t = 8.0 * 0.9e6 * sqrt_rd;
+        let damp_per_v =
+            2.0 * (5.0f64 / 6.0).sqrt() * f64::from(p.beta).abs() * (s_t * m_eff).sqrt();
+        let v = 0.2 * limit / damp_per_v;
+        let opt = |tangential_limit| LawOptions {
+            rolling_model: RollingModel::ConstantDirectionalTorque,
+            rolling_radius: RollingRadius::ContactDistance,
+            rolling_torsion: true,
+            clamp_attractive: false,
+            tangential_limit,
+        };
+        let run = |spring: f64, limit_form| {
+            let inp = ContactInput {
+                v_rel: Vec3::new(v as f32, 0.0, 0.0),
+                ..resting(Vec3::ZERO)
+            };
+            // History such that the advanced spring is `spring` x the limit, along -x.
+            let mut h = ContactHistory {
+                tangential: Vec3::new((spring * limit / s_t - v * dt) as f32, 0.0, 0.0),
+                rolling: Vec3::ZERO,
+            };
+            let out = hertz_mindlin(&inp, &p, &opt(limit_form), &mut h);
+            (
+                f64::from(out.force.x),
+                f64::from(out.force.y),
+                f64::from(h.tangential.x),
+            )
+        };
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-5 * b.abs();
+        // The dashpot alone would tip it over the limit.
+        let (fx, _, hx) = run(0.9, TangentialLimit::SpringAndDamping);
+        assert!(close(fx, -limit), "default form: {fx} vs {}", -limit);
+        assert!(
+            hx < 0.9 * limit / s_t,
+            "default form resets the spring: {hx}"
+        );
+        let (fx, _, hx) = run(0.9, TangentialLimit::Spring);
+        assert!(
+            close(fx, -1.1 * limit),
+            "LIGGGHTS form: {fx} vs {}",
+            -1.1 * limit
+        );
+        assert!(close(hx, 0.9 * limit / s_t), "spring kept: {hx}");
+        // The spring alone beyond the limit: its direction, at the limit, no dashpot.
+        let (fx, fy, hx) = run(1.5, TangentialLimit::Spring);
+        assert!(
+            close(fx, -limit) && fy == 0.0,
+            "sliding: {fx} vs {}",
+            -limit
+        );
+        assert!(
+            close(hx, limit / s_t),
+            "spring set back: {hx} vs {}",
+            limit / s_t
+        );
     }
 }

@@ -208,6 +208,7 @@ fn contact_laws(s: &crate::config::SceneFile) -> (PairParams, PairParams, LawOpt
         rolling_radius: s.effects.rolling_friction.radius,
         rolling_torsion: s.effects.rolling_friction.torsion,
         clamp_attractive: s.contact.clamp_attractive_normal_force,
+        tangential_limit: s.contact.tangential_limit,
     };
     (pp, pw, opt)
 }

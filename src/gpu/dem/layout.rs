@@ -36,6 +36,12 @@ pub const NO_SLOT: u32 = u32::MAX;
 pub const ROLLING_CDT: u32 = 0;
 /// See [`ROLLING_CDT`].
 pub const ROLLING_EPSD: u32 = 1;
+/// Coulomb limits in `WorldParams::tangential_limit` (`contact.tangential_limit`): spring
+/// plus dashpot bounded. WGSL twins: `LIMIT_SPRING_AND_DAMPING`, `LIMIT_SPRING`
+/// (shaders/shared/contact.wgsl).
+pub const LIMIT_SPRING_AND_DAMPING: u32 = 0;
+/// See [`LIMIT_SPRING_AND_DAMPING`]: the spring alone bounded (LIGGGHTS).
+pub const LIMIT_SPRING: u32 = 1;
 /// Start time standing for "never" (a finite number: shader compilers may assume no inf).
 pub const NEVER: f32 = 1.0e30;
 
@@ -141,8 +147,10 @@ pub struct WorldParams {
     pub rolling_torsion: u32,
     /// Rolling law: [`ROLLING_CDT`] or [`ROLLING_EPSD`].
     pub rolling_model: u32,
+    /// Coulomb limit: [`LIMIT_SPRING_AND_DAMPING`] or [`LIMIT_SPRING`].
+    pub tangential_limit: u32,
     /// Padding to 16 bytes.
-    pub _pad: [u32; 3],
+    pub _pad: [u32; 2],
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
     /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).

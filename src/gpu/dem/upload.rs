@@ -1,7 +1,7 @@
 //! Host to GPU: what the host changed in the mirrors since the last upload.
 
 use super::*;
-use crate::config::{RollingModel, RollingRadius};
+use crate::config::{RollingModel, RollingRadius, TangentialLimit};
 
 fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, String> {
     let (walls, n_walls) = encode_walls(&w.walls)?;
@@ -24,7 +24,11 @@ fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, Str
             RollingModel::ConstantDirectionalTorque => ROLLING_CDT,
             RollingModel::ElasticPlasticSpringDashpot => ROLLING_EPSD,
         },
-        _pad: [0; 3],
+        tangential_limit: match w.options.tangential_limit {
+            TangentialLimit::SpringAndDamping => LIMIT_SPRING_AND_DAMPING,
+            TangentialLimit::Spring => LIMIT_SPRING,
+        },
+        _pad: [0; 2],
         seed_seed: pair(&w.seed_seed),
         seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),

@@ -147,7 +147,16 @@ pub fn wall_contacts(w: &Wall, c: Vec3, r: f32, t: f32, out: &mut Vec<WallHit>) 
             let ax = Vec3::new(axis[0], axis[1], 0.0) + Vec3::new(moved.x, moved.y, 0.0);
             let zb = z0 + moved.z;
             let rel = c - ax;
-            let rho = (rel.x * rel.x + rel.y * rel.y).sqrt();
+            let rho_sq = rel.x * rel.x + rel.y * rel.y;
+            // A sphere well inside the bore or above or below the tube cannot touch it (its
+            // distance to the tube is at least r0 - rho, za - z or z - zt): skip the exact
+            // test. The margin of 1e-4 r keeps every decision the exact test would make.
+            let m = r * 1.0001;
+            let bore = inner_radius - m;
+            if (bore > 0.0 && rho_sq < bore * bore) || zb - c.z > m || c.z - (zb + height) > m {
+                return;
+            }
+            let rho = rho_sq.sqrt();
             let radial = if rho > 1e-12 {
                 Vec3::new(rel.x / rho, rel.y / rho, 0.0)
             } else {
@@ -320,6 +329,48 @@ pub struct World {
     pub force_scale: Vec<f32>,
     /// Per body, the sum of its contact torques' magnitudes (|lever x f| + |rolling|), N m.
     pub torque_scale: Vec<f32>,
+    /// The CPU reference's candidate pairs (a cache: rebuilt when stale, never changes a
+    /// result; see `cpu::pairs`).
+    pub candidates: CandidatePairs,
+}
+
+/// Candidate contact pairs of the CPU reference (a Verlet list; built and used by
+/// `cpu::pairs` and `World::compute_forces`): per sphere i, the spheres j > i of other
+/// bodies within r_i + r_j + `skin` when it was built, ascending.
+#[derive(Clone, Debug)]
+pub struct CandidatePairs {
+    /// Skin as a fraction of the largest sphere radius (default
+    /// [`CandidatePairs::SKIN_FRACTION`]); only speed depends on it.
+    pub skin_fraction: f32,
+    /// Offsets into `partners`: sphere i's are `partners[start[i]..start[i + 1]]`.
+    pub start: Vec<u32>,
+    /// Partner sphere indices.
+    pub partners: Vec<u32>,
+    /// The spheres (centre m, radius m, body) it was built from.
+    pub built: Vec<(Vec3, f32, u32)>,
+    /// Skin, m.
+    pub skin: f32,
+    /// Builds so far.
+    pub builds: u64,
+}
+
+impl CandidatePairs {
+    /// Default skin fraction: larger lists against fewer rebuilds. Measured on the paper's
+    /// tall scene (first 0.3 s, one thread): see `cpu::pairs`.
+    pub const SKIN_FRACTION: f32 = 0.8;
+}
+
+impl Default for CandidatePairs {
+    fn default() -> Self {
+        CandidatePairs {
+            skin_fraction: Self::SKIN_FRACTION,
+            start: Vec::new(),
+            partners: Vec::new(),
+            built: Vec::new(),
+            skin: 0.0,
+            builds: 0,
+        }
+    }
 }
 
 /// Offset of wall keys in the history map.
@@ -351,6 +402,7 @@ impl World {
             torques: Vec::new(),
             force_scale: Vec::new(),
             torque_scale: Vec::new(),
+            candidates: CandidatePairs::default(),
         }
     }
 

@@ -1,6 +1,6 @@
 //! The CPU reference DEM integrator: rigid multi-sphere clumps, Hertz-Mindlin contacts with
-//! tangential history and rolling friction (src/physics/contact.rs), walls, a uniform-grid
-//! neighbour search and the time integration.
+//! tangential history and rolling friction (src/physics/contact.rs), walls, candidate
+//! pairs from a Verlet list (src/cpu/pairs.rs) and the time integration.
 //!
 //! It is the oracle the WGSL pipeline is checked against, and the fallback engine on
 //! machines without any adapter: physically right first, simple to read second. Numbers
@@ -23,10 +23,14 @@ impl World {
     /// Compute forces and torques on every body (world frame) for the current state,
     /// updating the contact history.
     ///
-    /// Long by design (about 165 lines): it is the oracle the shaders are read against,
-    /// so the grid, the pair loop, the wall loop and the sums stay in one pass in the order
-    /// they are summed (which fixes the f32 result); split into helpers, the order of
-    /// the sums would hide across calls. The stage mirrors in `cpu::forces` and
+    /// Pairs come from the candidate list (`cpu::pairs`, a Verlet list rebuilt when
+    /// stale), each evaluated once in canonical order (body 1 = the smaller sphere id),
+    /// spheres in ascending id, each sphere's pairs (j > i ascending) and then its walls.
+    ///
+    /// Long by design (about 140 lines): it is the oracle the shaders are read against,
+    /// so the pair loop, the wall loop and the sums stay in one pass in the order they
+    /// are summed (which fixes the f32 result); split into helpers, the order of the sums
+    /// would hide across calls. The stage mirrors in `cpu::forces` and
     /// `cpu::integrate` are the per-stage view.
     pub fn compute_forces(&mut self) {
         let n = self.bodies.len();
@@ -35,29 +39,7 @@ impl World {
         let mut fscale = vec![0.0f32; n];
         let mut tscale = vec![0.0f32; n];
         let spheres = self.spheres();
-        let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
-        let cell = (2.0 * max_r).max(1e-6);
-        let key = |p: Vec3| {
-            (
-                (p.x / cell).floor() as i32,
-                (p.y / cell).floor() as i32,
-                (p.z / cell).floor() as i32,
-            )
-        };
-        // Cells hold their spheres in ascending id; each occupied cell's 27 neighbours
-        // (dx, dy, dz in -1..=1, that order) are looked up once per cell, not per sphere.
-        let mut index: IntMap<(i32, i32, i32), u32> = IntMap::default();
-        let mut cells: Vec<Vec<u32>> = Vec::new();
-        let mut cell_of = Vec::with_capacity(spheres.len());
-        for (i, s) in spheres.iter().enumerate() {
-            let c = *index.entry(key(s.0)).or_insert_with(|| {
-                cells.push(Vec::new());
-                (cells.len() - 1) as u32
-            });
-            cells[c as usize].push(i as u32);
-            cell_of.push(c);
-        }
-        let mut stencils: Vec<Option<[u32; 27]>> = vec![None; cells.len()];
+        self.candidates.refresh(&spheres);
         let w_world: Vec<Vec3> = self.bodies.iter().map(Body::w_world).collect();
         let mut new_history: IntMap<(u32, u32), ContactHistory> =
             IntMap::with_capacity_and_hasher(self.history.len(), Default::default());
@@ -68,87 +50,60 @@ impl World {
             let bi = bi as usize;
             let body_i = &self.bodies[bi];
             let wi = w_world[bi];
-            let ci = cell_of[i] as usize;
-            let stencil = *stencils[ci].get_or_insert_with(|| {
-                let (kx, ky, kz) = key(pi);
-                let mut st = [u32::MAX; 27];
-                let mut k = 0;
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            if let Some(&c) = index.get(&(kx + dx, ky + dy, kz + dz)) {
-                                st[k] = c;
-                            }
-                            k += 1;
-                        }
-                    }
-                }
-                st
-            });
-            for &c in &stencil {
-                if c == u32::MAX {
+            // Pairs (i, j > i) in ascending j: the candidates that may touch (cpu::pairs).
+            for &j in self.candidates.partners(i) {
+                let (pj, rj, bj) = spheres[j as usize];
+                let bj = bj as usize;
+                let d = pi - pj;
+                // Most candidates are apart: a squared test (with a margin
+                // for f32 rounding) spares their square root; the exact
+                // test below decides.
+                let reach = (ri + rj) * 1.00001;
+                if d.length_squared() >= reach * reach {
                     continue;
                 }
-                for &j in &cells[c as usize] {
-                    if j as usize <= i {
-                        continue;
-                    }
-                    let (pj, rj, bj) = spheres[j as usize];
-                    let bj = bj as usize;
-                    if bj == bi {
-                        continue;
-                    }
-                    let d = pi - pj;
-                    // Most candidates are apart: a squared test (with a margin
-                    // for f32 rounding) spares their square root; the exact
-                    // test below decides.
-                    let reach = (ri + rj) * 1.00001;
-                    if d.length_squared() >= reach * reach {
-                        continue;
-                    }
-                    let dist = d.length();
-                    let overlap = ri + rj - dist;
-                    if overlap <= 0.0 || dist <= 0.0 {
-                        continue;
-                    }
-                    contacts += 1;
-                    let nrm = d / dist;
-                    let cp = pi - nrm * (ri - overlap * 0.5);
-                    let body_j = &self.bodies[bj];
-                    let wj = w_world[bj];
-                    let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                    let vj = body_j.vel + wj.cross(cp - body_j.pos);
-                    let k = (i as u32, j);
-                    let mut hist = self.history.get(&k).copied().unwrap_or_default();
-                    let out = hertz_mindlin(
-                        &ContactInput {
-                            normal: nrm,
-                            overlap,
-                            r_eff: ri * rj / (ri + rj),
-                            m_eff: body_i.mass * body_j.mass / (body_i.mass + body_j.mass),
-                            v_rel: vi - vj,
-                            w_rel: wi - wj,
-                            lever1: (cp - body_i.pos).length(),
-                            radius1: ri,
-                            radius2: rj,
-                            dt: self.dt,
-                        },
-                        &self.seed_seed,
-                        &self.options,
-                        &mut hist,
-                    );
-                    new_history.insert(k, hist);
-                    force[bi] += out.force;
-                    torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
-                    force[bj] -= out.force;
-                    torque[bj] += (cp - body_j.pos).cross(-out.force) - out.rolling_torque;
-                    let fl = out.force.length();
-                    let rl = out.rolling_torque.length();
-                    fscale[bi] += fl;
-                    fscale[bj] += fl;
-                    tscale[bi] += (cp - body_i.pos).length() * fl + rl;
-                    tscale[bj] += (cp - body_j.pos).length() * fl + rl;
+                let dist = d.length();
+                let overlap = ri + rj - dist;
+                if overlap <= 0.0 || dist <= 0.0 {
+                    continue;
                 }
+                contacts += 1;
+                let nrm = d / dist;
+                let cp = pi - nrm * (ri - overlap * 0.5);
+                let body_j = &self.bodies[bj];
+                let wj = w_world[bj];
+                let vi = body_i.vel + wi.cross(cp - body_i.pos);
+                let vj = body_j.vel + wj.cross(cp - body_j.pos);
+                let k = (i as u32, j);
+                let mut hist = self.history.get(&k).copied().unwrap_or_default();
+                let out = hertz_mindlin(
+                    &ContactInput {
+                        normal: nrm,
+                        overlap,
+                        r_eff: ri * rj / (ri + rj),
+                        m_eff: body_i.mass * body_j.mass / (body_i.mass + body_j.mass),
+                        v_rel: vi - vj,
+                        w_rel: wi - wj,
+                        lever1: (cp - body_i.pos).length(),
+                        radius1: ri,
+                        radius2: rj,
+                        dt: self.dt,
+                    },
+                    &self.seed_seed,
+                    &self.options,
+                    &mut hist,
+                );
+                new_history.insert(k, hist);
+                force[bi] += out.force;
+                torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
+                force[bj] -= out.force;
+                torque[bj] += (cp - body_j.pos).cross(-out.force) - out.rolling_torque;
+                let fl = out.force.length();
+                let rl = out.rolling_torque.length();
+                fscale[bi] += fl;
+                fscale[bj] += fl;
+                tscale[bi] += (cp - body_i.pos).length() * fl + rl;
+                tscale[bj] += (cp - body_j.pos).length() * fl + rl;
             }
             for (wk, wall) in self.walls.iter().enumerate() {
                 wall_hits.clear();

@@ -10,3 +10,4 @@ pub mod forces;
 pub mod free_fall;
 pub mod integrate;
 pub mod neighbors;
+pub mod pairs;

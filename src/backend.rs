@@ -4,10 +4,10 @@
 //! saying so once per process: with only a software adapter (Mesa's lavapipe) the CPU
 //! reference on all cores is the faster engine for the work gpudem batches. Measured on
 //! this project's 2-core machine (December 2026, `gpudem bench --scene`): the paper's
-//! scene (1400 seeds, 7000 spheres), first 1.0 s simulated, one world: the pipeline
-//! 1.74e6 sphere-steps/s on both cores against the CPU reference's 1.09e6 on one; 23
-//! quick-rig worlds, first 0.3 s: the pipeline 1.84e6 as one batch against the CPU
-//! reference's 2.56e6 on two threads (one world each). So `auto` does not pick it;
+//! tall scene (1400 seeds, 7000 spheres), one world, first 0.2 s simulated: the pipeline
+//! about 1.0e6 sphere-steps/s on both cores; the CPU reference, since its Verlet list
+//! (`cpu::pairs`), 7.0-7.8e6 over the first 0.3 s and 5.7e6 over the whole run on one
+//! thread (before the list: 2.2e6 over the first 0.4 s). So `auto` does not pick it;
 //! `gpu` runs the WGSL pipeline on whatever adapter there is (and fails with a clear
 //! message when there is none); `cpu` never touches the GPU.
 

@@ -352,6 +352,8 @@ pub struct CandidatePairs {
     pub skin: f32,
     /// Builds so far.
     pub builds: u64,
+    /// Appends so far (new spheres' pairs added to a valid list).
+    pub appends: u64,
 }
 
 impl CandidatePairs {
@@ -369,6 +371,7 @@ impl Default for CandidatePairs {
             built: Vec::new(),
             skin: 0.0,
             builds: 0,
+            appends: 0,
         }
     }
 }

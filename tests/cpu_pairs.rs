@@ -47,3 +47,41 @@ fn the_result_does_not_depend_on_the_skin() {
         }
     }
 }
+
+/// The quick rig's fill (the factory inserting seeds, whose pairs are appended to the list
+/// between builds) stepped 12,000 times, until seeds have landed, with skins 0 and
+/// 0.8 r_max: bodies and history bitwise equal, and the list was appended to, not only
+/// rebuilt. Not a test of the append's pairs (`appended_spheres_add_their_own_pairs` is):
+/// a new seed falls more than half the skin, and so triggers a full build, long before it
+/// meets anything (measured: with the append's pairs dropped this test still passes, at
+/// skins up to 4 r_max).
+#[test]
+fn a_filling_rig_does_not_depend_on_the_skin() {
+    let cfg = Config::load(Path::new("configs/ginseng_repose_quick.toml")).expect("quick config");
+    let fill = |skin_fraction: f32| {
+        let mut rig = gpudem::scene::rig::build(&cfg, 2).expect("rig");
+        rig.world.candidates.skin_fraction = skin_fraction;
+        for _ in 0..12000 {
+            rig.factory.update(&mut rig.world).expect("factory");
+            rig.world.step().expect("stable");
+        }
+        rig.world
+    };
+    let (a, b) = (fill(0.0), fill(0.8));
+    assert!(a.bodies.len() > 20, "the factory must have placed seeds");
+    assert!(
+        a.contacts > 20,
+        "the seeds must have landed: {} contacts",
+        a.contacts
+    );
+    assert!(b.candidates.appends > 0, "no append was exercised");
+    assert_eq!(a.bodies.len(), b.bodies.len());
+    for (x, y) in a.bodies.iter().zip(&b.bodies) {
+        assert_eq!((x.pos, x.vel, x.q, x.w_body), (y.pos, y.vel, y.q, y.w_body));
+    }
+    let mut ha: Vec<_> = a.history.iter().collect();
+    let mut hb: Vec<_> = b.history.iter().collect();
+    ha.sort_by_key(|e| *e.0);
+    hb.sort_by_key(|e| *e.0);
+    assert_eq!(ha, hb, "contact history");
+}

@@ -253,7 +253,7 @@ pub(crate) fn gpu_engine<'a>(
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Profile {
     /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): the main job, two
-    /// responses, in about 22 min on 2 cores (CPU reference; measured 22 min 28 s).
+    /// responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
     Quick,
     /// The config's scene as written (the paper's 1400 seeds).
     Paper,

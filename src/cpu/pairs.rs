@@ -8,6 +8,9 @@
 //! approach by at most the skin), and is rebuilt at the first step where one has, or where
 //! the spheres themselves changed (count, radius or body of any sphere).
 //!
+//! Spheres appended after the listed ones (a factory's new seeds) only add their own pairs
+//! (`append`), so a filling rig does not rebuild the whole list at every insertion.
+//!
 //! The pairs a step evaluates, and their order (i ascending, then j ascending), do not
 //! depend on the skin or on when the list was built: a result is a function of the state
 //! alone (`the_result_does_not_depend_on_the_skin` checks it bitwise).
@@ -19,16 +22,81 @@ use glam::Vec3;
 /// displacement bound says may touch before the next build.
 const CUT_MARGIN: f32 = 1.0001;
 
-impl CandidatePairs {
-    /// Rebuild the list if `spheres` (centre, radius, body) left it stale, with a skin of
-    /// `skin_fraction` times the largest radius; true if rebuilt.
-    pub fn refresh(&mut self, spheres: &[(Vec3, f32, u32)]) -> bool {
-        if !self.stale(spheres) {
-            return false;
+/// A uniform grid of sphere indices, cells of edge `cell`.
+struct Grid {
+    cell: f32,
+    cells: IntMap<(i32, i32, i32), Vec<u32>>,
+}
+
+impl Grid {
+    fn new(spheres: &[(Vec3, f32, u32)], cell: f32) -> Grid {
+        let mut g = Grid {
+            cell: cell.max(1e-6),
+            cells: IntMap::default(),
+        };
+        for (i, s) in spheres.iter().enumerate() {
+            g.cells.entry(g.key(s.0)).or_default().push(i as u32);
         }
-        let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
-        self.build(spheres, self.skin_fraction * max_r);
-        true
+        g
+    }
+
+    fn key(&self, p: Vec3) -> (i32, i32, i32) {
+        (
+            (p.x / self.cell).floor() as i32,
+            (p.y / self.cell).floor() as i32,
+            (p.z / self.cell).floor() as i32,
+        )
+    }
+
+    /// Call `f(j)` for every sphere in the 27 cells around `p` (not in any order).
+    fn around(&self, p: Vec3, mut f: impl FnMut(u32)) {
+        let (kx, ky, kz) = self.key(p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(members) = self.cells.get(&(kx + dx, ky + dy, kz + dz)) {
+                        members.iter().for_each(|&j| f(j));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Whether spheres `a` and `b` are candidates: other bodies, closer than their radii plus
+/// `reach` (times the rounding margin).
+fn near(a: (Vec3, f32, u32), b: (Vec3, f32, u32), reach: f32) -> bool {
+    let cut = (a.1 + b.1 + reach) * CUT_MARGIN;
+    a.2 != b.2 && (a.0 - b.0).length_squared() < cut * cut
+}
+
+/// How the list stands against the current spheres.
+enum Standing {
+    /// Valid as it is.
+    Valid,
+    /// Valid for its spheres, and more spheres were appended after them (a factory's).
+    Grown,
+    /// To be rebuilt.
+    Stale,
+}
+
+impl CandidatePairs {
+    /// Bring the list up to date with `spheres` (centre, radius, body): a full build (skin
+    /// `skin_fraction` times the largest radius) where it is stale, the new spheres' pairs
+    /// added where spheres were only appended; true if it changed.
+    pub fn refresh(&mut self, spheres: &[(Vec3, f32, u32)]) -> bool {
+        match self.standing(spheres) {
+            Standing::Valid => false,
+            Standing::Grown => {
+                self.append(spheres);
+                true
+            }
+            Standing::Stale => {
+                let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
+                self.build(spheres, self.skin_fraction * max_r);
+                true
+            }
+        }
     }
 
     /// The partners j > i of sphere `i`, ascending.
@@ -36,55 +104,36 @@ impl CandidatePairs {
         &self.partners[self.start[i] as usize..self.start[i + 1] as usize]
     }
 
-    fn stale(&self, spheres: &[(Vec3, f32, u32)]) -> bool {
-        if spheres.len() != self.built.len() || self.start.len() != spheres.len() + 1 {
-            return true;
+    fn standing(&self, spheres: &[(Vec3, f32, u32)]) -> Standing {
+        if spheres.len() < self.built.len() || self.start.len() != self.built.len() + 1 {
+            return Standing::Stale;
         }
         let half = self.skin * 0.5;
-        spheres.iter().zip(&self.built).any(|(now, then)| {
+        let moved = spheres.iter().zip(&self.built).any(|(now, then)| {
             now.1 != then.1 || now.2 != then.2 || (now.0 - then.0).length_squared() > half * half
-        })
+        });
+        match (moved, spheres.len() > self.built.len()) {
+            (true, _) => Standing::Stale,
+            (false, true) => Standing::Grown,
+            (false, false) => Standing::Valid,
+        }
     }
 
     /// Build the list for `spheres` with the given skin, m.
     pub fn build(&mut self, spheres: &[(Vec3, f32, u32)], skin: f32) {
         let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
-        let cell = (2.0 * max_r + skin).max(1e-6);
-        let key = |p: Vec3| {
-            (
-                (p.x / cell).floor() as i32,
-                (p.y / cell).floor() as i32,
-                (p.z / cell).floor() as i32,
-            )
-        };
-        let mut cells: IntMap<(i32, i32, i32), Vec<u32>> = IntMap::default();
-        for (i, s) in spheres.iter().enumerate() {
-            cells.entry(key(s.0)).or_default().push(i as u32);
-        }
+        let grid = Grid::new(spheres, 2.0 * max_r + skin);
         self.start.clear();
         self.partners.clear();
         self.start.push(0);
         let mut mine = Vec::new();
-        for (i, &(pi, ri, bi)) in spheres.iter().enumerate() {
+        for (i, &si) in spheres.iter().enumerate() {
             mine.clear();
-            let (kx, ky, kz) = key(pi);
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        let Some(members) = cells.get(&(kx + dx, ky + dy, kz + dz)) else {
-                            continue;
-                        };
-                        for &j in members {
-                            let (pj, rj, bj) = spheres[j as usize];
-                            let cut = (ri + rj + skin) * CUT_MARGIN;
-                            if j as usize > i && bj != bi && (pi - pj).length_squared() < cut * cut
-                            {
-                                mine.push(j);
-                            }
-                        }
-                    }
+            grid.around(si.0, |j| {
+                if j as usize > i && near(si, spheres[j as usize], skin) {
+                    mine.push(j);
                 }
-            }
+            });
             mine.sort_unstable();
             self.partners.extend_from_slice(&mine);
             self.start.push(self.partners.len() as u32);
@@ -92,6 +141,42 @@ impl CandidatePairs {
         self.built = spheres.to_vec();
         self.skin = skin;
         self.builds += 1;
+    }
+
+    /// Add the pairs of the spheres appended after `built` (its spheres unchanged and
+    /// within half the skin of where they were). A listed sphere i may already have moved
+    /// d_i <= skin/2 and may move up to skin/2 more from its reference, a new sphere k up
+    /// to skin/2 from where it is now, so a pair with a new sphere is listed within
+    /// r_i + r_k + 1.5 skin: an unlisted one cannot close that gap before the next build.
+    fn append(&mut self, spheres: &[(Vec3, f32, u32)]) {
+        let old = self.built.len();
+        let reach = 1.5 * self.skin;
+        let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
+        let grid = Grid::new(spheres, 2.0 * max_r + reach);
+        // added[i]: new partners k of sphere i, found in ascending k, all beyond i's old ones.
+        let mut added: Vec<Vec<u32>> = vec![Vec::new(); spheres.len()];
+        for (k, &sk) in spheres.iter().enumerate().skip(old) {
+            grid.around(sk.0, |j| {
+                if (j as usize) < k && near(sk, spheres[j as usize], reach) {
+                    added[j as usize].push(k as u32);
+                }
+            });
+        }
+        let mut start = Vec::with_capacity(spheres.len() + 1);
+        let mut partners = Vec::with_capacity(self.partners.len());
+        start.push(0);
+        for (i, extra) in added.iter_mut().enumerate() {
+            if i < old {
+                partners.extend_from_slice(self.partners(i));
+            }
+            extra.sort_unstable();
+            partners.extend_from_slice(extra);
+            start.push(partners.len() as u32);
+        }
+        self.start = start;
+        self.partners = partners;
+        self.built.extend_from_slice(&spheres[old..]);
+        self.appends += 1;
     }
 }
 
@@ -171,5 +256,46 @@ mod tests {
         s.pop();
         assert!(c.refresh(&s), "a sphere removed");
         assert_eq!(c.builds, 4);
+    }
+
+    /// Spheres appended to a valid list (nothing moved) are added, not rebuilt: the pairs
+    /// of the old spheres among themselves are the build's (within r_i + r_j + skin), each
+    /// pair with a new sphere is listed if within r_i + r_k + 1.5 skin and never beyond
+    /// it (times `CUT_MARGIN`), partners ascending; 3 seeds.
+    #[test]
+    fn appended_spheres_add_their_own_pairs() {
+        for seed in 0..3 {
+            let all = cloud(seed, 700);
+            let old = 500;
+            let mut c = CandidatePairs {
+                skin_fraction: 0.4,
+                ..CandidatePairs::default()
+            };
+            assert!(c.refresh(&all[..old]));
+            assert!(c.refresh(&all));
+            assert_eq!((c.builds, c.appends), (1, 1), "seed {seed}");
+            let skin = c.skin;
+            let got: Vec<(u32, u32)> = (0..all.len())
+                .flat_map(|i| c.partners(i).iter().map(move |&j| (i as u32, j)))
+                .collect();
+            let mut sorted = got.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            assert_eq!(got, sorted, "ascending and unique: seed {seed}");
+            for i in 0..all.len() {
+                for j in i + 1..all.len() {
+                    let reach = if j < old { skin } else { 1.5 * skin };
+                    let cut = all[i].1 + all[j].1 + reach;
+                    let dist = (all[i].0 - all[j].0).length();
+                    let listed = got.binary_search(&(i as u32, j as u32)).is_ok();
+                    let other = all[i].2 != all[j].2;
+                    if other && dist < cut {
+                        assert!(listed, "seed {seed}: ({i}, {j}) missing");
+                    } else if listed {
+                        assert!(other && dist < cut * CUT_MARGIN, "seed {seed}: ({i}, {j})");
+                    }
+                }
+            }
+        }
     }
 }

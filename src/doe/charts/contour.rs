@@ -4,6 +4,7 @@
 
 use super::{DoeError, plot_err, svg_to_png};
 use crate::doe::analysis::SavedModel;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -241,6 +242,17 @@ fn iso_segments(
     out
 }
 
+/// The segments whose ends fall on different pixels: shorter ones draw nothing, and the
+/// rasteriser refuses to stroke a path of no length (it warns once per segment).
+fn on_screen<DB: DrawingBackend>(
+    chart: &ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    segs: Vec<((f64, f64), (f64, f64))>,
+) -> Vec<((f64, f64), (f64, f64))> {
+    segs.into_iter()
+        .filter(|(p, q)| chart.backend_coord(p) != chart.backend_coord(q))
+        .collect()
+}
+
 /// Contour chart of `f` over factors `i` and `j`, the others held at `hold` (captioned at
 /// the mark's values when there is a mark: `f` must then hold them there itself): a fine
 /// colour fill, labelled iso-lines at nice levels, the spec's target level in red, the
@@ -342,7 +354,7 @@ pub fn contour_of(
         // Iso-lines at nice levels, each labelled once near the chart's centre.
         let (cx, cy) = (0.5 * (x0 + x1), 0.5 * (y0 + y1));
         for level in nice_levels(zmin, zmax, 8) {
-            let segs = iso_segments(&z, &xs, &ys, level);
+            let segs = on_screen(&chart, iso_segments(&z, &xs, &ys, level));
             chart
                 .draw_series(segs.iter().map(|(p, q)| {
                     PathElement::new(vec![*p, *q], RGBColor(60, 60, 60).stroke_width(1))
@@ -364,7 +376,7 @@ pub fn contour_of(
             }
         }
         if let Some(t) = spec.target {
-            let segs = iso_segments(&z, &xs, &ys, t);
+            let segs = on_screen(&chart, iso_segments(&z, &xs, &ys, t));
             chart
                 .draw_series(
                     segs.iter()
@@ -438,6 +450,24 @@ mod tests {
             for (x, y) in [p, q] {
                 assert!((x + 2.0 * y - 1.5).abs() < 1e-12, "({x}, {y})");
             }
+        }
+    }
+
+    /// On a 100 px wide chart of [0, 1]^2, a segment 1e-3 long (0.1 px) is dropped and one
+    /// 0.5 long is kept: the SVG would otherwise hold a path of no length.
+    #[test]
+    fn sub_pixel_segments_are_not_drawn() {
+        let mut svg = String::new();
+        {
+            let root = SVGBackend::with_string(&mut svg, (100, 100)).into_drawing_area();
+            let chart = ChartBuilder::on(&root)
+                .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+                .expect("chart");
+            let kept = on_screen(
+                &chart,
+                vec![((0.2, 0.2), (0.201, 0.2)), ((0.1, 0.1), (0.6, 0.1))],
+            );
+            assert_eq!(kept, vec![((0.1, 0.1), (0.6, 0.1))]);
         }
     }
 }

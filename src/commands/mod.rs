@@ -342,7 +342,7 @@ fn claim_out_folder(out: &Path, hash_file: &Path, hash: &str) -> Result<(), CmdE
 }
 
 /// Say on stderr which engine runs the chain, its plan (design points per stage, the run
-/// count range) and the time a short CPU-reference throughput probe (300 steps of the
+/// count range) and the time a short CPU-reference throughput probe (two windows of 1000 steps of the
 /// filling rig) estimates.
 fn announce_calibration_plan(
     run_cfg: &Config,

@@ -285,26 +285,48 @@ pub fn run_repose(
     run_repose_on(cfg, seed, out, adapter_note, &mut sim, rig)
 }
 
+/// Steps of each of the two windows of the throughput probe behind
+/// [`estimate_run_seconds`].
+const PROBE_STEPS: u32 = 1000;
+
 /// A CPU-reference estimate of one run's wall time, s, and the cost per sphere-step, s,
-/// from a 300-step probe of the filling rig: spheres x (0.4 s fill + lift + 0.3 s settle)
-/// / dt steps at the probed cost (the probe sees few spheres, so it is a rough figure).
+/// from a probe of the filling rig: two windows of [`PROBE_STEPS`] steps, the second with
+/// more seeds placed, fit the cost of a step as a + b n (n the spheres present, averaged
+/// over the window; a the fixed cost of a step); the run is (0.4 s fill + lift + 0.3 s
+/// settle) / dt steps at n = all the rig's spheres. The probe sees falling seeds, not a
+/// bed, so it is a rough figure.
 pub fn estimate_run_seconds(cfg: &Config) -> anyhow::Result<(f64, f64)> {
     let s = cfg.scene();
     let mut rig = rig::build(cfg, 1).map_err(|e| anyhow::anyhow!(e))?;
-    let t = std::time::Instant::now();
-    for _ in 0..300 {
-        rig.factory
-            .update(&mut rig.world)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        rig.world.step()?;
-    }
-    let per_sphere_step =
-        t.elapsed().as_secs_f64() / (300.0 * rig.world.sphere_count().max(1) as f64);
+    let mut window = || -> anyhow::Result<(f64, f64)> {
+        let t = std::time::Instant::now();
+        let mut present = 0.0f64;
+        for _ in 0..PROBE_STEPS {
+            rig.factory
+                .update(&mut rig.world)
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+            rig.world.step()?;
+            present += rig.world.sphere_count() as f64;
+        }
+        let steps = f64::from(PROBE_STEPS);
+        Ok((t.elapsed().as_secs_f64() / steps, present / steps))
+    };
+    let (t1, n1) = window()?;
+    let (t2, n2) = window()?;
+    // a and b from the two windows where the second has more spheres and cost more;
+    // otherwise all of the second window's cost per sphere.
+    let (a, b) = if n2 > n1 * 1.1 && t2 > t1 {
+        let b = (t2 - t1) / (n2 - n1);
+        ((t2 - b * n2).max(0.0), b)
+    } else {
+        (0.0, t2 / n2.max(1.0))
+    };
     let spheres = f64::from(s.rig.factory.count * s.effects.shape.spheres_per_seed);
     let sim_time = 0.4 + s.rig.cylinder_height / s.rig.lift_speed + 0.3;
+    let per_step = a + b * spheres;
     Ok((
-        spheres * (sim_time / f64::from(rig.world.dt)) * per_sphere_step,
-        per_sphere_step,
+        (sim_time / f64::from(rig.world.dt)) * per_step,
+        per_step / spheres.max(1.0),
     ))
 }
 

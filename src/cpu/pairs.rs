@@ -200,9 +200,45 @@ mod tests {
             .collect()
     }
 
-    /// The list holds every pair of different bodies within r_i + r_j + skin (brute force
-    /// over all pairs) and no pair beyond that cut times `CUT_MARGIN`, each once with
-    /// i < j, partners ascending; 5 seeds, two skins.
+    /// Check `c`'s list against a brute force over all pairs of `s`: ascending and unique,
+    /// every pair of different bodies within r_i + r_j + reach(i, j) listed, none beyond
+    /// that cut times `CUT_MARGIN`. Returns the pairs within the cut.
+    fn check_against_brute_force(
+        c: &CandidatePairs,
+        s: &[(Vec3, f32, u32)],
+        reach: impl Fn(usize, usize) -> f32,
+        label: &str,
+    ) -> usize {
+        let got: Vec<(u32, u32)> = (0..s.len())
+            .flat_map(|i| c.partners(i).iter().map(move |&j| (i as u32, j)))
+            .collect();
+        let mut sorted = got.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(got, sorted, "ascending and unique: {label}");
+        let mut within = 0;
+        for i in 0..s.len() {
+            for j in i + 1..s.len() {
+                let cut = s[i].1 + s[j].1 + reach(i, j);
+                let dist = (s[i].0 - s[j].0).length();
+                let listed = got.binary_search(&(i as u32, j as u32)).is_ok();
+                let other = s[i].2 != s[j].2;
+                if other && dist < cut {
+                    within += 1;
+                    assert!(listed, "{label}: ({i}, {j}) missing");
+                } else if listed {
+                    assert!(
+                        other && dist < cut * CUT_MARGIN,
+                        "{label}: ({i}, {j}) listed at {dist} > {cut}"
+                    );
+                }
+            }
+        }
+        within
+    }
+
+    /// A build holds every pair of different bodies within r_i + r_j + skin and none
+    /// beyond, each once with i < j, partners ascending; 5 seeds, two skins.
     #[test]
     fn the_list_is_the_brute_force_pair_set() {
         for seed in 0..5 {
@@ -210,31 +246,9 @@ mod tests {
                 let s = cloud(seed, 600);
                 let mut c = CandidatePairs::default();
                 c.build(&s, skin);
-                let got: Vec<(u32, u32)> = (0..s.len())
-                    .flat_map(|i| c.partners(i).iter().map(move |&j| (i as u32, j)))
-                    .collect();
-                let mut sorted = got.clone();
-                sorted.sort_unstable();
-                sorted.dedup();
-                assert_eq!(got, sorted, "ascending and unique: seed {seed}");
-                let mut want = 0;
-                for i in 0..s.len() {
-                    for j in i + 1..s.len() {
-                        let cut = s[i].1 + s[j].1 + skin;
-                        let dist = (s[i].0 - s[j].0).length();
-                        let listed = got.binary_search(&(i as u32, j as u32)).is_ok();
-                        if s[i].2 != s[j].2 && dist < cut {
-                            want += 1;
-                            assert!(listed, "seed {seed}, skin {skin}: ({i}, {j}) missing");
-                        } else if listed {
-                            assert!(
-                                s[i].2 != s[j].2 && dist < cut * CUT_MARGIN,
-                                "seed {seed}, skin {skin}: ({i}, {j}) listed at {dist} > {cut}"
-                            );
-                        }
-                    }
-                }
-                assert!(want > 50, "the cloud must have pairs: {want}");
+                let label = format!("seed {seed}, skin {skin}");
+                let within = check_against_brute_force(&c, &s, |_, _| skin, &label);
+                assert!(within > 50, "the cloud must have pairs: {within}");
             }
         }
     }
@@ -259,9 +273,8 @@ mod tests {
     }
 
     /// Spheres appended to a valid list (nothing moved) are added, not rebuilt: the pairs
-    /// of the old spheres among themselves are the build's (within r_i + r_j + skin), each
-    /// pair with a new sphere is listed if within r_i + r_k + 1.5 skin and never beyond
-    /// it (times `CUT_MARGIN`), partners ascending; 3 seeds.
+    /// of the old spheres among themselves are the build's (within r_i + r_j + skin), a
+    /// pair with a new sphere is listed within r_i + r_k + 1.5 skin; 3 seeds.
     #[test]
     fn appended_spheres_add_their_own_pairs() {
         for seed in 0..3 {
@@ -275,27 +288,8 @@ mod tests {
             assert!(c.refresh(&all));
             assert_eq!((c.builds, c.appends), (1, 1), "seed {seed}");
             let skin = c.skin;
-            let got: Vec<(u32, u32)> = (0..all.len())
-                .flat_map(|i| c.partners(i).iter().map(move |&j| (i as u32, j)))
-                .collect();
-            let mut sorted = got.clone();
-            sorted.sort_unstable();
-            sorted.dedup();
-            assert_eq!(got, sorted, "ascending and unique: seed {seed}");
-            for i in 0..all.len() {
-                for j in i + 1..all.len() {
-                    let reach = if j < old { skin } else { 1.5 * skin };
-                    let cut = all[i].1 + all[j].1 + reach;
-                    let dist = (all[i].0 - all[j].0).length();
-                    let listed = got.binary_search(&(i as u32, j as u32)).is_ok();
-                    let other = all[i].2 != all[j].2;
-                    if other && dist < cut {
-                        assert!(listed, "seed {seed}: ({i}, {j}) missing");
-                    } else if listed {
-                        assert!(other && dist < cut * CUT_MARGIN, "seed {seed}: ({i}, {j})");
-                    }
-                }
-            }
+            let reach = |_: usize, j: usize| if j < old { skin } else { 1.5 * skin };
+            check_against_brute_force(&c, &all, reach, &format!("seed {seed}"));
         }
     }
 }

@@ -255,7 +255,8 @@ pub enum Profile {
     /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): the main job, two
     /// responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
     Quick,
-    /// The config's scene as written (the paper's 1400 seeds).
+    /// The config's scene as written (the paper's 1400 seeds): 130 runs in 78 min on 2
+    /// cores (CPU reference; measured 1 h 17 min 53 s with the cores partly shared).
     Paper,
 }
 

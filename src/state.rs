@@ -357,8 +357,10 @@ pub struct CandidatePairs {
 }
 
 impl CandidatePairs {
-    /// Default skin fraction: larger lists against fewer rebuilds. Measured on the paper's
-    /// tall scene (first 0.3 s, one thread): see `cpu::pairs`.
+    /// Default skin fraction: larger lists against fewer rebuilds. Measured (December 2026,
+    /// one thread, `gpudem bench`): the paper's tall scene, first 0.3 s, 4.3e6, 5.5e6,
+    /// 6.8e6, 7.4e6 and 7.5e6 sphere-steps/s at 0.15, 0.3, 0.5, 0.8 and 1.2; a resting bed
+    /// of 10,000 spheres 6.9e6 at 0.3 and 0.8, 6.3e6 at 1.2.
     pub const SKIN_FRACTION: f32 = 0.8;
 }
 
@@ -504,6 +506,39 @@ mod tests {
     /// The blow-up message names the cohesion and rolling-friction interplay only when
     /// both are on under the CDT (it is the measured cause there, and misleading
     /// elsewhere), and then suggests the spring law.
+    /// The cylinder test's early-out (a sphere well inside the bore, above or below the
+    /// tube) keeps every contact: a 2 mm sphere whose gap to the bore, the rim or the
+    /// bottom is 0.999 of its radius touches, at 1.001 it does not.
+    #[test]
+    fn the_cylinder_early_out_keeps_the_contacts_at_its_edges() {
+        let wall = Wall::Cylinder {
+            axis: [0.0, 0.0],
+            z0: 0.01,
+            height: 0.1,
+            inner_radius: 0.0165,
+            thickness: 0.002,
+            velocity: Vec3::ZERO,
+            start_time: 0.0,
+        };
+        let r = 0.002f32;
+        let ring = 0.0165 + 0.001; // mid-wall radius
+        let cases = [
+            // inside the bore, facing the inner face
+            (Vec3::new(0.0165 - 0.999 * r, 0.0, 0.05), true),
+            (Vec3::new(0.0165 - 1.001 * r, 0.0, 0.05), false),
+            // above the rim, below the bottom
+            (Vec3::new(0.0, ring, 0.11 + 0.999 * r), true),
+            (Vec3::new(0.0, ring, 0.11 + 1.001 * r), false),
+            (Vec3::new(ring, 0.0, 0.01 - 0.999 * r), true),
+            (Vec3::new(ring, 0.0, 0.01 - 1.001 * r), false),
+        ];
+        for (c, touches) in cases {
+            let mut hits = Vec::new();
+            wall_contacts(&wall, c, r, 0.0, &mut hits);
+            assert_eq!(!hits.is_empty(), touches, "sphere at {c}");
+        }
+    }
+
     #[test]
     fn an_unstable_cohesive_rolling_world_names_its_likely_cause() {
         let both = world(0.5, 2.0e5).unstable_cause();

@@ -64,12 +64,9 @@ fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, roll
         // LIGGGHTS: the spring alone decides; sliding drops the dashpot.
         let spring_mag = length(ft_spring);
         if (spring_mag > cap) {
+            // A spring above the limit has S_t > 0, so the division is safe.
             f_t = ft_spring * (cap / spring_mag);
-            if (s_t > 0.0) {
-                dh = -f_t / s_t;
-            } else {
-                dh = vec3<f32>(0.0);
-            }
+            dh = -f_t / s_t;
         }
     } else if (ft_mag > cap) {
         if (ft_mag > 0.0) {

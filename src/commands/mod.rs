@@ -343,8 +343,8 @@ fn claim_out_folder(out: &Path, hash_file: &Path, hash: &str) -> Result<(), CmdE
 }
 
 /// Say on stderr which engine runs the chain, its plan (design points per stage, the run
-/// count range) and the time a short CPU-reference throughput probe (two windows of 1000 steps of the
-/// filling rig) estimates.
+/// count range) and the time a short CPU-reference throughput probe (two windows of 1000
+/// steps of the filling rig, `run::estimate_run_seconds`) estimates.
 fn announce_calibration_plan(
     run_cfg: &Config,
     profile: Profile,

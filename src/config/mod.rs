@@ -199,14 +199,6 @@ impl TangentialLimit {
     fn is_default(&self) -> bool {
         *self == TangentialLimit::default()
     }
-
-    /// The name used in configs.
-    pub fn name(self) -> &'static str {
-        match self {
-            TangentialLimit::SpringAndDamping => "spring_and_damping",
-            TangentialLimit::Spring => "spring",
-        }
-    }
 }
 
 /// Dynamic particle factory.

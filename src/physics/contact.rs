@@ -224,8 +224,9 @@ pub fn hertz_mindlin(
         // LIGGGHTS: the spring alone decides; sliding drops the dashpot.
         let spring_mag = ft_spring.length();
         if spring_mag > cap {
+            // A spring above the limit has S_t > 0, so the division is safe.
             f_t = ft_spring * (cap / spring_mag);
-            dt_hist = if s_t > 0.0 { -f_t / s_t } else { Vec3::ZERO };
+            dt_hist = -f_t / s_t;
         }
     } else if ft_mag > cap {
         // Sliding: the force sits at the Coulomb limit; the spring is reset to match it.

@@ -34,6 +34,47 @@ impl SimArgs {
     }
 }
 
+#[derive(clap::Args, Clone)]
+struct ExecArgs {
+    /// Where the runs run: local (this machine's threads or GPU) or slurm (each stage as
+    /// one `sbatch --array` job of `gpudem worker` tasks; see the README's cluster section).
+    #[arg(long, value_enum, default_value_t = commands::ExecutorChoice::Local)]
+    executor: commands::ExecutorChoice,
+    /// Slurm partition of the job arrays (default: the cluster's default).
+    #[arg(long)]
+    slurm_partition: Option<String>,
+    /// GPUs per array task (sbatch --gpus-per-task; default 0). With --backend auto, more
+    /// than 0 makes the tasks run the GPU engine.
+    #[arg(long)]
+    slurm_gpus_per_task: Option<u32>,
+    /// CPUs per array task: the CPU reference's threads in a task (default 1).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    slurm_cpus_per_task: Option<u32>,
+    /// Time limit of each array task, in Slurm's formats ("30", "2:00:00").
+    #[arg(long)]
+    slurm_time: Option<String>,
+    /// Runs per array task (batched as worlds on a GPU task; default 1).
+    #[arg(long, value_parser = at_least_one)]
+    slurm_batch: Option<usize>,
+    /// Longest wait between two polls of squeue, s (default 15).
+    #[arg(long)]
+    slurm_poll_max: Option<f64>,
+}
+
+impl ExecArgs {
+    fn options(&self) -> commands::ExecutorOptions {
+        commands::ExecutorOptions {
+            executor: self.executor,
+            partition: self.slurm_partition.clone(),
+            gpus_per_task: self.slurm_gpus_per_task,
+            cpus_per_task: self.slurm_cpus_per_task,
+            time: self.slurm_time.clone(),
+            batch: self.slurm_batch,
+            poll_max_s: self.slurm_poll_max,
+        }
+    }
+}
+
 #[derive(Clone, Copy, clap::ValueEnum)]
 enum ParityStage {
     /// The full step pipeline on a config's scene.
@@ -189,6 +230,8 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
+        #[command(flatten)]
+        exec: ExecArgs,
         /// Print diagnosis.json (or the self-test table as JSON).
         #[arg(long)]
         json: bool,
@@ -265,6 +308,24 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
+        #[command(flatten)]
+        exec: ExecArgs,
+    },
+    /// One array task of `--executor slurm` (run by Slurm, not by hand): the task's runs of
+    /// a plan, each result written to its own file as it finishes.
+    Worker {
+        /// The plan (OUT/slurm/STAGE/sub_NNN/plan.json).
+        #[arg(long)]
+        plan: PathBuf,
+        /// The array task (0-based; Slurm's $SLURM_ARRAY_TASK_ID).
+        #[arg(long)]
+        task: usize,
+        /// Threads for CPU runs (default: $SLURM_CPUS_PER_TASK, else all cores).
+        #[arg(long, value_parser = at_least_one)]
+        threads: Option<usize>,
+        /// Print one JSON document.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -366,6 +427,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             replicates,
             out,
             threads,
+            exec,
             json,
         } => commands::diagnose::diagnose(&commands::diagnose::DiagnoseArgs {
             model,
@@ -379,6 +441,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             replicates,
             out,
             threads,
+            exec: exec.options(),
             json,
         }),
         Command::Measure {
@@ -413,6 +476,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             profile,
             out,
             threads,
+            exec,
             ..
         } => commands::calibrate(
             config.as_deref(),
@@ -420,7 +484,14 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             profile,
             out.as_deref(),
             threads,
+            &exec.options(),
         ),
+        Command::Worker {
+            plan,
+            task,
+            threads,
+            json,
+        } => commands::worker(&plan, task, threads, json),
     }
 }
 

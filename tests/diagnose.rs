@@ -16,6 +16,7 @@ fn options(dir: &Path) -> DiagnoseOptions<'static> {
             out: dir.to_path_buf(),
             threads: 2,
             gpu: None,
+            executor: Default::default(),
         },
         report_dir: dir.to_path_buf(),
         profile: SceneProfile::AsWritten,

@@ -42,11 +42,12 @@ mod ccd;
 mod optimum;
 pub mod runner;
 mod screening;
+pub mod slurm;
 mod steepest;
 mod verify;
 
 pub use runner::{
-    CalibrateOptions, GpuEngine, MAX_BATCH_SPHERES, PlannedRun, RunRecord, run_planned,
+    CalibrateOptions, Executor, GpuEngine, MAX_BATCH_SPHERES, PlannedRun, RunRecord, run_planned,
 };
 
 use crate::config::{Config, Factor, ResponseKind};

@@ -42,7 +42,7 @@ pub struct RunRecord {
 impl RunRecord {
     /// The record of `job` of `stage` run with factory `seed`: its (angle, bulk density)
     /// or its error, and its wall time, s.
-    fn of(
+    pub(crate) fn of(
         stage: &str,
         job: &Job,
         seed: u64,
@@ -87,6 +87,18 @@ pub struct CalibrateOptions<'a> {
     pub threads: usize,
     /// Run each stage as batches of GPU worlds instead (None: CPU reference).
     pub gpu: Option<GpuEngine<'a>>,
+    /// Where the runs run: on this machine (`threads` or `gpu`) or as Slurm job arrays.
+    pub executor: Executor,
+}
+
+/// Where a stage's runs run.
+#[derive(Debug, Clone, Default)]
+pub enum Executor {
+    /// On this machine: the CPU reference's threads or the GPU's batches of worlds.
+    #[default]
+    Local,
+    /// Each stage as one Slurm job array of `gpudem worker` tasks ([`super::slurm`]).
+    Slurm(super::slurm::SlurmExecutor),
 }
 
 /// Most spheres in one GPU batch: every per-sphere buffer must fit one storage binding
@@ -137,7 +149,22 @@ impl Store {
             .cloned()
     }
 
-    fn append(&self, r: &RunRecord) -> anyhow::Result<()> {
+    /// Whether the store holds `r` already (the same run, seed and outcome): a result
+    /// file merged once is not appended again when a resumed job reads it anew.
+    pub(crate) fn holds(&self, r: &RunRecord) -> bool {
+        self.done.lock().expect("lock").iter().any(|d| {
+            d.stage == r.stage
+                && d.index == r.index
+                && d.seed == r.seed
+                && d.run_seed == r.run_seed
+                && d.factors == r.factors
+                && d.angle_deg == r.angle_deg
+                && d.bulk_density_kg_m3 == r.bulk_density_kg_m3
+                && d.error == r.error
+        })
+    }
+
+    pub(crate) fn append(&self, r: &RunRecord) -> anyhow::Result<()> {
         let line = serde_json::to_string(r)? + "\n";
         let mut f = self.file.lock().expect("lock");
         f.write_all(line.as_bytes())?;
@@ -211,7 +238,7 @@ pub(crate) struct Job {
     pub(crate) cfg: Option<Config>,
 }
 
-fn job_config(base: &Config, job: &Job) -> anyhow::Result<Config> {
+pub(crate) fn job_config(base: &Config, job: &Job) -> anyhow::Result<Config> {
     match &job.cfg {
         Some(c) => Ok(c.clone()),
         None => config_for(base, &job.factors),
@@ -240,7 +267,7 @@ fn simulate(base: &Config, job: &Job, seed: u64, out: &Path) -> anyhow::Result<(
 
 /// What a finished run gives the store, with the rule that a lifting-cylinder run has an
 /// angle.
-fn checked(r: &crate::run::RunResult) -> anyhow::Result<(Option<f64>, f64)> {
+pub(crate) fn checked(r: &crate::run::RunResult) -> anyhow::Result<(Option<f64>, f64)> {
     if r.test == crate::config::RigTest::LiftingCylinder && r.repose_angle_deg.is_none() {
         anyhow::bail!("a {} run has no repose angle", r.test.name());
     }
@@ -358,9 +385,10 @@ pub(crate) fn run_stage(
         jobs.len(),
         jobs.len() - todo.len()
     );
-    match opt.gpu {
-        Some(gpu) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
-        None => run_stage_cpu(base, stage, &todo, store, opt)?,
+    match (&opt.executor, opt.gpu) {
+        (Executor::Slurm(ex), _) => super::slurm::run_stage(base, stage, &todo, store, &opt.out, ex)?,
+        (Executor::Local, Some(gpu)) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
+        (Executor::Local, None) => run_stage_cpu(base, stage, &todo, store, opt)?,
     }
     Ok(jobs
         .iter()

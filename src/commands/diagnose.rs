@@ -30,6 +30,8 @@ pub struct DiagnoseArgs {
     pub out: Option<PathBuf>,
     /// Worker threads.
     pub threads: Option<usize>,
+    /// `--executor` and its `--slurm-*` options.
+    pub exec: super::ExecutorOptions,
     /// Print JSON.
     pub json: bool,
 }
@@ -174,7 +176,15 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         })
     });
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
-    let backend = crate::backend::select(a.sim.backend, a.sim.adapter.as_deref())?;
+    let slurm = a.exec.slurm(&a.sim)?;
+    // On Slurm the tasks simulate; this process opens no GPU.
+    let backend = match &slurm {
+        Some(_) => crate::backend::Backend::Cpu {
+            fallback_reason: None,
+        },
+        None => crate::backend::select(a.sim.backend, a.sim.adapter.as_deref())?,
+    };
+    let engine = slurm.as_ref().map_or(backend.name(), |s| s.backend.name());
     let pipes = pipelines_for(&backend)?;
     let gpu = gpu_engine(&backend, &pipes);
     let threads = a.threads.unwrap_or_else(|| {
@@ -187,6 +197,10 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
             out: out.clone(),
             threads,
             gpu,
+            executor: match &slurm {
+                Some(s) => crate::calibrate::Executor::Slurm(s.clone()),
+                None => crate::calibrate::Executor::Local,
+            },
         },
         report_dir: out.clone(),
         profile: match a.profile {
@@ -197,12 +211,14 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         candidates,
         refit,
         seed_base: 0,
-        engine: backend.name().to_string(),
+        engine: engine.to_string(),
     };
     eprintln!(
-        "gpudem: diagnose on {} ({} threads); a quick-profile run takes ~20-60 s of one core (100 seeds at the model's condition; cohesive runs are the slow ones)",
-        backend.name(),
-        threads
+        "gpudem: diagnose on {}; a quick-profile run takes ~20-60 s of one core (100 seeds at the model's condition; cohesive runs are the slow ones)",
+        match &slurm {
+            Some(s) => format!("Slurm job arrays ({})", s.describe()),
+            None => format!("{} ({threads} threads)", backend.name()),
+        }
     );
     if a.selftest {
         let plan = crate::diagnose::selftest::SelftestPlan::standard();

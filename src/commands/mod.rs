@@ -117,6 +117,114 @@ pub struct SimOptions {
     pub adapter: Option<String>,
 }
 
+/// `gpudem worker --plan FILE --task I`: one array task of the Slurm executor (see
+/// [`crate::calibrate::slurm`]); CPU runs on `threads` threads (default: the task's
+/// `SLURM_CPUS_PER_TASK`, else every core).
+pub fn worker(plan: &Path, task: usize, threads: Option<usize>, json: bool) -> CmdResult {
+    let threads = threads
+        .or_else(|| {
+            std::env::var("SLURM_CPUS_PER_TASK")
+                .ok()
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or_else(|| {
+            std::thread::available_parallelism()
+                .map(|n| n.get())
+                .unwrap_or(1)
+        });
+    let s = crate::calibrate::slurm::work(plan, task, threads).map_err(CmdError::Other)?;
+    if json {
+        print_json(&s)?;
+    } else {
+        println!(
+            "stage {} task {}: {} result(s) written ({} of them failed runs), {} already there",
+            s.stage, s.task, s.written, s.failed, s.skipped
+        );
+    }
+    Ok(())
+}
+
+/// `--executor`: where a batched workflow's runs run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExecutorChoice {
+    /// On this machine: the CPU reference's threads or the GPU's batches of worlds.
+    #[default]
+    Local,
+    /// Each stage as one Slurm job array of `gpudem worker` tasks.
+    Slurm,
+}
+
+/// `--executor` and its `--slurm-*` options (None: not given).
+#[derive(Debug, Clone, Default)]
+pub struct ExecutorOptions {
+    /// `--executor`.
+    pub executor: ExecutorChoice,
+    /// `--slurm-partition`.
+    pub partition: Option<String>,
+    /// `--slurm-gpus-per-task` (default 0; with `--backend auto`, more than 0 makes the
+    /// tasks GPU tasks).
+    pub gpus_per_task: Option<u32>,
+    /// `--slurm-cpus-per-task` (default 1).
+    pub cpus_per_task: Option<u32>,
+    /// `--slurm-time`.
+    pub time: Option<String>,
+    /// `--slurm-batch`: runs per array task (default 1).
+    pub batch: Option<usize>,
+    /// `--slurm-poll-max`, s (default 15).
+    pub poll_max_s: Option<f64>,
+}
+
+impl ExecutorOptions {
+    /// The Slurm executor when `--executor slurm` (checked against `sbatch --test-only`
+    /// before anything runs), None for local; a `--slurm-*` option without
+    /// `--executor slurm` is refused.
+    pub fn slurm(
+        &self,
+        sim: &SimOptions,
+    ) -> Result<Option<crate::calibrate::slurm::SlurmExecutor>, CmdError> {
+        use crate::calibrate::slurm::{SlurmExecutor, SlurmOptions, WorkerBackend};
+        if self.executor == ExecutorChoice::Local {
+            let given = [
+                ("--slurm-partition", self.partition.is_some()),
+                ("--slurm-gpus-per-task", self.gpus_per_task.is_some()),
+                ("--slurm-cpus-per-task", self.cpus_per_task.is_some()),
+                ("--slurm-time", self.time.is_some()),
+                ("--slurm-batch", self.batch.is_some()),
+                ("--slurm-poll-max", self.poll_max_s.is_some()),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, g)| *g) {
+                return Err(CmdError::BadInput(format!(
+                    "{flag} applies only with --executor slurm"
+                )));
+            }
+            return Ok(None);
+        }
+        let d = SlurmOptions::default();
+        let options = SlurmOptions {
+            partition: self.partition.clone(),
+            gpus_per_task: self.gpus_per_task.unwrap_or(d.gpus_per_task),
+            cpus_per_task: self.cpus_per_task.unwrap_or(d.cpus_per_task),
+            time: self.time.clone(),
+            batch: self.batch.unwrap_or(d.batch),
+            poll_max_s: self.poll_max_s.unwrap_or(d.poll_max_s),
+        };
+        let backend = match sim.backend {
+            BackendChoice::Cpu => WorkerBackend::Cpu,
+            BackendChoice::Gpu => WorkerBackend::Gpu,
+            BackendChoice::Auto if options.gpus_per_task > 0 => WorkerBackend::Gpu,
+            BackendChoice::Auto => WorkerBackend::Cpu,
+        };
+        if backend == WorkerBackend::Gpu && options.gpus_per_task == 0 {
+            eprintln!(
+                "gpudem: warning: --backend gpu on Slurm with --slurm-gpus-per-task 0: the tasks ask for no GPU and will use whatever adapter their node shows (a software one at best)"
+            );
+        }
+        SlurmExecutor::new(options, backend, sim.adapter.clone())
+            .map(Some)
+            .map_err(|e| CmdError::BadInput(e.to_string()))
+    }
+}
+
 /// `gpudem run <config>`: the lifting-cylinder repose test, on the WGSL pipeline (a
 /// batch of one world) or the CPU reference.
 pub fn run(
@@ -268,6 +376,7 @@ pub fn calibrate(
     profile: Profile,
     out: Option<&Path>,
     threads: Option<usize>,
+    exec: &ExecutorOptions,
 ) -> CmdResult {
     let cfg = Config::load_or_default(config)?;
     refuse_non_repose(&cfg, "calibrate")?;
@@ -289,25 +398,37 @@ pub fn calibrate(
         .unwrap_or_else(|| std::path::PathBuf::from("out/calibration"));
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
     let hash_file = out.join("config_hash");
-    let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
+    let slurm = exec.slurm(sim)?;
+    // On Slurm the tasks simulate; this process opens no GPU.
+    let backend = match &slurm {
+        Some(_) => crate::backend::Backend::Cpu {
+            fallback_reason: None,
+        },
+        None => crate::backend::select(sim.backend, sim.adapter.as_deref())?,
+    };
+    let engine = slurm.as_ref().map_or(backend.name(), |s| s.backend.name());
     let pipes = pipelines_for(&backend)?;
     let gpu = gpu_engine(&backend, &pipes);
-    // The backend is part of the identity: GPU and CPU runs are the same physics but not
-    // the same bits, and one calibration must not mix them.
-    let hash = format!("{} {:?} {}", run_cfg.hash_hex(), profile, backend.name());
+    // The engine is part of the identity: GPU and CPU runs are the same physics but not
+    // the same bits, and one calibration must not mix them. The executor is not: a run is
+    // the same wherever it runs.
+    let hash = format!("{} {:?} {engine}", run_cfg.hash_hex(), profile);
     claim_out_folder(&out, &hash_file, &hash)?;
     let threads = threads.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1)
     });
-    announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), threads)?;
+    announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), slurm.as_ref(), threads)?;
     let rep = crate::calibrate::calibrate(
         &run_cfg,
         &crate::calibrate::CalibrateOptions {
             out: out.clone(),
             threads,
             gpu,
+            executor: slurm.map_or(crate::calibrate::Executor::Local, |s| {
+                crate::calibrate::Executor::Slurm(s)
+            }),
         },
     )?;
     print_calibration(&rep, &cfg, &out);
@@ -349,6 +470,7 @@ fn announce_calibration_plan(
     run_cfg: &Config,
     profile: Profile,
     gpu: Option<&crate::calibrate::GpuEngine<'_>>,
+    slurm: Option<&crate::calibrate::slurm::SlurmExecutor>,
     threads: usize,
 ) -> Result<(), CmdError> {
     let s = run_cfg.scene();
@@ -371,18 +493,27 @@ fn announce_calibration_plan(
     };
     let per_point = 1 + usize::from(bulk.is_some());
     let point_s = per_run + bulk.map_or(0.0, |b| b.0);
-    let engine = match gpu {
-        Some(g) => format!(
+    // The estimate's "in all" divides by the runs that go at once: this machine's threads,
+    // or on Slurm, an unknown number of tasks (one is assumed: the figure is the serial cost).
+    let (threads, engine) = match (slurm, gpu) {
+        (Some(s), _) => (
+            1,
+            format!(
+                "Slurm job arrays, one per stage ({}; the estimate below is the serial cost, from a probe on this machine)",
+                s.describe()
+            ),
+        ),
+        (None, Some(g)) => (threads, format!(
             "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe, 2 cores, 13 quick-rig worlds took 106 s as one GPU batch against 62 s on the CPU reference's 2 threads, December 2026; a hardware GPU was not measured)",
             g.ctx.describe()
-        ),
-        None => format!("the CPU reference with {threads} threads"),
+        )),
+        (None, None) => (threads, format!("the CPU reference with {threads} threads")),
     };
     eprintln!(
         "gpudem: the chain runs on {engine}\n\
          responses: {}\n\
          plan ({profile:?} profile): screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept) per replicate, up to {} replicates while a surface is not supported, verification 4 = {}-{} design points of {} seeds ({} spheres){} = {fewest}-{most} runs;\n\
-         estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all on {threads} threads ({:.2e} s per sphere-step)",
+         estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all {} ({:.2e} s per sphere-step)",
         cal.responses
             .iter()
             .map(|r| r.name())
@@ -401,6 +532,11 @@ fn announce_calibration_plan(
         },
         point_s,
         point_s * (most / per_point) as f64 / threads as f64 / 60.0,
+        if slurm.is_some() {
+            "one run after another (the Slurm tasks share it out)".to_string()
+        } else {
+            format!("on {threads} threads")
+        },
         per_sphere_step
     );
     Ok(())

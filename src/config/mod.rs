@@ -474,6 +474,28 @@ impl Config {
         })
     }
 
+    /// The scene as a JSON value (every field, as serialised), for a config that travels
+    /// in a file another process reads back with [`Config::from_scene_json`] (the Slurm
+    /// executor's run plans). The round trip keeps [`Config::hash_hex`].
+    pub fn scene_json(&self) -> serde_json::Value {
+        serde_json::to_value(&self.scene).expect("scene serialises")
+    }
+
+    /// Parse and validate a scene written by [`Config::scene_json`]. `source` names it in
+    /// messages.
+    pub fn from_scene_json(value: serde_json::Value, source: &str) -> Result<Config, ConfigError> {
+        let scene: SceneFile =
+            serde_json::from_value(value).map_err(|e| ConfigError::Parse {
+                source_name: source.to_string(),
+                message: e.to_string(),
+            })?;
+        validate::validate(&scene)?;
+        Ok(Config {
+            scene,
+            source: source.to_string(),
+        })
+    }
+
     /// Read, parse and validate a file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let text =

@@ -216,6 +216,25 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
         return;
     };
 
+    // A partition the cluster lacks: refused by `sbatch --test-only` before anything is
+    // submitted.
+    let refused = root.join("refused");
+    let o = calibrate(&refused, Some(&cl))
+        .args(["--slurm-partition", "no_such_partition"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("sbatch refuses these job options") && err.contains("invalid partition"),
+        "{err}"
+    );
+    assert!(!refused.join("slurm").exists());
+    assert!(
+        slurm_cmd(&cl, "squeue", &["-h", "--states=all"]).trim().is_empty(),
+        "nothing submitted"
+    );
+
     // Local and through Slurm: the same answer, the same runs.
     let local = root.join("local");
     let t = Instant::now();
@@ -306,5 +325,151 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
         }
     }
     drop(cl);
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Refusals that need no cluster: a `--slurm-*` option without `--executor slurm`, and
+/// `--executor slurm` where sbatch is not on PATH; both before anything runs or is
+/// submitted (exit 2, nothing under OUT/slurm).
+#[test]
+fn slurm_options_are_refused_before_anything_is_submitted() {
+    let root = std::env::temp_dir().join(format!("gpudem-slurm-refused-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(root.join("empty_path")).unwrap();
+    let out = root.join("out");
+    let o = calibrate(&out, None)
+        .args(["--slurm-batch", "4"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--slurm-batch applies only with --executor slurm"),
+        "{err}"
+    );
+    let o = calibrate(&out, None)
+        .args(["--executor", "slurm"])
+        .env("PATH", root.join("empty_path"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("cannot run `sbatch`") && err.contains("must be on PATH"),
+        "{err}"
+    );
+    assert!(!out.join("slurm").exists() && !out.join("runs.jsonl").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// The worker alone (no cluster): a GPU task of two runs is one batch of worlds whose
+/// results are the `run --backend gpu` results of the same seeds (batches do not change
+/// a world's bits); a second start of the task skips what is written; a plan of another
+/// version, a config that reads back with another hash, or a task the plan lacks is
+/// refused (exit 1) with nothing written.
+#[test]
+fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
+    #[path = "common/mod.rs"]
+    mod common;
+    use gpudem::calibrate::slurm::{PLAN_FORMAT, Plan, PlanRun, WorkerBackend};
+    if common::gpu_or_skip("worker GPU task").is_none() {
+        return;
+    }
+    let root = std::env::temp_dir().join(format!("gpudem-worker-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let cfg = gpudem::config::Config::load(Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/tiny_calibration.toml"
+    )))
+    .unwrap();
+    let run = |seed: u64| PlanRun {
+        index: seed as usize,
+        factors: Default::default(),
+        seed,
+        run_seed: seed,
+        dir: root.join(format!("runs/w_{seed}")),
+        config_hash: cfg.hash_hex(),
+        scene: cfg.scene_json(),
+    };
+    let plan = Plan {
+        format: PLAN_FORMAT.into(),
+        gpudem_version: env!("CARGO_PKG_VERSION").into(),
+        stage: "w".into(),
+        backend: WorkerBackend::Gpu,
+        adapter: None,
+        results: root.join("results"),
+        tasks: vec![vec![0, 1]],
+        runs: vec![run(5), run(6)],
+    };
+    let write = |name: &str, p: &Plan| {
+        let path = root.join(name);
+        std::fs::write(&path, serde_json::to_string(p).unwrap()).unwrap();
+        path
+    };
+    let worker = |plan: &Path, task: &str| {
+        Command::new(env!("CARGO_BIN_EXE_gpudem"))
+            .args(["worker", "--json", "--task", task, "--plan"])
+            .arg(plan)
+            .output()
+            .unwrap()
+    };
+    let good = write("plan.json", &plan);
+    let o = worker(&good, "0");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((s["written"].as_u64(), s["skipped"].as_u64()), (Some(2), Some(0)));
+    let mut results: Vec<serde_json::Value> = std::fs::read_dir(root.join("results"))
+        .unwrap()
+        .map(|f| serde_json::from_slice(&std::fs::read(f.unwrap().path()).unwrap()).unwrap())
+        .collect();
+    results.sort_by_key(|r| r["seed"].as_u64());
+    for (r, seed) in results.iter().zip([5u64, 6]) {
+        let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+            .args(["run", "--backend", "gpu", "--json", "--seed", &seed.to_string()])
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/data/tiny_calibration.toml"
+            ))
+            .arg("--out")
+            .arg(root.join(format!("single_{seed}")))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let single: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(r["error"], serde_json::Value::Null, "{r}");
+        assert_eq!(r["angle_deg"], single["repose_angle_deg"], "seed {seed}");
+        assert_eq!(
+            r["bulk_density_kg_m3"], single["bulk_density_kg_m3"],
+            "seed {seed}"
+        );
+    }
+    let o = worker(&good, "0");
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!((s["written"].as_u64(), s["skipped"].as_u64()), (Some(0), Some(2)));
+
+    // Refusals, each before a result is written.
+    std::fs::remove_dir_all(root.join("results")).unwrap();
+    let other_version = write(
+        "v.json",
+        &Plan {
+            gpudem_version: "0.0.0-other".into(),
+            ..plan.clone()
+        },
+    );
+    let mut tampered = plan.clone();
+    tampered.runs[1].config_hash = "0123456789abcdef".into();
+    let tampered = write("h.json", &tampered);
+    for (path, task, want) in [
+        (&other_version, "0", "written by gpudem 0.0.0-other"),
+        (&tampered, "0", "reads back with hash"),
+        (&good, "1", "--task 1: the plan has 1 tasks"),
+    ] {
+        let o = worker(path, task);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains(want), "want {want:?}: {err}");
+        assert!(!root.join("results").exists(), "{want}: something was written");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -828,13 +828,19 @@ pub(crate) fn run_stage(
                 .filter_map(|s| s.task_of(name).map(|t| (s, t)))
                 .collect();
             let describe = |(s, t): &(&Submission, usize)| {
+                let log = s.log(*t);
                 format!(
-                    "task {t} of Slurm job {} ended {} without the result (log: {})",
+                    "task {t} of Slurm job {} ended {} without the result (log: {}{})",
                     s.job_id.as_deref().unwrap_or("?"),
                     s.states
                         .get(t)
                         .map_or("in a state Slurm no longer lists", String::as_str),
-                    s.log(*t).display()
+                    log.display(),
+                    if log.exists() {
+                        ""
+                    } else {
+                        ", not written: the task never started"
+                    }
                 )
             };
             if died.len() >= 2 {

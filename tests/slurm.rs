@@ -30,15 +30,22 @@ impl Drop for Cluster {
 
 /// Start the cluster, or None (with the reason) where this machine cannot run it.
 fn start_cluster(dir: &Path) -> Option<Cluster> {
-    let missing: Vec<&str> = ["sbatch", "squeue", "scontrol", "slurmctld", "slurmd", "munged"]
-        .into_iter()
-        .filter(|t| {
-            Command::new("sh")
-                .args(["-c", &format!("command -v {t}")])
-                .output()
-                .map_or(true, |o| !o.status.success())
-        })
-        .collect();
+    let missing: Vec<&str> = [
+        "sbatch",
+        "squeue",
+        "scontrol",
+        "slurmctld",
+        "slurmd",
+        "munged",
+    ]
+    .into_iter()
+    .filter(|t| {
+        Command::new("sh")
+            .args(["-c", &format!("command -v {t}")])
+            .output()
+            .map_or(true, |o| !o.status.success())
+    })
+    .collect();
     let root = Command::new("id")
         .arg("-u")
         .output()
@@ -183,7 +190,10 @@ fn start_hold_and_kill(out: &Path, cl: &Cluster) -> String {
         assert!(t0.elapsed().as_secs() < 120, "no job array submitted");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let id = std::fs::read_to_string(&id_file).unwrap().trim().to_string();
+    let id = std::fs::read_to_string(&id_file)
+        .unwrap()
+        .trim()
+        .to_string();
     slurm_cmd(cl, "scontrol", &["hold", &id]);
     child.kill().unwrap();
     child.wait().unwrap();
@@ -231,7 +241,9 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     );
     assert!(!refused.join("slurm").exists());
     assert!(
-        slurm_cmd(&cl, "squeue", &["-h", "--states=all"]).trim().is_empty(),
+        slurm_cmd(&cl, "squeue", &["-h", "--states=all"])
+            .trim()
+            .is_empty(),
         "nothing submitted"
     );
 
@@ -265,7 +277,11 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
         v.sort();
         v
     };
-    assert_eq!(runs(&plain), runs(&local), "the same records, wall times aside");
+    assert_eq!(
+        runs(&plain),
+        runs(&local),
+        "the same records, wall times aside"
+    );
     let once = submitted(&plain);
     let mut dedup = once.clone();
     dedup.dedup();
@@ -289,7 +305,10 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     let mut dedup = subs.clone();
     dedup.dedup();
     assert_eq!(subs, dedup, "a run submitted twice after the restart");
-    assert_eq!(subs, once, "the same runs submitted as by the uninterrupted job");
+    assert_eq!(
+        subs, once,
+        "the same runs submitted as by the uninterrupted job"
+    );
 
     // Killed, and the held array cancelled while the orchestrator was down: the restart
     // names each lost task with its state and log and reruns its runs once.
@@ -297,15 +316,50 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     let id = start_hold_and_kill(&lost, &cl);
     slurm_cmd(&cl, "scancel", &[&id]);
     let t0 = Instant::now();
-    while !slurm_cmd(&cl, "squeue", &["-h", "-j", &id]).trim().is_empty() {
+    while !slurm_cmd(&cl, "squeue", &["-h", "-j", &id])
+        .trim()
+        .is_empty()
+    {
         assert!(t0.elapsed().as_secs() < 60, "job {id} not cancelled");
         std::thread::sleep(Duration::from_millis(100));
     }
+    // The restart resubmits the lost runs; cancel that array too: lost twice, the stage
+    // stops, naming both losses.
+    let mut again = None;
+    let (ok, err) = run_watching(calibrate(&lost, Some(&cl)), |line| {
+        if again.is_none()
+            && line.contains("stage screening: ")
+            && line.contains("runs submitted as Slurm job")
+        {
+            let id = line
+                .split("Slurm job ")
+                .nth(1)
+                .and_then(|t| t.split_whitespace().next())
+                .unwrap()
+                .to_string();
+            slurm_cmd(&cl, "scancel", &[&id]);
+            again = Some(id);
+        }
+    });
+    let again = again.expect("the lost runs were resubmitted");
+    assert!(!ok, "a run lost twice must stop the stage: {err}");
+    assert!(
+        err.contains("was lost twice")
+            && err.contains(&format!("Slurm job {id} ended CANCELLED"))
+            && err.contains(&format!("Slurm job {again} ended CANCELLED")),
+        "{err}"
+    );
+    // Started again, it tries once more (losses before a start count once) and ends with
+    // the local answer.
     let (ok, err) = run_watching(calibrate(&lost, Some(&cl)), |_| {});
     assert!(ok, "{err}");
     let named: Vec<&str> = err
         .lines()
-        .filter(|l| l.contains(&format!("of Slurm job {id} ended CANCELLED without the result")))
+        .filter(|l| {
+            l.contains(&format!(
+                "of Slurm job {id} ended CANCELLED without the result"
+            ))
+        })
         .collect();
     assert!(!named.is_empty(), "no lost task named: {err}");
     for l in &named {
@@ -418,7 +472,10 @@ fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
     let o = worker(&good, "0");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!((s["written"].as_u64(), s["skipped"].as_u64()), (Some(2), Some(0)));
+    assert_eq!(
+        (s["written"].as_u64(), s["skipped"].as_u64()),
+        (Some(2), Some(0))
+    );
     let mut results: Vec<serde_json::Value> = std::fs::read_dir(root.join("results"))
         .unwrap()
         .map(|f| serde_json::from_slice(&std::fs::read(f.unwrap().path()).unwrap()).unwrap())
@@ -426,7 +483,14 @@ fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
     results.sort_by_key(|r| r["seed"].as_u64());
     for (r, seed) in results.iter().zip([5u64, 6]) {
         let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
-            .args(["run", "--backend", "gpu", "--json", "--seed", &seed.to_string()])
+            .args([
+                "run",
+                "--backend",
+                "gpu",
+                "--json",
+                "--seed",
+                &seed.to_string(),
+            ])
             .arg(concat!(
                 env!("CARGO_MANIFEST_DIR"),
                 "/tests/data/tiny_calibration.toml"
@@ -446,7 +510,10 @@ fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
     }
     let o = worker(&good, "0");
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!((s["written"].as_u64(), s["skipped"].as_u64()), (Some(0), Some(2)));
+    assert_eq!(
+        (s["written"].as_u64(), s["skipped"].as_u64()),
+        (Some(0), Some(2))
+    );
 
     // Refusals, each before a result is written.
     std::fs::remove_dir_all(root.join("results")).unwrap();
@@ -469,7 +536,10 @@ fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{err}");
         assert!(err.contains(want), "want {want:?}: {err}");
-        assert!(!root.join("results").exists(), "{want}: something was written");
+        assert!(
+            !root.join("results").exists(),
+            "{want}: something was written"
+        );
     }
     let _ = std::fs::remove_dir_all(&root);
 }

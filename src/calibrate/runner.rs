@@ -386,7 +386,9 @@ pub(crate) fn run_stage(
         jobs.len() - todo.len()
     );
     match (&opt.executor, opt.gpu) {
-        (Executor::Slurm(ex), _) => super::slurm::run_stage(base, stage, &todo, store, &opt.out, ex)?,
+        (Executor::Slurm(ex), _) => {
+            super::slurm::run_stage(base, stage, &todo, store, &opt.out, ex)?
+        }
         (Executor::Local, Some(gpu)) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
         (Executor::Local, None) => run_stage_cpu(base, stage, &todo, store, opt)?,
     }

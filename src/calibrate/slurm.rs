@@ -20,8 +20,9 @@
 //! `runs.jsonl` (the same records, in the same store, as the local executor), and goes on.
 //! A run whose task ended without its result (node failure, time limit, `scancel`) is
 //! named with its task, the task's Slurm state and its log, and rerun once in a new
-//! submission; a run that finished with an error is rerun once with another factory seed,
-//! the local rule.
+//! submission (lost again, the stage stops; losses before a restart count as one, so a
+//! restart always tries once more); a run that finished with an error is rerun once with
+//! another factory seed, the local rule.
 //!
 //! Resuming: a killed orchestrator started again into the same folder first takes the
 //! results already written, then finds its submissions again (by the job id in each
@@ -388,8 +389,13 @@ pub fn work(plan_path: &Path, task: usize, threads: usize) -> anyhow::Result<Wor
                                 break;
                             };
                             let t = Instant::now();
-                            let res = crate::run::run_repose(cfg, run.run_seed, &run.dir, "cpu-reference")
-                                .and_then(|r| checked(&r));
+                            let res = crate::run::run_repose(
+                                cfg,
+                                run.run_seed,
+                                &run.dir,
+                                "cpu-reference",
+                            )
+                            .and_then(|r| checked(&r));
                             match write(run, path, &res, t.elapsed().as_secs_f64()) {
                                 Ok(bad) => count(bad),
                                 Err(e) => {
@@ -452,6 +458,8 @@ struct Submission {
     states: BTreeMap<usize, String>,
     /// Whether some task may still run (queued, running, completing...).
     active: bool,
+    /// Submitted by this start of the orchestrator (not found from an earlier one).
+    ours: bool,
 }
 
 impl Submission {
@@ -599,6 +607,7 @@ fn load_submissions(sdir: &Path) -> anyhow::Result<Vec<Submission>> {
             job_id,
             states: BTreeMap::new(),
             active: true,
+            ours: false,
         };
         refresh(&mut sub)?;
         subs.push(sub);
@@ -708,6 +717,7 @@ fn submit(
         job_id: Some(id),
         states: BTreeMap::new(),
         active: true,
+        ours: true,
     })
 }
 
@@ -843,7 +853,11 @@ pub(crate) fn run_stage(
                     }
                 )
             };
-            if died.len() >= 2 {
+            // Losses before this start count once: starting the orchestrator again is
+            // the user's way of saying "try once more" (the local rule resets the same way).
+            let losses = died.iter().filter(|(s, _)| s.ours).count()
+                + usize::from(died.iter().any(|(s, _)| !s.ours));
+            if losses >= 2 {
                 anyhow::bail!(
                     "run {stage} #{} (seed {seed}) was lost twice: {}",
                     job.index,
@@ -967,7 +981,13 @@ mod tests {
 
     #[test]
     fn only_the_end_states_of_slurm_read_as_ended() {
-        for s in ["PENDING", "RUNNING", "COMPLETING", "CONFIGURING", "SUSPENDED"] {
+        for s in [
+            "PENDING",
+            "RUNNING",
+            "COMPLETING",
+            "CONFIGURING",
+            "SUSPENDED",
+        ] {
             assert!(is_live(s), "{s}");
         }
         for s in ["COMPLETED", "CANCELLED", "FAILED", "TIMEOUT", "NODE_FAIL"] {

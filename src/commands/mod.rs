@@ -503,10 +503,13 @@ fn announce_calibration_plan(
                 s.describe()
             ),
         ),
-        (None, Some(g)) => (threads, format!(
-            "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe, 2 cores, 13 quick-rig worlds took 106 s as one GPU batch against 62 s on the CPU reference's 2 threads, December 2026; a hardware GPU was not measured)",
-            g.ctx.describe()
-        )),
+        (None, Some(g)) => (
+            threads,
+            format!(
+                "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe, 2 cores, 13 quick-rig worlds took 106 s as one GPU batch against 62 s on the CPU reference's 2 threads, December 2026; a hardware GPU was not measured)",
+                g.ctx.describe()
+            ),
+        ),
         (None, None) => (threads, format!("the CPU reference with {threads} threads")),
     };
     eprintln!(

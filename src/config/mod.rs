@@ -484,11 +484,10 @@ impl Config {
     /// Parse and validate a scene written by [`Config::scene_json`]. `source` names it in
     /// messages.
     pub fn from_scene_json(value: serde_json::Value, source: &str) -> Result<Config, ConfigError> {
-        let scene: SceneFile =
-            serde_json::from_value(value).map_err(|e| ConfigError::Parse {
-                source_name: source.to_string(),
-                message: e.to_string(),
-            })?;
+        let scene: SceneFile = serde_json::from_value(value).map_err(|e| ConfigError::Parse {
+            source_name: source.to_string(),
+            message: e.to_string(),
+        })?;
         validate::validate(&scene)?;
         Ok(Config {
             scene,

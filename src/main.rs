@@ -150,6 +150,12 @@ enum Command {
         /// Adapter substring.
         #[arg(long)]
         adapter: Option<String>,
+        /// With --statistical --executor slurm: the folder (shared by the nodes) of the
+        /// job arrays' plans, results and runs; re-running into it resumes.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[command(flatten)]
+        exec: ExecArgs,
         /// Print one JSON document.
         #[arg(long)]
         json: bool,
@@ -346,9 +352,15 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             count,
             seed,
             adapter,
+            exec,
             json,
             ..
         } => {
+            if exec.executor != commands::ExecutorChoice::Local {
+                return Err(commands::CmdError::BadInput(
+                    "--executor slurm applies to the pipeline's --statistical check only".into(),
+                ));
+            }
             commands::parity_free_fall(count, steps.unwrap_or(1000), seed, adapter.as_deref(), json)
         }
         Command::Parity {
@@ -363,6 +375,8 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             margin_bulk_percent,
             seed,
             adapter,
+            out,
+            exec,
             json,
             ..
         } => commands::parity_pipeline(
@@ -378,6 +392,8 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
                     bulk_fraction: margin_bulk_percent / 100.0,
                 },
                 seed,
+                exec: exec.options(),
+                out,
             },
             adapter.as_deref(),
             json,

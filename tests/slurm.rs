@@ -4,7 +4,8 @@
 //! orchestrator is killed with its first job array held in the queue and started again: it
 //! must find the job again (no run submitted twice) and end with the same answer; and once
 //! more with the held array cancelled (`scancel`) while the orchestrator is down: it must
-//! name the lost tasks, their Slurm state and their logs, and rerun them once.
+//! name the lost tasks, their Slurm state and their logs, and rerun them once (and stop
+//! when they are lost twice). `parity --statistical` through Slurm gives the local checks.
 //!
 //! Needs Debian's slurm-wlm and munge and root (`.ci/run` installs them). Without them the
 //! test says why and passes, except under CI=true, where it fails.
@@ -286,6 +287,38 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     let mut dedup = once.clone();
     dedup.dedup();
     assert_eq!(once, dedup, "a run submitted twice");
+
+    // parity --statistical through Slurm (GPU tasks on whatever adapter the node has,
+    // here lavapipe; CPU tasks): the same checks as on this machine, pass or fail alike.
+    let parity = |slurm: bool| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_gpudem"));
+        c.args(["parity", "--statistical", "--replicates", "2", "--json"])
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/data/tiny_calibration.toml"
+            ));
+        if slurm {
+            c.args([
+                "--executor",
+                "slurm",
+                "--slurm-batch",
+                "2",
+                "--slurm-poll-max",
+                "1",
+                "--out",
+            ])
+            .arg(root.join("parity"))
+            .env("SLURM_CONF", &cl.conf);
+        }
+        let o = c.output().unwrap();
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout)
+            .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stderr)));
+        (o.status.code(), report)
+    };
+    let (local_code, local_report) = parity(false);
+    let (slurm_code, slurm_report) = parity(true);
+    assert_eq!(slurm_report["checks"], local_report["checks"]);
+    assert_eq!(slurm_code, local_code);
 
     // Killed with its first array held in the queue: the restart waits on that job and
     // submits nothing twice.

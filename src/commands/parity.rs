@@ -58,6 +58,10 @@ pub struct PipelineParityArgs {
     pub margins: crate::parity::Margins,
     /// Seed.
     pub seed: u64,
+    /// `--executor` and its `--slurm-*` options (statistical only).
+    pub exec: super::ExecutorOptions,
+    /// Folder of the Slurm executor's plans, results and runs (statistical on Slurm).
+    pub out: Option<std::path::PathBuf>,
 }
 
 /// `gpudem parity [config]`: the WGSL step pipeline against the CPU reference.
@@ -93,6 +97,34 @@ pub fn parity_pipeline(
             m.bulk_fraction * 100.0
         )));
     }
+    let slurm = a.exec.slurm(&SimOptions {
+        backend: crate::backend::BackendChoice::Gpu,
+        adapter: adapter.map(str::to_string),
+    })?;
+    if slurm.is_some() && !a.statistical {
+        return Err(CmdError::BadInput(
+            "--executor slurm applies to --statistical only (the other checks compare one state on one machine)".into(),
+        ));
+    }
+    if slurm.is_none() && a.out.is_some() {
+        return Err(CmdError::BadInput(
+            "--out applies to --statistical --executor slurm only".into(),
+        ));
+    }
+    if let Some(ex) = &slurm {
+        let out = a.out.clone().ok_or_else(|| {
+            CmdError::BadInput(
+                "--executor slurm needs --out DIR: a folder the nodes share (plans, results, runs)"
+                    .into(),
+            )
+        })?;
+        crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
+        let quick = crate::calibrate::quick_scene(&cfg)?;
+        let report =
+            crate::parity::statistical_on_slurm(ex, &quick, a.replicates, a.seed, a.margins, &out)
+                .map_err(CmdError::Other)?;
+        return print_parity(&report, json);
+    }
     let ctx = GpuContext::new(adapter)?;
     let pipes = crate::gpu::dem::DemPipelines::new(&ctx).map_err(|e| CmdError::Other(e.into()))?;
     let report = if a.statistical {
@@ -113,8 +145,13 @@ pub fn parity_pipeline(
         )
         .map_err(|e| CmdError::Other(anyhow::anyhow!(e)))?
     };
+    print_parity(&report, json)
+}
+
+/// Print a pipeline parity report; a failed check is exit 1.
+fn print_parity(report: &crate::parity::ParityReport, json: bool) -> CmdResult {
     if json {
-        print_json(&report)?;
+        print_json(report)?;
     } else {
         println!(
             "parity of {} on {}: {} spheres, {} steps",

@@ -630,4 +630,4 @@ impl PourRun<'_> {
 
 mod statistical;
 
-pub use statistical::{Equivalence, Margins, statistical, tost};
+pub use statistical::{Equivalence, Margins, statistical, statistical_on_slurm, tost};

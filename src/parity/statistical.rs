@@ -156,17 +156,104 @@ pub fn statistical(
     };
     let g = ok(g)?;
     let c = ok(c.into_iter().map(|e| e.1).collect())?;
+    let sample = |v: &[crate::run::RunResult]| -> Vec<(f64, f64)> {
+        v.iter()
+            .map(|r| (r.repose_angle_deg.unwrap_or(f64::NAN), r.bulk_density_kg_m3))
+            .collect()
+    };
+    let checks = equivalence_checks(&sample(&g), &sample(&c), replicates, margins);
+    let pass = checks.iter().all(|c| c.pass);
+    Ok(ParityReport {
+        stage: format!("repose runs of {} (statistical)", run_cfg.scene().name),
+        adapter: ctx.describe(),
+        count: g.first().map(|r| r.spheres).unwrap_or(0),
+        steps: g.first().map(|r| r.steps as u32).unwrap_or(0),
+        checks,
+        pass,
+    })
+}
+
+/// [`statistical`] with each engine's replicates as a Slurm job array (`ex`'s options;
+/// the GPU runs on GPU tasks, the CPU runs on CPU tasks asking for no GPU), through the
+/// resumable runner into `out` (a folder the nodes share): the same seeds, the same rerun
+/// rule and so the same checks as on one machine. The report's steps are 0: the tasks'
+/// records do not carry them.
+pub fn statistical_on_slurm(
+    ex: &crate::calibrate::slurm::SlurmExecutor,
+    run_cfg: &Config,
+    replicates: usize,
+    seed: u64,
+    margins: Margins,
+    out: &std::path::Path,
+) -> anyhow::Result<ParityReport> {
+    use crate::calibrate::slurm::WorkerBackend;
+    use crate::calibrate::{CalibrateOptions, Executor, PlannedRun, run_planned};
+    let sample = |backend: WorkerBackend| -> anyhow::Result<Vec<(f64, f64)>> {
+        let mut e = ex.clone();
+        e.backend = backend;
+        if backend == WorkerBackend::Cpu {
+            e.options.gpus_per_task = 0;
+        }
+        let runs: Vec<PlannedRun> = (0..replicates)
+            .map(|i| PlannedRun {
+                key: format!("parity/{}/r{i}", backend.name()),
+                cfg: run_cfg.clone(),
+                seed: seed + i as u64,
+                labels: Default::default(),
+            })
+            .collect();
+        let opt = CalibrateOptions {
+            out: out.to_path_buf(),
+            threads: 1,
+            gpu: None,
+            executor: Executor::Slurm(e),
+        };
+        let recs = run_planned(&format!("parity_{}", backend.name()), &runs, &opt)?;
+        Ok(recs
+            .iter()
+            .map(|r| {
+                (
+                    r.angle_deg.unwrap_or(f64::NAN),
+                    r.bulk_density_kg_m3.unwrap_or(f64::NAN),
+                )
+            })
+            .collect())
+    };
+    let g = sample(WorkerBackend::Gpu)?;
+    let c = sample(WorkerBackend::Cpu)?;
+    let checks = equivalence_checks(&g, &c, replicates, margins);
+    let s = run_cfg.scene();
+    Ok(ParityReport {
+        stage: format!("repose runs of {} (statistical)", s.name),
+        adapter: format!(
+            "Slurm GPU tasks ({}; each task's adapter as its node shows it)",
+            ex.describe()
+        ),
+        count: (s.rig.factory.count * s.effects.shape.spheres_per_seed) as usize,
+        steps: 0,
+        pass: checks.iter().all(|c| c.pass),
+        checks,
+    })
+}
+
+/// The two equivalence checks of [`statistical`] from each engine's (repose angle, deg;
+/// bulk density, kg/m^3) per replicate.
+fn equivalence_checks(
+    g: &[(f64, f64)],
+    c: &[(f64, f64)],
+    replicates: usize,
+    margins: Margins,
+) -> Vec<Check> {
     let mut checks = Vec::new();
     for (name, get, margin_of) in [
         (
             "mean repose angle, GPU - CPU (deg)",
-            (|r: &crate::run::RunResult| r.repose_angle_deg.unwrap_or(f64::NAN))
-                as fn(&crate::run::RunResult) -> f64,
+            (|r: &(f64, f64)| r.0) as fn(&(f64, f64)) -> f64,
             (|_: f64, m: &Margins| m.angle_deg) as fn(f64, &Margins) -> f64,
         ),
         (
             "mean bulk density, GPU - CPU (kg/m^3)",
-            |r: &crate::run::RunResult| r.bulk_density_kg_m3,
+            |r: &(f64, f64)| r.1,
             |cpu_mean: f64, m: &Margins| m.bulk_fraction * cpu_mean,
         ),
     ] {
@@ -192,15 +279,7 @@ pub fn statistical(
             ),
         });
     }
-    let pass = checks.iter().all(|c| c.pass);
-    Ok(ParityReport {
-        stage: format!("repose runs of {} (statistical)", run_cfg.scene().name),
-        adapter: ctx.describe(),
-        count: g.first().map(|r| r.spheres).unwrap_or(0),
-        steps: g.first().map(|r| r.steps as u32).unwrap_or(0),
-        checks,
-        pass,
-    })
+    checks
 }
 
 #[cfg(test)]

@@ -53,6 +53,9 @@ pub mod limits {
     /// A particle dump read by `measure-pile`: 1 GiB (a text snapshot of ~10 million
     /// spheres).
     pub const DUMP_BYTES: u64 = 1 << 30;
+    /// An STL mesh: 128 MiB (a binary STL of 2.7 million triangles, above
+    /// `scene::stl::MAX_TRIANGLES`; an ASCII one of about 500,000).
+    pub const MESH_BYTES: u64 = 128 << 20;
 }
 
 /// Why a file could not be read.

@@ -2,3 +2,4 @@
 
 pub mod contact;
 pub mod time_scales;
+pub mod triangle;

@@ -3,4 +3,5 @@
 pub mod factory;
 pub mod quick;
 pub mod rig;
+pub mod stl;
 pub mod template;

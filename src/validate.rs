@@ -15,7 +15,9 @@ use crate::state::{Wall, World};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 
+mod mesh;
 mod pour;
+pub use mesh::mesh_cases;
 pub use pour::{PourStats, SETTLED_KE_PER_CLUMP, pour, pour_cases};
 
 /// One case.
@@ -100,23 +102,68 @@ fn options(clamp: bool) -> LawOptions {
 
 const R: f64 = 0.002;
 
+/// What the plate cases stand on: the analytic plane z = 0, or a mesh (`validate::mesh`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Floor {
+    /// `Wall::Plane` z = 0.
+    Plane,
+    /// A triangulated plate in z = 0 ([`mesh::plate`]).
+    MeshPlate,
+    /// A triangulated cube below z = 0 and y = 0 (and x = 0), for edge and corner impacts.
+    MeshBox,
+}
+
+impl Floor {
+    fn install(self, w: &mut World) {
+        match self {
+            Floor::Plane => w.walls.push(Wall::Plane {
+                point: Vec3::ZERO,
+                normal: Vec3::Z,
+            }),
+            Floor::MeshPlate => w.meshes.push(crate::state::MeshWall::new(
+                "plate",
+                mesh::plate(),
+                crate::state::MeshMotion::Fixed,
+                0.01,
+            )),
+            Floor::MeshBox => w.meshes.push(crate::state::MeshWall::new(
+                "box",
+                mesh::cube_below_origin(),
+                crate::state::MeshMotion::Fixed,
+                0.01,
+            )),
+        }
+    }
+}
+
 /// Sphere on the plate at `v0`, no gravity: rebound / impact speed and contact duration.
 fn plate_impact(e: f64, clamp: bool, v0: f32) -> (f64, f64) {
+    impact(
+        e,
+        clamp,
+        v0,
+        Floor::Plane,
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::Z,
+    )
+}
+
+/// A sphere of radius R sent at `v0` along -`away` (unit) onto `floor` at `spot`, no
+/// gravity, from R + 1 um away: the rebound speed along `away` / `v0`, and the contact
+/// duration, s.
+fn impact(e: f64, clamp: bool, v0: f32, floor: Floor, spot: Vec3, away: Vec3) -> (f64, f64) {
     let m = mats();
     let tpl = sphere_template(R, m.seed.density, 64);
     let pw = pair(&m.seed, &m.al, e, 0.5, 0.0);
     let tc = hertz_contact_time(tpl.mass, R, f64::from(pw.e_star), f64::from(v0));
     let mut w = World::new(Vec3::ZERO, (tc / 200.0) as f32, pw, pw, options(clamp));
-    w.walls.push(Wall::Plane {
-        point: Vec3::ZERO,
-        normal: Vec3::Z,
-    });
+    floor.install(&mut w);
     let t = w.add_template(tpl);
     w.add_body(
         t,
-        Vec3::new(0.0, 0.0, R as f32 + 1e-6),
+        spot + away * (R as f32 + 1e-6),
         Quat::IDENTITY,
-        Vec3::new(0.0, 0.0, -v0),
+        -away * v0,
         Vec3::ZERO,
     );
     let (mut in_contact, mut steps_in_contact, mut touched) = (false, 0u64, false);
@@ -133,7 +180,7 @@ fn plate_impact(e: f64, clamp: bool, v0: f32) -> (f64, f64) {
     }
     assert!(!in_contact, "contact did not end");
     (
-        f64::from(w.bodies[0].vel.z / v0),
+        f64::from(w.bodies[0].vel.dot(away) / v0),
         steps_in_contact as f64 * f64::from(w.dt),
     )
 }
@@ -298,8 +345,8 @@ pub fn cohesion_case() -> Case {
     )
 }
 
-/// A 5-sphere seed of mean size lying flat on a plate, settled.
-fn settled_seed(mu_s: f64, mu_r: f64) -> World {
+/// A 5-sphere seed of mean size lying flat on `floor`, settled.
+fn settled_seed_on(mu_s: f64, mu_r: f64, floor: Floor) -> World {
     let m = mats();
     let tpl = seed_template(5.90e-3, 4.69e-3, 3.26e-3, 5, m.seed.density, 64).expect("template");
     let pw = pair(&m.seed, &m.al, 0.2, mu_s, mu_r);
@@ -322,10 +369,7 @@ fn settled_seed(mu_s: f64, mu_r: f64) -> World {
         pw,
         options(false),
     );
-    w.walls.push(Wall::Plane {
-        point: Vec3::ZERO,
-        normal: Vec3::Z,
-    });
+    floor.install(&mut w);
     let half_t = 3.26e-3 / 2.0;
     let t = w.add_template(tpl);
     w.add_body(
@@ -361,10 +405,15 @@ fn tilt_and_run(w: &mut World, deg: f64) -> (f64, f64) {
 
 /// Case 4: clump on an inclined plate (gravity tilted by the angle), rolling friction off.
 pub fn incline_cases() -> Vec<Case> {
+    incline_cases_on(Floor::Plane, "")
+}
+
+/// [`incline_cases`] on `floor`, the names prefixed with `prefix`.
+fn incline_cases_on(floor: Floor, prefix: &str) -> Vec<Case> {
     let mu = 0.55;
     let g = 9.81f64;
     let run = |deg: f64| {
-        let mut w = settled_seed(mu, 0.0);
+        let mut w = settled_seed_on(mu, 0.0, floor);
         let (v1, t1) = tilt_and_run(&mut w, deg);
         (
             f64::from(w.bodies[0].vel.x),
@@ -380,14 +429,14 @@ pub fn incline_cases() -> Vec<Case> {
     let a_exp = g * (40f64.to_radians().sin() - mu * 40f64.to_radians().cos());
     vec![
         case(
-            "incline 20 deg (tan < mu = 0.55): speed after 0.1 s (m/s)",
+            &format!("{prefix}incline 20 deg (tan < mu = 0.55): speed after 0.1 s (m/s)"),
             v_stick.abs(),
             0.0,
             1e-4,
             &format!("m/s, sticks; displacement {x_stick:.2e} m (tangential spring)"),
         ),
         relative_case(
-            "incline 40 deg: sliding acceleration g (sin a - mu cos a)",
+            &format!("{prefix}incline 40 deg: sliding acceleration g (sin a - mu cos a)"),
             a_meas,
             a_exp,
             0.01,
@@ -400,6 +449,11 @@ pub fn incline_cases() -> Vec<Case> {
 /// friction 0.55, rolling friction `mu_r`), started at the static Hertz overlap and
 /// settled for 0.01 s.
 fn sphere_on_plate(model: RollingModel, mu_r: f64) -> World {
+    sphere_on(model, mu_r, Floor::Plane)
+}
+
+/// [`sphere_on_plate`] on `floor`.
+fn sphere_on(model: RollingModel, mu_r: f64, floor: Floor) -> World {
     let m = mats();
     let tpl = sphere_template(R, m.seed.density, 64);
     let pw = pair(&m.seed, &m.al, 0.2, 0.55, mu_r);
@@ -420,10 +474,7 @@ fn sphere_on_plate(model: RollingModel, mu_r: f64) -> World {
             ..options(false)
         },
     );
-    w.walls.push(Wall::Plane {
-        point: Vec3::ZERO,
-        normal: Vec3::Z,
-    });
+    floor.install(&mut w);
     // Start at the static Hertz overlap delta = (3 m g / (4 E* sqrt(R)))^(2/3).
     let delta = (3.0 * tpl.mass * 9.81 / (4.0 * f64::from(pw.e_star) * R.sqrt())).powf(2.0 / 3.0);
     let t = w.add_template(tpl);
@@ -443,7 +494,12 @@ fn sphere_on_plate(model: RollingModel, mu_r: f64) -> World {
 /// The angular deceleration (rad/s^2) of a sphere set rolling at 0.1 m/s on the plate
 /// under `model`, measured from 5 to 20 ms after the start.
 fn rolling_deceleration(model: RollingModel, mu_r: f64) -> f64 {
-    let mut w = sphere_on_plate(model, mu_r);
+    rolling_deceleration_on(model, mu_r, Floor::Plane)
+}
+
+/// [`rolling_deceleration`] on `floor`.
+fn rolling_deceleration_on(model: RollingModel, mu_r: f64, floor: Floor) -> f64 {
+    let mut w = sphere_on(model, mu_r, floor);
     let v0 = 0.1f32;
     w.bodies[0].vel = Vec3::new(v0, 0.0, 0.0);
     w.bodies[0].w_body = w.bodies[0].q.inverse() * Vec3::new(0.0, v0 / R as f32, 0.0);
@@ -694,6 +750,7 @@ pub fn run_all(pour_clumps: u32, pour_time: f64) -> (Vec<Case>, PourStats) {
     cases.extend(epsd_rolling_cases());
     cases.extend(free_rotation_cases());
     cases.extend(template_cases());
+    cases.extend(mesh_cases());
     let (pc, st) = pour_cases(pour_clumps, pour_time);
     cases.extend(pc);
     (cases, st)

@@ -15,6 +15,11 @@ fn check(cases: &[Case]) {
 }
 
 #[test]
+fn mesh_walls_repeat_the_plate_cases_on_faces_edges_and_corners() {
+    check(&validate::mesh_cases());
+}
+
+#[test]
 fn restitution_on_the_plate_matches_input_and_clamping_raises_it() {
     check(&validate::restitution_cases());
 }

@@ -16,7 +16,7 @@
 //!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
 use crate::physics::contact::{ContactHistory, ContactInput, hertz_mindlin};
-use crate::state::{Body, IntMap, MAX_SPEED, SimError, WALL_KEY, World, wall_contacts};
+use crate::state::{Body, IntMap, MAX_SPEED, MESH_KEY, SimError, WALL_KEY, World, wall_contacts};
 use glam::{Quat, Vec3};
 
 impl World {
@@ -45,7 +45,10 @@ impl World {
             IntMap::with_capacity_and_hasher(self.history.len(), Default::default());
         let mut contacts = 0usize;
         let t = self.time as f32;
+        let t_f64 = self.time;
         let mut wall_hits = Vec::new();
+        let mut mesh_hits = Vec::new();
+        let mut mesh_scratch = Vec::new();
         for (i, &(pi, ri, bi)) in spheres.iter().enumerate() {
             let bi = bi as usize;
             let body_i = &self.bodies[bi];
@@ -137,6 +140,42 @@ impl World {
                     fscale[bi] += fl;
                     tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
                 }
+            }
+            let mut first_triangle = 0u32;
+            for mesh in &self.meshes {
+                mesh_hits.clear();
+                mesh.contacts(pi, ri, t_f64, &mut mesh_scratch, &mut mesh_hits);
+                for &(hit, wv) in mesh_hits.iter() {
+                    contacts += 1;
+                    let cp = hit.point;
+                    let vi = body_i.vel + wi.cross(cp - body_i.pos);
+                    let k = (i as u32, MESH_KEY + first_triangle + hit.triangle);
+                    let mut hist = self.history.get(&k).copied().unwrap_or_default();
+                    let out = hertz_mindlin(
+                        &ContactInput {
+                            normal: hit.normal,
+                            overlap: hit.overlap,
+                            r_eff: ri,
+                            m_eff: body_i.mass,
+                            v_rel: vi - wv,
+                            w_rel: wi,
+                            lever1: (cp - body_i.pos).length(),
+                            radius1: ri,
+                            radius2: f32::INFINITY,
+                            dt: self.dt,
+                        },
+                        &self.seed_wall,
+                        &self.options,
+                        &mut hist,
+                    );
+                    new_history.insert(k, hist);
+                    force[bi] += out.force;
+                    torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
+                    let fl = out.force.length();
+                    fscale[bi] += fl;
+                    tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
+                }
+                first_triangle += mesh.triangles() as u32;
             }
         }
         for (f, b) in force.iter_mut().zip(&self.bodies) {

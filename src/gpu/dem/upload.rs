@@ -4,6 +4,13 @@ use super::*;
 use crate::config::{RollingModel, RollingRadius, TangentialLimit};
 
 fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, String> {
+    if let Some(m) = w.meshes.first() {
+        return Err(format!(
+            "mesh wall `{}` ({} triangles): mesh walls run on the CPU reference only so far (--backend cpu)",
+            m.name,
+            m.triangles()
+        ));
+    }
     let (walls, n_walls) = encode_walls(&w.walls)?;
     let pair = |p: &crate::physics::contact::PairParams| [p.e_star, p.g_star, p.beta, p.mu_s];
     Ok(WorldParams {

@@ -8,6 +8,9 @@ use crate::physics::contact::{ContactHistory, LawOptions, PairParams};
 use glam::{Quat, Vec3};
 use serde::Serialize;
 
+pub mod mesh;
+pub use mesh::{MeshMotion, MeshWall};
+
 /// One sphere of a clump, in the body (principal) frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Element {
@@ -300,6 +303,9 @@ pub struct World {
     pub bodies: Vec<Body>,
     /// Walls.
     pub walls: Vec<Wall>,
+    /// Mesh walls (the CPU reference only, for now: the GPU pipeline refuses a world that
+    /// has any).
+    pub meshes: Vec<MeshWall>,
     /// Gravity, m/s^2.
     pub gravity: Vec3,
     /// Time step, s.
@@ -315,8 +321,9 @@ pub struct World {
     /// Law options.
     pub options: LawOptions,
     /// History per contact (tangential displacement; the rolling spring under EPSD),
-    /// keyed (sphere a, sphere b) with a < b, or (sphere, WALL_KEY + wall * 8 + face) for
-    /// walls.
+    /// keyed (sphere a, sphere b) with a < b, (sphere, WALL_KEY + wall * 8 + face) for
+    /// walls, or (sphere, MESH_KEY + triangle) for mesh walls (triangles numbered on
+    /// through the meshes in order).
     pub history: IntMap<(u32, u32), ContactHistory>,
     /// Contacts in the last step.
     pub contacts: usize,
@@ -381,6 +388,9 @@ impl Default for CandidatePairs {
 /// Offset of wall keys in the history map.
 pub const WALL_KEY: u32 = 0x8000_0000;
 
+/// Offset of mesh-triangle keys in the history map (2^30 triangles above it).
+pub const MESH_KEY: u32 = 0xC000_0000;
+
 impl World {
     /// An empty world.
     pub fn new(
@@ -394,6 +404,7 @@ impl World {
             templates: Vec::new(),
             bodies: Vec::new(),
             walls: Vec::new(),
+            meshes: Vec::new(),
             gravity,
             dt,
             time: 0.0,

@@ -1,0 +1,368 @@
+//! Mesh walls (issue 16): a triangle mesh placed in the world, fixed or in prescribed
+//! rigid motion, with its triangles binned in a grid of its own (in the mesh's frame, so a
+//! moving mesh is never binned again), and its contacts with a sphere.
+//!
+//! A sphere's contacts are found in the mesh's frame: its centre is carried back by the
+//! inverse of the mesh's pose at that time, the triangles of the grid cells it reaches are
+//! tested by [`crate::physics::triangle::sphere_contacts`], and each contact's normal and
+//! point are carried forward again; the wall velocity at a contact point is the motion's
+//! (v, or omega x (p - centre)).
+
+use crate::physics::triangle::{MeshHit, Topology, TriMesh, sphere_contacts};
+use glam::{Quat, Vec3};
+use std::sync::Arc;
+
+/// A mesh's prescribed rigid motion. Before `start` it is at rest where it was placed;
+/// after `stop` at rest where the motion left it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum MeshMotion {
+    /// At rest.
+    Fixed,
+    /// Constant velocity, m/s, from `start` to `stop`, s.
+    Translate {
+        /// Velocity, m/s.
+        velocity: Vec3,
+        /// Start, s.
+        start: f64,
+        /// Stop, s.
+        stop: f64,
+    },
+    /// Constant rotation about the line through `center` along unit `axis`, at `omega`
+    /// rad/s (right-handed), from `start` to `stop`, s.
+    Rotate {
+        /// Unit axis.
+        axis: Vec3,
+        /// A point of the axis, m.
+        center: Vec3,
+        /// Angular speed, rad/s.
+        omega: f32,
+        /// Start, s.
+        start: f64,
+        /// Stop, s.
+        stop: f64,
+    },
+}
+
+impl MeshMotion {
+    /// Time in motion up to `t`, s.
+    fn moving_time(start: f64, stop: f64, t: f64) -> f32 {
+        (t.min(stop) - start).max(0.0) as f32
+    }
+
+    /// The pose at `t`: a placed point p is at `rotation * (p - pivot) + pivot + shift`.
+    pub fn pose(&self, t: f64) -> (Quat, Vec3, Vec3) {
+        match *self {
+            MeshMotion::Fixed => (Quat::IDENTITY, Vec3::ZERO, Vec3::ZERO),
+            MeshMotion::Translate {
+                velocity,
+                start,
+                stop,
+            } => (
+                Quat::IDENTITY,
+                Vec3::ZERO,
+                velocity * Self::moving_time(start, stop, t),
+            ),
+            MeshMotion::Rotate {
+                axis,
+                center,
+                omega,
+                start,
+                stop,
+            } => (
+                Quat::from_axis_angle(axis, omega * Self::moving_time(start, stop, t)),
+                center,
+                Vec3::ZERO,
+            ),
+        }
+    }
+
+    /// The wall's velocity at world point `p` at time `t`, m/s.
+    pub fn velocity_at(&self, p: Vec3, t: f64) -> Vec3 {
+        match *self {
+            MeshMotion::Fixed => Vec3::ZERO,
+            MeshMotion::Translate {
+                velocity,
+                start,
+                stop,
+            } => {
+                if t >= start && t < stop {
+                    velocity
+                } else {
+                    Vec3::ZERO
+                }
+            }
+            MeshMotion::Rotate {
+                axis,
+                center,
+                omega,
+                start,
+                stop,
+            } => {
+                if t >= start && t < stop {
+                    (axis * omega).cross(p - center)
+                } else {
+                    Vec3::ZERO
+                }
+            }
+        }
+    }
+}
+
+/// A uniform grid of a mesh's triangles in its own frame: cell size `cell`, each triangle
+/// listed in every cell its bounding box touches.
+#[derive(Debug, Clone)]
+struct TriGrid {
+    lo: Vec3,
+    cell: f32,
+    dims: [u32; 3],
+    /// CSR: triangles of cell k are `items[start[k]..start[k + 1]]`.
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl TriGrid {
+    /// The grid of `mesh` with cells of about `cell` m (at most 2^21 cells: a larger mesh
+    /// gets larger cells).
+    fn new(mesh: &TriMesh, cell: f32) -> TriGrid {
+        let (lo, hi) = mesh.bounds();
+        let span = (hi - lo).max(Vec3::splat(1e-9));
+        let mut cell = cell.max(1e-9);
+        while (span / cell).ceil().as_uvec3().element_product() as u64 > 1 << 21 {
+            cell *= 1.5;
+        }
+        let dims = ((span / cell).ceil().as_uvec3().max(glam::UVec3::ONE)).to_array();
+        let index = |p: Vec3| -> [u32; 3] {
+            let g = ((p - lo) / cell).floor();
+            [0, 1, 2].map(|k| (g[k].max(0.0) as u32).min(dims[k] - 1))
+        };
+        let n = (dims[0] * dims[1] * dims[2]) as usize;
+        let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n];
+        for t in 0..mesh.triangles.len() {
+            let k = mesh.corners(t);
+            let (a, b) = (
+                index(k[0].min(k[1]).min(k[2])),
+                index(k[0].max(k[1]).max(k[2])),
+            );
+            for x in a[0]..=b[0] {
+                for y in a[1]..=b[1] {
+                    for z in a[2]..=b[2] {
+                        lists[((z * dims[1] + y) * dims[0] + x) as usize].push(t as u32);
+                    }
+                }
+            }
+        }
+        let mut start = Vec::with_capacity(n + 1);
+        let mut items = Vec::new();
+        start.push(0);
+        for l in lists {
+            items.extend(l);
+            start.push(items.len() as u32);
+        }
+        TriGrid {
+            lo,
+            cell,
+            dims,
+            start,
+            items,
+        }
+    }
+
+    /// The triangles of the cells the box `c` +- `reach` touches, ascending, once each.
+    fn near(&self, c: Vec3, reach: f32, out: &mut Vec<u32>) {
+        out.clear();
+        let hi_edge = self.lo
+            + Vec3::new(
+                self.dims[0] as f32,
+                self.dims[1] as f32,
+                self.dims[2] as f32,
+            ) * self.cell;
+        if (c + reach).cmplt(self.lo).any() || (c - reach).cmpgt(hi_edge).any() {
+            return;
+        }
+        let g = |p: Vec3, k: usize| -> u32 {
+            ((((p[k] - self.lo[k]) / self.cell).floor()).max(0.0) as u32).min(self.dims[k] - 1)
+        };
+        let (a, b) = (c - reach, c + reach);
+        for z in g(a, 2)..=g(b, 2) {
+            for y in g(a, 1)..=g(b, 1) {
+                for x in g(a, 0)..=g(b, 0) {
+                    let k = ((z * self.dims[1] + y) * self.dims[0] + x) as usize;
+                    out.extend_from_slice(
+                        &self.items[self.start[k] as usize..self.start[k + 1] as usize],
+                    );
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+    }
+}
+
+/// A mesh wall: the placed mesh, its adjacency and grid, and its motion.
+#[derive(Debug, Clone)]
+pub struct MeshWall {
+    /// Name (the config's), for messages.
+    pub name: String,
+    /// The placed mesh at t = 0, m.
+    pub mesh: Arc<TriMesh>,
+    topo: Arc<Topology>,
+    grid: Arc<TriGrid>,
+    /// Its motion.
+    pub motion: MeshMotion,
+}
+
+impl MeshWall {
+    /// A mesh wall; the grid's cells are `cell` m (about the largest sphere's diameter).
+    pub fn new(name: &str, mesh: TriMesh, motion: MeshMotion, cell: f32) -> MeshWall {
+        let grid = TriGrid::new(&mesh, cell);
+        MeshWall {
+            name: name.to_string(),
+            topo: Arc::new(Topology::of(&mesh)),
+            mesh: Arc::new(mesh),
+            grid: Arc::new(grid),
+            motion,
+        }
+    }
+
+    /// Triangles.
+    pub fn triangles(&self) -> usize {
+        self.mesh.triangles.len()
+    }
+
+    /// The contacts of the sphere (centre `c`, radius `r`, m) at time `t`, s, appended to
+    /// `out`, in the world frame, with the wall's velocity at each contact point; `scratch`
+    /// is reused between calls.
+    pub fn contacts(
+        &self,
+        c: Vec3,
+        r: f32,
+        t: f64,
+        scratch: &mut Vec<u32>,
+        out: &mut Vec<(MeshHit, Vec3)>,
+    ) {
+        let (rot, pivot, shift) = self.motion.pose(t);
+        let local = rot.inverse() * (c - pivot - shift) + pivot;
+        // The reach covers the feature snap's neighbours (see sphere_contacts).
+        self.grid
+            .near(local, r * 1.001 + self.grid.cell * 1e-4, scratch);
+        let mut hits = Vec::new();
+        sphere_contacts(&self.mesh, &self.topo, scratch, local, r, &mut hits);
+        for h in hits {
+            let point = rot * (h.point - pivot) + pivot + shift;
+            out.push((
+                MeshHit {
+                    normal: rot * h.normal,
+                    point,
+                    ..h
+                },
+                self.motion.velocity_at(point, t),
+            ));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plate(n: usize, size: f32) -> TriMesh {
+        let mut tris = Vec::new();
+        let h = size / n as f32;
+        for i in 0..n {
+            for j in 0..n {
+                let p = |di: usize, dj: usize| {
+                    [
+                        (i + di) as f32 * h - size / 2.0,
+                        (j + dj) as f32 * h - size / 2.0,
+                        0.0,
+                    ]
+                };
+                tris.push([p(0, 0), p(1, 0), p(1, 1)]);
+                tris.push([p(0, 0), p(1, 1), p(0, 1)]);
+            }
+        }
+        crate::scene::stl::parse(
+            &crate::scene::stl::write(&tris, true),
+            "plate",
+            crate::scene::stl::Units::Metre,
+            &Default::default(),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn the_grid_finds_what_testing_every_triangle_finds() {
+        let m = plate(20, 0.1);
+        let wall = MeshWall::new("p", m.clone(), MeshMotion::Fixed, 0.004);
+        let topo = Topology::of(&m);
+        let every: Vec<u32> = (0..m.triangles.len() as u32).collect();
+        let mut scratch = Vec::new();
+        for k in 0..500 {
+            let f = k as f32 / 500.0;
+            let c = Vec3::new(
+                0.11 * (f * 37.0).sin(),
+                0.11 * (f * 23.0).cos(),
+                0.003 * (f * 11.0).sin(),
+            );
+            let r = 0.002 + 0.002 * f;
+            let mut want = Vec::new();
+            sphere_contacts(&m, &topo, &every, c, r, &mut want);
+            let mut got = Vec::new();
+            wall.contacts(c, r, 0.0, &mut scratch, &mut got);
+            let got: Vec<MeshHit> = got.into_iter().map(|(h, _)| h).collect();
+            assert_eq!(got, want, "{c} r {r}");
+        }
+    }
+
+    #[test]
+    fn a_rotating_mesh_is_met_where_its_pose_puts_it_moving_at_omega_x_r() {
+        // A plate in z = 0 turned 90 deg about the x axis (through the origin) in 0.5 s:
+        // at t = 0.5 s it is the plane y = 0, and a sphere at (0.01, -0.002, 0.02) touches
+        // it at (0.01, 0, 0.02) with normal +y, the wall moving at omega x p there.
+        let omega = std::f32::consts::PI;
+        let wall = MeshWall::new(
+            "p",
+            plate(10, 0.1),
+            MeshMotion::Rotate {
+                axis: Vec3::X,
+                center: Vec3::ZERO,
+                omega,
+                start: 0.0,
+                stop: 0.5,
+            },
+            0.01,
+        );
+        let mut out = Vec::new();
+        wall.contacts(
+            Vec3::new(0.01, -0.002, 0.02),
+            0.003,
+            0.499_999,
+            &mut Vec::new(),
+            &mut out,
+        );
+        assert_eq!(out.len(), 1, "{out:?}");
+        let (h, v) = out[0];
+        assert!(
+            (h.normal - Vec3::new(0.0, -1.0, 0.0)).length() < 1e-4,
+            "{h:?}"
+        );
+        assert!(
+            (h.point - Vec3::new(0.01, 0.0, 0.02)).length() < 1e-5,
+            "{h:?}"
+        );
+        assert!((h.overlap - 0.001).abs() < 1e-5, "{h:?}");
+        let want = Vec3::new(omega, 0.0, 0.0).cross(h.point);
+        assert!((v - want).length() < 1e-5, "{v} vs {want}");
+        // After the stop it rests: no velocity, same pose.
+        out.clear();
+        wall.contacts(
+            Vec3::new(0.01, -0.002, 0.02),
+            0.003,
+            0.7,
+            &mut Vec::new(),
+            &mut out,
+        );
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].1, Vec3::ZERO);
+    }
+}

@@ -1,0 +1,142 @@
+//! The analytic cases repeated on mesh walls (issue 16), on the CPU reference: the same
+//! closed forms and tolerances as on the analytic plane, with the floor a triangulated
+//! plate (its cells 10 mm, smaller than the sliding seed's path, so contacts cross edges and
+//! vertices of valence 4 and 8), and impacts on a face, over a shared edge and over a
+//! shared vertex of the plate, and on a convex edge and a corner of a triangulated cube.
+//! The meshes go through the STL writer and reader.
+
+use super::*;
+use crate::physics::triangle::TriMesh;
+
+fn from_triangles(tris: &[[[f32; 3]; 3]]) -> TriMesh {
+    crate::scene::stl::parse(
+        &crate::scene::stl::write(tris, true),
+        "validate",
+        crate::scene::stl::Units::Metre,
+        &Default::default(),
+    )
+    .expect("a valid generated mesh")
+}
+
+/// A 100 mm square plate in z = 0 centred on the origin, 10 x 10 cells of 10 mm, each cut
+/// along alternating diagonals.
+pub(super) fn plate() -> TriMesh {
+    let (n, h) = (10usize, 0.01f32);
+    let mut tris = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            let p = |di: usize, dj: usize| {
+                [(i + di) as f32 * h - 0.05, (j + dj) as f32 * h - 0.05, 0.0]
+            };
+            if (i + j) % 2 == 0 {
+                tris.push([p(0, 0), p(1, 0), p(1, 1)]);
+                tris.push([p(0, 0), p(1, 1), p(0, 1)]);
+            } else {
+                tris.push([p(0, 0), p(1, 0), p(0, 1)]);
+                tris.push([p(1, 0), p(1, 1), p(0, 1)]);
+            }
+        }
+    }
+    from_triangles(&tris)
+}
+
+/// A 20 mm cube [-0.02, 0]^3 of 12 triangles: its edge along x at y = z = 0 and its
+/// corner at the origin are convex.
+pub(super) fn cube_below_origin() -> TriMesh {
+    let l = -0.02f32;
+    let c = |x: bool, y: bool, z: bool| {
+        [
+            if x { 0.0 } else { l },
+            if y { 0.0 } else { l },
+            if z { 0.0 } else { l },
+        ]
+    };
+    let (f, t) = (false, true);
+    let quads = [
+        [c(f, f, f), c(t, f, f), c(t, t, f), c(f, t, f)],
+        [c(f, f, t), c(t, f, t), c(t, t, t), c(f, t, t)],
+        [c(f, f, f), c(t, f, f), c(t, f, t), c(f, f, t)],
+        [c(f, t, f), c(t, t, f), c(t, t, t), c(f, t, t)],
+        [c(f, f, f), c(f, t, f), c(f, t, t), c(f, f, t)],
+        [c(t, f, f), c(t, t, f), c(t, t, t), c(t, f, t)],
+    ];
+    let mut tris = Vec::new();
+    for q in quads {
+        tris.push([q[0], q[1], q[2]]);
+        tris.push([q[0], q[2], q[3]]);
+    }
+    from_triangles(&tris)
+}
+
+/// The mesh cases.
+pub fn mesh_cases() -> Vec<Case> {
+    let e = 0.346;
+    let mut out = Vec::new();
+    let s2 = std::f32::consts::FRAC_1_SQRT_2;
+    let s3 = 1.0 / 3f32.sqrt();
+    for (what, floor, spot, away) in [
+        (
+            "a face",
+            Floor::MeshPlate,
+            Vec3::new(0.003, 0.006, 0.0),
+            Vec3::Z,
+        ),
+        (
+            "a shared edge",
+            Floor::MeshPlate,
+            Vec3::new(0.0, 0.005, 0.0),
+            Vec3::Z,
+        ),
+        (
+            "a shared vertex (valence 8)",
+            Floor::MeshPlate,
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::Z,
+        ),
+        (
+            "a convex edge (along its bisector)",
+            Floor::MeshBox,
+            Vec3::new(-0.01, 0.0, 0.0),
+            Vec3::new(0.0, s2, s2),
+        ),
+        (
+            "a convex corner (along its diagonal)",
+            Floor::MeshBox,
+            Vec3::ZERO,
+            Vec3::splat(s3),
+        ),
+    ] {
+        out.push(relative_case(
+            &format!("mesh: rebound/impact speed on {what}, e = {e}"),
+            impact(e, false, 1.0, floor, spot, away).0,
+            e,
+            0.01,
+            "ratio (the damping keeps e whatever the stiffness, so the duration below checks that the contact is counted once)",
+        ));
+        // The contact duration pins the count: Hertz's duration goes as k^(-2/5), so two
+        // contacts (twice the stiffness) would last 2^(-2/5) = 0.76 of one.
+        let plane = plate_impact(e, false, 1.0).1;
+        let d = impact(e, false, 1.0, floor, spot, away).1;
+        out.push(relative_case(
+            &format!("mesh: contact duration on {what} / on the analytic plane"),
+            d / plane,
+            1.0,
+            0.01,
+            "ratio (a contact counted twice lasts 24 % less)",
+        ));
+    }
+    out.extend(incline_cases_on(Floor::MeshPlate, "mesh: "));
+    let mu_r = 0.41;
+    out.push(relative_case(
+        "mesh: rolling sphere: angular deceleration (5/7) mu_r g / R",
+        rolling_deceleration_on(
+            RollingModel::ConstantDirectionalTorque,
+            mu_r,
+            Floor::MeshPlate,
+        ),
+        5.0 / 7.0 * mu_r * 9.81 / R,
+        0.02,
+        "rad/s^2, CDT torque mu_r F_n R_i",
+    ));
+    out
+}

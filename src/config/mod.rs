@@ -267,8 +267,35 @@ pub struct Rig {
     pub lift_speed: f64,
     /// Side of the square plate, m.
     pub plate_size: f64,
+    /// The cylinder as a triangle mesh (an STL) instead of the analytic tube: lifted in the
+    /// same way; the `cylinder_*` dimensions above must describe it (they define the
+    /// measurement volume, and the mesh's bounds are checked against them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cylinder_mesh: Option<MeshFile>,
     /// Particle factory.
     pub factory: Factory,
+}
+
+/// A mesh file of a config: an STL, its path relative to the config file's folder (or
+/// absolute), and the unit of its coordinates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshFile {
+    /// The STL file (ASCII or binary).
+    pub file: String,
+    /// Unit of its coordinates: "m" or "mm".
+    pub units: MeshUnits,
+}
+
+/// Unit of a mesh file's coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum MeshUnits {
+    /// Metres.
+    #[serde(rename = "m")]
+    Metre,
+    /// Millimetres.
+    #[serde(rename = "mm")]
+    Millimetre,
 }
 
 /// Measured values of the physical seeds.

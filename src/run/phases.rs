@@ -11,7 +11,7 @@ use crate::config::{Config, RigTest};
 use crate::engine::{CHUNK, Sim};
 use crate::scene::factory::Factory;
 use crate::scene::rig::Rig;
-use crate::state::{SimError, Wall};
+use crate::state::SimError;
 use glam::Vec3;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -260,9 +260,8 @@ impl<'a, S: Sim> Runner<'a, S> {
         let (cylinder, height) = (self.rig.cylinder, self.rig.height);
         let clearance = s.particles.thickness.max as f32;
         let world = self.sim.world();
-        if let Wall::Cylinder { start_time, .. } = &mut world.walls[cylinder] {
-            *start_time = world.time as f32;
-        }
+        let now = world.time;
+        cylinder.start_lift(world, now, s.rig.lift_speed);
         let lift_start = world.time;
         let budget = s
             .simulation
@@ -298,7 +297,7 @@ impl<'a, S: Sim> Runner<'a, S> {
         let t = self.sim.world().time;
         self.phase_times
             .insert("lifting".to_string(), t - lift_start);
-        self.sim.world().walls.remove(cylinder);
+        cylinder.remove(self.sim.world());
         Ok(())
     }
 

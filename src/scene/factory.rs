@@ -224,10 +224,15 @@ impl Factory {
                 let clear_of_walls = tpl.elements.iter().all(|e| {
                     let c = p + q * Vec3::from_array(e.offset);
                     let mut hits = Vec::new();
+                    let (mut mesh_hits, mut scratch) = (Vec::new(), Vec::new());
                     world.walls.iter().all(|wl| {
                         hits.clear();
                         crate::state::wall_contacts(wl, c, e.radius, world.time as f32, &mut hits);
                         hits.is_empty()
+                    }) && world.meshes.iter().all(|m| {
+                        mesh_hits.clear();
+                        m.contacts(c, e.radius, world.time, &mut scratch, &mut mesh_hits);
+                        mesh_hits.is_empty()
                     })
                 });
                 if fits && clear_of_walls {

@@ -53,8 +53,8 @@ pub struct Rig {
     pub world: World,
     /// The factory.
     pub factory: Factory,
-    /// Index of the cylinder in `world.walls`.
-    pub cylinder: usize,
+    /// The cylinder: which wall or mesh wall of `world` it is.
+    pub cylinder: CylinderWall,
     /// Inner radius, m.
     pub inner_radius: f32,
     /// Cylinder height, m.
@@ -70,6 +70,101 @@ pub struct Rig {
     /// Largest sphere radius any seed of this rig can have, m (the templates of the
     /// extreme sizes; sizes the GPU grid cells).
     pub max_sphere_radius: f32,
+}
+
+/// Where a rig's cylinder is in its world.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CylinderWall {
+    /// The analytic tube, `world.walls[k]`.
+    Analytic(usize),
+    /// A mesh (`rig.cylinder_mesh`), `world.meshes[k]`.
+    Mesh(usize),
+}
+
+impl CylinderWall {
+    /// Start lifting it at time `t`, s, at `speed`, m/s.
+    pub fn start_lift(self, world: &mut World, t: f64, speed: f64) {
+        match self {
+            CylinderWall::Analytic(k) => {
+                if let Wall::Cylinder { start_time, .. } = &mut world.walls[k] {
+                    *start_time = t as f32;
+                }
+            }
+            CylinderWall::Mesh(k) => {
+                world.meshes[k].motion = crate::state::MeshMotion::Translate {
+                    velocity: Vec3::new(0.0, 0.0, speed as f32),
+                    start: t,
+                    stop: f64::INFINITY,
+                };
+            }
+        }
+    }
+
+    /// Take it out of the world.
+    pub fn remove(self, world: &mut World) {
+        match self {
+            CylinderWall::Analytic(k) => {
+                world.walls.remove(k);
+            }
+            CylinderWall::Mesh(k) => {
+                world.meshes.remove(k);
+            }
+        }
+    }
+}
+
+/// The mesh of `rig.cylinder_mesh`, read from its file (relative to the config's folder)
+/// and checked against the rig's cylinder dimensions: its bounds must be the tube's
+/// (outer diameter and height within 2 %, the axis within 2 % of the diameter of the
+/// origin, the bottom at z = 0), since those dimensions define the measurement volume.
+fn cylinder_mesh(
+    cfg: &Config,
+    m: &crate::config::MeshFile,
+) -> Result<crate::physics::triangle::TriMesh, String> {
+    let rig = &cfg.scene().rig;
+    let base = std::path::Path::new(&cfg.source)
+        .parent()
+        .filter(|_| !cfg.source.starts_with('<'))
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default();
+    let path = base.join(&m.file);
+    let units = match m.units {
+        crate::config::MeshUnits::Metre => super::stl::Units::Metre,
+        crate::config::MeshUnits::Millimetre => super::stl::Units::Millimetre,
+    };
+    let mesh = super::stl::load(&path, units, &Default::default())
+        .map_err(|e| format!("rig.cylinder_mesh: {e}"))?;
+    let (lo, hi) = mesh.bounds();
+    let d_out = rig.cylinder_inner_diameter + 2.0 * rig.cylinder_wall_thickness;
+    let span = hi - lo;
+    let centre = (hi + lo) * 0.5;
+    let checks = [
+        ("its x extent", f64::from(span.x), d_out, 0.02 * d_out),
+        ("its y extent", f64::from(span.y), d_out, 0.02 * d_out),
+        (
+            "its height",
+            f64::from(span.z),
+            rig.cylinder_height,
+            0.02 * rig.cylinder_height,
+        ),
+        ("its axis x", f64::from(centre.x), 0.0, 0.02 * d_out),
+        ("its axis y", f64::from(centre.y), 0.0, 0.02 * d_out),
+        (
+            "its bottom z",
+            f64::from(lo.z),
+            0.0,
+            0.02 * rig.cylinder_height,
+        ),
+    ];
+    for (what, got, want, tol) in checks {
+        if (got - want).abs() > tol {
+            return Err(format!(
+                "rig.cylinder_mesh: {}: {what} is {got:.5} m, the rig's cylinder has {want:.5} m (within {tol:.5} m): the mesh must stand on the plate at the origin with the rig's outer diameter (inner diameter + 2 x wall thickness) and height",
+                path.display()
+            ));
+        }
+    }
+    Ok(mesh)
 }
 
 /// Build the rig from a config with `seed` for every random choice.
@@ -124,15 +219,29 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         (rig.cylinder_inner_diameter / 2.0) as f32,
         rig.cylinder_height as f32,
     );
-    world.walls.push(Wall::Cylinder {
-        axis: [0.0, 0.0],
-        z0: 0.0,
-        height: h,
-        inner_radius: ri,
-        thickness: rig.cylinder_wall_thickness as f32,
-        velocity: Vec3::new(0.0, 0.0, rig.lift_speed as f32),
-        start_time: f32::INFINITY,
-    });
+    let cylinder = match &rig.cylinder_mesh {
+        None => {
+            world.walls.push(Wall::Cylinder {
+                axis: [0.0, 0.0],
+                z0: 0.0,
+                height: h,
+                inner_radius: ri,
+                thickness: rig.cylinder_wall_thickness as f32,
+                velocity: Vec3::new(0.0, 0.0, rig.lift_speed as f32),
+                start_time: f32::INFINITY,
+            });
+            CylinderWall::Analytic(world.walls.len() - 1)
+        }
+        Some(m) => {
+            world.meshes.push(crate::state::MeshWall::new(
+                "cylinder",
+                cylinder_mesh(cfg, m)?,
+                crate::state::MeshMotion::Fixed,
+                2.0 * max_sphere_radius,
+            ));
+            CylinderWall::Mesh(world.meshes.len() - 1)
+        }
+    };
     let sizes = SizeSampler {
         length: p.length,
         width: p.width,
@@ -173,7 +282,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     Ok(Rig {
         world,
         factory,
-        cylinder: 1,
+        cylinder,
         inner_radius: ri,
         height: h,
         size_scale,

@@ -310,6 +310,35 @@ fn ascii(bytes: &[u8]) -> Result<Soup, (Option<usize>, String)> {
     Ok(soup)
 }
 
+/// A closed tube with its axis on z, from z = 0 to `height` (m): `segments` flat facets
+/// around (the inner bore a regular polygon whose vertices lie on `inner_radius`), wall
+/// `thickness`, both rims closed; the lifting cylinder as a mesh.
+pub fn tube(inner_radius: f64, thickness: f64, height: f64, segments: usize) -> Vec<[[f32; 3]; 3]> {
+    let ro = inner_radius + thickness;
+    let at = |r: f64, k: usize, z: f64| {
+        let a = std::f64::consts::TAU * (k % segments) as f64 / segments as f64;
+        [(r * a.cos()) as f32, (r * a.sin()) as f32, z as f32]
+    };
+    let mut tris = Vec::with_capacity(8 * segments);
+    for k in 0..segments {
+        let (i0, i1) = (at(inner_radius, k, 0.0), at(inner_radius, k + 1, 0.0));
+        let (j0, j1) = (at(inner_radius, k, height), at(inner_radius, k + 1, height));
+        let (o0, o1) = (at(ro, k, 0.0), at(ro, k + 1, 0.0));
+        let (p0, p1) = (at(ro, k, height), at(ro, k + 1, height));
+        tris.extend([
+            [i0, i1, j1],
+            [i0, j1, j0], // bore
+            [o0, p1, o1],
+            [o0, p0, p1], // outside
+            [i0, o1, i1],
+            [i0, o0, o1], // bottom rim
+            [j0, j1, p1],
+            [j0, p1, p0], // top rim
+        ]);
+    }
+    tris
+}
+
 /// An STL file's bytes: binary (`binary = true`) or ASCII, of the given triangles (file
 /// units); normals written as zero. For generated geometry and tests.
 pub fn write(triangles: &[[[f32; 3]; 3]], binary: bool) -> Vec<u8> {

@@ -147,6 +147,18 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
             "must exceed the cylinder's outer diameter",
         );
     }
+    if let Some(m) = &rig.cylinder_mesh {
+        if m.file.trim().is_empty() {
+            c.fail("rig.cylinder_mesh.file", "\"\"", "must name an STL file");
+        }
+        if rig.test != crate::config::RigTest::LiftingCylinder {
+            c.fail(
+                "rig.cylinder_mesh",
+                &m.file,
+                "applies to the lifting-cylinder test only",
+            );
+        }
+    }
     if rig.factory.count == 0 {
         c.fail("rig.factory.count", 0, "must be >= 1");
     }

@@ -32,6 +32,20 @@ fn with_mesh(dir: &Path, stl: &str, units: &str) -> Result<Config, String> {
     Config::load(&path).map_err(|e| e.to_string())
 }
 
+/// The fixture's cylinder as an STL of `segments` facets around in `dir`/`name`, its
+/// dimensions times `scale` (the inner radius also times `widen`), binary or ASCII.
+fn tube_file(dir: &Path, name: &str, segments: usize, scale: f64, widen: f64, binary: bool) {
+    let cfg = Config::load(Path::new(TINY)).unwrap();
+    let rig = &cfg.scene().rig;
+    let tube = gpudem::scene::stl::tube(
+        rig.cylinder_inner_diameter / 2.0 * scale * widen,
+        rig.cylinder_wall_thickness * scale,
+        rig.cylinder_height * scale,
+        segments,
+    );
+    std::fs::write(dir.join(name), gpudem::scene::stl::write(&tube, binary)).unwrap();
+}
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("gpudem-meshcyl-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -82,14 +96,7 @@ fn runs(cfg: &Config, n: u64, out: &Path) -> Vec<[f64; 4]> {
 fn a_mesh_cylinder_gives_the_analytic_cylinders_angle_and_bulk_density() {
     let dir = tmp("same");
     let analytic = Config::load(Path::new(TINY)).unwrap();
-    let rig = &analytic.scene().rig;
-    let tube = gpudem::scene::stl::tube(
-        rig.cylinder_inner_diameter / 2.0,
-        rig.cylinder_wall_thickness,
-        rig.cylinder_height,
-        96,
-    );
-    std::fs::write(dir.join("tube.stl"), gpudem::scene::stl::write(&tube, true)).unwrap();
+    tube_file(&dir, "tube.stl", 96, 1.0, 1.0, true);
     let mesh = with_mesh(&dir, "tube.stl", "m").unwrap();
     let n = 10;
     let a = runs(&analytic, n, &dir.join("analytic"));
@@ -119,20 +126,8 @@ fn a_mesh_cylinder_gives_the_analytic_cylinders_angle_and_bulk_density() {
 #[test]
 fn a_cylinder_mesh_that_is_not_the_rigs_cylinder_or_not_a_mesh_is_refused() {
     let dir = tmp("refused");
-    let analytic = Config::load(Path::new(TINY)).unwrap();
-    let rig = &analytic.scene().rig;
     // 10 % too wide.
-    let wide = gpudem::scene::stl::tube(
-        rig.cylinder_inner_diameter / 2.0 * 1.1,
-        rig.cylinder_wall_thickness,
-        rig.cylinder_height,
-        48,
-    );
-    std::fs::write(
-        dir.join("wide.stl"),
-        gpudem::scene::stl::write(&wide, false),
-    )
-    .unwrap();
+    tube_file(&dir, "wide.stl", 48, 1.0, 1.1, false);
     std::fs::write(dir.join("empty.stl"), b"").unwrap();
     for (file, want) in [
         ("wide.stl", "its x extent is"),
@@ -149,13 +144,7 @@ fn a_cylinder_mesh_that_is_not_the_rigs_cylinder_or_not_a_mesh_is_refused() {
         );
     }
     // The mesh in millimetres read as such: the same tube, 1000 x, in mm.
-    let mm: Vec<[[f32; 3]; 3]> = gpudem::scene::stl::tube(
-        rig.cylinder_inner_diameter / 2.0 * 1e3,
-        rig.cylinder_wall_thickness * 1e3,
-        rig.cylinder_height * 1e3,
-        48,
-    );
-    std::fs::write(dir.join("mm.stl"), gpudem::scene::stl::write(&mm, true)).unwrap();
+    tube_file(&dir, "mm.stl", 48, 1e3, 1.0, true);
     let cfg = with_mesh(&dir, "mm.stl", "mm").unwrap();
     assert!(gpudem::scene::rig::build(&cfg, 1).is_ok());
     let err = with_mesh(&dir, "mm.stl", "inch").unwrap_err();
@@ -173,15 +162,7 @@ fn the_gpu_pipeline_refuses_a_mesh_scene_and_names_the_cpu_reference() {
         return;
     }
     let dir = tmp("gpu");
-    let analytic = Config::load(Path::new(TINY)).unwrap();
-    let rig = &analytic.scene().rig;
-    let tube = gpudem::scene::stl::tube(
-        rig.cylinder_inner_diameter / 2.0,
-        rig.cylinder_wall_thickness,
-        rig.cylinder_height,
-        48,
-    );
-    std::fs::write(dir.join("tube.stl"), gpudem::scene::stl::write(&tube, true)).unwrap();
+    tube_file(&dir, "tube.stl", 48, 1.0, 1.0, true);
     with_mesh(&dir, "tube.stl", "m").unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_gpudem"))
         .args(["run", "--backend", "gpu", "--out"])

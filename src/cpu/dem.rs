@@ -27,7 +27,7 @@ impl World {
     /// stale), each evaluated once in canonical order (body 1 = the smaller sphere id),
     /// spheres in ascending id, each sphere's pairs (j > i ascending) and then its walls.
     ///
-    /// Long by design (about 140 lines): it is the oracle the shaders are read against,
+    /// Long by design (about 150 lines): it is the oracle the shaders are read against,
     /// so the pair loop, the wall loop and the sums stay in one pass in the order they
     /// are summed (which fixes the f32 result); split into helpers, the order of the sums
     /// would hide across calls. The stage mirrors in `cpu::forces` and
@@ -49,6 +49,7 @@ impl World {
         let mut wall_hits = Vec::new();
         let mut mesh_hits = Vec::new();
         let mut mesh_scratch = Vec::new();
+        let mut surface_hits = Vec::new();
         for (i, &(pi, ri, bi)) in spheres.iter().enumerate() {
             let bi = bi as usize;
             let body_i = &self.bodies[bi];
@@ -108,37 +109,15 @@ impl World {
                 tscale[bi] += (cp - body_i.pos).length() * fl + rl;
                 tscale[bj] += (cp - body_j.pos).length() * fl + rl;
             }
+            // Walls, then mesh walls, each contact as (history key, unit normal towards
+            // the sphere, overlap, contact point, wall velocity there).
+            surface_hits.clear();
             for (wk, wall) in self.walls.iter().enumerate() {
                 wall_hits.clear();
                 wall_contacts(wall, pi, ri, t, &mut wall_hits);
                 for &(nrm, overlap, cp, wv, face) in wall_hits.iter() {
-                    contacts += 1;
-                    let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                    let k = (i as u32, WALL_KEY + (wk as u32) * 8 + face);
-                    let mut hist = self.history.get(&k).copied().unwrap_or_default();
-                    let out = hertz_mindlin(
-                        &ContactInput {
-                            normal: nrm,
-                            overlap,
-                            r_eff: ri,
-                            m_eff: body_i.mass,
-                            v_rel: vi - wv,
-                            w_rel: wi,
-                            lever1: (cp - body_i.pos).length(),
-                            radius1: ri,
-                            radius2: f32::INFINITY,
-                            dt: self.dt,
-                        },
-                        &self.seed_wall,
-                        &self.options,
-                        &mut hist,
-                    );
-                    new_history.insert(k, hist);
-                    force[bi] += out.force;
-                    torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
-                    let fl = out.force.length();
-                    fscale[bi] += fl;
-                    tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
+                    let key = WALL_KEY + (wk as u32) * 8 + face;
+                    surface_hits.push((key, nrm, overlap, cp, wv));
                 }
             }
             let mut first_triangle = 0u32;
@@ -146,36 +125,39 @@ impl World {
                 mesh_hits.clear();
                 mesh.contacts(pi, ri, t_f64, &mut mesh_scratch, &mut mesh_hits);
                 for &(hit, wv) in mesh_hits.iter() {
-                    contacts += 1;
-                    let cp = hit.point;
-                    let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                    let k = (i as u32, MESH_KEY + first_triangle + hit.triangle);
-                    let mut hist = self.history.get(&k).copied().unwrap_or_default();
-                    let out = hertz_mindlin(
-                        &ContactInput {
-                            normal: hit.normal,
-                            overlap: hit.overlap,
-                            r_eff: ri,
-                            m_eff: body_i.mass,
-                            v_rel: vi - wv,
-                            w_rel: wi,
-                            lever1: (cp - body_i.pos).length(),
-                            radius1: ri,
-                            radius2: f32::INFINITY,
-                            dt: self.dt,
-                        },
-                        &self.seed_wall,
-                        &self.options,
-                        &mut hist,
-                    );
-                    new_history.insert(k, hist);
-                    force[bi] += out.force;
-                    torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
-                    let fl = out.force.length();
-                    fscale[bi] += fl;
-                    tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
+                    let key = MESH_KEY + first_triangle + hit.triangle;
+                    surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv));
                 }
                 first_triangle += mesh.triangles() as u32;
+            }
+            for &(key, nrm, overlap, cp, wv) in surface_hits.iter() {
+                contacts += 1;
+                let vi = body_i.vel + wi.cross(cp - body_i.pos);
+                let k = (i as u32, key);
+                let mut hist = self.history.get(&k).copied().unwrap_or_default();
+                let out = hertz_mindlin(
+                    &ContactInput {
+                        normal: nrm,
+                        overlap,
+                        r_eff: ri,
+                        m_eff: body_i.mass,
+                        v_rel: vi - wv,
+                        w_rel: wi,
+                        lever1: (cp - body_i.pos).length(),
+                        radius1: ri,
+                        radius2: f32::INFINITY,
+                        dt: self.dt,
+                    },
+                    &self.seed_wall,
+                    &self.options,
+                    &mut hist,
+                );
+                new_history.insert(k, hist);
+                force[bi] += out.force;
+                torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
+                let fl = out.force.length();
+                fscale[bi] += fl;
+                tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
             }
         }
         for (f, b) in force.iter_mut().zip(&self.bodies) {

@@ -43,6 +43,97 @@ pub struct SceneFile {
     pub calibration: Calibration,
     /// How the pile is measured.
     pub measurement: Measurement,
+    /// Extra walls of the scene: triangle meshes (none by default).
+    #[serde(default, skip_serializing_if = "Geometry::is_empty")]
+    pub geometry: Geometry,
+}
+
+/// Extra walls of a scene.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Geometry {
+    /// Mesh walls (`[[geometry.meshes]]`), on the CPU reference.
+    #[serde(default)]
+    pub meshes: Vec<MeshSpec>,
+}
+
+impl Geometry {
+    /// No extra walls (kept out of the config's canonical form, so configs without any
+    /// keep their identity).
+    pub fn is_empty(&self) -> bool {
+        self.meshes.is_empty()
+    }
+}
+
+/// One mesh wall of `[[geometry.meshes]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshSpec {
+    /// Name, unique in the scene (messages, motion factors later).
+    pub name: String,
+    /// The STL file, relative to the config file's folder (or absolute).
+    pub file: String,
+    /// Unit of its coordinates: "m" or "mm".
+    pub units: MeshUnits,
+    /// Its material: `aluminium` (the only wall material so far; the seed-wall
+    /// coefficients are `interactions.seed_aluminium`).
+    pub material: String,
+    /// Scale factor after the units (default 1).
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub scale: f64,
+    /// Rotations about x, then y, then z, degrees (default none).
+    #[serde(default, skip_serializing_if = "is_zero3")]
+    pub rotate_deg: [f64; 3],
+    /// Translation after the rotation, m (default none).
+    #[serde(default, skip_serializing_if = "is_zero3")]
+    pub translate: [f64; 3],
+    /// Prescribed motion (default: fixed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub motion: Option<MotionSpec>,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+fn is_one(v: &f64) -> bool {
+    *v == 1.0
+}
+
+fn is_zero3(v: &[f64; 3]) -> bool {
+    v.iter().all(|x| *x == 0.0)
+}
+
+/// A mesh's prescribed rigid motion, from `start` to `stop` (s; at rest before and after).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MotionSpec {
+    /// Constant velocity.
+    Translate {
+        /// Velocity, m/s.
+        velocity: [f64; 3],
+        /// Start, s (default 0).
+        #[serde(default)]
+        start: f64,
+        /// Stop, s (default: never).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        stop: Option<f64>,
+    },
+    /// Constant rotation about the line through `center` along `axis`.
+    Rotate {
+        /// Axis direction (any length but zero), right-handed.
+        axis: [f64; 3],
+        /// A point of the axis, m.
+        center: [f64; 3],
+        /// Revolutions per minute.
+        rpm: f64,
+        /// Start, s (default 0).
+        #[serde(default)]
+        start: f64,
+        /// Stop, s (default: never).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        stop: Option<f64>,
+    },
 }
 
 /// Time stepping, gravity and stop criteria.

@@ -122,17 +122,8 @@ fn cylinder_mesh(
     m: &crate::config::MeshFile,
 ) -> Result<crate::physics::triangle::TriMesh, String> {
     let rig = &cfg.scene().rig;
-    let base = std::path::Path::new(&cfg.source)
-        .parent()
-        .filter(|_| !cfg.source.starts_with('<'))
-        .map(std::path::Path::to_path_buf)
-        .unwrap_or_default();
-    let path = base.join(&m.file);
-    let units = match m.units {
-        crate::config::MeshUnits::Metre => super::stl::Units::Metre,
-        crate::config::MeshUnits::Millimetre => super::stl::Units::Millimetre,
-    };
-    let mesh = super::stl::load(&path, units, &Default::default())
+    let path = config_relative(cfg, &m.file);
+    let mesh = super::stl::load(&path, units(m.units), &Default::default())
         .map_err(|e| format!("rig.cylinder_mesh: {e}"))?;
     let (lo, hi) = mesh.bounds();
     let d_out = rig.cylinder_inner_diameter + 2.0 * rig.cylinder_wall_thickness;
@@ -165,6 +156,66 @@ fn cylinder_mesh(
         }
     }
     Ok(mesh)
+}
+
+/// A file a config names: relative to the config file's folder (the working folder for
+/// an embedded config), or absolute.
+fn config_relative(cfg: &Config, file: &str) -> std::path::PathBuf {
+    std::path::Path::new(&cfg.source)
+        .parent()
+        .filter(|_| !cfg.source.starts_with('<'))
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_default()
+        .join(file)
+}
+
+fn units(u: crate::config::MeshUnits) -> super::stl::Units {
+    match u {
+        crate::config::MeshUnits::Metre => super::stl::Units::Metre,
+        crate::config::MeshUnits::Millimetre => super::stl::Units::Millimetre,
+    }
+}
+
+/// The mesh wall of `geometry.meshes[k]`: its STL read, placed by its transform, with its
+/// motion; the grid's cells `cell` m.
+pub fn mesh_wall(cfg: &Config, k: usize, cell: f32) -> Result<crate::state::MeshWall, String> {
+    use crate::config::MotionSpec;
+    use crate::state::MeshMotion;
+    let spec = &cfg.scene().geometry.meshes[k];
+    let place = super::stl::Transform {
+        scale: spec.scale,
+        rotate_deg: spec.rotate_deg,
+        translate: spec.translate,
+    };
+    let mesh = super::stl::load(&config_relative(cfg, &spec.file), units(spec.units), &place)
+        .map_err(|e| format!("geometry.meshes[{k}] ({}): {e}", spec.name))?;
+    let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
+    let motion = match &spec.motion {
+        None => MeshMotion::Fixed,
+        Some(MotionSpec::Translate {
+            velocity,
+            start,
+            stop,
+        }) => MeshMotion::Translate {
+            velocity: v(*velocity),
+            start: *start,
+            stop: stop.unwrap_or(f64::INFINITY),
+        },
+        Some(MotionSpec::Rotate {
+            axis,
+            center,
+            rpm,
+            start,
+            stop,
+        }) => MeshMotion::Rotate {
+            axis: v(*axis).normalize(),
+            center: v(*center),
+            omega: (rpm * std::f64::consts::TAU / 60.0) as f32,
+            start: *start,
+            stop: stop.unwrap_or(f64::INFINITY),
+        },
+    };
+    Ok(crate::state::MeshWall::new(&spec.name, mesh, motion, cell))
 }
 
 /// Build the rig from a config with `seed` for every random choice.
@@ -219,6 +270,13 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         (rig.cylinder_inner_diameter / 2.0) as f32,
         rig.cylinder_height as f32,
     );
+    // The scene's meshes before a mesh cylinder: removing the cylinder after the lift then
+    // leaves their triangle numbers (their contacts' history keys) as they were.
+    for k in 0..s.geometry.meshes.len() {
+        world
+            .meshes
+            .push(mesh_wall(cfg, k, 2.0 * max_sphere_radius)?);
+    }
     let cylinder = match &rig.cylinder_mesh {
         None => {
             world.walls.push(Wall::Cylinder {
@@ -242,6 +300,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
             CylinderWall::Mesh(world.meshes.len() - 1)
         }
     };
+
     let sizes = SizeSampler {
         length: p.length,
         width: p.width,

@@ -147,6 +147,81 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
             "must exceed the cylinder's outer diameter",
         );
     }
+    let mut names = std::collections::BTreeSet::new();
+    for (k, m) in s.geometry.meshes.iter().enumerate() {
+        let at = |f: &str| format!("geometry.meshes[{k}].{f}");
+        if m.name.trim().is_empty() {
+            c.fail(&at("name"), "\"\"", "must name the mesh");
+        } else if !names.insert(m.name.as_str()) {
+            c.fail(&at("name"), &m.name, "must be unique among geometry.meshes");
+        }
+        if m.file.trim().is_empty() {
+            c.fail(&at("file"), "\"\"", "must name an STL file");
+        }
+        if m.material != "aluminium" {
+            c.fail(
+                &at("material"),
+                &m.material,
+                "must be \"aluminium\": the only wall material so far (its seed-wall coefficients are interactions.seed_aluminium)",
+            );
+        }
+        c.positive(&at("scale"), m.scale);
+        for (f, v) in [("rotate_deg", m.rotate_deg), ("translate", m.translate)] {
+            for (i, x) in v.iter().enumerate() {
+                c.finite(&format!("{}[{i}]", at(f)), *x);
+            }
+            if f == "translate" && v.iter().any(|x| x.abs() > MAX_RIG_LENGTH) {
+                c.fail(
+                    &at(f),
+                    format!("{v:?}"),
+                    &format!("must lie within {MAX_RIG_LENGTH} m of the origin (f32 positions)"),
+                );
+            }
+        }
+        let (start, stop) = match &m.motion {
+            None => continue,
+            Some(crate::config::MotionSpec::Translate {
+                velocity,
+                start,
+                stop,
+            }) => {
+                for (i, x) in velocity.iter().enumerate() {
+                    c.finite(&format!("{}[{i}]", at("motion.velocity")), *x);
+                }
+                (*start, *stop)
+            }
+            Some(crate::config::MotionSpec::Rotate {
+                axis,
+                center,
+                rpm,
+                start,
+                stop,
+            }) => {
+                if !(axis.iter().all(|x| x.is_finite()) && axis.iter().any(|x| *x != 0.0)) {
+                    c.fail(
+                        &at("motion.axis"),
+                        format!("{axis:?}"),
+                        "must be a finite direction, not zero",
+                    );
+                }
+                for (i, x) in center.iter().enumerate() {
+                    c.finite(&format!("{}[{i}]", at("motion.center")), *x);
+                }
+                c.finite(&at("motion.rpm"), *rpm);
+                (*start, *stop)
+            }
+        };
+        c.non_negative(&at("motion.start"), start);
+        if let Some(stop) = stop
+            && !(stop.is_finite() && stop > start)
+        {
+            c.fail(
+                &at("motion.stop"),
+                stop,
+                "must be a time after motion.start",
+            );
+        }
+    }
     if let Some(m) = &rig.cylinder_mesh {
         if m.file.trim().is_empty() {
             c.fail("rig.cylinder_mesh.file", "\"\"", "must name an STL file");

@@ -1,0 +1,150 @@
+//! `[[geometry.meshes]]` (issue 16): extra mesh walls of a scene, read from STL files
+//! relative to the config, placed by scale, rotation and translation, fixed or in
+//! prescribed motion; refused field by field; a mesh no seed reaches leaves a run as it
+//! was, bit for bit.
+
+use gpudem::config::Config;
+use std::path::{Path, PathBuf};
+
+const TINY: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/data/tiny_calibration.toml"
+);
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("gpudem-meshgeo-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The tiny fixture plus `extra` TOML (appended), written to `dir`/scene.toml and loaded.
+fn scene(dir: &Path, extra: &str) -> Result<Config, String> {
+    let text = std::fs::read_to_string(TINY).unwrap() + "\n" + extra;
+    let path = dir.join("scene.toml");
+    std::fs::write(&path, text).unwrap();
+    Config::load(&path).map_err(|e| e.to_string())
+}
+
+/// A 40 mm square plate of two triangles in z = 0 (metres), as a binary STL.
+fn square(dir: &Path, name: &str) {
+    let tris = [
+        [[-0.02, -0.02, 0.0], [0.02, -0.02, 0.0], [0.02, 0.02, 0.0]],
+        [[-0.02, -0.02, 0.0], [0.02, 0.02, 0.0], [-0.02, 0.02, 0.0]],
+    ];
+    std::fs::write(dir.join(name), gpudem::scene::stl::write(&tris, true)).unwrap();
+}
+
+#[test]
+fn mesh_specs_are_refused_with_their_field_value_and_rule() {
+    let dir = tmp("refused");
+    let mesh = |body: &str| {
+        format!(
+            "[[geometry.meshes]]\nname = \"a\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\n{body}\n"
+        )
+    };
+    let cases = [
+        (mesh("scale = 0.0"), "geometry.meshes[0].scale = 0"),
+        (
+            mesh("").replace("\"aluminium\"", "\"steel\""),
+            "geometry.meshes[0].material = steel: must be \"aluminium\"",
+        ),
+        (
+            mesh("") + &mesh(""),
+            "geometry.meshes[1].name = a: must be unique",
+        ),
+        (
+            mesh("motion = { kind = \"rotate\", axis = [0, 0, 0], center = [0, 0, 0], rpm = 30 }"),
+            "geometry.meshes[0].motion.axis",
+        ),
+        (
+            mesh(
+                "motion = { kind = \"translate\", velocity = [0, 0, 1], start = 1.0, stop = 0.5 }",
+            ),
+            "geometry.meshes[0].motion.stop = 0.5: must be a time after motion.start",
+        ),
+        (mesh("motion = { kind = \"spin\", rpm = 3 }"), "spin"),
+        (
+            mesh("translate = [0, 0, 1e9]"),
+            "geometry.meshes[0].translate",
+        ),
+    ];
+    for (extra, want) in cases {
+        let e = scene(&dir, &extra).expect_err(want);
+        assert!(e.contains(want), "want {want:?}: {e}");
+    }
+    // A valid spec whose file is missing fails at the rig, naming the mesh.
+    let cfg = scene(&dir, &mesh("")).unwrap();
+    let e = gpudem::scene::rig::build(&cfg, 1).err().expect("no file");
+    assert!(
+        e.starts_with("geometry.meshes[0] (a): ") && e.contains("sq.stl"),
+        "{e}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_mesh_is_placed_and_moved_as_its_spec_says() {
+    let dir = tmp("placed");
+    square(&dir, "sq.stl");
+    // In mm, scaled 0.5, turned 90 deg about x (so it stands in the plane y = 0), moved
+    // 0.3 m up, turning at 30 rpm about the z axis from t = 0.1 s.
+    let cfg = scene(
+        &dir,
+        "[[geometry.meshes]]\nname = \"flap\"\nfile = \"sq.stl\"\nunits = \"mm\"\nmaterial = \"aluminium\"\nscale = 500.0\nrotate_deg = [90, 0, 0]\ntranslate = [0, 0, 0.3]\nmotion = { kind = \"rotate\", axis = [0, 0, 2], center = [0, 0, 0], rpm = 30, start = 0.1 }\n",
+    )
+    .unwrap();
+    let w = gpudem::scene::rig::mesh_wall(&cfg, 0, 0.01).unwrap();
+    // 0.04 file units x 1e-3 m/mm x 500 = 0.02 m wide, 0.02 m tall once turned.
+    let (lo, hi) = w.mesh.bounds();
+    assert!(
+        (hi.x - lo.x - 0.02).abs() < 1e-6 && (hi.y - lo.y).abs() < 1e-7,
+        "{lo} {hi}"
+    );
+    assert!(
+        (lo.z - 0.29).abs() < 1e-6 && (hi.z - 0.31).abs() < 1e-6,
+        "{lo} {hi}"
+    );
+    match w.motion {
+        gpudem::state::MeshMotion::Rotate {
+            axis,
+            omega,
+            start,
+            stop,
+            ..
+        } => {
+            assert_eq!(axis, glam::Vec3::Z);
+            assert!((omega - std::f32::consts::PI).abs() < 1e-6, "{omega}");
+            assert_eq!((start, stop), (0.1, f64::INFINITY));
+        }
+        m => panic!("{m:?}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_mesh_no_seed_reaches_leaves_the_run_bit_for_bit() {
+    // Far from the rig (0.5 m below the plate), the mesh is tested every step and never
+    // touched: angle, bulk density and fill height must be the same bits as without it.
+    let dir = tmp("far");
+    square(&dir, "sq.stl");
+    let plain = Config::load(Path::new(TINY)).unwrap();
+    let with = scene(
+        &dir,
+        "[[geometry.meshes]]\nname = \"far\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\ntranslate = [0, 0, -0.5]\n",
+    )
+    .unwrap();
+    assert_ne!(
+        plain.hash_hex(),
+        with.hash_hex(),
+        "the mesh is part of the identity"
+    );
+    for seed in 1..=3 {
+        let a = gpudem::run::run_repose(&plain, seed, &dir.join("a"), "cpu-reference").unwrap();
+        let b = gpudem::run::run_repose(&with, seed, &dir.join("b"), "cpu-reference").unwrap();
+        assert_eq!(a.repose_angle_deg, b.repose_angle_deg, "seed {seed}");
+        assert_eq!(a.bulk_density_kg_m3, b.bulk_density_kg_m3, "seed {seed}");
+        assert_eq!(a.fill_height_m, b.fill_height_m, "seed {seed}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -148,3 +148,31 @@ fn a_mesh_no_seed_reaches_leaves_the_run_bit_for_bit() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_mesh_changed_in_place_changes_the_configs_identity() {
+    // The run store answers a run by its config's hash: a mesh edited under the same
+    // file name must not be answered from the old mesh's records.
+    let dir = tmp("identity");
+    square(&dir, "sq.stl");
+    let spec = "[[geometry.meshes]]\nname = \"m\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\ntranslate = [0, 0, -0.5]\n";
+    let a = scene(&dir, spec).unwrap();
+    let again = scene(&dir, spec).unwrap();
+    assert_eq!(a.hash_hex(), again.hash_hex(), "same file, same identity");
+    let tris = [[
+        [-0.03f32, -0.02, 0.0],
+        [0.02, -0.02, 0.0],
+        [0.02, 0.02, 0.0],
+    ]];
+    std::fs::write(dir.join("sq.stl"), gpudem::scene::stl::write(&tris, true)).unwrap();
+    let b = scene(&dir, spec).unwrap();
+    assert_ne!(a.hash_hex(), b.hash_hex(), "edited mesh, new identity");
+    // A parameter change keeps the digest (the file is not read again) and still moves
+    // the hash by the parameter alone.
+    let c = b
+        .with_parameter("interactions.seed_seed.static_friction", 0.5)
+        .unwrap();
+    assert!(c.canonical_form().contains("asset \"sq.stl\""));
+    assert_ne!(c.hash_hex(), b.hash_hex());
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -478,6 +478,7 @@ fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
         dir: root.join(format!("runs/w_{seed}")),
         config_hash: cfg.hash_hex(),
         scene: cfg.scene_json(),
+        source: cfg.source.clone(),
     };
     let plan = Plan {
         format: PLAN_FORMAT.into(),

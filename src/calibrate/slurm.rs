@@ -244,6 +244,9 @@ pub struct PlanRun {
     pub config_hash: String,
     /// The run's config ([`Config::scene_json`]).
     pub scene: serde_json::Value,
+    /// Where the config came from (absolute where it is a file): the files it names (its
+    /// meshes) are found from there, and their contents are part of `config_hash`.
+    pub source: String,
 }
 
 impl PlanRun {
@@ -330,11 +333,12 @@ pub fn work(plan_path: &Path, task: usize, threads: usize) -> anyhow::Result<Wor
             .runs
             .get(k)
             .ok_or_else(|| anyhow::anyhow!("task {task} names run {k}, which the plan lacks"))?;
-        let source = format!("{} run {k}", plan_path.display());
-        let cfg = Config::from_scene_json(run.scene.clone(), &source)?;
+        let cfg = Config::from_scene_json(run.scene.clone(), &run.source)
+            .map_err(|e| anyhow::anyhow!("{} run {k}: {e}", plan_path.display()))?;
         if cfg.hash_hex() != run.config_hash {
             anyhow::bail!(
-                "{source}: its config reads back with hash {} instead of {}",
+                "{} run {k}: its config reads back with hash {} instead of {} (a mesh file it names differs on this node, or another gpudem wrote the plan)",
+                plan_path.display(),
                 cfg.hash_hex(),
                 run.config_hash
             );
@@ -645,6 +649,12 @@ fn submit(
             dir: out.join("runs").join(format!("{stage}_{:02}", job.index)),
             config_hash: cfg.hash_hex(),
             scene: cfg.scene_json(),
+            source: if cfg.source.starts_with('<') {
+                cfg.source.clone()
+            } else {
+                std::path::absolute(&cfg.source)
+                    .map_or_else(|_| cfg.source.clone(), |p| p.display().to_string())
+            },
         });
     }
     let tasks: Vec<Vec<usize>> = (0..plan_runs.len())

@@ -576,9 +576,66 @@ pub struct Config {
     scene: SceneFile,
     /// Where it came from (a path, or `<embedded ginseng_repose.toml>`).
     pub source: String,
+    /// The files the scene reads (its meshes), each with a digest of its contents (or why
+    /// it could not be read), part of [`Config::hash_hex`].
+    assets: Vec<(String, String)>,
+}
+
+/// The mesh files a scene names: `rig.cylinder_mesh`, then `geometry.meshes` in order.
+fn asset_files(scene: &SceneFile) -> Vec<String> {
+    scene
+        .rig
+        .cylinder_mesh
+        .iter()
+        .map(|m| m.file.clone())
+        .chain(scene.geometry.meshes.iter().map(|m| m.file.clone()))
+        .collect()
+}
+
+/// `files` (as a scene names them, relative to `source`'s folder) with the FNV-1a digest
+/// of each one's bytes, or the reason it cannot be read (the run will say so).
+fn digest_assets(files: Vec<String>, source: &str) -> Vec<(String, String)> {
+    files
+        .into_iter()
+        .map(|f| {
+            let path = resolve(source, &f);
+            let d = match crate::util::read_bounded(&path, crate::util::limits::MESH_BYTES, "mesh")
+            {
+                Ok(b) => format!("{:016x}", crate::util::fnv1a64(&b)),
+                Err(e) => format!("unreadable: {}", e.reason()),
+            };
+            (f, d)
+        })
+        .collect()
+}
+
+/// A file a config at `source` names: relative to the config file's folder (the working
+/// folder for an embedded config), or absolute.
+fn resolve(source: &str, file: &str) -> std::path::PathBuf {
+    Path::new(source)
+        .parent()
+        .filter(|_| !source.starts_with('<'))
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+        .join(file)
 }
 
 impl Config {
+    /// A file this config names (a mesh): relative to the config file's folder (the
+    /// working folder for an embedded config), or absolute.
+    pub fn resolve(&self, file: &str) -> std::path::PathBuf {
+        resolve(&self.source, file)
+    }
+
+    fn made(scene: SceneFile, source: &str) -> Config {
+        let assets = digest_assets(asset_files(&scene), source);
+        Config {
+            scene,
+            source: source.to_string(),
+            assets,
+        }
+    }
+
     /// Parse and validate TOML text. `source` names it in messages.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Config, ConfigError> {
         let scene: SceneFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
@@ -586,10 +643,7 @@ impl Config {
             message: e.to_string(),
         })?;
         validate::validate(&scene)?;
-        Ok(Config {
-            scene,
-            source: source.to_string(),
-        })
+        Ok(Config::made(scene, source))
     }
 
     /// The scene as a JSON value (every field, as serialised), for a config that travels
@@ -607,10 +661,7 @@ impl Config {
             message: e.to_string(),
         })?;
         validate::validate(&scene)?;
-        Ok(Config {
-            scene,
-            source: source.to_string(),
-        })
+        Ok(Config::made(scene, source))
     }
 
     /// Read, parse and validate a file.
@@ -648,7 +699,15 @@ impl Config {
         let mut scene = self.scene.clone();
         f(&mut scene);
         validate::validate(&scene)?;
+        let files = asset_files(&scene);
+        let same = files.len() == self.assets.len()
+            && files.iter().zip(&self.assets).all(|(f, (g, _))| f == g);
         Ok(Config {
+            assets: if same {
+                self.assets.clone()
+            } else {
+                digest_assets(files, &self.source)
+            },
             scene,
             source: self.source.clone(),
         })
@@ -709,6 +768,13 @@ impl Config {
         let v = serde_json::to_value(&self.scene).expect("scene serialises");
         let mut out = format!("gpudem-config-v{CONFIG_HASH_VERSION}\n");
         canonical_json(&v, &mut out);
+        // The files it reads, by content: a mesh changed in place is another scene.
+        for (file, digest) in &self.assets {
+            out.push_str(&format!(
+                "\nasset {}: {digest}",
+                serde_json::to_string(file).expect("a string serialises")
+            ));
+        }
         out
     }
 }

@@ -122,7 +122,7 @@ fn cylinder_mesh(
     m: &crate::config::MeshFile,
 ) -> Result<crate::physics::triangle::TriMesh, String> {
     let rig = &cfg.scene().rig;
-    let path = config_relative(cfg, &m.file);
+    let path = cfg.resolve(&m.file);
     let mesh = super::stl::load(&path, units(m.units), &Default::default())
         .map_err(|e| format!("rig.cylinder_mesh: {e}"))?;
     let (lo, hi) = mesh.bounds();
@@ -158,17 +158,6 @@ fn cylinder_mesh(
     Ok(mesh)
 }
 
-/// A file a config names: relative to the config file's folder (the working folder for
-/// an embedded config), or absolute.
-fn config_relative(cfg: &Config, file: &str) -> std::path::PathBuf {
-    std::path::Path::new(&cfg.source)
-        .parent()
-        .filter(|_| !cfg.source.starts_with('<'))
-        .map(std::path::Path::to_path_buf)
-        .unwrap_or_default()
-        .join(file)
-}
-
 fn units(u: crate::config::MeshUnits) -> super::stl::Units {
     match u {
         crate::config::MeshUnits::Metre => super::stl::Units::Metre,
@@ -187,7 +176,7 @@ pub fn mesh_wall(cfg: &Config, k: usize, cell: f32) -> Result<crate::state::Mesh
         rotate_deg: spec.rotate_deg,
         translate: spec.translate,
     };
-    let mesh = super::stl::load(&config_relative(cfg, &spec.file), units(spec.units), &place)
+    let mesh = super::stl::load(&cfg.resolve(&spec.file), units(spec.units), &place)
         .map_err(|e| format!("geometry.meshes[{k}] ({}): {e}", spec.name))?;
     let v = |a: [f64; 3]| Vec3::new(a[0] as f32, a[1] as f32, a[2] as f32);
     let motion = match &spec.motion {

@@ -179,3 +179,55 @@ fn the_gpu_pipeline_refuses_a_mesh_scene_and_names_the_cpu_reference() {
     assert!(!dir.join("out/result.json").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// With VTK snapshots on, each mesh is written in its pose beside the spheres: the mesh
+/// cylinder stands at its height before the lift and higher during it.
+#[test]
+fn vtk_snapshots_show_the_mesh_where_its_motion_put_it() {
+    let dir = tmp("vtk");
+    tube_file(&dir, "tube.stl", 24, 1.0, 1.0, true);
+    let text = std::fs::read_to_string(TINY)
+        .unwrap()
+        .replacen(
+            "[rig]\n",
+            "[rig]\ncylinder_mesh = { file = \"tube.stl\", units = \"m\" }\n",
+            1,
+        )
+        .replace("vtk_interval = 0.0", "vtk_interval = 0.02");
+    std::fs::write(dir.join("scene.toml"), text).unwrap();
+    let cfg = Config::load(&dir.join("scene.toml")).unwrap();
+    let h = cfg.scene().rig.cylinder_height as f32;
+    gpudem::run::run_repose(&cfg, 1, &dir.join("out"), "cpu-reference").unwrap();
+    let mut tops = Vec::new();
+    let mut names: Vec<PathBuf> = std::fs::read_dir(dir.join("out"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.file_name()
+                .unwrap()
+                .to_string_lossy()
+                .starts_with("mesh_cylinder_")
+        })
+        .collect();
+    names.sort();
+    for p in &names {
+        let t = std::fs::read_to_string(p).unwrap();
+        let lines: Vec<&str> = t.lines().collect();
+        let n: usize = lines[4].split_whitespace().nth(1).unwrap().parse().unwrap();
+        assert_eq!(n, 2 * 24 * 2, "{}: welded tube vertices", p.display());
+        let top = lines[5..5 + n]
+            .iter()
+            .map(|l| l.split_whitespace().nth(2).unwrap().parse::<f32>().unwrap())
+            .fold(f32::MIN, f32::max);
+        tops.push(top);
+        assert!(
+            t.contains(&format!("POLYGONS {} ", 8 * 24)),
+            "{}",
+            p.display()
+        );
+    }
+    assert!(tops.len() >= 2, "{tops:?}");
+    assert!((tops[0] - h).abs() < 1e-6, "before the lift: {tops:?}");
+    assert!(*tops.last().unwrap() > h + 1e-3, "lifted: {tops:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -68,6 +68,10 @@ fn mesh_specs_are_refused_with_their_field_value_and_rule() {
             mesh("translate = [0, 0, 1e9]"),
             "geometry.meshes[0].translate",
         ),
+        (
+            mesh("").replace("name = \"a\"", "name = \"../a\""),
+            "geometry.meshes[0].name = \"../a\": must be letters, digits",
+        ),
     ];
     for (extra, want) in cases {
         let e = scene(&dir, &extra).expect_err(want);

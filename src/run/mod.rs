@@ -208,6 +208,31 @@ fn mean_ke(w: &World) -> f64 {
     }
 }
 
+/// Legacy VTK polydata of mesh wall `k` of `w` in its pose at the world's time (for
+/// ParaView beside the spheres' snapshot).
+pub fn write_mesh_vtk(w: &World, k: usize, path: &Path) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let m = &w.meshes[k];
+    let v = m.posed_vertices(w.time);
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "# vtk DataFile Version 3.0\ngpudem mesh {} t = {:.6} s\nASCII\nDATASET POLYDATA\nPOINTS {} float",
+        m.name,
+        w.time,
+        v.len()
+    );
+    for p in &v {
+        let _ = writeln!(t, "{} {} {}", p.x, p.y, p.z);
+    }
+    let n = m.mesh.triangles.len();
+    let _ = writeln!(t, "POLYGONS {n} {}", 4 * n);
+    for tri in &m.mesh.triangles {
+        let _ = writeln!(t, "3 {} {} {}", tri[0], tri[1], tri[2]);
+    }
+    crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
+}
+
 /// Legacy VTK polydata of every sphere (centres, radius and body id as point data).
 pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
     use std::fmt::Write as _;

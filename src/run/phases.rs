@@ -5,7 +5,7 @@
 
 use super::{
     FILL_HEIGHT_METHOD, Progress, RunInvalid, RunResult, STRUCK_METHOD, UnfinishedRun, View,
-    mean_ke, settling_verdict, write_vtk,
+    mean_ke, settling_verdict, write_mesh_vtk, write_vtk,
 };
 use crate::config::{Config, RigTest};
 use crate::engine::{CHUNK, Sim};
@@ -59,8 +59,12 @@ impl<'a, S: Sim> Runner<'a, S> {
             self.progress.update(w, phase);
         }
         if vtk_dt > 0.0 && w.time >= self.next_vtk {
-            let name = format!("snapshot_{:06}.vtk", (w.time * 1000.0).round() as u64);
-            let _ = write_vtk(w, &self.out.join(name));
+            let ms = (w.time * 1000.0).round() as u64;
+            let _ = write_vtk(w, &self.out.join(format!("snapshot_{ms:06}.vtk")));
+            for k in 0..w.meshes.len() {
+                let name = format!("mesh_{}_{ms:06}.vtk", w.meshes[k].name);
+                let _ = write_mesh_vtk(w, k, &self.out.join(name));
+            }
             self.next_vtk += vtk_dt;
         }
         Ok(())

@@ -229,6 +229,16 @@ impl MeshWall {
         self.mesh.triangles.len()
     }
 
+    /// The vertices where the motion has put them at time `t`, s (m).
+    pub fn posed_vertices(&self, t: f64) -> Vec<Vec3> {
+        let (rot, pivot, shift) = self.motion.pose(t);
+        self.mesh
+            .vertices
+            .iter()
+            .map(|v| rot * (*v - pivot) + pivot + shift)
+            .collect()
+    }
+
     /// The contacts of the sphere (centre `c`, radius `r`, m) at time `t`, s, appended to
     /// `out`, in the world frame, with the wall's velocity at each contact point; `scratch`
     /// is reused between calls.

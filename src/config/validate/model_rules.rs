@@ -150,8 +150,17 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
     let mut names = std::collections::BTreeSet::new();
     for (k, m) in s.geometry.meshes.iter().enumerate() {
         let at = |f: &str| format!("geometry.meshes[{k}].{f}");
-        if m.name.trim().is_empty() {
-            c.fail(&at("name"), "\"\"", "must name the mesh");
+        if m.name.is_empty()
+            || !m
+                .name
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-')
+        {
+            c.fail(
+                &at("name"),
+                format!("{:?}", m.name),
+                "must be letters, digits, '_' or '-' (it names the mesh's output files)",
+            );
         } else if !names.insert(m.name.as_str()) {
             c.fail(&at("name"), &m.name, "must be unique among geometry.meshes");
         }

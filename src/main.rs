@@ -3,7 +3,7 @@
 use clap::{Parser, Subcommand};
 use gpudem::backend::BackendChoice;
 use gpudem::commands::doe::DoeCommand;
-use gpudem::commands::{self, SimOptions};
+use gpudem::commands::{self, ExecArgs, SimOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -30,47 +30,6 @@ impl SimArgs {
         SimOptions {
             backend: self.backend,
             adapter: self.adapter.clone(),
-        }
-    }
-}
-
-#[derive(clap::Args, Clone)]
-struct ExecArgs {
-    /// Where the runs run: local (this machine's threads or GPU) or slurm (each stage as
-    /// one `sbatch --array` job of `gpudem worker` tasks; see the README's cluster section).
-    #[arg(long, value_enum, default_value_t = commands::ExecutorChoice::Local)]
-    executor: commands::ExecutorChoice,
-    /// Slurm partition of the job arrays (default: the cluster's default).
-    #[arg(long)]
-    slurm_partition: Option<String>,
-    /// GPUs per array task (sbatch --gpus-per-task; default 0). With --backend auto, more
-    /// than 0 makes the tasks run the GPU engine.
-    #[arg(long)]
-    slurm_gpus_per_task: Option<u32>,
-    /// CPUs per array task: the CPU reference's threads in a task (default 1).
-    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
-    slurm_cpus_per_task: Option<u32>,
-    /// Time limit of each array task, in Slurm's formats ("30", "2:00:00").
-    #[arg(long)]
-    slurm_time: Option<String>,
-    /// Runs per array task (batched as worlds on a GPU task; default 1).
-    #[arg(long, value_parser = at_least_one)]
-    slurm_batch: Option<usize>,
-    /// Longest wait between two polls of squeue, s (default 15).
-    #[arg(long)]
-    slurm_poll_max: Option<f64>,
-}
-
-impl ExecArgs {
-    fn options(&self) -> commands::ExecutorOptions {
-        commands::ExecutorOptions {
-            executor: self.executor,
-            partition: self.slurm_partition.clone(),
-            gpus_per_task: self.slurm_gpus_per_task,
-            cpus_per_task: self.slurm_cpus_per_task,
-            time: self.slurm_time.clone(),
-            batch: self.slurm_batch,
-            poll_max_s: self.slurm_poll_max,
         }
     }
 }
@@ -485,6 +444,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             DoeCommand::Design(a) => commands::doe::design_cmd(&a),
             DoeCommand::Analyze(a) => commands::doe::analyze_cmd(&a),
             DoeCommand::Optimize(a) => commands::doe::optimize_cmd(&a),
+            DoeCommand::Run(a) => commands::doe::run_cmd(&a),
         },
         Command::Calibrate {
             config,

@@ -180,3 +180,44 @@ fn a_mesh_changed_in_place_changes_the_configs_identity() {
     assert_ne!(c.hash_hex(), b.hash_hex());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_meshs_scale_and_motion_are_model_parameters_for_designs() {
+    let dir = tmp("params");
+    square(&dir, "sq.stl");
+    let cfg = scene(
+        &dir,
+        "[[geometry.meshes]]\nname = \"wheel\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\nmotion = { kind = \"rotate\", axis = [1, 0, 0], center = [0, 0, 0], rpm = 30 }\n",
+    )
+    .unwrap();
+    assert_eq!(
+        cfg.parameter("geometry.meshes.wheel.motion.rpm"),
+        Some(30.0)
+    );
+    let faster = cfg
+        .with_model_parameter("geometry.meshes.wheel.motion.rpm", 45.0)
+        .unwrap();
+    match &faster.scene().geometry.meshes[0].motion {
+        Some(gpudem::config::MotionSpec::Rotate { rpm, .. }) => assert_eq!(*rpm, 45.0),
+        m => panic!("{m:?}"),
+    }
+    assert_ne!(faster.hash_hex(), cfg.hash_hex());
+    let scaled = cfg
+        .with_model_parameter("geometry.meshes.wheel.scale", 2.0)
+        .unwrap();
+    assert_eq!(scaled.scene().geometry.meshes[0].scale, 2.0);
+    // Not parameters: another mesh's, a stop the file does not set, a bad value.
+    for (path, v) in [
+        ("geometry.meshes.hopper.motion.rpm", 1.0),
+        ("geometry.meshes.wheel.motion.stop", 1.0),
+        ("geometry.meshes.wheelx.scale", 1.0),
+    ] {
+        assert!(cfg.with_model_parameter(path, v).is_err(), "{path}");
+    }
+    let e = cfg
+        .with_model_parameter("geometry.meshes.wheel.scale", -1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("geometry.meshes[0].scale"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

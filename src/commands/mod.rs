@@ -144,6 +144,50 @@ pub fn worker(plan: &Path, task: usize, threads: Option<usize>, json: bool) -> C
     Ok(())
 }
 
+/// `--executor` and its `--slurm-*` flags, for every command that runs a plan of
+/// simulations.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ExecArgs {
+    /// Where the runs run: local (this machine's threads or GPU) or slurm (each stage as
+    /// one `sbatch --array` job of `gpudem worker` tasks; see the README's cluster section).
+    #[arg(long, value_enum, default_value_t = ExecutorChoice::Local)]
+    pub executor: ExecutorChoice,
+    /// Slurm partition of the job arrays (default: the cluster's default).
+    #[arg(long)]
+    pub slurm_partition: Option<String>,
+    /// GPUs per array task (sbatch --gpus-per-task; default 0). With --backend auto, more
+    /// than 0 makes the tasks run the GPU engine.
+    #[arg(long)]
+    pub slurm_gpus_per_task: Option<u32>,
+    /// CPUs per array task: the CPU reference's threads in a task (default 1).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub slurm_cpus_per_task: Option<u32>,
+    /// Time limit of each array task, in Slurm's formats ("30", "2:00:00").
+    #[arg(long)]
+    pub slurm_time: Option<String>,
+    /// Runs per array task (batched as worlds on a GPU task; default 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub slurm_batch: Option<u64>,
+    /// Longest wait between two polls of squeue, s (default 15).
+    #[arg(long)]
+    pub slurm_poll_max: Option<f64>,
+}
+
+impl ExecArgs {
+    /// The options these flags give.
+    pub fn options(&self) -> ExecutorOptions {
+        ExecutorOptions {
+            executor: self.executor,
+            partition: self.slurm_partition.clone(),
+            gpus_per_task: self.slurm_gpus_per_task,
+            cpus_per_task: self.slurm_cpus_per_task,
+            time: self.slurm_time.clone(),
+            batch: self.slurm_batch.map(|b| b as usize),
+            poll_max_s: self.slurm_poll_max,
+        }
+    }
+}
+
 /// `--executor`: where a batched workflow's runs run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum ExecutorChoice {

@@ -565,8 +565,32 @@ fn parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
         }
         "effects.cohesion.energy_density" => &mut s.effects.cohesion.energy_density,
         "effects.size_distribution.std_scale" => &mut s.effects.size_distribution.std_scale,
-        _ => return None,
+        _ => return mesh_parameter_mut(s, path),
     })
+}
+
+/// `geometry.meshes.NAME.scale`, `.motion.rpm`, `.motion.start` and `.motion.stop` of the
+/// mesh named NAME (a stop must be set in the file to be varied).
+fn mesh_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
+    let rest = path.strip_prefix("geometry.meshes.")?;
+    let m = s.geometry.meshes.iter_mut().find(|m| {
+        rest.strip_prefix(m.name.as_str())
+            .is_some_and(|r| r.starts_with('.'))
+    })?;
+    let field = &rest[m.name.len() + 1..];
+    match (field, &mut m.motion) {
+        ("scale", _) => Some(&mut m.scale),
+        ("motion.rpm", Some(MotionSpec::Rotate { rpm, .. })) => Some(rpm),
+        (
+            "motion.start",
+            Some(MotionSpec::Rotate { start, .. } | MotionSpec::Translate { start, .. }),
+        ) => Some(start),
+        (
+            "motion.stop",
+            Some(MotionSpec::Rotate { stop, .. } | MotionSpec::Translate { stop, .. }),
+        ) => stop.as_mut(),
+        _ => None,
+    }
 }
 
 /// A scene file that passed every rule. Only [`Config::from_toml_str`] and
@@ -728,8 +752,10 @@ impl Config {
         self.with_model_parameter(path, value)
     }
 
-    /// A copy with any numeric model parameter set: the calibratable ones and the effect
-    /// strengths `effects.cohesion.energy_density` and `effects.size_distribution.std_scale`.
+    /// A copy with any numeric model parameter set: the calibratable ones, the effect
+    /// strengths `effects.cohesion.energy_density` and `effects.size_distribution.std_scale`,
+    /// and a mesh's `geometry.meshes.NAME.scale` / `.motion.rpm` / `.motion.start` /
+    /// `.motion.stop`.
     pub fn with_model_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
         let mut probe = self.scene.clone();
         if parameter_mut(&mut probe, path).is_none() {

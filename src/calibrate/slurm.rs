@@ -344,7 +344,17 @@ pub fn work(plan_path: &Path, task: usize, threads: usize) -> anyhow::Result<Wor
             );
         }
         let path = plan.results.join(run.result_name(&plan.stage));
-        if path.exists() {
+        let done = std::fs::read(&path)
+            .ok()
+            .and_then(|b| serde_json::from_slice::<RunRecord>(&b).ok())
+            .is_some_and(|r| {
+                r.stage == plan.stage
+                    && r.index == run.index
+                    && r.seed == run.seed
+                    && r.factors == run.factors
+                    && r.run_seed.unwrap_or(r.seed) == run.run_seed
+            });
+        if done {
             skipped += 1;
             continue;
         }

@@ -20,7 +20,6 @@
 //! cube from random positions) and for a flat plane however it is triangulated.
 
 use glam::Vec3;
-use std::collections::HashMap;
 
 /// An indexed triangle mesh: welded vertices (m) and triangles as vertex indices (read
 /// from STL by `scene::stl`).
@@ -127,15 +126,18 @@ fn longest_edge(t: [Vec3; 3]) -> f32 {
         .max((t[0] - t[2]).length())
 }
 
-/// Which triangles hold each edge (by its sorted vertex pair) and each vertex.
+/// Which triangles hold each edge (by its sorted vertex pair) and each vertex, and each
+/// triangle's bounds grown by its snap reach (a cheap test before the closest point).
 #[derive(Debug, Clone, Default)]
 pub struct Topology {
-    edges: HashMap<(u32, u32), Vec<u32>>,
-    vertices: HashMap<u32, Vec<u32>>,
+    edges: rustc_hash::FxHashMap<(u32, u32), Vec<u32>>,
+    vertices: rustc_hash::FxHashMap<u32, Vec<u32>>,
+    /// Per triangle: lower and upper corner, grown by 2 FEATURE_EPS x its longest edge.
+    bounds: Vec<(Vec3, Vec3)>,
 }
 
 impl Topology {
-    /// The adjacency of `mesh`.
+    /// The adjacency and bounds of `mesh`.
     pub fn of(mesh: &TriMesh) -> Topology {
         let mut t = Topology::default();
         for (k, tri) in mesh.triangles.iter().enumerate() {
@@ -143,8 +145,21 @@ impl Topology {
                 t.edges.entry(edge_key(tri, e)).or_default().push(k as u32);
                 t.vertices.entry(tri[e]).or_default().push(k as u32);
             }
+            let c = mesh.corners(k);
+            let grow = Vec3::splat(2.0 * FEATURE_EPS * longest_edge(c));
+            t.bounds.push((
+                c[0].min(c[1]).min(c[2]) - grow,
+                c[0].max(c[1]).max(c[2]) + grow,
+            ));
         }
         t
+    }
+
+    /// The largest snap reach of any triangle, m (2 FEATURE_EPS x the longest edge).
+    pub fn max_snap_reach(&self, mesh: &TriMesh) -> f32 {
+        (0..mesh.triangles.len())
+            .map(|k| 2.0 * FEATURE_EPS * longest_edge(mesh.corners(k)))
+            .fold(0.0, f32::max)
     }
 }
 
@@ -183,50 +198,67 @@ pub fn sphere_contacts(
 ) {
     // Each triangle's closest point and feature, for the triangles within r and those
     // just beyond (by the snap distance): a neighbour the snap puts on a shared edge
-    // must be there to agree, even when it lies a rounding error farther than r.
-    let mut near: HashMap<u32, (Vec3, Feature)> = HashMap::new();
+    // must be there to agree, even when it lies a rounding error farther than r. Kept
+    // in ascending triangle order (looked up by binary search); most calls find none
+    // past the bounds test and allocate nothing.
+    let mut near: Vec<(u32, Vec3, Feature)> = Vec::new();
+    let mut sorted = true;
     for &t in candidates {
+        let (lo, hi) = topo.bounds[t as usize];
+        if (c + r).cmplt(lo).any() || (c - r).cmpgt(hi).any() {
+            continue;
+        }
         let corners = mesh.corners(t as usize);
         let (q, f) = closest_point(c, corners[0], corners[1], corners[2]);
         let reach = r + 2.0 * FEATURE_EPS * longest_edge(corners);
         if (c - q).length_squared() < reach * reach {
-            near.insert(t, (q, snapped(q, corners, f)));
+            sorted &= near.last().is_none_or(|l| l.0 < t);
+            near.push((t, q, snapped(q, corners, f)));
         }
     }
-    let mut ids: Vec<u32> = near
-        .iter()
-        .filter(|(_, (q, _))| (c - *q).length_squared() < r * r)
-        .map(|(t, _)| *t)
-        .collect();
-    ids.sort_unstable();
-    let mut taken_edges = std::collections::HashSet::new();
-    let mut taken_vertices = std::collections::HashSet::new();
-    for t in ids {
-        let (q, f) = near[&t];
+    if near.is_empty() {
+        return;
+    }
+    if !sorted {
+        near.sort_unstable_by_key(|n| n.0);
+        near.dedup_by_key(|n| n.0);
+    }
+    let feature_of = |o: u32| {
+        near.binary_search_by_key(&o, |n| n.0)
+            .ok()
+            .map(|i| near[i].2)
+    };
+    let mut taken_edges: Vec<(u32, u32)> = Vec::new();
+    let mut taken_vertices: Vec<u32> = Vec::new();
+    for &(t, q, f) in near.iter().filter(|n| (c - n.1).length_squared() < r * r) {
         let tri = &mesh.triangles[t as usize];
         let genuine = match f {
             Feature::Face => true,
             Feature::Edge(e) => {
                 let key = edge_key(tri, e as usize);
-                taken_edges.insert(key)
-                    && topo.edges[&key].iter().all(|o| {
-                        near.get(o).is_some_and(|(_, g)| match g {
-                            Feature::Edge(k) => {
-                                edge_key(&mesh.triangles[*o as usize], *k as usize) == key
-                            }
-                            _ => false,
-                        })
+                !taken_edges.contains(&key)
+                    && topo.edges[&key].iter().all(|o| match feature_of(*o) {
+                        Some(Feature::Edge(k)) => {
+                            edge_key(&mesh.triangles[*o as usize], k as usize) == key
+                        }
+                        _ => false,
                     })
+                    && {
+                        taken_edges.push(key);
+                        true
+                    }
             }
             Feature::Vertex(k) => {
                 let v = tri[k as usize];
-                taken_vertices.insert(v)
-                    && topo.vertices[&v].iter().all(|o| {
-                        near.get(o).is_some_and(|(_, g)| match g {
-                            Feature::Vertex(j) => mesh.triangles[*o as usize][*j as usize] == v,
-                            _ => false,
-                        })
+                !taken_vertices.contains(&v)
+                    && topo.vertices[&v].iter().all(|o| match feature_of(*o) {
+                        Some(Feature::Vertex(j)) => mesh.triangles[*o as usize][j as usize] == v,
+                        _ => false,
                     })
+                    && {
+                        taken_vertices.push(v);
+                        true
+                    }
             }
         };
         if !genuine {

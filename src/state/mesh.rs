@@ -109,11 +109,14 @@ impl MeshMotion {
 }
 
 /// A uniform grid of a mesh's triangles in its own frame: cell size `cell`, each triangle
-/// listed in every cell its bounding box touches.
+/// listed in every cell its bounding box grown by `pad` (half a cell) touches. A query
+/// that reaches no farther than `pad` then needs only the cell holding the centre, whose
+/// list is ascending and has no repeats; a longer reach takes the cells of its box.
 #[derive(Debug, Clone)]
 struct TriGrid {
     lo: Vec3,
     cell: f32,
+    pad: f32,
     dims: [u32; 3],
     /// CSR: triangles of cell k are `items[start[k]..start[k + 1]]`.
     start: Vec<u32>,
@@ -124,13 +127,18 @@ impl TriGrid {
     /// The grid of `mesh` with cells of about `cell` m (at most 2^21 cells: a larger mesh
     /// gets larger cells).
     fn new(mesh: &TriMesh, cell: f32) -> TriGrid {
-        let (lo, hi) = mesh.bounds();
-        let span = (hi - lo).max(Vec3::splat(1e-9));
         let mut cell = cell.max(1e-9);
-        while (span / cell).ceil().as_uvec3().element_product() as u64 > 1 << 21 {
+        let (lo, dims) = loop {
+            let pad = Vec3::splat(0.5 * cell);
+            let (lo, hi) = mesh.bounds();
+            let (lo, hi) = (lo - pad, hi + pad);
+            let dims = ((hi - lo) / cell).ceil().as_uvec3().max(glam::UVec3::ONE);
+            if u64::from(dims.x) * u64::from(dims.y) * u64::from(dims.z) <= 1 << 21 {
+                break (lo, dims.to_array());
+            }
             cell *= 1.5;
-        }
-        let dims = ((span / cell).ceil().as_uvec3().max(glam::UVec3::ONE)).to_array();
+        };
+        let pad = 0.5 * cell;
         let index = |p: Vec3| -> [u32; 3] {
             let g = ((p - lo) / cell).floor();
             [0, 1, 2].map(|k| (g[k].max(0.0) as u32).min(dims[k] - 1))
@@ -140,8 +148,8 @@ impl TriGrid {
         for t in 0..mesh.triangles.len() {
             let k = mesh.corners(t);
             let (a, b) = (
-                index(k[0].min(k[1]).min(k[2])),
-                index(k[0].max(k[1]).max(k[2])),
+                index(k[0].min(k[1]).min(k[2]) - pad),
+                index(k[0].max(k[1]).max(k[2]) + pad),
             );
             for x in a[0]..=b[0] {
                 for y in a[1]..=b[1] {
@@ -161,13 +169,15 @@ impl TriGrid {
         TriGrid {
             lo,
             cell,
+            pad,
             dims,
             start,
             items,
         }
     }
 
-    /// The triangles of the cells the box `c` +- `reach` touches, ascending, once each.
+    /// Every triangle whose bounding box lies within `reach` of `c` (and perhaps others),
+    /// ascending, once each, into `out`.
     fn near(&self, c: Vec3, reach: f32, out: &mut Vec<u32>) {
         out.clear();
         let hi_edge = self.lo
@@ -176,17 +186,27 @@ impl TriGrid {
                 self.dims[1] as f32,
                 self.dims[2] as f32,
             ) * self.cell;
-        if (c + reach).cmplt(self.lo).any() || (c - reach).cmpgt(hi_edge).any() {
-            return;
-        }
+        let cell_of = |k: [u32; 3]| ((k[2] * self.dims[1] + k[1]) * self.dims[0] + k[0]) as usize;
         let g = |p: Vec3, k: usize| -> u32 {
             ((((p[k] - self.lo[k]) / self.cell).floor()).max(0.0) as u32).min(self.dims[k] - 1)
         };
+        if reach <= self.pad {
+            // Within the pad, every triangle that close is listed in the centre's cell.
+            if c.cmplt(self.lo).any() || c.cmpge(hi_edge).any() {
+                return;
+            }
+            let k = cell_of([g(c, 0), g(c, 1), g(c, 2)]);
+            out.extend_from_slice(&self.items[self.start[k] as usize..self.start[k + 1] as usize]);
+            return;
+        }
+        if (c + reach).cmplt(self.lo).any() || (c - reach).cmpgt(hi_edge).any() {
+            return;
+        }
         let (a, b) = (c - reach, c + reach);
         for z in g(a, 2)..=g(b, 2) {
             for y in g(a, 1)..=g(b, 1) {
                 for x in g(a, 0)..=g(b, 0) {
-                    let k = ((z * self.dims[1] + y) * self.dims[0] + x) as usize;
+                    let k = cell_of([x, y, z]);
                     out.extend_from_slice(
                         &self.items[self.start[k] as usize..self.start[k + 1] as usize],
                     );
@@ -207,6 +227,9 @@ pub struct MeshWall {
     pub mesh: Arc<TriMesh>,
     topo: Arc<Topology>,
     grid: Arc<TriGrid>,
+    /// How far beyond a sphere's radius a triangle must still be found: the feature snap's
+    /// reach of the mesh's longest edge, m.
+    snap_reach: f32,
     /// Its motion.
     pub motion: MeshMotion,
 }
@@ -215,9 +238,11 @@ impl MeshWall {
     /// A mesh wall; the grid's cells are `cell` m (about the largest sphere's diameter).
     pub fn new(name: &str, mesh: TriMesh, motion: MeshMotion, cell: f32) -> MeshWall {
         let grid = TriGrid::new(&mesh, cell);
+        let topo = Topology::of(&mesh);
         MeshWall {
             name: name.to_string(),
-            topo: Arc::new(Topology::of(&mesh)),
+            snap_reach: topo.max_snap_reach(&mesh),
+            topo: Arc::new(topo),
             mesh: Arc::new(mesh),
             grid: Arc::new(grid),
             motion,
@@ -252,9 +277,10 @@ impl MeshWall {
     ) {
         let (rot, pivot, shift) = self.motion.pose(t);
         let local = rot.inverse() * (c - pivot - shift) + pivot;
-        // The reach covers the feature snap's neighbours (see sphere_contacts).
+        // The reach covers the feature snap's neighbours (see sphere_contacts), and a
+        // relative 1e-4 of rounding in the carried centre.
         self.grid
-            .near(local, r * 1.001 + self.grid.cell * 1e-4, scratch);
+            .near(local, (r + self.snap_reach) * 1.0001, scratch);
         let mut hits = Vec::new();
         sphere_contacts(&self.mesh, &self.topo, scratch, local, r, &mut hits);
         for h in hits {
@@ -300,28 +326,80 @@ mod tests {
         .unwrap()
     }
 
+    /// A 20 mm cube [0, 0.02]^3 of 12 triangles (convex edges and corners: their
+    /// contacts need every neighbour of the edge or corner found).
+    fn cube() -> TriMesh {
+        let c = |x: u8, y: u8, z: u8| [0.02 * x as f32, 0.02 * y as f32, 0.02 * z as f32];
+        let quads = [
+            [c(0, 0, 0), c(1, 0, 0), c(1, 1, 0), c(0, 1, 0)],
+            [c(0, 0, 1), c(1, 0, 1), c(1, 1, 1), c(0, 1, 1)],
+            [c(0, 0, 0), c(1, 0, 0), c(1, 0, 1), c(0, 0, 1)],
+            [c(0, 1, 0), c(1, 1, 0), c(1, 1, 1), c(0, 1, 1)],
+            [c(0, 0, 0), c(0, 1, 0), c(0, 1, 1), c(0, 0, 1)],
+            [c(1, 0, 0), c(1, 1, 0), c(1, 1, 1), c(1, 0, 1)],
+        ];
+        let tris: Vec<[[f32; 3]; 3]> = quads
+            .iter()
+            .flat_map(|q| [[q[0], q[1], q[2]], [q[0], q[2], q[3]]])
+            .collect();
+        crate::scene::stl::parse(
+            &crate::scene::stl::write(&tris, true),
+            "cube",
+            crate::scene::stl::Units::Metre,
+            &Default::default(),
+        )
+        .unwrap()
+    }
+
     #[test]
     fn the_grid_finds_what_testing_every_triangle_finds() {
-        let m = plate(20, 0.1);
-        let wall = MeshWall::new("p", m.clone(), MeshMotion::Fixed, 0.004);
-        let topo = Topology::of(&m);
-        let every: Vec<u32> = (0..m.triangles.len() as u32).collect();
-        let mut scratch = Vec::new();
-        for k in 0..500 {
-            let f = k as f32 / 500.0;
-            let c = Vec3::new(
-                0.11 * (f * 37.0).sin(),
-                0.11 * (f * 23.0).cos(),
-                0.003 * (f * 11.0).sin(),
-            );
-            let r = 0.002 + 0.002 * f;
-            let mut want = Vec::new();
-            sphere_contacts(&m, &topo, &every, c, r, &mut want);
-            let mut got = Vec::new();
-            wall.contacts(c, r, 0.0, &mut scratch, &mut got);
-            let got: Vec<MeshHit> = got.into_iter().map(|(h, _)| h).collect();
-            assert_eq!(got, want, "{c} r {r}");
+        // A plate, the same plate tilted (its triangles' boxes then fall across cell
+        // boundaries in all three axes) and a cube; cells of 4 mm (pad 2 mm): radii of
+        // 1-2 mm take the centre's cell alone, radii of 2-4 mm the box of cells around them.
+        let flat = plate(20, 0.1);
+        let place = crate::scene::stl::Transform {
+            scale: 1.0,
+            rotate_deg: [37.0, 23.0, 11.0],
+            translate: [0.0013, -0.0007, 0.0029],
+        };
+        let tris: Vec<[[f32; 3]; 3]> = flat
+            .triangles
+            .iter()
+            .map(|t| t.map(|i| flat.vertices[i as usize].to_array()))
+            .collect();
+        let tilted = crate::scene::stl::parse(
+            &crate::scene::stl::write(&tris, true),
+            "tilted",
+            crate::scene::stl::Units::Metre,
+            &place,
+        )
+        .unwrap();
+        let mut touching = [0usize; 3];
+        for (which, m) in [flat, tilted, cube()].into_iter().enumerate() {
+            let topo = Topology::of(&m);
+            let every: Vec<u32> = (0..m.triangles.len() as u32).collect();
+            let wall = MeshWall::new("m", m.clone(), MeshMotion::Fixed, 0.004);
+            let (lo, hi) = m.bounds();
+            let mut scratch = Vec::new();
+            for k in 0..2000 {
+                let f = k as f32 / 2000.0;
+                let s = Vec3::new((f * 37.0).sin(), (f * 23.0).cos(), (f * 11.0).sin());
+                let c = (lo + hi) * 0.5 + (hi - lo + Vec3::splat(0.006)) * 0.5 * s;
+                let r = 0.001 + 0.003 * ((k * 7919) % 2000) as f32 / 2000.0;
+                let mut want = Vec::new();
+                sphere_contacts(&m, &topo, &every, c, r, &mut want);
+                let mut got = Vec::new();
+                wall.contacts(c, r, 0.0, &mut scratch, &mut got);
+                let got: Vec<MeshHit> = got.into_iter().map(|(h, _)| h).collect();
+                assert_eq!(got, want, "mesh {which}: {c} r {r}");
+                touching[which] += usize::from(!want.is_empty());
+            }
         }
+        // Measured: 1052, 73 and 1032 of 2000 (the tilted plate fills little of its box).
+        assert!(
+            touching.iter().all(|t| *t > 50),
+            "too few touch: {touching:?}"
+        );
     }
 
     #[test]

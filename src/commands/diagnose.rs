@@ -176,15 +176,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         })
     });
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
-    let slurm = a.exec.slurm(&a.sim)?;
-    // On Slurm the tasks simulate; this process opens no GPU.
-    let backend = match &slurm {
-        Some(_) => crate::backend::Backend::Cpu {
-            fallback_reason: None,
-        },
-        None => crate::backend::select(a.sim.backend, a.sim.adapter.as_deref())?,
-    };
-    let engine = slurm.as_ref().map_or(backend.name(), |s| s.backend.name());
+    let (slurm, backend, engine) = a.exec.engines(&a.sim)?;
     let pipes = pipelines_for(&backend)?;
     let gpu = gpu_engine(&backend, &pipes);
     let threads = a.threads.unwrap_or_else(|| {

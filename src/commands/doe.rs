@@ -160,13 +160,7 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
         backend: a.backend,
         adapter: a.adapter.clone(),
     };
-    let slurm = a.exec.options().slurm(&sim)?;
-    let backend = match &slurm {
-        Some(_) => crate::backend::Backend::Cpu {
-            fallback_reason: None,
-        },
-        None => crate::backend::select(sim.backend, sim.adapter.as_deref())?,
-    };
+    let (slurm, backend, _) = a.exec.options().engines(&sim)?;
     let pipes = super::pipelines_for(&backend)?;
     let gpu = super::gpu_engine(&backend, &pipes);
     let threads = a.threads.map(|t| t as usize).unwrap_or_else(|| {

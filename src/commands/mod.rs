@@ -267,6 +267,32 @@ impl ExecutorOptions {
             .map(Some)
             .map_err(|e| CmdError::BadInput(e.to_string()))
     }
+
+    /// The Slurm executor (or None) and the engine this process opens: on Slurm the tasks
+    /// simulate and this process opens no GPU (the CPU reference stands in, unused);
+    /// locally, `sim`'s choice. Third: the engine's name in a workflow's identity (the
+    /// tasks' engine on Slurm).
+    pub(crate) fn engines(
+        &self,
+        sim: &SimOptions,
+    ) -> Result<
+        (
+            Option<crate::calibrate::slurm::SlurmExecutor>,
+            crate::backend::Backend,
+            &'static str,
+        ),
+        CmdError,
+    > {
+        let slurm = self.slurm(sim)?;
+        let backend = match &slurm {
+            Some(_) => crate::backend::Backend::Cpu {
+                fallback_reason: None,
+            },
+            None => crate::backend::select(sim.backend, sim.adapter.as_deref())?,
+        };
+        let engine = slurm.as_ref().map_or(backend.name(), |s| s.backend.name());
+        Ok((slurm, backend, engine))
+    }
 }
 
 /// `gpudem run <config>`: the lifting-cylinder repose test, on the WGSL pipeline (a
@@ -442,15 +468,7 @@ pub fn calibrate(
         .unwrap_or_else(|| std::path::PathBuf::from("out/calibration"));
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
     let hash_file = out.join("config_hash");
-    let slurm = exec.slurm(sim)?;
-    // On Slurm the tasks simulate; this process opens no GPU.
-    let backend = match &slurm {
-        Some(_) => crate::backend::Backend::Cpu {
-            fallback_reason: None,
-        },
-        None => crate::backend::select(sim.backend, sim.adapter.as_deref())?,
-    };
-    let engine = slurm.as_ref().map_or(backend.name(), |s| s.backend.name());
+    let (slurm, backend, engine) = exec.engines(sim)?;
     let pipes = pipelines_for(&backend)?;
     let gpu = gpu_engine(&backend, &pipes);
     // The engine is part of the identity: GPU and CPU runs are the same physics but not

@@ -49,6 +49,11 @@ impl MeshMotion {
         (t.min(stop) - start).max(0.0) as f32
     }
 
+    /// Whether the motion runs at `t`.
+    fn moving(start: f64, stop: f64, t: f64) -> bool {
+        t >= start && t < stop
+    }
+
     /// The pose at `t`: a placed point p is at `rotation * (p - pivot) + pivot + shift`.
     pub fn pose(&self, t: f64) -> (Quat, Vec3, Vec3) {
         match *self {
@@ -79,31 +84,19 @@ impl MeshMotion {
     /// The wall's velocity at world point `p` at time `t`, m/s.
     pub fn velocity_at(&self, p: Vec3, t: f64) -> Vec3 {
         match *self {
-            MeshMotion::Fixed => Vec3::ZERO,
             MeshMotion::Translate {
                 velocity,
                 start,
                 stop,
-            } => {
-                if t >= start && t < stop {
-                    velocity
-                } else {
-                    Vec3::ZERO
-                }
-            }
+            } if Self::moving(start, stop, t) => velocity,
             MeshMotion::Rotate {
                 axis,
                 center,
                 omega,
                 start,
                 stop,
-            } => {
-                if t >= start && t < stop {
-                    (axis * omega).cross(p - center)
-                } else {
-                    Vec3::ZERO
-                }
-            }
+            } if Self::moving(start, stop, t) => (axis * omega).cross(p - center),
+            _ => Vec3::ZERO,
         }
     }
 }

@@ -74,6 +74,7 @@ pub fn mesh_cases() -> Vec<Case> {
     let mut out = Vec::new();
     let s2 = std::f32::consts::FRAC_1_SQRT_2;
     let s3 = 1.0 / 3f32.sqrt();
+    let plane_duration = plate_impact(e, false, 1.0).1;
     for (what, floor, spot, away) in [
         (
             "a face",
@@ -106,20 +107,19 @@ pub fn mesh_cases() -> Vec<Case> {
             Vec3::splat(s3),
         ),
     ] {
+        let (rebound, duration) = impact(e, false, 1.0, floor, spot, away);
         out.push(relative_case(
             &format!("mesh: rebound/impact speed on {what}, e = {e}"),
-            impact(e, false, 1.0, floor, spot, away).0,
+            rebound,
             e,
             0.01,
             "ratio (the damping keeps e whatever the stiffness, so the duration below checks that the contact is counted once)",
         ));
         // The contact duration pins the count: Hertz's duration goes as k^(-2/5), so two
         // contacts (twice the stiffness) would last 2^(-2/5) = 0.76 of one.
-        let plane = plate_impact(e, false, 1.0).1;
-        let d = impact(e, false, 1.0, floor, spot, away).1;
         out.push(relative_case(
             &format!("mesh: contact duration on {what} / on the analytic plane"),
-            d / plane,
+            duration / plane_duration,
             1.0,
             0.01,
             "ratio (a contact counted twice lasts 24 % less)",

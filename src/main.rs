@@ -56,7 +56,7 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Run a scene (the lifting-cylinder repose test).
+    /// Run a scene: the rig's test (lifting cylinder, bulk density) or a seed meter.
     Run {
         /// Scene config (TOML).
         config: PathBuf,
@@ -200,6 +200,15 @@ enum Command {
         /// Print diagnosis.json (or the self-test table as JSON).
         #[arg(long)]
         json: bool,
+    },
+    /// Write a seed meter's STL files (its cell wheel and housing) from its config's
+    /// `[meter]` dimensions, at the paths its `[[geometry.meshes]]` name.
+    MeterGeometry {
+        /// The seed-meter config (TOML).
+        config: PathBuf,
+        /// Compare the files with what would be written instead (exit 1 if they differ).
+        #[arg(long)]
+        check: bool,
     },
     /// Tabulate clump templates of the seed: volume error, surface deviation, smallest
     /// sphere, time step and relative cost per sphere count and layout.
@@ -433,6 +442,9 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             json,
         } => {
             commands::measure_pile::measure_pile_cmd(&dump, config.as_deref(), out.as_deref(), json)
+        }
+        Command::MeterGeometry { config, check } => {
+            commands::meter::meter_geometry_cmd(&config, check)
         }
         Command::Templates {
             config,

@@ -33,30 +33,47 @@ pub struct RunRecord {
     pub angle_deg: Option<f64>,
     /// Bulk density, kg/m^3.
     pub bulk_density_kg_m3: Option<f64>,
+    /// Other responses by name (a seed meter's: `qualified_index_percent`,
+    /// `multiple_index_percent`, `missing_index_percent`, `spacing_cv_percent`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub responses: BTreeMap<String, f64>,
     /// Error of a failed run.
     pub error: Option<String>,
     /// Wall time, s.
     pub wall_s: f64,
 }
 
+/// What a finished run gives the store.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct Outcome {
+    /// Repose angle, degrees (a lifting-cylinder run).
+    pub(crate) angle_deg: Option<f64>,
+    /// Bulk density, kg/m^3 (a rig run).
+    pub(crate) bulk_density_kg_m3: Option<f64>,
+    /// Other responses by name (a seed meter's).
+    pub(crate) responses: BTreeMap<String, f64>,
+}
+
 impl RunRecord {
-    /// The record of `job` of `stage` run with factory `seed`: its (angle, bulk density)
-    /// or its error, and its wall time, s.
+    /// The record of `job` of `stage` run with factory `seed`: its outcome or its error,
+    /// and its wall time, s.
     pub(crate) fn of(
         stage: &str,
         job: &Job,
         seed: u64,
-        res: &anyhow::Result<(Option<f64>, f64)>,
+        res: &anyhow::Result<Outcome>,
         wall_s: f64,
     ) -> RunRecord {
+        let ok = res.as_ref().ok();
         RunRecord {
             stage: stage.to_string(),
             index: job.index,
             factors: job.factors.clone(),
             seed: job.seed,
             run_seed: (seed != job.seed).then_some(seed),
-            angle_deg: res.as_ref().ok().and_then(|r| r.0),
-            bulk_density_kg_m3: res.as_ref().ok().map(|r| r.1),
+            angle_deg: ok.and_then(|r| r.angle_deg),
+            bulk_density_kg_m3: ok.and_then(|r| r.bulk_density_kg_m3),
+            responses: ok.map(|r| r.responses.clone()).unwrap_or_default(),
             error: res.as_ref().err().map(|e| format!("seed {seed}: {e}")),
             wall_s,
         }
@@ -160,6 +177,7 @@ impl Store {
                 && d.factors == r.factors
                 && d.angle_deg == r.angle_deg
                 && d.bulk_density_kg_m3 == r.bulk_density_kg_m3
+                && d.responses == r.responses
                 && d.error == r.error
         })
     }
@@ -257,21 +275,65 @@ fn config_for(base: &Config, factors: &BTreeMap<String, f64>) -> anyhow::Result<
     Ok(cfg)
 }
 
-/// One run on the CPU reference: (repose angle, bulk density). The angle is None for a
-/// bulk-density test; a lifting-cylinder run without one is an error.
-fn simulate(base: &Config, job: &Job, seed: u64, out: &Path) -> anyhow::Result<(Option<f64>, f64)> {
-    let cfg = job_config(base, job)?;
-    let r = crate::run::run_repose(&cfg, seed, out, "cpu-reference")?;
+/// One run on the CPU reference.
+fn simulate(base: &Config, job: &Job, seed: u64, out: &Path) -> anyhow::Result<Outcome> {
+    simulate_cpu(&job_config(base, job)?, seed, out)
+}
+
+/// One run of `cfg` on the CPU reference: its rig's test, or its seed meter.
+pub(crate) fn simulate_cpu(cfg: &Config, seed: u64, out: &Path) -> anyhow::Result<Outcome> {
+    if cfg.scene().meter.is_some() {
+        let r = crate::run::run_meter(cfg, seed, out, "cpu-reference")?;
+        return Ok(meter_outcome(&r));
+    }
+    let r = crate::run::run_repose(cfg, seed, out, "cpu-reference")?;
     checked(&r)
 }
 
-/// What a finished run gives the store, with the rule that a lifting-cylinder run has an
-/// angle.
-pub(crate) fn checked(r: &crate::run::RunResult) -> anyhow::Result<(Option<f64>, f64)> {
+/// Names of a seed meter's responses in the store and in `doe run`'s CSV.
+pub const METER_RESPONSES: [&str; 4] = [
+    "qualified_index_percent",
+    "multiple_index_percent",
+    "missing_index_percent",
+    "spacing_cv_percent",
+];
+
+/// A seed meter's responses (the spacing CV only where it could be read).
+pub(crate) fn meter_outcome(r: &crate::run::MeterResult) -> Outcome {
+    let values = [
+        Some(r.qualified_index_percent),
+        Some(r.multiple_index_percent),
+        Some(r.missing_index_percent),
+        r.spacing_cv_percent,
+    ];
+    Outcome {
+        responses: METER_RESPONSES
+            .iter()
+            .zip(values)
+            .filter_map(|(k, v)| v.map(|v| (k.to_string(), v)))
+            .collect(),
+        ..Outcome::default()
+    }
+}
+
+/// What a finished rig run gives the store, with the rule that a lifting-cylinder run has
+/// an angle.
+pub(crate) fn checked(r: &crate::run::RunResult) -> anyhow::Result<Outcome> {
     if r.test == crate::config::RigTest::LiftingCylinder && r.repose_angle_deg.is_none() {
         anyhow::bail!("a {} run has no repose angle", r.test.name());
     }
-    Ok((r.repose_angle_deg, r.bulk_density_kg_m3))
+    Ok(Outcome {
+        angle_deg: r.repose_angle_deg,
+        bulk_density_kg_m3: Some(r.bulk_density_kg_m3),
+        responses: BTreeMap::new(),
+    })
+}
+
+/// Whether a config's scene has mesh walls (a seed meter among them): those run on the
+/// CPU reference only so far.
+pub fn has_meshes(cfg: &Config) -> bool {
+    let s = cfg.scene();
+    s.meter.is_some() || !s.geometry.meshes.is_empty() || s.rig.cylinder_mesh.is_some()
 }
 
 /// The GPU side of [`run_stage`]: the stage's runs as batches of worlds (split to fit
@@ -385,12 +447,16 @@ pub(crate) fn run_stage(
         jobs.len(),
         jobs.len() - todo.len()
     );
+    // Scenes with mesh walls have no GPU path yet: their runs take the CPU threads.
+    let meshes = has_meshes(base) || todo.iter().any(|j| j.cfg.as_ref().is_some_and(has_meshes));
     match (&opt.executor, opt.gpu) {
         (Executor::Slurm(ex), _) => {
             super::slurm::run_stage(base, stage, &todo, store, &opt.out, ex)?
         }
-        (Executor::Local, Some(gpu)) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
-        (Executor::Local, None) => run_stage_cpu(base, stage, &todo, store, opt)?,
+        (Executor::Local, Some(gpu)) if !meshes => {
+            run_stage_gpu(base, stage, &todo, store, opt, gpu)?
+        }
+        (Executor::Local, _) => run_stage_cpu(base, stage, &todo, store, opt)?,
     }
     Ok(jobs
         .iter()
@@ -607,6 +673,7 @@ mod store_tests {
             run_seed: None,
             angle_deg: Some(30.0 + index as f64),
             bulk_density_kg_m3: Some(400.0),
+            responses: BTreeMap::new(),
             error: None,
             wall_s: 1.0,
         }

@@ -30,7 +30,7 @@
 //! id), waits on those still queued or running, and submits only the runs that no live
 //! submission holds.
 
-use super::runner::{Job, RunRecord, Store, checked, job_config};
+use super::runner::{Job, RunRecord, Store, checked, job_config, simulate_cpu};
 use crate::config::Config;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
@@ -368,22 +368,23 @@ pub fn work(plan_path: &Path, task: usize, threads: usize) -> anyhow::Result<Wor
         seed: run.seed,
         cfg: None,
     };
-    let write = |run: &PlanRun, path: &Path, res: &anyhow::Result<(Option<f64>, f64)>, wall_s| {
-        let rec = RunRecord::of(&plan.stage, &job_of(run), run.run_seed, res, wall_s);
-        let line = serde_json::to_string(&rec)? + "\n";
-        crate::util::write_atomically(path, line.as_bytes())?;
-        eprintln!(
-            "gpudem worker: {} #{} seed {}: {}",
-            plan.stage,
-            run.index,
-            run.run_seed,
-            match &rec.error {
-                None => "done".to_string(),
-                Some(e) => format!("failed: {e}"),
-            }
-        );
-        anyhow::Ok(rec.error.is_some())
-    };
+    let write =
+        |run: &PlanRun, path: &Path, res: &anyhow::Result<super::runner::Outcome>, wall_s| {
+            let rec = RunRecord::of(&plan.stage, &job_of(run), run.run_seed, res, wall_s);
+            let line = serde_json::to_string(&rec)? + "\n";
+            crate::util::write_atomically(path, line.as_bytes())?;
+            eprintln!(
+                "gpudem worker: {} #{} seed {}: {}",
+                plan.stage,
+                run.index,
+                run.run_seed,
+                match &rec.error {
+                    None => "done".to_string(),
+                    Some(e) => format!("failed: {e}"),
+                }
+            );
+            anyhow::Ok(rec.error.is_some())
+        };
     let failed = std::sync::atomic::AtomicUsize::new(0);
     let count = |bad: bool| {
         if bad {
@@ -403,13 +404,7 @@ pub fn work(plan_path: &Path, task: usize, threads: usize) -> anyhow::Result<Wor
                                 break;
                             };
                             let t = Instant::now();
-                            let res = crate::run::run_repose(
-                                cfg,
-                                run.run_seed,
-                                &run.dir,
-                                "cpu-reference",
-                            )
-                            .and_then(|r| checked(&r));
+                            let res = simulate_cpu(cfg, run.run_seed, &run.dir);
                             match write(run, path, &res, t.elapsed().as_secs_f64()) {
                                 Ok(bad) => count(bad),
                                 Err(e) => {
@@ -776,6 +771,16 @@ pub(crate) fn run_stage(
     out: &Path,
     ex: &SlurmExecutor,
 ) -> anyhow::Result<()> {
+    if ex.backend == WorkerBackend::Gpu
+        && (super::runner::has_meshes(base)
+            || todo
+                .iter()
+                .any(|j| j.cfg.as_ref().is_some_and(super::runner::has_meshes)))
+    {
+        anyhow::bail!(
+            "stage {stage}: the scene has mesh walls (a seed meter, a mesh cylinder or [[geometry.meshes]]), which run on the CPU reference only so far: run CPU tasks (leave out --slurm-gpus-per-task)"
+        );
+    }
     let out = std::path::absolute(out)
         .map_err(|e| anyhow::anyhow!("cannot make {} absolute: {e}", out.display()))?;
     let sdir = out.join("slurm").join(stage);

@@ -89,7 +89,9 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
     // Factor columns: (column index, config path).
     let mut factors: Vec<(usize, String)> = Vec::new();
     for (k, h) in headers.iter().enumerate() {
-        if RESPONSE_COLUMNS.contains(&h.as_str()) {
+        if RESPONSE_COLUMNS.contains(&h.as_str())
+            || crate::calibrate::runner::METER_RESPONSES.contains(&h.as_str())
+        {
             continue;
         }
         let path = match h.strip_suffix("_actual") {
@@ -156,10 +158,21 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/doe_run"));
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
-    let sim = super::SimOptions {
+    let meter = cfg.scene().meter.is_some();
+    let mut sim = super::SimOptions {
         backend: a.backend,
         adapter: a.adapter.clone(),
     };
+    // Mesh walls have no GPU path yet: such a scene runs on the CPU reference.
+    if crate::calibrate::runner::has_meshes(&cfg) {
+        if a.backend == crate::backend::BackendChoice::Gpu {
+            return Err(CmdError::BadInput(format!(
+                "--backend gpu: {} has mesh walls, which run on the CPU reference only so far (--backend cpu)",
+                a.scene.display()
+            )));
+        }
+        sim.backend = crate::backend::BackendChoice::Cpu;
+    }
     let (slurm, backend, _) = a.exec.options().engines(&sim)?;
     let pipes = super::pipelines_for(&backend)?;
     let gpu = super::gpu_engine(&backend, &pipes);
@@ -193,8 +206,13 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
     };
     let recs = crate::calibrate::run_planned("doe", &runs, &opt).map_err(CmdError::Other)?;
     // The design with the responses: replaced where the design had them, else appended.
+    let names: Vec<&str> = if meter {
+        crate::calibrate::runner::METER_RESPONSES.to_vec()
+    } else {
+        RESPONSE_COLUMNS.to_vec()
+    };
     let mut cols = headers.clone();
-    let at: Vec<usize> = RESPONSE_COLUMNS
+    let at: Vec<usize> = names
         .iter()
         .map(|c| {
             cols.iter().position(|h| h == c).unwrap_or_else(|| {
@@ -210,31 +228,63 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
     for (row, rec) in rows.iter().zip(&recs) {
         let mut row = row.clone();
         row.resize(cols.len(), String::new());
-        let values = [rec.angle_deg, rec.bulk_density_kg_m3];
-        for (k, v) in at.iter().zip(values) {
+        let values: Vec<Option<f64>> = if meter {
+            names
+                .iter()
+                .map(|n| rec.responses.get(*n).copied())
+                .collect()
+        } else {
+            vec![rec.angle_deg, rec.bulk_density_kg_m3]
+        };
+        for (k, v) in at.iter().zip(&values) {
             row[*k] = v.map_or(String::new(), |x| format!("{x}"));
         }
         w.write_record(&row)
             .map_err(|e| CmdError::Other(e.into()))?;
-        table.push(serde_json::json!({
+        let mut entry = serde_json::json!({
             "factors": rec.factors,
             "seed": rec.run_seed.unwrap_or(rec.seed),
-            "repose_angle_deg": rec.angle_deg,
-            "bulk_density_kg_m3": rec.bulk_density_kg_m3,
-        }));
+        });
+        for (n, v) in names.iter().zip(&values) {
+            entry[*n] = serde_json::json!(v);
+        }
+        table.push(entry);
     }
     let bytes = w
         .into_inner()
         .map_err(|e| CmdError::Other(anyhow::anyhow!("{e}")))?;
     let path = out.join("design_results.csv");
     crate::util::write_atomically(&path, &bytes).map_err(CmdError::Other)?;
+    // One factor: each response against it, as a chart.
+    let mut chart = None;
+    if let [(_, factor)] = factors.as_slice() {
+        let points: Vec<(f64, Vec<Option<f64>>)> = recs
+            .iter()
+            .map(|r| {
+                let x = r.factors.get(factor).copied().unwrap_or(f64::NAN);
+                let ys = if meter {
+                    names.iter().map(|n| r.responses.get(*n).copied()).collect()
+                } else {
+                    vec![r.angle_deg, r.bulk_density_kg_m3]
+                };
+                (x, ys)
+            })
+            .collect();
+        let file = out.join("responses.png");
+        crate::doe::charts::sweep_chart(factor, &names, &points, meter, &file)
+            .map_err(|e| CmdError::Other(anyhow::anyhow!("{e}")))?;
+        chart = Some(file);
+    }
     if a.json {
-        print_json(&serde_json::json!({ "results": path, "rows": table }))?;
+        print_json(&serde_json::json!({ "results": path, "chart": chart, "rows": table }))?;
     } else {
         for t in &table {
             println!("{t}");
         }
         println!("results: {}", path.display());
+        if let Some(c) = chart {
+            println!("chart: {}", c.display());
+        }
     }
     Ok(())
 }

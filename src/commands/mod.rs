@@ -14,6 +14,7 @@ pub mod diagnose;
 pub mod doe;
 mod measure;
 pub mod measure_pile;
+pub mod meter;
 mod parity;
 pub mod templates;
 
@@ -311,6 +312,9 @@ pub fn run(
         .unwrap_or_else(|| crate::run::default_out(&cfg));
     // A run whose results cannot be written is refused before it simulates.
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
+    if cfg.scene().meter.is_some() {
+        return run_meter(&cfg, sim, seed, &out, json);
+    }
     let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
     let r = match &backend {
         crate::backend::Backend::Gpu(ctx) => {
@@ -385,9 +389,86 @@ pub fn run(
     Ok(())
 }
 
+/// `gpudem run` of a seed-meter config: on the CPU reference (mesh walls have no WGSL
+/// path yet: `--backend gpu` is refused, `auto` says so and takes the CPU).
+fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) -> CmdResult {
+    match sim.backend {
+        crate::backend::BackendChoice::Gpu => {
+            return Err(CmdError::BadInput(format!(
+                "{}: --backend gpu: a seed meter's walls are meshes, which run on the CPU reference only so far (--backend cpu)",
+                cfg.source
+            )));
+        }
+        crate::backend::BackendChoice::Auto => {
+            eprintln!(
+                "gpudem: a seed meter runs on the CPU reference (its mesh walls have no GPU path yet)"
+            );
+        }
+        crate::backend::BackendChoice::Cpu => {}
+    }
+    let r = match crate::run::run_meter(cfg, seed, out, "cpu-reference") {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(u) = e.downcast_ref::<crate::run::RunInvalid>() {
+                if json {
+                    print_json(&u.0)?;
+                }
+                return Err(CmdError::CheckFailed(format!(
+                    "{u}; see {}",
+                    out.join("result.json").display()
+                )));
+            }
+            return Err(CmdError::Other(e));
+        }
+    };
+    if json {
+        return print_json(&r);
+    }
+    println!(
+        "{}: {} cells counted at {:.1} rpm: qualified {:.1} %, multiple {:.1} %, missing {:.1} %; spacing CV {} at {} m/s (Xref {:.1} mm, {} spacings); {} steps of {:.3e} s = {:.3} s simulated, wall {:.1} s, {:.3e} sphere-steps/s",
+        cfg.scene().name,
+        r.cells_counted,
+        r.wheel_rpm,
+        r.qualified_index_percent,
+        r.multiple_index_percent,
+        r.missing_index_percent,
+        r.spacing_cv_percent.map_or(
+            "n/a (fewer than 2 qualified spacings)".to_string(),
+            |c| format!("{c:.1} %")
+        ),
+        r.forward_speed_m_s,
+        r.theoretical_spacing_m * 1000.0,
+        r.spacings_m.len(),
+        r.steps,
+        r.time_step_s,
+        r.simulated_time_s,
+        r.wall_time_s,
+        r.sphere_steps_per_s
+    );
+    println!(
+        "seeds per counted cell: {}",
+        r.cells
+            .iter()
+            .map(|c| c.seeds.to_string())
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    for w in &r.warnings {
+        println!("warning: {w}");
+    }
+    println!("results in {} (result.json, meter_side.png)", out.display());
+    Ok(())
+}
+
 /// Calibrate and diagnose fit the lifting-cylinder test's angle: a config of another test
 /// is refused before anything runs.
 pub(crate) fn refuse_non_repose(cfg: &Config, command: &str) -> Result<(), CmdError> {
+    if cfg.scene().meter.is_some() {
+        return Err(CmdError::BadInput(format!(
+            "{}: a seed-meter scene ([meter]): `gpudem {command}` works on the rig's test; calibrate the seeds with a rig config and run the meter with `gpudem run` or `gpudem doe run`",
+            cfg.source
+        )));
+    }
     let t = cfg.scene().rig.test;
     if t == crate::config::RigTest::LiftingCylinder {
         return Ok(());

@@ -6,12 +6,14 @@
 //! broken rule as a [`ConfigError`] naming the field path, the value and the rule.
 
 mod effects;
+mod meter;
 mod validate;
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use effects::*;
+pub use meter::{Meter, MeterFactory};
 pub use validate::{ConfigError, Violation};
 
 /// The paper's full scene, embedded so that `gpudem` runs without any file.
@@ -46,6 +48,10 @@ pub struct SceneFile {
     /// Extra walls of the scene: triangle meshes (none by default).
     #[serde(default, skip_serializing_if = "Geometry::is_empty")]
     pub geometry: Geometry,
+    /// A seed-metering device (`[meter]`): when present, `gpudem run` and `doe run` run
+    /// the meter, not the `[rig]` (which stays the test the seeds were calibrated by).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub meter: Option<Meter>,
 }
 
 /// Extra walls of a scene.

@@ -5,6 +5,7 @@
 use super::{CALIBRATABLE_PARAMETERS, Material, PairCoefficients, SceneFile, SizeDistribution};
 use std::fmt;
 
+mod meter_rules;
 mod model_rules;
 use model_rules::model_rules;
 
@@ -225,6 +226,7 @@ pub fn validate(s: &SceneFile) -> Result<(), ConfigError> {
         }
     }
     calibration_responses(s, &mut c);
+    meter_rules::meter_rules(s, &mut c);
     if c.found.is_empty() {
         Ok(())
     } else {

@@ -389,3 +389,129 @@ pub fn surface_3d(
     }
     svg_to_png(&svg, path)
 }
+
+/// Responses against one factor (a `doe run` sweep): each response's runs as points and
+/// a line through its mean at each factor level. `names[k]` labels `points[i].1[k]`;
+/// `one_axis`: every response in one panel (the same unit, e.g. the seed meter's
+/// percentages), else one panel each.
+pub fn sweep_chart(
+    factor: &str,
+    names: &[&str],
+    points: &[(f64, Vec<Option<f64>>)],
+    one_axis: bool,
+    path: &Path,
+) -> Result<(), DoeError> {
+    let colors = [
+        RGBColor(34, 139, 34),
+        RGBColor(200, 120, 20),
+        RGBColor(200, 30, 30),
+        RGBColor(40, 80, 200),
+    ];
+    let panels: Vec<Vec<usize>> = if one_axis {
+        vec![(0..names.len()).collect()]
+    } else {
+        (0..names.len()).map(|k| vec![k]).collect()
+    };
+    let (w, h) = (820u32, 120 + 360 * panels.len() as u32);
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_err)?;
+        let (title, body) = root.split_vertically(50);
+        title
+            .draw_text(
+                &format!("Responses against {factor}"),
+                &("sans-serif", 20).into_text_style(&title),
+                (15, 15),
+            )
+            .map_err(plot_err)?;
+        let areas = body.split_evenly((panels.len(), 1));
+        let xs: Vec<f64> = points
+            .iter()
+            .map(|p| p.0)
+            .filter(|x| x.is_finite())
+            .collect();
+        let (x0, x1) = xs
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(*x), b.max(*x))
+            });
+        if !x0.is_finite() {
+            return Err(DoeError::Io("no factor values to chart".into()));
+        }
+        let pad = ((x1 - x0) * 0.05).max(1e-9 * x0.abs().max(1.0));
+        for (area, series) in areas.iter().zip(&panels) {
+            let ys: Vec<f64> = points
+                .iter()
+                .flat_map(|p| series.iter().filter_map(|k| p.1[*k]))
+                .collect();
+            let (mut y0, mut y1) = ys
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+                    (a.min(*y), b.max(*y))
+                });
+            if one_axis {
+                (y0, y1) = (0.0, y1.max(100.0));
+            } else if !y0.is_finite() {
+                (y0, y1) = (0.0, 1.0);
+            } else {
+                let m = ((y1 - y0) * 0.1).max(1e-9 * y1.abs().max(1.0));
+                (y0, y1) = (y0 - m, y1 + m);
+            }
+            let ylabel = if one_axis {
+                "%".to_string()
+            } else {
+                names[series[0]].to_string()
+            };
+            let mut ch = ChartBuilder::on(area)
+                .margin(15)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d((x0 - pad)..(x1 + pad), y0..y1)
+                .map_err(plot_err)?;
+            ch.configure_mesh()
+                .x_desc(factor)
+                .y_desc(ylabel)
+                .draw()
+                .map_err(plot_err)?;
+            for k in series {
+                let c = colors[*k % colors.len()];
+                let mut levels: Vec<(f64, Vec<f64>)> = Vec::new();
+                for (x, ys) in points {
+                    if let Some(y) = ys[*k] {
+                        match levels.iter_mut().find(|l| l.0 == *x) {
+                            Some(l) => l.1.push(y),
+                            None => levels.push((*x, vec![y])),
+                        }
+                    }
+                }
+                levels.sort_by(|a, b| a.0.total_cmp(&b.0));
+                ch.draw_series(LineSeries::new(
+                    levels
+                        .iter()
+                        .map(|(x, v)| (*x, v.iter().sum::<f64>() / v.len() as f64)),
+                    c.stroke_width(2),
+                ))
+                .map_err(plot_err)?
+                .label(names[*k])
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                });
+                ch.draw_series(
+                    points
+                        .iter()
+                        .filter_map(|(x, ys)| ys[*k].map(|y| Circle::new((*x, y), 4, c.filled()))),
+                )
+                .map_err(plot_err)?;
+            }
+            ch.configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(plot_err)?;
+        }
+        root.present().map_err(plot_err)?;
+    }
+    svg_to_png(&svg, path)
+}

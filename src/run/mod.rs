@@ -15,8 +15,12 @@
 //! every [`crate::engine::CHUNK`] steps (factory insertions, rest and lift tests, progress, snapshots).
 //! On the GPU, [`run_repose_batch`] runs many such runs as one batch of worlds.
 
+mod meter;
 mod phases;
 
+pub use meter::{
+    CountedCell, METER_METHOD, MeterResult, cell_indices, run_meter, run_meter_on, spacing_figures,
+};
 pub use phases::run_repose_on;
 
 use crate::config::Config;

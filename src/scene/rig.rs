@@ -207,53 +207,135 @@ pub fn mesh_wall(cfg: &Config, k: usize, cell: f32) -> Result<crate::state::Mesh
     Ok(crate::state::MeshWall::new(&spec.name, mesh, motion, cell))
 }
 
+/// The seeds of a scene and the world they fall into, before any rig: the templates'
+/// layout, size rule and density, the time step from the smallest sphere any seed can
+/// have, and a world with the contact laws and the floor (the plate, z = 0).
+pub struct SeedModel {
+    /// The world: laws, time step, gravity, the floor.
+    pub world: World,
+    /// Seed sizes (Table 1, with the size-distribution effect).
+    pub sizes: SizeSampler,
+    /// The templates' layout.
+    pub layout: Layout,
+    /// Spheres per seed.
+    pub spheres_per_seed: u32,
+    /// The density the clumps are given, kg/m^3.
+    pub density: f64,
+    /// Linear scale on every template.
+    pub size_scale: f64,
+    /// The mean seed's clump against its shape and the measured seed.
+    pub template: TemplateFit,
+    /// Largest sphere radius any seed can have, m (with 2 % margin).
+    pub max_sphere_radius: f32,
+    /// Largest seed's bounding radius (centre of mass to its farthest sphere surface), m,
+    /// after the size scale.
+    pub max_bound: f64,
+}
+
+impl SeedModel {
+    /// The model of `cfg`'s seeds.
+    pub fn of(cfg: &Config) -> Result<SeedModel, String> {
+        let s = cfg.scene();
+        let m = &s.materials;
+        let (pp, pw, opt) = contact_laws(s);
+        let n = s.effects.shape.spheres_per_seed;
+        let p = &s.particles;
+        let layout = match s.effects.shape.layout {
+            ShapeLayout::Ring => Layout::Ring(n),
+            ShapeLayout::Inscribed => Layout::Fitted(std::sync::Arc::new(
+                inscribed_layout(p.length.mean, p.width.mean, p.thickness.mean, n)
+                    .map_err(|e| e.to_string())?,
+            )),
+        };
+        let (template, size_scale, density) = template_fit(s, &layout)?;
+        // Time step from the smallest sphere any seed can have.
+        let smallest = layout_template(
+            p.length.min,
+            p.width.min.min(p.length.min),
+            p.thickness.min,
+            &layout,
+            m.seed.density,
+            24,
+        )
+        .map_err(|e| e.to_string())?;
+        let rmin = smallest
+            .elements
+            .iter()
+            .map(|e| f64::from(e.radius))
+            .fold(f64::INFINITY, f64::min)
+            * size_scale;
+        let (max_sphere_radius, max_bound) = size_extremes(p, &layout, m.seed.density)?;
+        let max_sphere_radius = (max_sphere_radius * size_scale * 1.02) as f32;
+        let dt = s.simulation.time_step_rayleigh_fraction
+            * rayleigh_time(rmin, density, m.seed.shear_modulus, m.seed.poisson_ratio);
+        let g = s.simulation.gravity;
+        let mut world = World::new(
+            Vec3::new(g[0] as f32, g[1] as f32, g[2] as f32),
+            dt as f32,
+            pp,
+            pw,
+            opt,
+        );
+        world.walls.push(Wall::Plane {
+            point: Vec3::ZERO,
+            normal: Vec3::Z,
+        });
+        let sizes = SizeSampler {
+            length: p.length,
+            width: p.width,
+            thickness: p.thickness,
+            std_scale: if s.effects.size_distribution.enabled {
+                s.effects.size_distribution.std_scale
+            } else {
+                0.0
+            },
+        };
+        Ok(SeedModel {
+            world,
+            sizes,
+            layout,
+            spheres_per_seed: n,
+            density,
+            size_scale,
+            template,
+            max_sphere_radius,
+            max_bound: max_bound * size_scale,
+        })
+    }
+
+    /// Move the world out, leaving an empty one with the same settings.
+    pub fn take_world(&mut self) -> World {
+        let w = &self.world;
+        let empty = World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options);
+        std::mem::replace(&mut self.world, empty)
+    }
+
+    /// A factory pouring `count` of these seeds at `rate` per second into `region`,
+    /// falling at 1 m/s, with `seed` for every random choice.
+    pub fn factory(&self, region: Region, rate: f64, count: u32, seed: u64) -> Factory {
+        let mut factory = Factory::new(
+            region,
+            rate,
+            count,
+            self.sizes,
+            self.spheres_per_seed,
+            self.density,
+            seed,
+        );
+        factory.size_scale = self.size_scale;
+        factory.layout = self.layout.clone();
+        factory.velocity = Vec3::new(0.0, 0.0, -1.0);
+        factory
+    }
+}
+
 /// Build the rig from a config with `seed` for every random choice.
 pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     let s = cfg.scene();
-    let m = &s.materials;
-    let (pp, pw, opt) = contact_laws(s);
-    let n = s.effects.shape.spheres_per_seed;
+    let mut model = SeedModel::of(cfg)?;
+    let max_sphere_radius = model.max_sphere_radius;
+    let mut world = model.take_world();
     let p = &s.particles;
-    let layout = match s.effects.shape.layout {
-        ShapeLayout::Ring => Layout::Ring(n),
-        ShapeLayout::Inscribed => Layout::Fitted(std::sync::Arc::new(
-            inscribed_layout(p.length.mean, p.width.mean, p.thickness.mean, n)
-                .map_err(|e| e.to_string())?,
-        )),
-    };
-    let (template, size_scale, density) = template_fit(s, &layout)?;
-    // Time step from the smallest sphere any seed can have.
-    let smallest = layout_template(
-        p.length.min,
-        p.width.min.min(p.length.min),
-        p.thickness.min,
-        &layout,
-        m.seed.density,
-        24,
-    )
-    .map_err(|e| e.to_string())?;
-    let rmin = smallest
-        .elements
-        .iter()
-        .map(|e| f64::from(e.radius))
-        .fold(f64::INFINITY, f64::min)
-        * size_scale;
-    let (max_sphere_radius, max_bound) = size_extremes(p, &layout, m.seed.density)?;
-    let max_sphere_radius = (max_sphere_radius * size_scale * 1.02) as f32;
-    let dt = s.simulation.time_step_rayleigh_fraction
-        * rayleigh_time(rmin, density, m.seed.shear_modulus, m.seed.poisson_ratio);
-    let g = s.simulation.gravity;
-    let mut world = World::new(
-        Vec3::new(g[0] as f32, g[1] as f32, g[2] as f32),
-        dt as f32,
-        pp,
-        pw,
-        opt,
-    );
-    world.walls.push(Wall::Plane {
-        point: Vec3::ZERO,
-        normal: Vec3::Z,
-    });
     let rig = &s.rig;
     let (ri, h) = (
         (rig.cylinder_inner_diameter / 2.0) as f32,
@@ -289,17 +371,6 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
             CylinderWall::Mesh(world.meshes.len() - 1)
         }
     };
-
-    let sizes = SizeSampler {
-        length: p.length,
-        width: p.width,
-        thickness: p.thickness,
-        std_scale: if s.effects.size_distribution.enabled {
-            s.effects.size_distribution.std_scale
-        } else {
-            0.0
-        },
-    };
     // Factory: a cylindrical volume right above the rim, as in the paper ("the particle
     // factory was set up above the cylinder"), 40 % of the cylinder's height tall (at least
     // three seed lengths), so a fill that overflows spills over the rim. A funnel: a
@@ -311,32 +382,21 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
         radius: rig
             .factory
             .region_radius
-            .unwrap_or_else(|| default_region_radius(f64::from(ri), max_bound * size_scale))
+            .unwrap_or_else(|| default_region_radius(f64::from(ri), model.max_bound))
             as f32,
         height: region_h,
     };
-    let mut factory = Factory::new(
-        region,
-        rig.factory.rate,
-        rig.factory.count,
-        sizes,
-        n,
-        density,
-        seed,
-    );
-    factory.size_scale = size_scale;
-    factory.layout = layout;
-    factory.velocity = Vec3::new(0.0, 0.0, -1.0);
+    let factory = model.factory(region, rig.factory.rate, rig.factory.count, seed);
     Ok(Rig {
         world,
         factory,
         cylinder,
         inner_radius: ri,
         height: h,
-        size_scale,
-        mean_seed_mass: template.clump_mass_kg,
+        size_scale: model.size_scale,
+        mean_seed_mass: model.template.clump_mass_kg,
         shape_match: s.effects.shape.match_,
-        template,
+        template: model.template,
         max_sphere_radius,
     })
 }

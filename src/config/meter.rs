@@ -1,0 +1,91 @@
+//! `[meter]`: a cell-wheel (type-hole) seed-metering device for single-seed sowing, the
+//! machine the calibrated seeds are for (issue 16). Its walls are `[[geometry.meshes]]`
+//! (the turning wheel named by `meter.wheel`, and a fixed housing: hopper, guard, side
+//! plates), made by `gpudem meter-geometry` from these dimensions; this section also says
+//! where the cells are and how the run counts them.
+//!
+//! Angles (`_deg`) are measured about the wheel's axis from the top of the wheel (the
+//! direction against gravity), positive in the wheel's sense of rotation (right-handed
+//! about its motion's axis): a cell at 0 deg is at the top, one at 180 deg at the bottom.
+
+use serde::{Deserialize, Serialize};
+
+/// The seed meter of a scene.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Meter {
+    /// The `[[geometry.meshes]]` entry that is the cell wheel; its motion must be a
+    /// `rotate` about a horizontal axis at a positive rpm (its centre is the wheel's).
+    pub wheel: String,
+    /// The `[[geometry.meshes]]` entry that is the fixed housing (guard, throat, hopper,
+    /// side plates); `gpudem meter-geometry` writes it with the wheel.
+    pub housing: String,
+    /// Outer radius of the wheel's rim, m.
+    pub wheel_radius: f64,
+    /// Width of the rim along the axis, m (the housing's side plates are its faces).
+    pub wheel_width: f64,
+    /// Cells, evenly spaced round the rim.
+    pub cells: u32,
+    /// A cell's length along the rim, m (rectangular pocket, its end walls parallel).
+    pub cell_length: f64,
+    /// A cell's width across the rim (along the axis), m.
+    pub cell_width: f64,
+    /// A cell's depth below the rim (at its middle), m.
+    pub cell_depth: f64,
+    /// Where cell 0's middle is before the wheel turns, degrees.
+    #[serde(default)]
+    pub first_cell_deg: f64,
+    /// The hopper's throat over the rim: where its upstream and downstream walls meet the
+    /// rim (the downstream wall's lower edge strikes off what stands above a cell),
+    /// degrees; the first is below the second.
+    pub fill_zone_deg: [f64; 2],
+    /// Where the guard ends and a cell lets its seeds fall, degrees (after the fill zone,
+    /// within one turn of its start).
+    pub release_deg: f64,
+    /// Gap between the rim and the guard, and between the rim and the hopper's walls, m
+    /// (below the smallest sphere's diameter, so that no seed rides in it).
+    pub guard_clearance: f64,
+    /// Height of the throat's vertical walls above the rim's top, m.
+    pub hopper_throat_height: f64,
+    /// Height of the hopper's flared part above the throat, m.
+    pub hopper_height: f64,
+    /// Width of the hopper's top along the axis, m.
+    pub hopper_top_width: f64,
+    /// How far the hopper's top reaches beyond the throat upstream and downstream, m.
+    pub hopper_flare: f64,
+    /// The seeds poured into the hopper.
+    pub factory: MeterFactory,
+    /// Simulated time after the factory's last seed before cells are counted, s: a cell
+    /// is counted when it enters the fill zone after it and then reaches the release
+    /// point.
+    pub settle_time: f64,
+    /// Cells counted; the run ends when this many have passed the release point (and
+    /// their seeds have reached the belt), or is not valid at `simulation.max_time`.
+    pub cells_counted: u32,
+    /// Forward speed of the planter (the test bench's belt), m/s: spacings on the belt
+    /// are read from the times and places the seeds reach it.
+    pub forward_speed: f64,
+    /// Height of the belt, m (z, below the wheel): a seed's spacing is read where it
+    /// crosses this level, falling.
+    pub belt_height: f64,
+}
+
+/// The hopper's fill.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeterFactory {
+    /// Seeds poured.
+    pub count: u32,
+    /// Seeds per second.
+    pub rate: f64,
+}
+
+impl Meter {
+    /// Angle of the rim a cell's length spans, half of it, rad (the pocket's end walls
+    /// meet the rim at its middle +/- this).
+    pub fn cell_half_angle(&self) -> f64 {
+        (0.5 * self.cell_length / self.wheel_radius)
+            .clamp(-1.0, 1.0)
+            .asin()
+    }
+}

@@ -1,0 +1,551 @@
+//! `gpudem run` of a seed meter (`[meter]`): fill the hopper, turn the wheel, count the
+//! seeds each cell carries past the release point, read their spacings on the belt.
+//!
+//! - **Fill**: the factory pours `meter.factory.count` seeds into the hopper while the
+//!   wheel turns as its mesh's motion says.
+//! - **Count**: a cell is counted when its leading edge reaches the release point (the
+//!   guard's end), if that edge entered the fill zone at least `meter.settle_time` after
+//!   the factory's last seed (so that every counted cell passed a settled hopper). Its
+//!   seeds are the clumps whose centre of mass lies in its pocket's footprint, between the
+//!   pocket's floor and the guard's reach (`scene::meter::cell_holding`).
+//! - **Belt**: each counted seed's landing place is where it crosses `meter.belt_height`
+//!   falling, on a belt that moves under the meter at `meter.forward_speed` (the sticky
+//!   belt of a seed-meter test bench): position along the travel + speed x time.
+//! - **Indices** (per cell, as the EDEM meter studies count them): qualified = cells with
+//!   exactly one seed, multiple = two or more, missing = none, in % of the counted cells.
+//!   **Spacing CV** (ISO 7256-1): the spacings X between consecutive landings, with the
+//!   theoretical spacing Xref = forward speed x 60 / (rpm x cells); those in
+//!   (0.5 Xref, 1.5 Xref] are the qualified spacings, and their coefficient of variation
+//!   is `spacing_cv_percent` (the multiples' and misses' shares by spacing are reported
+//!   too).
+//! - The run ends when `meter.cells_counted` cells are counted and their seeds have
+//!   reached the belt (or had a fall's time to); at `simulation.max_time` before that it is
+//!   not valid (an [`UnfinishedRun`], exit 1).
+
+use super::{Progress, RunInvalid, UnfinishedRun, mean_ke, write_mesh_vtk, write_vtk};
+use crate::config::Config;
+use crate::engine::{CHUNK, Sim};
+use crate::scene::meter::{MeterRig, WheelFrame, cell_angle, cell_holding, meter_of, turned};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// One counted cell.
+#[derive(Debug, Clone, Serialize)]
+pub struct CountedCell {
+    /// Which cell (0-based, from `meter.first_cell_deg` in the sense of rotation).
+    pub cell: u32,
+    /// When its leading edge reached the release point, s.
+    pub time_s: f64,
+    /// Seeds it carried there.
+    pub seeds: u32,
+}
+
+/// `result.json` of a seed-meter run.
+#[derive(Debug, Clone, Serialize)]
+pub struct MeterResult {
+    /// True: every counted cell was counted and its seeds read on the belt.
+    pub valid: bool,
+    /// Always "seed_meter".
+    pub test: String,
+    /// Cells counted.
+    pub cells_counted: u32,
+    /// Cells that carried exactly one seed, % of the counted.
+    pub qualified_index_percent: f64,
+    /// Cells that carried two or more, %.
+    pub multiple_index_percent: f64,
+    /// Cells that carried none, %.
+    pub missing_index_percent: f64,
+    /// Coefficient of variation of the qualified spacings on the belt, % (ISO 7256-1's
+    /// precision); None with fewer than two qualified spacings.
+    pub spacing_cv_percent: Option<f64>,
+    /// Spacings at or below half the theoretical spacing, % of the spacings (ISO 7256-1's
+    /// multiples index).
+    pub spacing_multiple_percent: f64,
+    /// Spacings above 1.5 x the theoretical spacing, % (ISO 7256-1's miss index).
+    pub spacing_miss_percent: f64,
+    /// The theoretical spacing Xref, m.
+    pub theoretical_spacing_m: f64,
+    /// Every spacing read on the belt, m, in order of landing.
+    pub spacings_m: Vec<f64>,
+    /// How the figures were read.
+    pub method: String,
+    /// Wheel speed, rpm.
+    pub wheel_rpm: f64,
+    /// Forward speed, m/s.
+    pub forward_speed_m_s: f64,
+    /// The counted cells in the order they passed the release point.
+    pub cells: Vec<CountedCell>,
+    /// Seeds of counted cells that reached the belt.
+    pub seeds_on_belt: u32,
+    /// Seeds of counted cells that had not reached the belt when the run ended.
+    pub seeds_not_landed: u32,
+    /// Seeds that crossed the belt's level without being in a counted cell (carried by a
+    /// cell before counting began, or escaped another way).
+    pub seeds_released_uncounted: u32,
+    /// Seeds still in the hopper and the cells at the end.
+    pub seeds_in_meter: u32,
+    /// Seeds placed by the factory.
+    pub seeds_placed: u32,
+    /// Seeds the factory could not place (no room in its region).
+    pub seeds_not_placed: u32,
+    /// Simulated time spent in each phase, s.
+    pub phase_times_s: BTreeMap<String, f64>,
+    /// Clumps.
+    pub particles: usize,
+    /// Spheres.
+    pub spheres: usize,
+    /// Time step, s.
+    pub time_step_s: f64,
+    /// Steps.
+    pub steps: u64,
+    /// Simulated time, s.
+    pub simulated_time_s: f64,
+    /// Wall-clock time, s.
+    pub wall_time_s: f64,
+    /// Sphere-steps per second (spheres at the end x steps / wall).
+    pub sphere_steps_per_s: f64,
+    /// Engine.
+    pub backend: String,
+    /// Adapter (or cpu-reference).
+    pub adapter: String,
+    /// Config hash.
+    pub config_hash: String,
+    /// Config source.
+    pub config: String,
+    /// Seed.
+    pub seed: u64,
+    /// Template sizing rule and scale.
+    pub template_match: String,
+    /// The mean seed's clump against its shape and the measured seed.
+    pub template: crate::scene::rig::TemplateFit,
+    /// Warnings.
+    pub warnings: Vec<String>,
+}
+
+/// What the counting method is, for `result.json`.
+pub const METER_METHOD: &str = "per cell: seeds whose centre of mass is in the cell's pocket (footprint, floor to guard) when its leading edge reaches the release point; cells counted once their whole pass through the fill zone began after the hopper's fill had settled. Spacing: landing places on a belt at meter.belt_height moving at the forward speed; ISO 7256-1 zones 0.5/1.5 x Xref, Xref = v 60 / (rpm cells)";
+
+/// The belt's figures: (CV of the qualified spacings %, multiples %, misses %) from the
+/// spacings `x` and the theoretical spacing `xref` (m).
+pub fn spacing_figures(x: &[f64], xref: f64) -> (Option<f64>, f64, f64) {
+    if x.is_empty() {
+        return (None, 0.0, 0.0);
+    }
+    let n = x.len() as f64;
+    let multiple = x.iter().filter(|v| **v <= 0.5 * xref).count() as f64 / n * 100.0;
+    let miss = x.iter().filter(|v| **v > 1.5 * xref).count() as f64 / n * 100.0;
+    let q: Vec<f64> = x
+        .iter()
+        .copied()
+        .filter(|v| *v > 0.5 * xref && *v <= 1.5 * xref)
+        .collect();
+    let cv = (q.len() >= 2).then(|| {
+        let mean = q.iter().sum::<f64>() / q.len() as f64;
+        let var = q.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (q.len() - 1) as f64;
+        var.sqrt() / mean * 100.0
+    });
+    (cv, multiple, miss)
+}
+
+/// The per-cell indices (qualified, multiple, missing), % of `seeds.len()` cells.
+pub fn cell_indices(seeds: &[u32]) -> (f64, f64, f64) {
+    let n = seeds.len().max(1) as f64;
+    let share =
+        |f: &dyn Fn(u32) -> bool| seeds.iter().filter(|s| f(**s)).count() as f64 / n * 100.0;
+    (share(&|s| s == 1), share(&|s| s >= 2), share(&|s| s == 0))
+}
+
+/// Run the meter of `cfg` on any [`Sim`] whose world `rig` built. Writes `result.json`
+/// (an [`UnfinishedRun`] when the counting did not finish: the error is then
+/// [`RunInvalid`]), `meter_side.png` and VTK snapshots when asked.
+pub fn run_meter_on<S: Sim>(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    adapter_note: &str,
+    sim: &mut S,
+    mut rig: MeterRig,
+) -> anyhow::Result<MeterResult> {
+    let s = cfg.scene();
+    let m = meter_of(cfg).map_err(|e| anyhow::anyhow!(e))?;
+    std::fs::create_dir_all(out)
+        .map_err(|e| anyhow::anyhow!("cannot create {}: {e}", out.display()))?;
+    let start = std::time::Instant::now();
+    let progress = Progress::new(s.simulation.max_time, sim.own_progress());
+    let max_time = s.simulation.max_time;
+    let vtk_dt = s.measurement.vtk_interval;
+    let mut next_vtk = 0.0;
+    let mut phase_times = BTreeMap::new();
+    let mut warnings = Vec::new();
+    let frame = rig.frame;
+    let wheel = rig.wheel;
+    let beta = m.cell_half_angle();
+    let release = m.release_deg.to_radians();
+    let entry = m.fill_zone_deg[0].to_radians();
+    let reach = m.guard_clearance + s.particles.thickness.max;
+    // Each cell's next count: the wheel angle at which its leading edge reaches the
+    // release point.
+    let tau = std::f64::consts::TAU;
+    let t_now = sim.world().time;
+    let now_turned = turned(sim.world(), wheel, t_now);
+    let mut next_event: Vec<f64> = (0..m.cells)
+        .map(|k| {
+            let first = release - beta - cell_angle(m, k);
+            first + tau * ((now_turned - first) / tau).ceil().max(0.0)
+        })
+        .collect();
+    let mut count_from: Option<f64> = None; // the wheel angle at which counting began
+    let mut fill_end: Option<f64> = None;
+    let mut cells: Vec<CountedCell> = Vec::new();
+    // Bodies of counted cells not yet on the belt; landings (belt place, m).
+    let mut tracked: Vec<usize> = Vec::new();
+    let mut landings: Vec<f64> = Vec::new();
+    let mut crossed = vec![false; 0];
+    let mut uncounted = 0u32;
+    let mut last_count_t = f64::INFINITY;
+    let belt = m.belt_height;
+    let g = s.simulation.gravity;
+    let g_len = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+    let fall = ((frame.center.z + m.wheel_radius - belt).max(0.0) * 2.0 / g_len).sqrt();
+    let wait = 2.0 * fall + 0.1;
+    let rpm = match sim.world().meshes[wheel].motion {
+        crate::state::MeshMotion::Rotate { omega, .. } => f64::from(omega) * 60.0 / tau,
+        _ => 0.0,
+    };
+    let xref = m.forward_speed * 60.0 / (rpm * f64::from(m.cells));
+    let phase = |fill_end: Option<f64>, count_from: Option<f64>| match (fill_end, count_from) {
+        (None, _) => "filling the hopper",
+        (Some(_), None) => "settling the hopper",
+        _ => "counting",
+    };
+    let ended = loop {
+        let w = sim.world();
+        let t = w.time;
+        if cells.len() as u32 >= m.cells_counted
+            && (tracked.iter().all(|b| crossed[*b]) || t > last_count_t + wait)
+        {
+            break None;
+        }
+        if t >= max_time {
+            break Some(phase(fill_end, count_from));
+        }
+        if fill_end.is_none() {
+            rig.factory.update(w).map_err(|e| anyhow::anyhow!("{e}"))?;
+            if rig.factory.finished() {
+                fill_end = Some(t);
+                phase_times.insert("filling the hopper".to_string(), t);
+            }
+        }
+        sim.advance(CHUNK)?;
+        let w = sim.world();
+        let t = w.time;
+        if w.steps.is_multiple_of(200) {
+            progress.update(w, phase(fill_end, count_from));
+        }
+        if vtk_dt > 0.0 && t >= next_vtk {
+            let ms = (t * 1000.0).round() as u64;
+            let _ = write_vtk(w, &out.join(format!("snapshot_{ms:06}.vtk")));
+            for k in 0..w.meshes.len() {
+                let name = format!("mesh_{}_{ms:06}.vtk", w.meshes[k].name);
+                let _ = write_mesh_vtk(w, k, &out.join(name));
+            }
+            next_vtk += vtk_dt;
+        }
+        let th = turned(w, wheel, t);
+        if count_from.is_none()
+            && let Some(t0) = fill_end
+            && t >= t0 + m.settle_time
+        {
+            count_from = Some(th);
+            phase_times.insert("settling the hopper".to_string(), t - t0);
+        }
+        // Cells reaching the release point.
+        for (k, next) in next_event.iter_mut().enumerate() {
+            while th >= *next {
+                let entered = *next - (release - entry);
+                *next += tau;
+                if count_from.is_none_or(|c| entered < c) || cells.len() as u32 >= m.cells_counted {
+                    continue;
+                }
+                let mut n = 0;
+                for (b, body) in w.bodies.iter().enumerate() {
+                    if cell_holding(m, &frame, body.pos.as_dvec3(), th, reach) == Some(k as u32) {
+                        n += 1;
+                        if !tracked.contains(&b) {
+                            tracked.push(b);
+                        }
+                    }
+                }
+                cells.push(CountedCell {
+                    cell: k as u32,
+                    time_s: t,
+                    seeds: n,
+                });
+                last_count_t = t;
+            }
+        }
+        // Landings on the belt.
+        if crossed.len() < w.bodies.len() {
+            crossed.resize(w.bodies.len(), false);
+        }
+        for (b, body) in w.bodies.iter().enumerate() {
+            if crossed[b] || body.pos.z >= belt as f32 {
+                continue;
+            }
+            crossed[b] = true;
+            if !tracked.contains(&b) {
+                uncounted += 1;
+                continue;
+            }
+            // Back to the moment it crossed, from its velocity.
+            let vz = f64::from(body.vel.z).min(-1e-6);
+            let dt_back = (belt - f64::from(body.pos.z)) / -vz;
+            let p = body.pos.as_dvec3() - body.vel.as_dvec3() * dt_back;
+            // The planter moves along +side over the ground.
+            landings.push(p.dot(frame.side) + m.forward_speed * (t - dt_back));
+        }
+    };
+    progress.finish();
+    let w = sim.world();
+    if let Some(phase) = ended {
+        let why = format!(
+            "{} of {} cells counted by the end",
+            cells.len(),
+            m.cells_counted
+        );
+        let u = UnfinishedRun {
+            valid: false,
+            reason: format!("{why} ({phase}, ended by simulation.max_time = {max_time} s)"),
+            phase: phase.into(),
+            ended_by: format!("simulation.max_time = {max_time} s"),
+            phase_times_s: phase_times,
+            bulk_density_kg_m3: None,
+            seeds_placed: rig.factory.inserted,
+            seeds_not_placed: rig.factory.total - rig.factory.inserted,
+            mean_kinetic_energy_per_seed_j: mean_ke(w),
+            steps: w.steps,
+            simulated_time_s: w.time,
+            wall_time_s: start.elapsed().as_secs_f64(),
+            backend: sim.backend().into(),
+            adapter: adapter_note.into(),
+            config_hash: cfg.hash_hex(),
+            config: cfg.source.clone(),
+            seed,
+            warnings,
+        };
+        let text = serde_json::to_string_pretty(&u)?;
+        crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
+        return Err(anyhow::Error::new(RunInvalid(Box::new(u))));
+    }
+    if let Some(t0) = count_from.and(fill_end) {
+        phase_times.insert("counting".to_string(), w.time - t0 - m.settle_time);
+    }
+    let not_landed = tracked.iter().filter(|b| !crossed[**b]).count() as u32;
+    if not_landed > 0 {
+        warnings.push(format!(
+            "{not_landed} seeds of counted cells had not reached the belt {wait:.2} s after the last count (stuck in a cell, or carried round again); they have no spacing"
+        ));
+    }
+    if rig.factory.not_placed > 0 {
+        warnings.push(format!(
+            "the factory could not place {} of {} seeds (the hopper's fill region was full)",
+            rig.factory.not_placed, rig.factory.total
+        ));
+    }
+    let seeds: Vec<u32> = cells.iter().map(|c| c.seeds).collect();
+    let (qualified, multiple, missing) = cell_indices(&seeds);
+    landings.sort_by(f64::total_cmp);
+    let spacings: Vec<f64> = landings.windows(2).map(|p| p[1] - p[0]).collect();
+    let (cv, sp_multiple, sp_miss) = spacing_figures(&spacings, xref);
+    let in_meter = w
+        .bodies
+        .iter()
+        .filter(|b| f64::from(b.pos.z) >= belt)
+        .count() as u32;
+    let wall = start.elapsed().as_secs_f64();
+    let picture = out.join("meter_side.png");
+    if let Err(e) = side_view(w, &rig, cfg, &picture) {
+        warnings.push(format!("{}: not written: {e}", picture.display()));
+    }
+    let result = MeterResult {
+        valid: true,
+        test: "seed_meter".into(),
+        cells_counted: cells.len() as u32,
+        qualified_index_percent: qualified,
+        multiple_index_percent: multiple,
+        missing_index_percent: missing,
+        spacing_cv_percent: cv,
+        spacing_multiple_percent: sp_multiple,
+        spacing_miss_percent: sp_miss,
+        theoretical_spacing_m: xref,
+        spacings_m: spacings,
+        method: METER_METHOD.into(),
+        wheel_rpm: rpm,
+        forward_speed_m_s: m.forward_speed,
+        cells,
+        seeds_on_belt: landings.len() as u32,
+        seeds_not_landed: not_landed,
+        seeds_released_uncounted: uncounted,
+        seeds_in_meter: in_meter,
+        seeds_placed: rig.factory.inserted,
+        seeds_not_placed: rig.factory.not_placed,
+        phase_times_s: phase_times,
+        particles: w.bodies.len(),
+        spheres: w.sphere_count(),
+        time_step_s: f64::from(w.dt),
+        steps: w.steps,
+        simulated_time_s: w.time,
+        wall_time_s: wall,
+        sphere_steps_per_s: w.sphere_count() as f64 * w.steps as f64 / wall,
+        backend: sim.backend().into(),
+        adapter: adapter_note.into(),
+        config_hash: cfg.hash_hex(),
+        config: cfg.source.clone(),
+        seed,
+        template_match: format!("{} (scale {:.4})", rig.shape_match.name(), rig.size_scale),
+        template: rig.template.clone(),
+        warnings,
+    };
+    let text = serde_json::to_string_pretty(&result)?;
+    crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
+    Ok(result)
+}
+
+/// Run the meter of `cfg` on the CPU reference.
+pub fn run_meter(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    adapter_note: &str,
+) -> anyhow::Result<MeterResult> {
+    let mut rig = crate::scene::meter::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
+    let mut sim = crate::engine::CpuSim(rig.take_world());
+    run_meter_on(cfg, seed, out, adapter_note, &mut sim, rig)
+}
+
+/// The meter seen along the wheel's axis (a PNG at `path`): the walls' outlines (every
+/// triangle seen edge-on: rim, pockets, guard, throat, hopper), the seeds' spheres, those
+/// in a cell in green, the others in brown.
+fn side_view(
+    w: &crate::state::World,
+    rig: &MeterRig,
+    cfg: &Config,
+    path: &Path,
+) -> anyhow::Result<()> {
+    use std::fmt::Write as _;
+    let m = meter_of(cfg).map_err(|e| anyhow::anyhow!(e))?;
+    let f: &WheelFrame = &rig.frame;
+    // View coordinates: (side, up) relative to the wheel's centre, m.
+    let view = |p: glam::DVec3| {
+        let d = p - f.center;
+        (d.dot(f.side), d.dot(f.up))
+    };
+    let mut segs = Vec::new();
+    let (mut lo, mut hi) = (
+        (f64::INFINITY, f64::INFINITY),
+        (f64::NEG_INFINITY, f64::NEG_INFINITY),
+    );
+    for mesh in &w.meshes {
+        let v = mesh.posed_vertices(w.time);
+        for t in &mesh.mesh.triangles {
+            let p = t.map(|i| v[i as usize].as_dvec3());
+            let n = (p[1] - p[0]).cross(p[2] - p[0]).normalize_or_zero();
+            if n.dot(f.axis).abs() > 0.5 {
+                continue; // facing the viewer: side plates, pockets' side walls
+            }
+            for (a, b) in [(0, 1), (1, 2), (2, 0)] {
+                let (pa, pb) = (view(p[a]), view(p[b]));
+                for q in [pa, pb] {
+                    lo = (lo.0.min(q.0), lo.1.min(q.1));
+                    hi = (hi.0.max(q.0), hi.1.max(q.1));
+                }
+                if (pa.0 - pb.0).hypot(pa.1 - pb.1) > 1e-6 {
+                    segs.push((pa, pb));
+                }
+            }
+        }
+    }
+    anyhow::ensure!(!segs.is_empty(), "no walls to draw");
+    let belt = m.belt_height - f.center.z;
+    lo.1 = lo.1.min(belt - 0.005);
+    let px = 800.0 / (hi.0 - lo.0 + 0.01);
+    let (width, height) = (800.0, ((hi.1 - lo.1 + 0.01) * px).ceil() + 40.0);
+    let x = |s: f64| (s - lo.0 + 0.005) * px;
+    let y = |u: f64| 40.0 + (hi.1 + 0.005 - u) * px;
+    let mut svg = String::new();
+    let _ = write!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}"><rect width="100%" height="100%" fill="white"/>"#
+    );
+    let th = turned(w, rig.wheel, w.time);
+    let reach = m.guard_clearance + cfg.scene().particles.thickness.max;
+    let spheres = w.spheres();
+    // Spheres farther along the axis first, so the nearer ones are on top.
+    let mut order: Vec<usize> = (0..spheres.len()).collect();
+    order.sort_by(|a, b| {
+        let da = spheres[*a].0.as_dvec3().dot(f.axis);
+        let db = spheres[*b].0.as_dvec3().dot(f.axis);
+        db.total_cmp(&da)
+    });
+    for i in order {
+        let (c, r, b) = spheres[i];
+        let held = cell_holding(m, f, w.bodies[b as usize].pos.as_dvec3(), th, reach).is_some();
+        let (sx, sy) = view(c.as_dvec3());
+        let _ = write!(
+            svg,
+            r##"<circle cx="{:.1}" cy="{:.1}" r="{:.1}" fill="{}" stroke="#333" stroke-width="0.5"/>"##,
+            x(sx),
+            y(sy),
+            f64::from(r) * px,
+            if held { "#3a9a3a" } else { "#c8a165" }
+        );
+    }
+    for (a, b) in segs {
+        let _ = write!(
+            svg,
+            r##"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="#223" stroke-width="1.2"/>"##,
+            x(a.0),
+            y(a.1),
+            x(b.0),
+            y(b.1)
+        );
+    }
+    let _ = write!(
+        svg,
+        r##"<line x1="0" y1="{0:.1}" x2="{width}" y2="{0:.1}" stroke="#777" stroke-dasharray="6,4"/><text x="8" y="{1:.1}" font-size="12" fill="#555">belt</text>"##,
+        y(belt),
+        y(belt) - 4.0
+    );
+    let _ = write!(
+        svg,
+        r##"<text x="10" y="24" font-size="16">{} at t = {:.2} s: seeds in cells green, others brown</text></svg>"##,
+        cfg.scene().name,
+        w.time
+    );
+    crate::doe::charts::svg_to_png(&svg, path).map_err(|e| anyhow::anyhow!("{e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// ISO 7256-1 zones on a worked set: Xref = 0.1 m; 0.04 is a multiple, 0.2 a miss, the
+    /// other three are qualified (mean 0.1, sd 0.01: CV 10 %).
+    #[test]
+    fn spacing_figures_follow_the_iso_zones() {
+        let (cv, mult, miss) = spacing_figures(&[0.09, 0.04, 0.10, 0.2, 0.11], 0.1);
+        assert!((cv.unwrap() - 10.0).abs() < 1e-9, "{cv:?}");
+        assert!((mult - 20.0).abs() < 1e-12 && (miss - 20.0).abs() < 1e-12);
+        // The zone edges: 0.05 is a multiple, 0.15 qualified.
+        let (_, mult, miss) = spacing_figures(&[0.05, 0.15], 0.1);
+        assert_eq!((mult, miss), (50.0, 0.0));
+        assert_eq!(spacing_figures(&[], 0.1), (None, 0.0, 0.0));
+    }
+
+    #[test]
+    fn cell_indices_add_up() {
+        let (q, mu, mi) = cell_indices(&[1, 1, 2, 0, 1, 3, 1, 1]);
+        assert_eq!((q, mu, mi), (62.5, 25.0, 12.5));
+    }
+}

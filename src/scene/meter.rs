@@ -1,0 +1,514 @@
+//! The seed meter of `[meter]` as a scene: its geometry (generated STL: the cell wheel and
+//! the housing), the world the seeds are poured into, and where its cells are.
+//!
+//! The geometry, in the wheel's frame (axis a, up u against gravity, s = a x u, so that a
+//! point at angle psi from the top is centre + rho (cos psi u + sin psi s) and psi grows
+//! in the wheel's sense of rotation):
+//!
+//! - **wheel** (turning): the rim, a cylinder of `wheel_radius` R and `wheel_width` W,
+//!   with `cells` rectangular pockets (`cell_length` along the rim, `cell_width` across it,
+//!   `cell_depth` below the rim at their middle, flat floors, end walls parallel to the
+//!   cell's middle radius). Only the rim is meshed: the housing's side plates are the
+//!   wheel's faces.
+//! - **housing** (fixed): the guard, a cylinder of R + `guard_clearance` from the fill
+//!   zone's end to the release point (it keeps the seeds in their cells); the throat's two
+//!   vertical walls, standing on the rim (clearance below them) at the fill zone's ends,
+//!   `hopper_throat_height` above the rim's top; the hopper, flaring from the throat to a
+//!   top `hopper_top_width` wide across and `hopper_flare` longer at each end,
+//!   `hopper_height` above the throat; and the two side plates (x = +/- W/2 in the wheel's
+//!   frame) that close the throat, the rim and the guard at the sides.
+//!
+//! Both are written by `gpudem meter-geometry` (in mm) and read as `[[geometry.meshes]]`.
+
+use super::factory::{Factory, Region};
+use super::rig::{SeedModel, TemplateFit};
+use crate::config::{Config, Meter, MotionSpec, ShapeMatch};
+use crate::state::World;
+use glam::DVec3;
+
+/// Largest angle one facet of a curved surface spans, rad (3 deg: the chord of a 30 mm
+/// radius departs from the arc by 0.01 mm, under a thousandth of a seed).
+const MAX_FACET: f64 = 3.0 * std::f64::consts::PI / 180.0;
+
+/// The wheel's frame: centre, axis, up and side (unit vectors, m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelFrame {
+    /// A point of the axis (the wheel's middle), m.
+    pub center: DVec3,
+    /// Unit axis (right-handed sense of rotation).
+    pub axis: DVec3,
+    /// Unit up: against gravity, square to the axis (angle 0).
+    pub up: DVec3,
+    /// axis x up (angle 90 deg).
+    pub side: DVec3,
+}
+
+impl WheelFrame {
+    /// The frame of `cfg`'s wheel (its mesh's rotation and gravity); the config is
+    /// validated, so the wheel exists and turns about a horizontal axis.
+    pub fn of(cfg: &Config) -> Result<WheelFrame, String> {
+        let s = cfg.scene();
+        let m = meter_of(cfg)?;
+        let spec = s
+            .geometry
+            .meshes
+            .iter()
+            .find(|x| x.name == m.wheel)
+            .ok_or_else(|| format!("meter.wheel {:?}: no such mesh", m.wheel))?;
+        let Some(MotionSpec::Rotate { axis, center, .. }) = &spec.motion else {
+            return Err(format!(
+                "meter.wheel {:?}: its mesh does not rotate",
+                m.wheel
+            ));
+        };
+        let axis = DVec3::from_array(*axis).normalize();
+        let up = -DVec3::from_array(s.simulation.gravity).normalize();
+        let up = (up - axis * axis.dot(up)).normalize();
+        Ok(WheelFrame {
+            center: DVec3::from_array(*center),
+            axis,
+            up,
+            side: axis.cross(up),
+        })
+    }
+
+    /// The point at angle `psi` (rad, from the top in the sense of rotation), distance
+    /// `rho` from the axis (m) and `x` along it from the middle (m).
+    pub fn point(&self, psi: f64, rho: f64, x: f64) -> DVec3 {
+        self.center + self.axis * x + (self.up * psi.cos() + self.side * psi.sin()) * rho
+    }
+
+    /// A point's (angle in (-pi, pi], distance from the axis, position along it).
+    pub fn polar(&self, p: DVec3) -> (f64, f64, f64) {
+        let d = p - self.center;
+        let (u, s) = (d.dot(self.up), d.dot(self.side));
+        (s.atan2(u), u.hypot(s), d.dot(self.axis))
+    }
+}
+
+/// The `[meter]` of a config, or why it has none.
+pub fn meter_of(cfg: &Config) -> Result<&Meter, String> {
+    cfg.scene()
+        .meter
+        .as_ref()
+        .ok_or_else(|| format!("{}: no [meter] section: not a seed-meter scene", cfg.source))
+}
+
+/// A triangle of the generated geometry, m.
+type Tri = [DVec3; 3];
+
+fn quad(out: &mut Vec<Tri>, a: DVec3, b: DVec3, c: DVec3, d: DVec3) {
+    out.push([a, b, c]);
+    out.push([a, c, d]);
+}
+
+/// Facets of an arc from `a` to `b` rad: at least `min`, none wider than [`MAX_FACET`].
+fn arc_steps(a: f64, b: f64, min: usize) -> Vec<f64> {
+    let n = (((b - a) / MAX_FACET).ceil() as usize).max(min);
+    (0..=n).map(|k| a + (b - a) * k as f64 / n as f64).collect()
+}
+
+/// Where cell `k`'s middle is before the wheel turns, rad.
+pub fn cell_angle(m: &Meter, k: u32) -> f64 {
+    m.first_cell_deg.to_radians() + std::f64::consts::TAU * f64::from(k) / f64::from(m.cells)
+}
+
+/// The wheel's rim with its cells, in its rest pose, m.
+pub fn wheel_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
+    let (r, hw, hc) = (m.wheel_radius, 0.5 * m.wheel_width, 0.5 * m.cell_width);
+    let beta = m.cell_half_angle();
+    let mut out = Vec::new();
+    let bands = [(-hw, -hc), (-hc, hc), (hc, hw)];
+    for k in 0..m.cells {
+        let c = cell_angle(m, k);
+        let next = cell_angle(m, k + 1);
+        // The opening: the rim's side strips only, then the pocket.
+        let opening = arc_steps(c - beta, c + beta, 2);
+        for w in opening.windows(2) {
+            for (xa, xb) in [bands[0], bands[2]] {
+                quad(
+                    &mut out,
+                    f.point(w[0], r, xa),
+                    f.point(w[1], r, xa),
+                    f.point(w[1], r, xb),
+                    f.point(w[0], r, xb),
+                );
+            }
+        }
+        // The rim between this cell and the next: all three strips.
+        for w in arc_steps(c + beta, next - beta, 1).windows(2) {
+            for (xa, xb) in bands {
+                quad(
+                    &mut out,
+                    f.point(w[0], r, xa),
+                    f.point(w[1], r, xa),
+                    f.point(w[1], r, xb),
+                    f.point(w[0], r, xb),
+                );
+            }
+        }
+        // The pocket: floor at r - depth along the cell's middle radius, end walls
+        // parallel to it, side walls closed by the rim's arc.
+        let (mid, tangent) = (
+            f.up * c.cos() + f.side * c.sin(),
+            -f.up * c.sin() + f.side * c.cos(),
+        );
+        let floor =
+            |tau: f64, x: f64| f.center + f.axis * x + mid * (r - m.cell_depth) + tangent * tau;
+        let hl = 0.5 * m.cell_length;
+        quad(
+            &mut out,
+            floor(-hl, -hc),
+            floor(hl, -hc),
+            floor(hl, hc),
+            floor(-hl, hc),
+        );
+        for (tau, psi) in [(-hl, c - beta), (hl, c + beta)] {
+            quad(
+                &mut out,
+                floor(tau, -hc),
+                floor(tau, hc),
+                f.point(psi, r, hc),
+                f.point(psi, r, -hc),
+            );
+        }
+        for x in [-hc, hc] {
+            // Convex: floor's two ends, then the arc from the leading end back.
+            let f0 = floor(-hl, x);
+            let mut ring = vec![floor(hl, x)];
+            ring.extend(opening.iter().rev().map(|psi| f.point(*psi, r, x)));
+            for w in ring.windows(2) {
+                out.push([f0, w[0], w[1]]);
+            }
+        }
+    }
+    out
+}
+
+/// The housing (guard, throat, hopper, side plates), m.
+pub fn housing_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
+    let hw = 0.5 * m.wheel_width;
+    let rg = m.wheel_radius + m.guard_clearance;
+    let [a_in, a_out] = m.fill_zone_deg.map(f64::to_radians);
+    let release = m.release_deg.to_radians();
+    // A point by its (up, side, axis) coordinates relative to the centre.
+    let at = |u: f64, s: f64, x: f64| f.center + f.up * u + f.side * s + f.axis * x;
+    let mut out = Vec::new();
+    // Guard.
+    for w in arc_steps(a_out, release, 1).windows(2) {
+        quad(
+            &mut out,
+            f.point(w[0], rg, -hw),
+            f.point(w[1], rg, -hw),
+            f.point(w[1], rg, hw),
+            f.point(w[0], rg, hw),
+        );
+    }
+    // Throat walls: vertical, from just over the rim to the hopper's bottom.
+    let top = m.wheel_radius + m.hopper_throat_height;
+    let (s_in, s_out) = (rg * a_in.sin(), rg * a_out.sin());
+    for a in [a_in, a_out] {
+        let s = rg * a.sin();
+        let u0 = rg * a.cos();
+        quad(
+            &mut out,
+            at(u0, s, -hw),
+            at(u0, s, hw),
+            at(top, s, hw),
+            at(top, s, -hw),
+        );
+    }
+    // Hopper: four trapezoids from the throat's top to the hopper's.
+    let (ht, hx, fl) = (
+        top + m.hopper_height,
+        0.5 * m.hopper_top_width,
+        m.hopper_flare,
+    );
+    let b = [
+        at(top, s_in, -hw),
+        at(top, s_out, -hw),
+        at(top, s_out, hw),
+        at(top, s_in, hw),
+    ];
+    let t = [
+        at(ht, s_in - fl, -hx),
+        at(ht, s_out + fl, -hx),
+        at(ht, s_out + fl, hx),
+        at(ht, s_in - fl, hx),
+    ];
+    for k in 0..4 {
+        let j = (k + 1) % 4;
+        quad(&mut out, b[k], b[j], t[j], t[k]);
+    }
+    // Side plates: they close the throat, the rim and the guard at the wheel's faces.
+    let reach = rg + 0.005;
+    for x in [-hw, hw] {
+        quad(
+            &mut out,
+            at(-reach, -reach, x),
+            at(-reach, reach, x),
+            at(top, reach, x),
+            at(top, -reach, x),
+        );
+    }
+    out
+}
+
+/// Triangles in m as an STL's, in mm.
+pub fn to_mm(tris: &[Tri]) -> Vec<[[f32; 3]; 3]> {
+    tris.iter()
+        .map(|t| t.map(|v| (v * 1000.0).as_vec3().to_array()))
+        .collect()
+}
+
+/// The hopper's fill region: the box inscribed in its flared part's upper 40 %, in world
+/// coordinates (the factory keeps each seed's bounding radius inside it).
+pub fn fill_region(m: &Meter, f: &WheelFrame) -> Region {
+    let rg = m.wheel_radius + m.guard_clearance;
+    let [a_in, a_out] = m.fill_zone_deg.map(f64::to_radians);
+    let top = m.wheel_radius + m.hopper_throat_height;
+    let frac = 0.6;
+    let low = top + frac * m.hopper_height;
+    let hx = 0.5 * m.wheel_width + frac * (0.5 * m.hopper_top_width - 0.5 * m.wheel_width);
+    let (s0, s1) = (
+        rg * a_in.sin() - frac * m.hopper_flare,
+        rg * a_out.sin() + frac * m.hopper_flare,
+    );
+    let corners = [(low, s0, -hx), (top + m.hopper_height, s1, hx)];
+    let p = |(u, s, x): (f64, f64, f64)| f.center + f.up * u + f.side * s + f.axis * x;
+    let (a, b) = (p(corners[0]), p(corners[1]));
+    Region::Box {
+        lo: a.min(b).as_vec3(),
+        hi: a.max(b).as_vec3(),
+    }
+}
+
+/// A built seed meter.
+pub struct MeterRig {
+    /// The world: floor, the scene's meshes (the wheel among them).
+    pub world: World,
+    /// The hopper's fill.
+    pub factory: Factory,
+    /// Which of `world.meshes` is the wheel.
+    pub wheel: usize,
+    /// The wheel's frame.
+    pub frame: WheelFrame,
+    /// Linear scale on every template.
+    pub size_scale: f64,
+    /// Which rule fixed the templates' size.
+    pub shape_match: ShapeMatch,
+    /// The mean seed's template against the shape and the measured seed.
+    pub template: TemplateFit,
+    /// Largest sphere radius any seed can have, m.
+    pub max_sphere_radius: f32,
+}
+
+/// Build the meter of `cfg` with `seed` for every random choice. The wheel mesh's reach
+/// from its axis must be `meter.wheel_radius` (within 1 %): the cells are counted where
+/// `[meter]` says they are.
+pub fn build(cfg: &Config, seed: u64) -> Result<MeterRig, String> {
+    let s = cfg.scene();
+    let m = meter_of(cfg)?;
+    let frame = WheelFrame::of(cfg)?;
+    let mut model = SeedModel::of(cfg)?;
+    let mut world = model.take_world();
+    for k in 0..s.geometry.meshes.len() {
+        world.meshes.push(super::rig::mesh_wall(
+            cfg,
+            k,
+            2.0 * model.max_sphere_radius,
+        )?);
+    }
+    let wheel = s
+        .geometry
+        .meshes
+        .iter()
+        .position(|x| x.name == m.wheel)
+        .ok_or_else(|| format!("meter.wheel {:?}: no such mesh", m.wheel))?;
+    let reach = world.meshes[wheel]
+        .posed_vertices(0.0)
+        .iter()
+        .map(|v| frame.polar(v.as_dvec3()).1)
+        .fold(0.0f64, f64::max);
+    if (reach - m.wheel_radius).abs() > 0.01 * m.wheel_radius {
+        return Err(format!(
+            "geometry.meshes[{wheel}] ({}): the wheel reaches {:.5} m from its axis, meter.wheel_radius is {} m: the mesh is not this meter's wheel (units? regenerate it with `gpudem meter-geometry`)",
+            m.wheel, reach, m.wheel_radius
+        ));
+    }
+    let region = fill_region(m, &frame);
+    let factory = model.factory(region, m.factory.rate, m.factory.count, seed);
+    Ok(MeterRig {
+        world,
+        factory,
+        wheel,
+        frame,
+        size_scale: model.size_scale,
+        shape_match: s.effects.shape.match_,
+        template: model.template,
+        max_sphere_radius: model.max_sphere_radius,
+    })
+}
+
+impl MeterRig {
+    /// Move the world out (for an engine to step), leaving an empty one in its place.
+    pub fn take_world(&mut self) -> World {
+        let w = &self.world;
+        let empty = World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options);
+        std::mem::replace(&mut self.world, empty)
+    }
+}
+
+/// Which cell holds a seed whose centre of mass is at `p` (m) with the wheel turned by
+/// `turned` rad: the cell whose pocket's footprint holds the centre (within half its
+/// length along the rim and half its width across), with the centre between the pocket's
+/// floor and the guard's reach (`reach` m beyond the rim).
+pub fn cell_holding(m: &Meter, f: &WheelFrame, p: DVec3, turned: f64, reach: f64) -> Option<u32> {
+    let (psi, rho, x) = f.polar(p);
+    if x.abs() > 0.5 * m.cell_width || rho > m.wheel_radius + reach {
+        return None;
+    }
+    let pitch = std::f64::consts::TAU / f64::from(m.cells);
+    // The angle in the wheel's rest frame, from cell 0.
+    let rel = (psi - turned - m.first_cell_deg.to_radians()).rem_euclid(std::f64::consts::TAU);
+    let k = ((rel / pitch).round() as u32) % m.cells;
+    let off = rel - f64::from(k) * pitch;
+    let off = if off > std::f64::consts::PI {
+        off - std::f64::consts::TAU
+    } else {
+        off
+    };
+    // Along the rim at the centre's distance: the pocket's walls are parallel, so the
+    // offset across the cell's middle radius is rho sin(off).
+    let (along, radial) = (rho * off.sin(), rho * off.cos());
+    (along.abs() <= 0.5 * m.cell_length && radial >= m.wheel_radius - m.cell_depth).then_some(k)
+}
+
+/// Turning a point `p` (m) of the wheel by its motion at time `t` needs the wheel's angle;
+/// this is it for a [`crate::state::MeshMotion::Rotate`] (0 for any other motion), rad.
+pub fn turned(world: &World, wheel: usize, t: f64) -> f64 {
+    match world.meshes[wheel].motion {
+        crate::state::MeshMotion::Rotate {
+            omega, start, stop, ..
+        } => f64::from(omega) * (t.min(stop) - start).max(0.0),
+        _ => 0.0,
+    }
+}
+
+/// The cell-wheel's and housing's STL bytes (binary, mm) for `cfg`'s meter.
+pub fn geometry_files(cfg: &Config) -> Result<(Vec<u8>, Vec<u8>), String> {
+    let m = meter_of(cfg)?;
+    let f = WheelFrame::of(cfg)?;
+    Ok((
+        super::stl::write(&to_mm(&wheel_triangles(m, &f)), true),
+        super::stl::write(&to_mm(&housing_triangles(m, &f)), true),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn meter() -> Meter {
+        Meter {
+            wheel: "wheel".into(),
+            housing: "housing".into(),
+            wheel_radius: 0.03,
+            wheel_width: 0.012,
+            cells: 12,
+            cell_length: 0.0075,
+            cell_width: 0.006,
+            cell_depth: 0.0045,
+            first_cell_deg: 0.0,
+            fill_zone_deg: [-35.0, 20.0],
+            release_deg: 180.0,
+            guard_clearance: 0.001,
+            hopper_throat_height: 0.008,
+            hopper_height: 0.04,
+            hopper_top_width: 0.04,
+            hopper_flare: 0.01,
+            factory: crate::config::MeterFactory {
+                count: 10,
+                rate: 100.0,
+            },
+            settle_time: 0.1,
+            cells_counted: 4,
+            forward_speed: 0.5,
+            belt_height: 0.02,
+        }
+    }
+
+    fn frame() -> WheelFrame {
+        WheelFrame {
+            center: DVec3::new(0.0, 0.0, 0.08),
+            axis: DVec3::X,
+            up: DVec3::Z,
+            side: DVec3::X.cross(DVec3::Z),
+        }
+    }
+
+    /// A point in the middle of cell k's pocket is held by cell k (and by no cell once
+    /// the wheel has turned half a pitch); one over the rim between cells by none.
+    #[test]
+    fn a_seed_in_a_pocket_is_in_that_cell_only() {
+        let (m, f) = (meter(), frame());
+        let pitch = std::f64::consts::TAU / 12.0;
+        for k in 0..12 {
+            for turned in [0.0, 0.3, 2.0, -1.0, 7.0] {
+                let psi = cell_angle(&m, k) + turned;
+                let p = f.point(psi, m.wheel_radius - 0.5 * m.cell_depth, 0.001);
+                assert_eq!(
+                    cell_holding(&m, &f, p, turned, 0.004),
+                    Some(k),
+                    "{k} {turned}"
+                );
+                assert_eq!(cell_holding(&m, &f, p, turned + 0.5 * pitch, 0.004), None);
+                // Off to the side of the pocket, over the rim's strip.
+                let q = f.point(psi, m.wheel_radius + 0.001, 0.0045);
+                assert_eq!(cell_holding(&m, &f, q, turned, 0.004), None);
+                // Above the guard's reach.
+                let q = f.point(psi, m.wheel_radius + 0.005, 0.0);
+                assert_eq!(cell_holding(&m, &f, q, turned, 0.004), None);
+            }
+        }
+    }
+
+    /// The generated wheel: every vertex within the rim's radius, the pockets' floors at
+    /// the cell depth, the width as asked; the housing's guard at its clearance.
+    #[test]
+    fn the_generated_wheel_has_the_meters_dimensions() {
+        let (m, f) = (meter(), frame());
+        let w = wheel_triangles(&m, &f);
+        let mut reach = (f64::INFINITY, 0.0f64);
+        for t in &w {
+            for v in t {
+                let (_, rho, x) = f.polar(*v);
+                reach = (reach.0.min(rho), reach.1.max(rho));
+                assert!(x.abs() <= 0.5 * m.wheel_width + 1e-12);
+            }
+            let area = (t[1] - t[0]).cross(t[2] - t[0]).length();
+            assert!(area > 1e-12, "degenerate triangle {t:?}");
+        }
+        assert!((reach.1 - m.wheel_radius).abs() < 1e-12, "{reach:?}");
+        // The floor's corners are the pocket's nearest points to the axis.
+        let hl = 0.5 * m.cell_length;
+        let corner = ((m.wheel_radius - m.cell_depth).powi(2) + hl * hl).sqrt();
+        assert!((reach.0 - corner).abs() < 1e-12, "{reach:?} {corner}");
+        let h = housing_triangles(&m, &f);
+        let guard: Vec<f64> = h
+            .iter()
+            .flat_map(|t| t.iter())
+            .map(|v| f.polar(*v))
+            .filter(|(psi, _, _)| psi.abs() > 1.0) // past the throat, on the guard
+            .map(|(_, rho, _)| rho)
+            .filter(|rho| *rho < m.wheel_radius + 0.003)
+            .collect();
+        assert!(!guard.is_empty());
+        for rho in guard {
+            assert!(
+                (rho - m.wheel_radius - m.guard_clearance).abs() < 1e-12,
+                "{rho}"
+            );
+        }
+    }
+}

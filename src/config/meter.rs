@@ -62,6 +62,12 @@ pub struct Meter {
     /// Cells counted; the run ends when this many have passed the release point (and
     /// their seeds have reached the belt), or is not valid at `simulation.max_time`.
     pub cells_counted: u32,
+    /// A seed whose contact forces sum to more than this is crushed, N: it is taken out
+    /// of the meter and counted as damaged. The walls are rigid and the wheel's motion is
+    /// prescribed, so a seed wedged between the wheel and the housing is squeezed without
+    /// bound (it would shoot out at tens of m/s); past a force whose Hertz overlap is a
+    /// sizeable part of a sphere's radius, the elastic model no longer describes the seed.
+    pub crush_force: f64,
     /// Forward speed of the planter (the test bench's belt), m/s: spacings on the belt
     /// are read from the times and places the seeds reach it.
     pub forward_speed: f64,

@@ -85,6 +85,10 @@ pub struct MeterResult {
     pub seeds_released_uncounted: u32,
     /// Seeds still in the hopper and the cells at the end.
     pub seeds_in_meter: u32,
+    /// Seeds crushed at a jam (contact forces above `meter.crush_force`), taken out.
+    pub seeds_crushed: u32,
+    /// Where each was crushed, degrees from the top in the sense of rotation.
+    pub crushed_at_deg: Vec<f64>,
     /// Seeds placed by the factory.
     pub seeds_placed: u32,
     /// Seeds the factory could not place (no room in its region).
@@ -122,6 +126,11 @@ pub struct MeterResult {
     /// Warnings.
     pub warnings: Vec<String>,
 }
+
+/// Chunk ends in a row at which a seed's contact forces exceed `meter.crush_force` before
+/// it counts as crushed (3 chunks: about 3 ms at the meter's time step, against the
+/// half millisecond an impact's peak lasts).
+pub const CRUSH_CHUNKS: u32 = 3;
 
 /// What the counting method is, for `result.json`.
 pub const METER_METHOD: &str = "per cell: seeds whose centre of mass is in the cell's pocket (footprint, floor to guard) when its leading edge reaches the release point; cells counted once their whole pass through the fill zone began after the hopper's fill had settled. Spacing: landing places on a belt at meter.belt_height moving at the forward speed; ISO 7256-1 zones 0.5/1.5 x Xref, Xref = v 60 / (rpm cells)";
@@ -203,6 +212,10 @@ pub fn run_meter_on<S: Sim>(
     let mut landings: Vec<f64> = Vec::new();
     let mut crossed = vec![false; 0];
     let mut uncounted = 0u32;
+    // Seeds crushed at a jam (see `Meter::crush_force`), and where (deg from the top).
+    let mut parked: Vec<usize> = Vec::new();
+    let mut squeezed: Vec<u32> = Vec::new();
+    let mut crushed_at: Vec<f64> = Vec::new();
     let mut last_count_t = f64::INFINITY;
     let belt = m.belt_height;
     let g = s.simulation.gravity;
@@ -237,7 +250,28 @@ pub fn run_meter_on<S: Sim>(
                 phase_times.insert("filling the hopper".to_string(), t);
             }
         }
-        sim.advance(CHUNK)?;
+        if let Err(e) = sim.advance(CHUNK) {
+            // Where in the meter: the fastest seed's place about the wheel.
+            let w = sim.world();
+            let th = turned(w, wheel, w.time);
+            let at = w
+                .bodies
+                .iter()
+                .max_by(|a, b| a.vel.length().total_cmp(&b.vel.length()))
+                .map(|b| {
+                    let (psi, rho, x) = frame.polar(b.pos.as_dvec3());
+                    format!(
+                        "; the fastest seed was at {:.1} deg from the top, {:.2} mm from the axis (rim {:.2} mm), {:.2} mm along it, with the wheel turned {:.1} deg",
+                        psi.to_degrees(),
+                        rho * 1000.0,
+                        m.wheel_radius * 1000.0,
+                        x * 1000.0,
+                        th.to_degrees().rem_euclid(360.0)
+                    )
+                })
+                .unwrap_or_default();
+            return Err(anyhow::anyhow!("{e}{at}"));
+        }
         let w = sim.world();
         let t = w.time;
         if w.steps.is_multiple_of(200) {
@@ -251,6 +285,30 @@ pub fn run_meter_on<S: Sim>(
                 let _ = write_mesh_vtk(w, k, &out.join(name));
             }
             next_vtk += vtk_dt;
+        }
+        // Crushed seeds out (a squeeze that lasts: above the limit at CRUSH_CHUNKS chunk
+        // ends in a row; an impact's peak lasts a fraction of a millisecond): parked apart
+        // and at rest far from the meter, above the floor, every chunk.
+        squeezed.resize(w.bodies.len(), 0);
+        for (b, body) in w.bodies.iter().enumerate() {
+            if w.force_scale
+                .get(b)
+                .is_some_and(|f| f64::from(*f) > m.crush_force)
+            {
+                squeezed[b] += 1;
+            } else {
+                squeezed[b] = 0;
+            }
+            if squeezed[b] >= CRUSH_CHUNKS && !parked.contains(&b) {
+                parked.push(b);
+                crushed_at.push(frame.polar(body.pos.as_dvec3()).0.to_degrees());
+            }
+        }
+        for (k, b) in parked.iter().enumerate() {
+            let body = &mut w.bodies[*b];
+            body.pos = glam::Vec3::new(1.0 + 0.02 * k as f32, 0.0, 0.5);
+            body.vel = glam::Vec3::ZERO;
+            body.w_body = glam::Vec3::ZERO;
         }
         let th = turned(w, wheel, t);
         if count_from.is_none()
@@ -290,7 +348,7 @@ pub fn run_meter_on<S: Sim>(
             crossed.resize(w.bodies.len(), false);
         }
         for (b, body) in w.bodies.iter().enumerate() {
-            if crossed[b] || body.pos.z >= belt as f32 {
+            if crossed[b] || body.pos.z >= belt as f32 || parked.contains(&b) {
                 continue;
             }
             crossed[b] = true;
@@ -347,6 +405,18 @@ pub fn run_meter_on<S: Sim>(
             "{not_landed} seeds of counted cells had not reached the belt {wait:.2} s after the last count (stuck in a cell, or carried round again); they have no spacing"
         ));
     }
+    if !parked.is_empty() {
+        warnings.push(format!(
+            "{} seeds were crushed (contact forces above meter.crush_force = {} N: wedged between wheel and housing) and taken out, at {} deg from the top",
+            parked.len(),
+            m.crush_force,
+            crushed_at
+                .iter()
+                .map(|a| format!("{a:.0}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
     if rig.factory.not_placed > 0 {
         warnings.push(format!(
             "the factory could not place {} of {} seeds (the hopper's fill region was full)",
@@ -361,8 +431,10 @@ pub fn run_meter_on<S: Sim>(
     let in_meter = w
         .bodies
         .iter()
-        .filter(|b| f64::from(b.pos.z) >= belt)
+        .enumerate()
+        .filter(|(k, b)| f64::from(b.pos.z) >= belt && !parked.contains(k))
         .count() as u32;
+    let crushed = parked.len() as u32;
     let wall = start.elapsed().as_secs_f64();
     let picture = out.join("meter_side.png");
     if let Err(e) = side_view(w, &rig, cfg, &picture) {
@@ -388,6 +460,8 @@ pub fn run_meter_on<S: Sim>(
         seeds_not_landed: not_landed,
         seeds_released_uncounted: uncounted,
         seeds_in_meter: in_meter,
+        seeds_crushed: crushed,
+        crushed_at_deg: crushed_at,
         seeds_placed: rig.factory.inserted,
         seeds_not_placed: rig.factory.not_placed,
         phase_times_s: phase_times,

@@ -30,6 +30,33 @@ use glam::DVec3;
 /// radius departs from the arc by 0.01 mm, under a thousandth of a seed).
 const MAX_FACET: f64 = 3.0 * std::f64::consts::PI / 180.0;
 
+/// Height of the strike-off ramp at the foot of the throat's downstream wall, m.
+pub const RAMP_RISE: f64 = 0.004;
+
+/// The strike-off ramp at the foot of the throat's downstream wall, as (up, side)
+/// coordinates of its foot (on the guard's radius at the fill zone's end) and of its top
+/// (`RAMP_RISE` higher, or half the way to the throat's top), m. It rises at 45 deg to the
+/// rim's direction of travel there, so that a seed a cell's trailing wall pushes into it
+/// slides up and back into the hopper (pushed along the rim, a seed climbs a face at
+/// angle a with friction mu while a + atan(mu) < 90 deg: 45 + 29 for the seed on
+/// aluminium), instead of being wedged against the cell: a vertical wall there (a = 70
+/// deg at a 20 deg fill-zone end) jammed seeds standing proud of their cells until they
+/// shot out (measured: runs ended at 50 m/s).
+pub fn ramp(m: &Meter) -> [f64; 4] {
+    let rg = m.wheel_radius + m.guard_clearance;
+    let a = m.fill_zone_deg[1].to_radians();
+    let (u0, s0) = (rg * a.cos(), rg * a.sin());
+    // The rim's travel there (-sin a, cos a) in (up, side), turned 45 deg outwards.
+    let (du, ds) = (
+        (a.cos() - a.sin()) / 2f64.sqrt(),
+        (a.cos() + a.sin()) / 2f64.sqrt(),
+    );
+    let top = m.wheel_radius + m.hopper_throat_height;
+    let rise = RAMP_RISE.min(0.5 * (top - u0)).max(0.0);
+    let run = if du > 1e-9 { rise / du } else { 0.0 };
+    [u0, s0, u0 + run * du, s0 + run * ds]
+}
+
 /// The wheel's frame: centre, axis, up and side (unit vectors, m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WheelFrame {
@@ -189,7 +216,8 @@ pub fn wheel_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
 pub fn housing_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
     let hw = 0.5 * m.wheel_width;
     let rg = m.wheel_radius + m.guard_clearance;
-    let [a_in, a_out] = m.fill_zone_deg.map(f64::to_radians);
+    let a_in = m.fill_zone_deg[0].to_radians();
+    let a_out = m.fill_zone_deg[1].to_radians();
     let release = m.release_deg.to_radians();
     // A point by its (up, side, axis) coordinates relative to the centre.
     let at = |u: f64, s: f64, x: f64| f.center + f.up * u + f.side * s + f.axis * x;
@@ -204,20 +232,34 @@ pub fn housing_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
             f.point(w[0], rg, hw),
         );
     }
-    // Throat walls: vertical, from just over the rim to the hopper's bottom.
+    // Throat walls, from just over the rim to the hopper's bottom. The upstream one is
+    // vertical (the rim runs away from it). The downstream one strikes off: its foot is a
+    // ramp (see [`ramp`]), then it is vertical.
     let top = m.wheel_radius + m.hopper_throat_height;
-    let (s_in, s_out) = (rg * a_in.sin(), rg * a_out.sin());
-    for a in [a_in, a_out] {
-        let s = rg * a.sin();
-        let u0 = rg * a.cos();
-        quad(
-            &mut out,
-            at(u0, s, -hw),
-            at(u0, s, hw),
-            at(top, s, hw),
-            at(top, s, -hw),
-        );
-    }
+    let s_in = rg * a_in.sin();
+    let u_in = rg * a_in.cos();
+    quad(
+        &mut out,
+        at(u_in, s_in, -hw),
+        at(u_in, s_in, hw),
+        at(top, s_in, hw),
+        at(top, s_in, -hw),
+    );
+    let [u0, s0, u1, s_out] = ramp(m);
+    quad(
+        &mut out,
+        at(u0, s0, -hw),
+        at(u0, s0, hw),
+        at(u1, s_out, hw),
+        at(u1, s_out, -hw),
+    );
+    quad(
+        &mut out,
+        at(u1, s_out, -hw),
+        at(u1, s_out, hw),
+        at(top, s_out, hw),
+        at(top, s_out, -hw),
+    );
     // Hopper: four trapezoids from the throat's top to the hopper's.
     let (ht, hx, fl) = (
         top + m.hopper_height,
@@ -265,14 +307,14 @@ pub fn to_mm(tris: &[Tri]) -> Vec<[[f32; 3]; 3]> {
 /// coordinates (the factory keeps each seed's bounding radius inside it).
 pub fn fill_region(m: &Meter, f: &WheelFrame) -> Region {
     let rg = m.wheel_radius + m.guard_clearance;
-    let [a_in, a_out] = m.fill_zone_deg.map(f64::to_radians);
+    let a_in = m.fill_zone_deg[0].to_radians();
     let top = m.wheel_radius + m.hopper_throat_height;
     let frac = 0.6;
     let low = top + frac * m.hopper_height;
     let hx = 0.5 * m.wheel_width + frac * (0.5 * m.hopper_top_width - 0.5 * m.wheel_width);
     let (s0, s1) = (
         rg * a_in.sin() - frac * m.hopper_flare,
-        rg * a_out.sin() + frac * m.hopper_flare,
+        ramp(m)[3] + frac * m.hopper_flare,
     );
     let corners = [(low, s0, -hx), (top + m.hopper_height, s1, hx)];
     let p = |(u, s, x): (f64, f64, f64)| f.center + f.up * u + f.side * s + f.axis * x;
@@ -432,6 +474,7 @@ mod tests {
                 rate: 100.0,
             },
             settle_time: 0.1,
+            crush_force: 2.0,
             cells_counted: 4,
             forward_speed: 0.5,
             belt_height: 0.02,

@@ -103,11 +103,16 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
         ("meter.hopper_top_width", m.hopper_top_width),
         ("meter.hopper_flare", m.hopper_flare),
         ("meter.factory.rate", m.factory.rate),
+        ("meter.crush_force", m.crush_force),
         ("meter.forward_speed", m.forward_speed),
         ("meter.belt_height", m.belt_height),
     ] {
         c.positive(f, v);
-        if v.is_finite() && v > MAX_RIG_LENGTH && f != "meter.factory.rate" {
+        if v.is_finite()
+            && v > MAX_RIG_LENGTH
+            && f != "meter.factory.rate"
+            && f != "meter.crush_force"
+        {
             c.fail(f, v, &format!("must be at most {MAX_RIG_LENGTH}"));
         }
     }

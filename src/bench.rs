@@ -344,13 +344,13 @@ fn scene_runs(cfg: &Config, worlds: usize, tag: &str) -> Vec<(Config, u64, std::
 }
 
 fn scene_outcome(
-    r: &anyhow::Result<crate::run::RunResult>,
+    r: &anyhow::Result<Option<f64>>,
     m: &crate::engine::Meter,
     angles: &mut Vec<f64>,
     failures: &mut Vec<String>,
 ) {
     match r {
-        Ok(r) => angles.extend(r.repose_angle_deg),
+        Ok(a) => angles.extend(*a),
         Err(_) if m.stopped => {}
         Err(e) => failures.push(format!("{e:#}")),
     }
@@ -377,7 +377,11 @@ pub fn bench_scene_gpu(
     let mut world_steps = 0u64;
     let (mut spheres, mut steps, mut time) = (0usize, 0u64, 0.0f64);
     for (r, m) in &out {
-        scene_outcome(r, m, &mut angles, &mut failures);
+        let r = r
+            .as_ref()
+            .map(|r| r.repose_angle_deg)
+            .map_err(|e| anyhow::anyhow!("{e:#}"));
+        scene_outcome(&r, m, &mut angles, &mut failures);
         sphere_steps += m.sphere_steps;
         world_steps += m.steps;
         spheres += m.spheres;
@@ -437,6 +441,28 @@ pub fn bench_scene_cpu(
                         break;
                     };
                     let r = (|| {
+                        if cfg.scene().meter.is_some() {
+                            // A seed meter: its own run over the same metered engine.
+                            let mut rig = crate::scene::meter::build(cfg, *seed)
+                                .map_err(|e| anyhow::anyhow!(e))?;
+                            let mut sim = crate::engine::Metered::new(
+                                crate::engine::CpuSim(rig.take_world()),
+                                sim_time,
+                            );
+                            let r = crate::run::run_meter_on(
+                                cfg,
+                                *seed,
+                                out,
+                                "cpu-reference",
+                                &mut sim,
+                                rig,
+                            )
+                            .map(|_| None);
+                            let mut m = sim.meter;
+                            m.contacts_per_sphere =
+                                crate::engine::contacts_per_sphere(&sim.inner.0);
+                            return Ok::<_, anyhow::Error>((r, m));
+                        }
                         let mut rig =
                             crate::scene::rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!(e))?;
                         let mut sim = crate::engine::Metered::new(
@@ -450,7 +476,8 @@ pub fn bench_scene_cpu(
                             "cpu-reference",
                             &mut sim,
                             rig,
-                        );
+                        )
+                        .map(|r| r.repose_angle_deg);
                         let mut m = sim.meter;
                         m.contacts_per_sphere = crate::engine::contacts_per_sphere(&sim.inner.0);
                         Ok::<_, anyhow::Error>((r, m))

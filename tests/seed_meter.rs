@@ -72,8 +72,8 @@ fn meter_sections_are_refused_with_their_field_value_and_rule() {
             "meter.guard_clearance = 0.002: must be below half the thinnest seed",
         ),
         (
-            &[("cell_width = 0.0065", "cell_width = 0.02")],
-            "meter.cell_width = 0.02: must be below the rim's width",
+            &[("cell_width = 0.0075", "cell_width = 0.03")],
+            "meter.cell_width = 0.03: must be below the rim's width",
         ),
         (
             &[("cells = 12", "cells = 30")],

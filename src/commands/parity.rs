@@ -72,6 +72,12 @@ pub fn parity_pipeline(
     json: bool,
 ) -> CmdResult {
     let cfg = Config::load_or_default(config)?;
+    if cfg.scene().meter.is_some() {
+        return Err(CmdError::BadInput(format!(
+            "{}: a seed-meter scene: its mesh walls have no GPU path yet, so there is no parity to check (the pipeline parity runs a rig config)",
+            cfg.source
+        )));
+    }
     if a.clumps == 0 || a.steps == 0 {
         return Err(CmdError::BadInput(format!(
             "--clumps = {}, --steps = {}: both must be at least 1",

@@ -193,11 +193,11 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
         );
     }
     let [a, b] = m.fill_zone_deg;
-    if !(a.is_finite() && b.is_finite() && -80.0 < a && a < b && b < 80.0) {
+    if !(a.is_finite() && b.is_finite() && -80.0 < a && a < b && b < 40.0) {
         c.fail(
             "meter.fill_zone_deg",
             format!("{:?}", m.fill_zone_deg),
-            "must be [upstream, downstream] with -80 < upstream < downstream < 80: the hopper's throat stands on the top of the wheel",
+            "must be [upstream, downstream] with -80 < upstream < downstream < 40: the hopper's throat stands on the top of the wheel, and the strike-off ramp at its downstream end rises at 45 deg to the rim",
         );
     } else if !(m.release_deg.is_finite() && m.release_deg > b && m.release_deg < a + 360.0) {
         c.fail(

@@ -153,7 +153,7 @@ fn the_shipped_geometry_is_the_generators_output() {
 /// The quick meter end to end (about 30 s): 12 cells counted, passing the release point
 /// one after the other (cell k, then k - 1: the cells' angles grow with k and the wheel
 /// turns them towards larger angles) at the wheel's pitch in time, 60 / (rpm x cells) =
-/// 1/6 s within one host chunk (50 steps); the indices are the shares of the per-cell
+/// 1/6 s within one look of the meter (`run::METER_CHUNK` steps); the indices are the shares of the per-cell
 /// counts and add up to 100 %; the spacing figures are those of the spacings reported.
 #[test]
 fn the_quick_meter_counts_its_cells_in_order() {

@@ -24,7 +24,7 @@
 
 use super::{Progress, RunInvalid, UnfinishedRun, mean_ke, write_mesh_vtk, write_vtk};
 use crate::config::Config;
-use crate::engine::{CHUNK, Sim};
+use crate::engine::Sim;
 use crate::scene::meter::{MeterRig, WheelFrame, cell_angle, cell_holding, meter_of, turned};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -127,10 +127,21 @@ pub struct MeterResult {
     pub warnings: Vec<String>,
 }
 
-/// Chunk ends in a row at which a seed's contact forces exceed `meter.crush_force` before
-/// it counts as crushed (3 chunks: about 3 ms at the meter's time step, against the
-/// half millisecond an impact's peak lasts).
-pub const CRUSH_CHUNKS: u32 = 3;
+/// Steps between the meter's looks at its world: cells, belt, crushed seeds. Shorter than
+/// the engines' [`crate::engine::CHUNK`] (50): a seed wedged at the strike-off goes from
+/// the crush force to 50 m/s in under 3 ms (measured: two runs of 10 ended so when it was
+/// looked at every 50 steps and had to be crushed at 3 looks in a row).
+pub const METER_CHUNK: u32 = 10;
+
+/// Looks in a row at which a seed's contact forces exceed `meter.crush_force` before it
+/// counts as crushed: 5 x 10 steps, about 1.1 ms at the meter's time step, against the
+/// 0.4 ms a 2 m/s impact lasts (whose peak is under 0.5 N: Hertz, seed on seed).
+pub const CRUSH_LOOKS: u32 = 5;
+
+/// A seed this fast (m/s) under contact forces above `meter.crush_force` is crushed at
+/// once: no seed of a working meter moves this fast (the fall from the hopper's top is
+/// under 2 m/s), and a squeezed one accelerates at about 1e5 m/s^2.
+pub const CRUSH_SPEED: f32 = 5.0;
 
 /// What the counting method is, for `result.json`.
 pub const METER_METHOD: &str = "per cell: seeds whose centre of mass is in the cell's pocket (footprint, floor to guard) when its leading edge reaches the release point; cells counted once their whole pass through the fill zone began after the hopper's fill had settled. Spacing: landing places on a belt at meter.belt_height moving at the forward speed; ISO 7256-1 zones 0.5/1.5 x Xref, Xref = v 60 / (rpm cells)";
@@ -250,7 +261,7 @@ pub fn run_meter_on<S: Sim>(
                 phase_times.insert("filling the hopper".to_string(), t);
             }
         }
-        if let Err(e) = sim.advance(CHUNK) {
+        if let Err(e) = sim.advance(METER_CHUNK) {
             // Where in the meter: the fastest seed's place about the wheel.
             let w = sim.world();
             let th = turned(w, wheel, w.time);
@@ -286,20 +297,24 @@ pub fn run_meter_on<S: Sim>(
             }
             next_vtk += vtk_dt;
         }
-        // Crushed seeds out (a squeeze that lasts: above the limit at CRUSH_CHUNKS chunk
-        // ends in a row; an impact's peak lasts a fraction of a millisecond): parked apart
-        // and at rest far from the meter, above the floor, every chunk.
+        // Crushed seeds out (a squeeze that lasts: above the limit at CRUSH_LOOKS looks in
+        // a row, or at once when it already moves at CRUSH_SPEED; an impact's peak lasts a
+        // fraction of a millisecond): parked apart and at rest far from the meter, above
+        // the floor, at every look.
         squeezed.resize(w.bodies.len(), 0);
         for (b, body) in w.bodies.iter().enumerate() {
-            if w.force_scale
+            let pressed = w
+                .force_scale
                 .get(b)
-                .is_some_and(|f| f64::from(*f) > m.crush_force)
-            {
+                .is_some_and(|f| f64::from(*f) > m.crush_force);
+            if pressed {
                 squeezed[b] += 1;
             } else {
                 squeezed[b] = 0;
             }
-            if squeezed[b] >= CRUSH_CHUNKS && !parked.contains(&b) {
+            let crushed =
+                squeezed[b] >= CRUSH_LOOKS || (pressed && body.vel.length() > CRUSH_SPEED);
+            if crushed && !parked.contains(&b) {
                 parked.push(b);
                 crushed_at.push(frame.polar(body.pos.as_dvec3()).0.to_degrees());
             }

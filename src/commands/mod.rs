@@ -330,21 +330,7 @@ pub fn run(
         }
     };
     // A run that did not finish its phases has no angle: exit 1 with its record.
-    let r = match r {
-        Ok(r) => r,
-        Err(e) => {
-            if let Some(u) = e.downcast_ref::<crate::run::RunInvalid>() {
-                if json {
-                    print_json(&u.0)?;
-                }
-                return Err(CmdError::CheckFailed(format!(
-                    "{u}; see {}",
-                    out.join("result.json").display()
-                )));
-            }
-            return Err(CmdError::Other(e));
-        }
-    };
+    let r = r.map_err(|e| run_error(e, json, &out))?;
     if json {
         return print_json(&r);
     }
@@ -389,6 +375,20 @@ pub fn run(
     Ok(())
 }
 
+/// The error of a run: one that did not finish its phases is a failed check (exit 1) with
+/// its record (printed with `json`) in `out`/result.json; anything else is itself.
+fn run_error(e: anyhow::Error, json: bool, out: &Path) -> CmdError {
+    match e.downcast_ref::<crate::run::RunInvalid>() {
+        Some(u) => {
+            if json && let Err(p) = print_json(&u.0) {
+                return p;
+            }
+            CmdError::CheckFailed(format!("{u}; see {}", out.join("result.json").display()))
+        }
+        None => CmdError::Other(e),
+    }
+}
+
 /// `gpudem run` of a seed-meter config: on the CPU reference (mesh walls have no WGSL
 /// path yet: `--backend gpu` is refused, `auto` says so and takes the CPU).
 fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) -> CmdResult {
@@ -406,21 +406,8 @@ fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) 
         }
         crate::backend::BackendChoice::Cpu => {}
     }
-    let r = match crate::run::run_meter(cfg, seed, out, "cpu-reference") {
-        Ok(r) => r,
-        Err(e) => {
-            if let Some(u) = e.downcast_ref::<crate::run::RunInvalid>() {
-                if json {
-                    print_json(&u.0)?;
-                }
-                return Err(CmdError::CheckFailed(format!(
-                    "{u}; see {}",
-                    out.join("result.json").display()
-                )));
-            }
-            return Err(CmdError::Other(e));
-        }
-    };
+    let r = crate::run::run_meter(cfg, seed, out, "cpu-reference")
+        .map_err(|e| run_error(e, json, out))?;
     if json {
         return print_json(&r);
     }

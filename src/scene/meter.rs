@@ -395,9 +395,7 @@ pub fn build(cfg: &Config, seed: u64) -> Result<MeterRig, String> {
 impl MeterRig {
     /// Move the world out (for an engine to step), leaving an empty one in its place.
     pub fn take_world(&mut self) -> World {
-        let w = &self.world;
-        let empty = World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options);
-        std::mem::replace(&mut self.world, empty)
+        self.world.take()
     }
 }
 

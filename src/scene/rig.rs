@@ -305,9 +305,7 @@ impl SeedModel {
 
     /// Move the world out, leaving an empty one with the same settings.
     pub fn take_world(&mut self) -> World {
-        let w = &self.world;
-        let empty = World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options);
-        std::mem::replace(&mut self.world, empty)
+        self.world.take()
     }
 
     /// A factory pouring `count` of these seeds at `rate` per second into `region`,
@@ -532,9 +530,7 @@ impl Rig {
     /// Move the world out (for an engine to step), leaving an empty one with the same
     /// settings in its place.
     pub fn take_world(&mut self) -> World {
-        let w = &self.world;
-        let empty = World::new(w.gravity, w.dt, w.seed_seed, w.seed_wall, w.options);
-        std::mem::replace(&mut self.world, empty)
+        self.world.take()
     }
 }
 

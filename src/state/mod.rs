@@ -392,6 +392,19 @@ pub const WALL_KEY: u32 = 0x8000_0000;
 pub const MESH_KEY: u32 = 0xC000_0000;
 
 impl World {
+    /// Move this world out, leaving an empty one with the same gravity, time step and
+    /// laws in its place (a scene hands its built world to an engine this way).
+    pub fn take(&mut self) -> World {
+        let empty = World::new(
+            self.gravity,
+            self.dt,
+            self.seed_seed,
+            self.seed_wall,
+            self.options,
+        );
+        std::mem::replace(self, empty)
+    }
+
     /// An empty world.
     pub fn new(
         gravity: Vec3,

@@ -43,7 +43,11 @@ fn write(dir: &Path, text: &str) -> PathBuf {
 
 #[test]
 fn meter_sections_are_refused_with_their_field_value_and_rule() {
-    let cases: [(&[(&str, &str)], &str); 9] = [
+    let cases: [(&[(&str, &str)], &str); 10] = [
+        (
+            &[("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, 1.0, -9.81]")],
+            "simulation.gravity = [0.0, 1.0, -9.81]: a seed meter needs gravity along -z",
+        ),
         (
             &[("wheel = \"wheel\"\nhousing", "wheel = \"rotor\"\nhousing")],
             "meter.wheel = \"rotor\": must name a [[geometry.meshes]] entry",

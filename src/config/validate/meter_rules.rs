@@ -8,11 +8,11 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
     let Some(m) = &s.meter else { return };
     let g = s.simulation.gravity;
     let g_len = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-    if !(g_len.is_finite() && g_len > 0.0) {
+    if !(g_len.is_finite() && g_len > 0.0 && g[0] == 0.0 && g[1] == 0.0 && g[2] < 0.0) {
         c.fail(
             "simulation.gravity",
             format!("{g:?}"),
-            "a seed meter needs gravity (it fills its cells and empties them by it)",
+            "a seed meter needs gravity along -z (it fills and empties its cells by it, and its belt is the level z = meter.belt_height)",
         );
     }
     // The wheel: a mesh turning about a horizontal axis at a positive rpm.

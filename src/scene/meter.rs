@@ -76,12 +76,7 @@ impl WheelFrame {
     pub fn of(cfg: &Config) -> Result<WheelFrame, String> {
         let s = cfg.scene();
         let m = meter_of(cfg)?;
-        let spec = s
-            .geometry
-            .meshes
-            .iter()
-            .find(|x| x.name == m.wheel)
-            .ok_or_else(|| format!("meter.wheel {:?}: no such mesh", m.wheel))?;
+        let spec = &s.geometry.meshes[wheel_index(cfg)?];
         let Some(MotionSpec::Rotate { axis, center, .. }) = &spec.motion else {
             return Err(format!(
                 "meter.wheel {:?}: its mesh does not rotate",
@@ -119,6 +114,17 @@ pub fn meter_of(cfg: &Config) -> Result<&Meter, String> {
         .meter
         .as_ref()
         .ok_or_else(|| format!("{}: no [meter] section: not a seed-meter scene", cfg.source))
+}
+
+/// Which of `geometry.meshes` is the meter's wheel.
+fn wheel_index(cfg: &Config) -> Result<usize, String> {
+    let m = meter_of(cfg)?;
+    cfg.scene()
+        .geometry
+        .meshes
+        .iter()
+        .position(|x| x.name == m.wheel)
+        .ok_or_else(|| format!("meter.wheel {:?}: no such mesh", m.wheel))
 }
 
 /// A triangle of the generated geometry, m.
@@ -354,19 +360,8 @@ pub fn build(cfg: &Config, seed: u64) -> Result<MeterRig, String> {
     let frame = WheelFrame::of(cfg)?;
     let mut model = SeedModel::of(cfg)?;
     let mut world = model.take_world();
-    for k in 0..s.geometry.meshes.len() {
-        world.meshes.push(super::rig::mesh_wall(
-            cfg,
-            k,
-            2.0 * model.max_sphere_radius,
-        )?);
-    }
-    let wheel = s
-        .geometry
-        .meshes
-        .iter()
-        .position(|x| x.name == m.wheel)
-        .ok_or_else(|| format!("meter.wheel {:?}: no such mesh", m.wheel))?;
+    world.meshes = super::rig::mesh_walls(cfg, 2.0 * model.max_sphere_radius)?;
+    let wheel = wheel_index(cfg)?;
     let reach = world.meshes[wheel]
         .posed_vertices(0.0)
         .iter()

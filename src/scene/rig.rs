@@ -327,6 +327,13 @@ impl SeedModel {
     }
 }
 
+/// Every mesh wall of `geometry.meshes`, in order, with grid cells of `cell` m.
+pub fn mesh_walls(cfg: &Config, cell: f32) -> Result<Vec<crate::state::MeshWall>, String> {
+    (0..cfg.scene().geometry.meshes.len())
+        .map(|k| mesh_wall(cfg, k, cell))
+        .collect()
+}
+
 /// Build the rig from a config with `seed` for every random choice.
 pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     let s = cfg.scene();
@@ -341,11 +348,9 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     );
     // The scene's meshes before a mesh cylinder: removing the cylinder after the lift then
     // leaves their triangle numbers (their contacts' history keys) as they were.
-    for k in 0..s.geometry.meshes.len() {
-        world
-            .meshes
-            .push(mesh_wall(cfg, k, 2.0 * max_sphere_radius)?);
-    }
+    world
+        .meshes
+        .extend(mesh_walls(cfg, 2.0 * max_sphere_radius)?);
     let cylinder = match &rig.cylinder_mesh {
         None => {
             world.walls.push(Wall::Cylinder {

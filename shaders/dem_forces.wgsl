@@ -15,6 +15,8 @@
 //!include shared/dem.wgsl
 //!include shared/contact.wgsl
 //!include shared/walls.wgsl
+//!include shared/quat.wgsl
+//!include shared/mesh.wgsl
 
 @compute @workgroup_size(64)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -212,6 +214,82 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             force += out.force;
             torque += cross(h.point - ci_pos.xyz, out.force) + out.rolling;
+        }
+    }
+    // Mesh walls (shared/mesh.wgsl), after the walls, as the CPU reference sums them.
+    // Their springs share the spring tables, keyed params.n_spheres + triangle.
+    let n_meshes = worlds[wi].n_meshes;
+    let r2 = si.w * si.w;
+    for (var mk = 0u; mk < n_meshes; mk++) {
+        let hh = worlds[wi].mesh_base + mk * MESH_HEADER;
+        let pose = mesh_pose(hh, t);
+        let local = quat_rotate(quat_conj(pose.rot), si.xyz - pose.pivot - pose.shift) + pose.pivot;
+        let lo = md_v3(hh + 10u);
+        let cell = md_f(hh + 13u);
+        let dims = vec3<u32>(mesh_data[hh + 14u], mesh_data[hh + 15u], mesh_data[hh + 16u]);
+        let hi = lo + vec3<f32>(dims) * cell;
+        if (any(local < lo) || any(local >= hi)) {
+            continue;
+        }
+        let g = min(vec3<u32>(max(floor((local - lo) / cell), vec3<f32>(0.0))), dims - vec3<u32>(1u));
+        let at = mesh_data[hh + 17u] + (g.z * dims.y + g.y) * dims.x + g.x;
+        let first = mesh_data[at];
+        let last = mesh_data[at + 1u];
+        let items = mesh_data[hh + 18u];
+        let tris = mesh_data[hh + 19u];
+        let key0 = params.n_spheres + mesh_data[hh + 20u];
+        for (var it = first; it < last; it++) {
+            let tri = mesh_data[items + it];
+            let rec = tris + tri * TRI_WORDS;
+            let nr = tri_near(rec, local, si.w);
+            if (!nr.near || nr.d2 >= r2) {
+                continue;
+            }
+            if (!feature_is_mine(tris, tri, nr.feature, local, si.w)) {
+                continue;
+            }
+            let dl = local - nr.q;
+            let dist = length(dl);
+            var nl: vec3<f32>;
+            if (dist > 1e-12 * max(si.w, 1e-30)) {
+                nl = dl / dist;
+            } else {
+                // The centre on the surface: the face normal (either side).
+                let a = md_v3(rec);
+                nl = normalize(cross(md_v3(rec + 3u) - a, md_v3(rec + 6u) - a));
+            }
+            let point = quat_rotate(pose.rot, nr.q - pose.pivot) + pose.pivot + pose.shift;
+            let normal = quat_rotate(pose.rot, nl);
+            let wv = mesh_velocity(hh, point, t);
+            walls++;
+            let key = key0 + tri;
+            let vi = ci_vel + cross(ci_w, point - ci_pos.xyz);
+            let inp = ContactIn(
+                normal, si.w - dist, vi - wv, si.w, ci_w, ci_pos.w,
+                length(point - ci_pos.xyz), si.w, -1.0, dt);
+            var hold = vec3<f32>(0.0);
+            var rhold = vec3<f32>(0.0);
+            for (var q = 0u; q < n_old; q++) {
+                if (u32(springs_in[sbase + q].w) == key) {
+                    hold = springs_in[sbase + q].xyz;
+                    if (epsd) {
+                        rhold = springs_in[roll_base + sbase + q].xyz;
+                    }
+                    break;
+                }
+            }
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
+            if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
+                if (n_new < SPRING_CAP) {
+                    springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(key));
+                    if (epsd) {
+                        springs_out[roll_base + sbase + n_new] = vec4<f32>(out.roll_hist, 0.0);
+                    }
+                }
+                n_new++;
+            }
+            force += out.force;
+            torque += cross(point - ci_pos.xyz, out.force) + out.rolling;
         }
     }
     sphere_load[2u * i] = vec4<f32>(force, 0.0);

@@ -17,7 +17,7 @@ use serde::Serialize;
 
 mod mesh;
 mod pour;
-pub use mesh::mesh_cases;
+pub use mesh::{mesh_cases, mesh_cases_on};
 pub use pour::{PourStats, SETTLED_KE_PER_CLUMP, pour, pour_cases};
 
 /// One case.
@@ -102,6 +102,87 @@ fn options(clamp: bool) -> LawOptions {
 
 const R: f64 = 0.002;
 
+/// The engine a case steps its world on: the CPU reference, or the WGSL pipeline on a GPU
+/// adapter (the mesh cases run on both).
+#[derive(Clone, Copy)]
+pub enum Engine<'a> {
+    /// The CPU reference.
+    Cpu,
+    /// The GPU pipeline on this adapter.
+    Gpu(
+        &'a crate::gpu::GpuContext,
+        &'a crate::gpu::dem::DemPipelines,
+    ),
+}
+
+/// A case's world on its engine.
+enum Stepper<'a> {
+    Cpu(World),
+    Gpu(Box<crate::gpu::dem::DemBatch<'a>>),
+}
+
+impl<'a> Stepper<'a> {
+    fn new(engine: Engine<'a>, w: World) -> Stepper<'a> {
+        match engine {
+            Engine::Cpu => Stepper::Cpu(w),
+            Engine::Gpu(ctx, pipes) => {
+                let max_r = crate::gpu::dem::max_radius(&w);
+                let cap = crate::gpu::dem::Capacity {
+                    clumps: w.bodies.len(),
+                    spheres: w.sphere_count(),
+                };
+                let skin = crate::run::SKIN_FRACTION * max_r;
+                Stepper::Gpu(Box::new(
+                    crate::gpu::dem::DemBatch::new(ctx, pipes, vec![w], &[cap], max_r, skin)
+                        .expect("a one-world GPU batch"),
+                ))
+            }
+        }
+    }
+
+    fn world(&mut self) -> &mut World {
+        match self {
+            Stepper::Cpu(w) => w,
+            Stepper::Gpu(b) => &mut b.worlds[0],
+        }
+    }
+
+    /// Advance `n` steps.
+    fn steps(&mut self, n: u32) {
+        match self {
+            Stepper::Cpu(w) => {
+                for _ in 0..n {
+                    w.step().expect("stable");
+                }
+            }
+            Stepper::Gpu(b) => b.advance(n).expect("stable"),
+        }
+    }
+
+    /// Step until the world's time reaches `t`, s (the CPU reference one step at a time,
+    /// the GPU in chunks of up to 100 steps that stop on the first step at or past `t`).
+    fn run_until(&mut self, t: f64) {
+        while self.world().time < t {
+            let n = match self {
+                Stepper::Cpu(_) => 1,
+                Stepper::Gpu(b) => {
+                    let w = &b.worlds[0];
+                    (((t - w.time) / f64::from(w.dt)).floor() as u32).clamp(1, 100)
+                }
+            };
+            self.steps(n);
+        }
+    }
+
+    /// Contacts in the last step.
+    fn contacts(&mut self) -> usize {
+        match self {
+            Stepper::Cpu(w) => w.contacts,
+            Stepper::Gpu(b) => b.read_loads(0).contacts,
+        }
+    }
+}
+
 /// What the plate cases stand on: the analytic plane z = 0, or a mesh (`validate::mesh`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Floor {
@@ -139,6 +220,7 @@ impl Floor {
 /// Sphere on the plate at `v0`, no gravity: rebound / impact speed and contact duration.
 fn plate_impact(e: f64, clamp: bool, v0: f32) -> (f64, f64) {
     impact(
+        Engine::Cpu,
         e,
         clamp,
         v0,
@@ -151,7 +233,15 @@ fn plate_impact(e: f64, clamp: bool, v0: f32) -> (f64, f64) {
 /// A sphere of radius R sent at `v0` along -`away` (unit) onto `floor` at `spot`, no
 /// gravity, from R + 1 um away: the rebound speed along `away` / `v0`, and the contact
 /// duration, s.
-fn impact(e: f64, clamp: bool, v0: f32, floor: Floor, spot: Vec3, away: Vec3) -> (f64, f64) {
+fn impact(
+    engine: Engine<'_>,
+    e: f64,
+    clamp: bool,
+    v0: f32,
+    floor: Floor,
+    spot: Vec3,
+    away: Vec3,
+) -> (f64, f64) {
     let m = mats();
     let tpl = sphere_template(R, m.seed.density, 64);
     let pw = pair(&m.seed, &m.al, e, 0.5, 0.0);
@@ -166,10 +256,11 @@ fn impact(e: f64, clamp: bool, v0: f32, floor: Floor, spot: Vec3, away: Vec3) ->
         -away * v0,
         Vec3::ZERO,
     );
+    let mut s = Stepper::new(engine, w);
     let (mut in_contact, mut steps_in_contact, mut touched) = (false, 0u64, false);
     for _ in 0..100_000 {
-        w.step().expect("stable");
-        in_contact = w.contacts > 0;
+        s.steps(1);
+        in_contact = s.contacts() > 0;
         if in_contact {
             touched = true;
             steps_in_contact += 1;
@@ -179,6 +270,7 @@ fn impact(e: f64, clamp: bool, v0: f32, floor: Floor, spot: Vec3, away: Vec3) ->
         }
     }
     assert!(!in_contact, "contact did not end");
+    let w = s.world();
     (
         f64::from(w.bodies[0].vel.dot(away) / v0),
         steps_in_contact as f64 * f64::from(w.dt),
@@ -346,7 +438,7 @@ pub fn cohesion_case() -> Case {
 }
 
 /// A 5-sphere seed of mean size lying flat on `floor`, settled.
-fn settled_seed_on(mu_s: f64, mu_r: f64, floor: Floor) -> World {
+fn settled_seed_on<'a>(engine: Engine<'a>, mu_s: f64, mu_r: f64, floor: Floor) -> Stepper<'a> {
     let m = mats();
     let tpl = seed_template(5.90e-3, 4.69e-3, 3.26e-3, 5, m.seed.density, 64).expect("template");
     let pw = pair(&m.seed, &m.al, 0.2, mu_s, mu_r);
@@ -379,42 +471,39 @@ fn settled_seed_on(mu_s: f64, mu_r: f64, floor: Floor) -> World {
         Vec3::ZERO,
         Vec3::ZERO,
     );
-    while w.time < 0.05 {
-        w.step().expect("stable");
-    }
-    w
+    let mut s = Stepper::new(engine, w);
+    s.run_until(0.05);
+    s
 }
 
 /// Tilt `w`'s gravity (9.81 m/s^2) by `deg` about y and run it for 0.1 s; returns the
 /// first body's speed along x at 30 ms and that time (the incline cases' start of the
 /// acceleration window).
-fn tilt_and_run(w: &mut World, deg: f64) -> (f64, f64) {
+fn tilt_and_run(s: &mut Stepper<'_>, deg: f64) -> (f64, f64) {
     let (g, a) = (9.81f64, deg.to_radians());
+    let w = s.world();
     w.gravity = Vec3::new((g * a.sin()) as f32, 0.0, (-g * a.cos()) as f32);
     let t0 = w.time;
-    let (mut v1, mut t1) = (0.0, 0.0);
-    while w.time < t0 + 0.1 {
-        w.step().expect("stable");
-        if t1 == 0.0 && w.time >= t0 + 0.03 {
-            v1 = f64::from(w.bodies[0].vel.x);
-            t1 = w.time;
-        }
-    }
+    s.run_until(t0 + 0.03);
+    let w = s.world();
+    let (v1, t1) = (f64::from(w.bodies[0].vel.x), w.time);
+    s.run_until(t0 + 0.1);
     (v1, t1)
 }
 
 /// Case 4: clump on an inclined plate (gravity tilted by the angle), rolling friction off.
 pub fn incline_cases() -> Vec<Case> {
-    incline_cases_on(Floor::Plane, "")
+    incline_cases_on(Engine::Cpu, Floor::Plane, "")
 }
 
 /// [`incline_cases`] on `floor`, the names prefixed with `prefix`.
-fn incline_cases_on(floor: Floor, prefix: &str) -> Vec<Case> {
+fn incline_cases_on(engine: Engine<'_>, floor: Floor, prefix: &str) -> Vec<Case> {
     let mu = 0.55;
     let g = 9.81f64;
     let run = |deg: f64| {
-        let mut w = settled_seed_on(mu, 0.0, floor);
-        let (v1, t1) = tilt_and_run(&mut w, deg);
+        let mut s = settled_seed_on(engine, mu, 0.0, floor);
+        let (v1, t1) = tilt_and_run(&mut s, deg);
+        let w = s.world();
         (
             f64::from(w.bodies[0].vel.x),
             v1,
@@ -448,12 +537,12 @@ fn incline_cases_on(floor: Floor, prefix: &str) -> Vec<Case> {
 /// A sphere of radius R resting on the plate under the rolling law `model` (seed-aluminium
 /// friction 0.55, rolling friction `mu_r`), started at the static Hertz overlap and
 /// settled for 0.01 s.
-fn sphere_on_plate(model: RollingModel, mu_r: f64) -> World {
-    sphere_on(model, mu_r, Floor::Plane)
+fn sphere_on_plate(model: RollingModel, mu_r: f64) -> Stepper<'static> {
+    sphere_on(Engine::Cpu, model, mu_r, Floor::Plane)
 }
 
 /// [`sphere_on_plate`] on `floor`.
-fn sphere_on(model: RollingModel, mu_r: f64, floor: Floor) -> World {
+fn sphere_on<'a>(engine: Engine<'a>, model: RollingModel, mu_r: f64, floor: Floor) -> Stepper<'a> {
     let m = mats();
     let tpl = sphere_template(R, m.seed.density, 64);
     let pw = pair(&m.seed, &m.al, 0.2, 0.55, mu_r);
@@ -485,33 +574,35 @@ fn sphere_on(model: RollingModel, mu_r: f64, floor: Floor) -> World {
         Vec3::ZERO,
         Vec3::ZERO,
     );
-    while w.time < 0.01 {
-        w.step().expect("stable");
-    }
-    w
+    let mut s = Stepper::new(engine, w);
+    s.run_until(0.01);
+    s
 }
 
 /// The angular deceleration (rad/s^2) of a sphere set rolling at 0.1 m/s on the plate
 /// under `model`, measured from 5 to 20 ms after the start.
 fn rolling_deceleration(model: RollingModel, mu_r: f64) -> f64 {
-    rolling_deceleration_on(model, mu_r, Floor::Plane)
+    rolling_deceleration_on(Engine::Cpu, model, mu_r, Floor::Plane)
 }
 
 /// [`rolling_deceleration`] on `floor`.
-fn rolling_deceleration_on(model: RollingModel, mu_r: f64, floor: Floor) -> f64 {
-    let mut w = sphere_on(model, mu_r, floor);
+fn rolling_deceleration_on(
+    engine: Engine<'_>,
+    model: RollingModel,
+    mu_r: f64,
+    floor: Floor,
+) -> f64 {
+    let mut s = sphere_on(engine, model, mu_r, floor);
+    let w = s.world();
     let v0 = 0.1f32;
     w.bodies[0].vel = Vec3::new(v0, 0.0, 0.0);
     w.bodies[0].w_body = w.bodies[0].q.inverse() * Vec3::new(0.0, v0 / R as f32, 0.0);
     let t0 = w.time;
-    let (mut w1, mut t1) = (0.0f64, 0.0f64);
-    while w.time < t0 + 0.02 {
-        w.step().expect("stable");
-        if t1 == 0.0 && w.time >= t0 + 0.005 {
-            w1 = f64::from(w.bodies[0].w_world().y);
-            t1 = w.time;
-        }
-    }
+    s.run_until(t0 + 0.005);
+    let w = s.world();
+    let (w1, t1) = (f64::from(w.bodies[0].w_world().y), w.time);
+    s.run_until(t0 + 0.02);
+    let w = s.world();
     (w1 - f64::from(w.bodies[0].w_world().y)) / (w.time - t1)
 }
 
@@ -540,8 +631,9 @@ pub fn epsd_rolling_cases() -> Vec<Case> {
     // Gravity tilted by `deg`; returns (speed at 30 ms, its time, speed and angular speed
     // at 100 ms, that time, dt).
     let incline = |model: RollingModel, deg: f64| {
-        let mut w = sphere_on_plate(model, mu_r);
-        let (v1, t1) = tilt_and_run(&mut w, deg);
+        let mut s = sphere_on_plate(model, mu_r);
+        let (v1, t1) = tilt_and_run(&mut s, deg);
+        let w = s.world();
         let b = &w.bodies[0];
         (
             v1,

@@ -1,7 +1,9 @@
 //! The analytic cases of `gpudem validate`, one test each (see src/validate.rs for the
 //! closed forms and the reason for every tolerance).
 
-use gpudem::validate::{self, Case};
+mod common;
+
+use gpudem::validate::{self, Case, Engine};
 
 fn check(cases: &[Case]) {
     for c in cases {
@@ -17,6 +19,19 @@ fn check(cases: &[Case]) {
 #[test]
 fn mesh_walls_repeat_the_plate_cases_on_faces_edges_and_corners() {
     check(&validate::mesh_cases());
+}
+
+/// The same mesh cases on the WGSL pipeline (`shaders/shared/mesh.wgsl`), to the same
+/// closed forms and tolerances: a contact counted twice on an edge or a vertex shortens
+/// the impact by 24 %, a lost one lets the sphere through.
+#[test]
+fn mesh_walls_repeat_the_plate_cases_on_the_gpu_pipeline() {
+    let Some(ctx) = common::gpu_or_skip("mesh_walls_repeat_the_plate_cases_on_the_gpu_pipeline")
+    else {
+        return;
+    };
+    let pipes = gpudem::gpu::dem::DemPipelines::new(&ctx).expect("pipelines");
+    check(&validate::mesh_cases_on(Engine::Gpu(&ctx, &pipes)));
 }
 
 #[test]

@@ -67,7 +67,8 @@ struct WorldParams {
     rolling_torsion: u32, // 1: the rolling torque keeps its normal part (EDEM), 0: removed
     rolling_model: u32,  // ROLLING_CDT (0) or ROLLING_EPSD (1)
     tangential_limit: u32, // LIMIT_SPRING_AND_DAMPING (0) or LIMIT_SPRING (1)
-    _pad: array<u32, 2>,
+    mesh_base: u32,      // word offset of its first mesh header in mesh_data
+    n_meshes: u32,       // its mesh walls (see shared/mesh.wgsl)
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
     seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
     seed_wall: vec4<f32>,
@@ -130,6 +131,10 @@ struct Clump {
 // capacity and finished worlds cost nothing
 @group(0) @binding(21) var<storage, read_write> live_spheres: array<u32>;
 @group(0) @binding(22) var<storage, read_write> live_clumps: array<u32>;
+// mesh walls: headers, triangles, holder lists and grids (layout: src/gpu/dem/mesh.rs,
+// read by shared/mesh.wgsl); mesh springs live in the spring tables, keyed
+// params.n_spheres + triangle (the world's numbering)
+@group(0) @binding(23) var<storage, read_write> mesh_data: array<u32>;
 
 const NO_SLOT: u32 = 0xffffffffu;
 

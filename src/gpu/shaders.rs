@@ -26,6 +26,10 @@ const SHARED: &[(&str, &str)] = &[
         "shared/walls.wgsl",
         include_str!("../../shaders/shared/walls.wgsl"),
     ),
+    (
+        "shared/mesh.wgsl",
+        include_str!("../../shaders/shared/mesh.wgsl"),
+    ),
 ];
 
 /// Stage files, by stage name.

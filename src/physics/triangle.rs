@@ -119,7 +119,8 @@ fn snapped(q: Vec3, t: [Vec3; 3], f: Feature) -> Feature {
     f
 }
 
-fn longest_edge(t: [Vec3; 3]) -> f32 {
+/// The longest edge of a triangle, m.
+pub fn longest_edge(t: [Vec3; 3]) -> f32 {
     (t[1] - t[0])
         .length()
         .max((t[2] - t[1]).length())
@@ -153,6 +154,19 @@ impl Topology {
             ));
         }
         t
+    }
+
+    /// The triangles holding the edge from vertex `u` to vertex `v` (either order),
+    /// ascending.
+    pub fn edge_holders(&self, u: u32, v: u32) -> &[u32] {
+        self.edges
+            .get(&(u.min(v), u.max(v)))
+            .map_or(&[], Vec::as_slice)
+    }
+
+    /// The triangles holding vertex `v`, ascending.
+    pub fn vertex_holders(&self, v: u32) -> &[u32] {
+        self.vertices.get(&v).map_or(&[], Vec::as_slice)
     }
 
     /// The largest snap reach of any triangle, m (2 FEATURE_EPS x the longest edge).

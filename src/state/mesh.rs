@@ -106,20 +106,26 @@ impl MeshMotion {
 /// that reaches no farther than `pad` then needs only the cell holding the centre, whose
 /// list is ascending and has no repeats; a longer reach takes the cells of its box.
 #[derive(Debug, Clone)]
-struct TriGrid {
-    lo: Vec3,
-    cell: f32,
-    pad: f32,
-    dims: [u32; 3],
-    /// CSR: triangles of cell k are `items[start[k]..start[k + 1]]`.
-    start: Vec<u32>,
-    items: Vec<u32>,
+pub struct TriGrid {
+    /// Lower corner, m (mesh frame).
+    pub lo: Vec3,
+    /// Cell edge, m.
+    pub cell: f32,
+    /// How far beyond its bounding box a triangle is listed, m (half a cell).
+    pub pad: f32,
+    /// Cells along x, y, z.
+    pub dims: [u32; 3],
+    /// CSR: triangles of cell k are `items[start[k]..start[k + 1]]`, k = (z dims_y + y)
+    /// dims_x + x.
+    pub start: Vec<u32>,
+    /// Triangle indices, ascending within each cell.
+    pub items: Vec<u32>,
 }
 
 impl TriGrid {
     /// The grid of `mesh` with cells of about `cell` m (at most 2^21 cells: a larger mesh
     /// gets larger cells).
-    fn new(mesh: &TriMesh, cell: f32) -> TriGrid {
+    pub fn new(mesh: &TriMesh, cell: f32) -> TriGrid {
         let mut cell = cell.max(1e-9);
         let (lo, dims) = loop {
             let pad = Vec3::splat(0.5 * cell);
@@ -240,6 +246,17 @@ impl MeshWall {
             grid: Arc::new(grid),
             motion,
         }
+    }
+
+    /// The mesh's adjacency (edge and vertex holders).
+    pub fn topology(&self) -> &Topology {
+        &self.topo
+    }
+
+    /// The feature snap's reach of the mesh's longest edge, m: how far beyond a sphere's
+    /// radius a triangle must still be found.
+    pub fn snap_reach(&self) -> f32 {
+        self.snap_reach
     }
 
     /// Triangles.

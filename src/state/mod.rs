@@ -9,7 +9,7 @@ use glam::{Quat, Vec3};
 use serde::Serialize;
 
 pub mod mesh;
-pub use mesh::{MeshMotion, MeshWall};
+pub use mesh::{MeshMotion, MeshWall, TriGrid};
 
 /// One sphere of a clump, in the body (principal) frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

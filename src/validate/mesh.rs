@@ -68,8 +68,23 @@ pub(super) fn cube_below_origin() -> TriMesh {
     from_triangles(&tris)
 }
 
-/// The mesh cases.
+/// The mesh cases on the CPU reference.
 pub fn mesh_cases() -> Vec<Case> {
+    mesh_cases_on(Engine::Cpu)
+}
+
+/// The mesh cases on `engine` (the names say which when it is the GPU pipeline).
+pub fn mesh_cases_on(engine: Engine<'_>) -> Vec<Case> {
+    let mut out = mesh_cases_inner(engine);
+    if let Engine::Gpu(ctx, _) = engine {
+        for c in &mut out {
+            c.name = format!("{} [gpu: {}]", c.name, ctx.describe());
+        }
+    }
+    out
+}
+
+fn mesh_cases_inner(engine: Engine<'_>) -> Vec<Case> {
     let e = 0.346;
     let mut out = Vec::new();
     let s2 = std::f32::consts::FRAC_1_SQRT_2;
@@ -107,7 +122,7 @@ pub fn mesh_cases() -> Vec<Case> {
             Vec3::splat(s3),
         ),
     ] {
-        let (rebound, duration) = impact(e, false, 1.0, floor, spot, away);
+        let (rebound, duration) = impact(engine, e, false, 1.0, floor, spot, away);
         out.push(relative_case(
             &format!("mesh: rebound/impact speed on {what}, e = {e}"),
             rebound,
@@ -125,11 +140,12 @@ pub fn mesh_cases() -> Vec<Case> {
             "ratio (a contact counted twice lasts 24 % less)",
         ));
     }
-    out.extend(incline_cases_on(Floor::MeshPlate, "mesh: "));
+    out.extend(incline_cases_on(engine, Floor::MeshPlate, "mesh: "));
     let mu_r = 0.41;
     out.push(relative_case(
         "mesh: rolling sphere: angular deceleration (5/7) mu_r g / R",
         rolling_deceleration_on(
+            engine,
             RollingModel::ConstantDirectionalTorque,
             mu_r,
             Floor::MeshPlate,

@@ -7,7 +7,7 @@ use super::*;
 /// `BINDINGS[i]` in `shaders/shared/dem.wgsl` (checked by `tests/shaders.rs`); the layout
 /// (a uniform, then [`STORAGE_BUFFERS`] storage buffers) and both bind groups follow it.
 /// `springs_in` / `springs_out` are the two spring tables, swapped between the groups.
-pub const BINDINGS: [&str; 23] = [
+pub const BINDINGS: [&str; 24] = [
     "params",
     "worlds",
     "world_steps",
@@ -31,6 +31,7 @@ pub const BINDINGS: [&str; 23] = [
     "sphere_aux",
     "live_spheres",
     "live_clumps",
+    "mesh_data",
 ];
 
 pub(super) struct Buffers {
@@ -57,6 +58,8 @@ pub(super) struct Buffers {
     pub(super) sphere_aux: wgpu::Buffer,
     pub(super) live_spheres: wgpu::Buffer,
     pub(super) live_clumps: wgpu::Buffer,
+    /// Mesh walls (`gpu::dem::mesh`).
+    pub(super) mesh_data: wgpu::Buffer,
     pub(super) indirect: wgpu::Buffer,
 }
 
@@ -72,6 +75,7 @@ impl Buffers {
         nc: usize,
         ns: usize,
         nb: usize,
+        mesh_words: usize,
     ) -> Result<(Buffers, [wgpu::BindGroup; 2], wgpu::BindGroup), DemError> {
         let limit = ctx
             .limits
@@ -130,6 +134,7 @@ impl Buffers {
             sphere_aux: make("sphere_aux", ns * 16)?,
             live_spheres: make("live_spheres", ns * 4)?,
             live_clumps: make("live_clumps", nc * 4)?,
+            mesh_data: make("mesh_data", mesh_words * 4)?,
             indirect: device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("indirect"),
                 size: 48,
@@ -198,6 +203,7 @@ impl Buffers {
             "sphere_aux" => &self.sphere_aux,
             "live_spheres" => &self.live_spheres,
             "live_clumps" => &self.live_clumps,
+            "mesh_data" => &self.mesh_data,
             _ => unreachable!("{name} is not in BINDINGS"),
         }
     }

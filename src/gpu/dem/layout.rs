@@ -27,7 +27,7 @@ pub const CELL_CAP: u32 = 32;
 pub const STEPS_PER_SUBMIT: u32 = 100;
 /// Storage buffers one stage binds (the pipeline's single bind group: every entry of
 /// `BINDINGS` but the uniform `params`).
-pub const STORAGE_BUFFERS: u32 = 22;
+pub const STORAGE_BUFFERS: u32 = 23;
 /// An invocation of a per-sphere or per-clump stage with no slot (beyond the live lists).
 /// WGSL twin: `NO_SLOT`.
 pub const NO_SLOT: u32 = u32::MAX;
@@ -149,8 +149,10 @@ pub struct WorldParams {
     pub rolling_model: u32,
     /// Coulomb limit: [`LIMIT_SPRING_AND_DAMPING`] or [`LIMIT_SPRING`].
     pub tangential_limit: u32,
-    /// Padding to 16 bytes.
-    pub _pad: [u32; 2],
+    /// Word offset of this world's first mesh header in `mesh_data` (see `gpu::dem::mesh`).
+    pub mesh_base: u32,
+    /// Its mesh walls.
+    pub n_meshes: u32,
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
     /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).

@@ -32,6 +32,7 @@
 
 mod buffers;
 mod layout;
+mod mesh;
 mod pipelines;
 mod probe;
 mod profile;
@@ -185,6 +186,8 @@ pub struct DemBatch<'a> {
     timer: Option<StageTimer>,
     /// Per world, (active, bodies, spheres) as of the last upload of the live slot lists.
     live_key: Vec<(bool, usize, usize)>,
+    /// The mesh walls' table (static part uploaded at creation, headers at each upload).
+    meshes: mesh::MeshTable,
 }
 
 fn grid(ctx: &GpuContext, n: usize) -> (u32, u32) {
@@ -268,7 +271,22 @@ impl<'a> DemBatch<'a> {
                 0
             },
         };
-        let (bufs, bg0, bg1) = Buffers::new(ctx, pipes, &params, worlds.len(), nc, ns, nb)?;
+        let meshes = mesh::MeshTable::new(&worlds, max_radius, ns as u32)
+            .map_err(|message| DemError::World { world: 0, message })?;
+        let (bufs, bg0, bg1) = Buffers::new(
+            ctx,
+            pipes,
+            &params,
+            worlds.len(),
+            nc,
+            ns,
+            nb,
+            meshes.data.len(),
+        )?;
+        if !meshes.data.is_empty() {
+            ctx.queue
+                .write_buffer(&bufs.mesh_data, 0, bytemuck::cast_slice(&meshes.data));
+        }
         let n = worlds.len();
         Ok(DemBatch {
             ctx,
@@ -290,6 +308,7 @@ impl<'a> DemBatch<'a> {
             needs_pose: true,
             timer: None,
             live_key: Vec::new(),
+            meshes,
         })
     }
 

@@ -51,6 +51,10 @@ impl DemBatch<'_> {
                 continue;
             }
             let a = a as usize;
+            if b >= crate::state::MESH_KEY {
+                tables[a].push((self.params.n_spheres + (b - crate::state::MESH_KEY), *v));
+                continue;
+            }
             if b >= crate::state::WALL_KEY {
                 let wk = ((b - crate::state::WALL_KEY) / 8) as usize;
                 let f = ((b - crate::state::WALL_KEY) % 8) as usize;
@@ -294,7 +298,7 @@ impl DemBatch<'_> {
                     .zip(&roll[i * cap..i * cap + n])
                     .map(|(e, r)| {
                         (
-                            e[3] as u32 - slot.sphere_base as u32,
+                            self.spring_partner(wi, e[3]),
                             ContactHistory {
                                 tangential: Vec3::new(e[0], e[1], e[2]),
                                 rolling: Vec3::new(r[0], r[1], r[2]),

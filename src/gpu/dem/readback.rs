@@ -145,9 +145,22 @@ impl DemBatch<'_> {
         out
     }
 
+    /// The partner of a spring-table entry (its w word) as the CPU reference keys it: a
+    /// world-local sphere id, or `MESH_KEY` + triangle (the world's numbering) for a
+    /// mesh spring.
+    pub(super) fn spring_partner(&self, wi: usize, w: f32) -> u32 {
+        let id = w as u32;
+        if id >= self.params.n_spheres {
+            crate::state::MESH_KEY + (id - self.params.n_spheres)
+        } else {
+            id - self.slots[wi].sphere_base as u32
+        }
+    }
+
     /// Contact history of world `wi` keyed like the CPU reference's (`World::history`):
     /// (sphere a, sphere b), a < b, world-local sphere ids; walls as
-    /// (sphere, WALL_KEY + wall * 8 + face). Only non-zero entries. Pairs are read from
+    /// (sphere, WALL_KEY + wall * 8 + face); meshes as (sphere, MESH_KEY + triangle).
+    /// Only non-zero entries. Pairs are read from
     /// sphere a's spring table (sphere b holds the same spring).
     pub fn read_history(&self, wi: usize) -> Vec<((u32, u32), ContactHistory)> {
         let slot = self.slots[wi];
@@ -165,13 +178,16 @@ impl DemBatch<'_> {
                 .iter()
                 .zip(&roll[i * cap..i * cap + n])
             {
-                let j = e[3] as usize - slot.sphere_base;
                 let v = ContactHistory {
                     tangential: Vec3::new(e[0], e[1], e[2]),
                     rolling: Vec3::new(r[0], r[1], r[2]),
                 };
-                if i < j && !v.is_zero() {
-                    out.push(((i as u32, j as u32), v));
+                let key = self.spring_partner(wi, e[3]);
+                if v.is_zero() {
+                    continue;
+                }
+                if key >= crate::state::MESH_KEY || (i as u32) < key {
+                    out.push(((i as u32, key), v));
                 }
             }
             let mut s0 = 0;

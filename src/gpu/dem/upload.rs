@@ -3,14 +3,12 @@
 use super::*;
 use crate::config::{RollingModel, RollingRadius, TangentialLimit};
 
-fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, String> {
-    if let Some(m) = w.meshes.first() {
-        return Err(format!(
-            "mesh wall `{}` ({} triangles): mesh walls run on the CPU reference only so far (--backend cpu)",
-            m.name,
-            m.triangles()
-        ));
-    }
+fn world_params(
+    w: &World,
+    active: bool,
+    slot: &Slot,
+    mesh_base: u32,
+) -> Result<WorldParams, String> {
     let (walls, n_walls) = encode_walls(&w.walls)?;
     let pair = |p: &crate::physics::contact::PairParams| [p.e_star, p.g_star, p.beta, p.mu_s];
     Ok(WorldParams {
@@ -35,7 +33,8 @@ fn world_params(w: &World, active: bool, slot: &Slot) -> Result<WorldParams, Str
             TangentialLimit::SpringAndDamping => LIMIT_SPRING_AND_DAMPING,
             TangentialLimit::Spring => LIMIT_SPRING,
         },
-        _pad: [0; 2],
+        mesh_base,
+        n_meshes: w.meshes.len() as u32,
         seed_seed: pair(&w.seed_seed),
         seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
         seed_wall: pair(&w.seed_wall),
@@ -154,9 +153,20 @@ impl DemBatch<'_> {
             }
             any_changed |= changed;
             wp.push(
-                world_params(w, self.active[wi], slot)
+                world_params(w, self.active[wi], slot, self.meshes.base[wi])
                     .map_err(|message| DemError::World { world: wi, message })?,
             );
+            if !w.meshes.is_empty() {
+                let h = self
+                    .meshes
+                    .headers(wi, &w.meshes)
+                    .map_err(|message| DemError::World { world: wi, message })?;
+                q.write_buffer(
+                    &self.bufs.mesh_data,
+                    u64::from(self.meshes.base[wi]) * 4,
+                    bytemuck::cast_slice(&h),
+                );
+            }
         }
         q.write_buffer(&self.bufs.worlds, 0, bytemuck::cast_slice(&wp));
         q.write_buffer(

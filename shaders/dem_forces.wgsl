@@ -220,9 +220,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Their springs share the spring tables, keyed params.n_spheres + triangle.
     let n_meshes = worlds[wi].n_meshes;
     let r2 = si.w * si.w;
+    let since = f32(world_steps[wi] - 1u) * dt;
     for (var mk = 0u; mk < n_meshes; mk++) {
         let hh = worlds[wi].mesh_base + mk * MESH_HEADER;
-        let pose = mesh_pose(hh, t);
+        let pose = mesh_pose(hh, since);
         let local = quat_rotate(quat_conj(pose.rot), si.xyz - pose.pivot - pose.shift) + pose.pivot;
         let lo = md_v3(hh + 10u);
         let cell = md_f(hh + 13u);
@@ -260,7 +261,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             let point = quat_rotate(pose.rot, nr.q - pose.pivot) + pose.pivot + pose.shift;
             let normal = quat_rotate(pose.rot, nl);
-            let wv = mesh_velocity(hh, point, t);
+            let wv = mesh_velocity(hh, point, since);
             walls++;
             let key = key0 + tri;
             let vi = ci_vel + cross(ci_w, point - ci_pos.xyz);

@@ -366,8 +366,21 @@ pub fn bench_scene_gpu(
 ) -> anyhow::Result<SceneBench> {
     let runs = scene_runs(cfg, worlds, "gpu");
     let t0 = std::time::Instant::now();
-    let (out, prof) =
-        crate::run::run_repose_batch_metered(ctx, pipes, &runs, sim_time, true, &|_, _| {})?;
+    let (out, prof) = if cfg.scene().meter.is_some() {
+        // A seed meter: its own runs (no angle) over the same metered batch.
+        let (out, prof) = crate::run::run_meter_batch_metered(ctx, pipes, &runs, sim_time, true)?;
+        let out: Vec<(anyhow::Result<Option<f64>>, crate::engine::Meter)> =
+            out.into_iter().map(|(r, m)| (r.map(|_| None), m)).collect();
+        (out, prof)
+    } else {
+        let (out, prof) =
+            crate::run::run_repose_batch_metered(ctx, pipes, &runs, sim_time, true, &|_, _| {})?;
+        let out: Vec<(anyhow::Result<Option<f64>>, crate::engine::Meter)> = out
+            .into_iter()
+            .map(|(r, m)| (r.map(|r| r.repose_angle_deg), m))
+            .collect();
+        (out, prof)
+    };
     let wall = t0.elapsed().as_secs_f64();
     if let Some(d) = runs.first().and_then(|r| r.2.parent()) {
         let _ = std::fs::remove_dir_all(d);
@@ -377,10 +390,7 @@ pub fn bench_scene_gpu(
     let mut world_steps = 0u64;
     let (mut spheres, mut steps, mut time) = (0usize, 0u64, 0.0f64);
     for (r, m) in &out {
-        let r = r
-            .as_ref()
-            .map(|r| r.repose_angle_deg)
-            .map_err(|e| anyhow::anyhow!("{e:#}"));
+        let r = r.as_ref().map(|a| *a).map_err(|e| anyhow::anyhow!("{e:#}"));
         scene_outcome(&r, m, &mut angles, &mut failures);
         sphere_steps += m.sphere_steps;
         world_steps += m.steps;

@@ -117,14 +117,14 @@ pub enum Engine<'a> {
 
 /// A case's world on its engine.
 enum Stepper<'a> {
-    Cpu(World),
+    Cpu(Box<World>),
     Gpu(Box<crate::gpu::dem::DemBatch<'a>>),
 }
 
 impl<'a> Stepper<'a> {
     fn new(engine: Engine<'a>, w: World) -> Stepper<'a> {
         match engine {
-            Engine::Cpu => Stepper::Cpu(w),
+            Engine::Cpu => Stepper::Cpu(Box::new(w)),
             Engine::Gpu(ctx, pipes) => {
                 let max_r = crate::gpu::dem::max_radius(&w);
                 let cap = crate::gpu::dem::Capacity {

@@ -10,7 +10,11 @@
 //! catches it (3 mm against 16 mm then). A mesh that does not match the rig's dimensions
 //! is refused.
 
+mod common;
+
+use glam::Vec3;
 use gpudem::config::Config;
+use gpudem::state::MeshMotion;
 use std::path::{Path, PathBuf};
 
 const TINY: &str = concat!(
@@ -21,7 +25,12 @@ const TINY: &str = concat!(
 /// The tiny fixture with `cylinder_mesh` pointing at `stl` (relative to `dir`), written
 /// to `dir`/scene.toml and loaded from there.
 fn with_mesh(dir: &Path, stl: &str, units: &str) -> Result<Config, String> {
-    let text = std::fs::read_to_string(TINY).unwrap();
+    with_mesh_on(TINY, dir, stl, units)
+}
+
+/// [`with_mesh`] on the config at `base`.
+fn with_mesh_on(base: &str, dir: &Path, stl: &str, units: &str) -> Result<Config, String> {
+    let text = std::fs::read_to_string(base).unwrap();
     let text = text.replacen(
         "[rig]\n",
         &format!("[rig]\ncylinder_mesh = {{ file = \"{stl}\", units = \"{units}\" }}\n"),
@@ -35,7 +44,20 @@ fn with_mesh(dir: &Path, stl: &str, units: &str) -> Result<Config, String> {
 /// The fixture's cylinder as an STL of `segments` facets around in `dir`/`name`, its
 /// dimensions times `scale` (the inner radius also times `widen`), binary or ASCII.
 fn tube_file(dir: &Path, name: &str, segments: usize, scale: f64, widen: f64, binary: bool) {
-    let cfg = Config::load(Path::new(TINY)).unwrap();
+    tube_file_of(TINY, dir, name, segments, scale, widen, binary)
+}
+
+/// [`tube_file`] of the cylinder of the config at `base`.
+fn tube_file_of(
+    base: &str,
+    dir: &Path,
+    name: &str,
+    segments: usize,
+    scale: f64,
+    widen: f64,
+    binary: bool,
+) {
+    let cfg = Config::load(Path::new(base)).unwrap();
     let rig = &cfg.scene().rig;
     let tube = gpudem::scene::stl::tube(
         rig.cylinder_inner_diameter / 2.0 * scale * widen,
@@ -152,31 +174,36 @@ fn a_cylinder_mesh_that_is_not_the_rigs_cylinder_or_not_a_mesh_is_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// The GPU pipeline has no mesh contact yet: `run --backend gpu` on a mesh scene is an
-/// error that says so and names the way out, not a run without the mesh.
+/// `run --backend gpu` on the mesh-cylinder scene runs it end to end on the GPU pipeline
+/// (until issue 16 it was refused): a valid result, with an angle, from the GPU.
 #[test]
-fn the_gpu_pipeline_refuses_a_mesh_scene_and_names_the_cpu_reference() {
-    #[path = "common/mod.rs"]
-    mod common;
-    if common::gpu_or_skip("mesh scene on the GPU").is_none() {
+fn run_on_the_gpu_pipeline_takes_a_mesh_scene_end_to_end() {
+    if common::gpu_or_skip("run_on_the_gpu_pipeline_takes_a_mesh_scene_end_to_end").is_none() {
         return;
     }
     let dir = tmp("gpu");
     tube_file(&dir, "tube.stl", 48, 1.0, 1.0, true);
     with_mesh(&dir, "tube.stl", "m").unwrap();
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_gpudem"))
-        .args(["run", "--backend", "gpu", "--out"])
+        .args(["run", "--backend", "gpu", "--json", "--out"])
         .arg(dir.join("out"))
         .arg(dir.join("scene.toml"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("result JSON");
+    assert_eq!(r["valid"], true, "{r}");
     assert!(
-        err.contains("mesh wall `cylinder`") && err.contains("--backend cpu"),
-        "{err}"
+        r["repose_angle_deg"].as_f64().is_some_and(|a| a > 5.0),
+        "{r}"
     );
-    assert!(!dir.join("out/result.json").exists());
+    assert!(
+        r["adapter"]
+            .as_str()
+            .is_some_and(|a| !a.contains("cpu-reference")),
+        "{r}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -229,5 +256,103 @@ fn vtk_snapshots_show_the_mesh_where_its_motion_put_it() {
     assert!(tops.len() >= 2, "{tops:?}");
     assert!((tops[0] - h).abs() < 1e-6, "before the lift: {tops:?}");
     assert!(*tops.last().unwrap() > h + 1e-3, "lifted: {tops:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The mesh cylinder on the WGSL pipeline against the CPU reference (`parity::dem_on`:
+/// one step from a loaded state with its mesh springs carried over, then a trajectory):
+/// a pour of 20 seeds against the 96-facet bore, with the mesh at rest, lifting at
+/// 0.05 m/s and turning about its axis at 3 rad/s (the wall's velocity at each contact
+/// enters the law; a pose or velocity on the GPU that differs from the CPU's fails the
+/// load or state checks). Sweeps 4 seeds per motion.
+#[test]
+fn the_gpu_pipeline_matches_the_cpu_reference_on_a_fixed_lifting_and_turning_mesh() {
+    let Some(ctx) = common::gpu_or_skip(
+        "the_gpu_pipeline_matches_the_cpu_reference_on_a_fixed_lifting_and_turning_mesh",
+    ) else {
+        return;
+    };
+    let pipes = gpudem::gpu::dem::DemPipelines::new(&ctx).expect("pipelines");
+    let dir = tmp("parity");
+    let quick = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/ginseng_repose_quick.toml"
+    );
+    tube_file_of(quick, &dir, "tube.stl", 96, 1.0, 1.0, true);
+    let cfg = with_mesh_on(quick, &dir, "tube.stl", "m").unwrap();
+    let mut failed = Vec::new();
+    let mut mesh_springs = 0usize;
+    for (name, motion) in [
+        ("fixed", MeshMotion::Fixed),
+        (
+            "lifting",
+            MeshMotion::Translate {
+                velocity: Vec3::new(0.0, 0.0, 0.05),
+                start: 0.0,
+                stop: f64::INFINITY,
+            },
+        ),
+        (
+            "turning",
+            MeshMotion::Rotate {
+                axis: Vec3::Z,
+                center: Vec3::ZERO,
+                omega: 3.0,
+                start: 0.0,
+                stop: f64::INFINITY,
+            },
+        ),
+    ] {
+        for seed in 1..=4 {
+            let mut w = gpudem::parity::pour_state(&cfg, 20, seed).unwrap();
+            assert_eq!(w.meshes.len(), 1, "the rig's cylinder is a mesh");
+            w.meshes[0].motion = motion;
+            // The pour slumped for 5000 steps (0.11 s) under gravity tilted 25 deg towards
+            // +x, so that the bed leans on the bore (lasting mesh contacts), its springs
+            // then cleared so that both engines start the trajectory alike.
+            let g = w.gravity;
+            w.gravity = Vec3::new(4.15, 0.0, -8.89);
+            for _ in 0..5000 {
+                w.step().unwrap();
+            }
+            w.history.clear();
+            w.gravity = Vec3::new(4.15, 0.0, g.z);
+            // The warm-up leaves springs on the mesh for the one-step check to carry.
+            let mut warm = w.clone();
+            for _ in 0..600 {
+                warm.step().unwrap();
+            }
+            mesh_springs += warm
+                .history
+                .iter()
+                .filter(|(k, v)| k.1 >= gpudem::state::MESH_KEY && !v.is_zero())
+                .count();
+            let opt = gpudem::parity::DemParityOptions {
+                clumps: 20,
+                warmup: 600,
+                steps: 300,
+                seed,
+            };
+            let r = gpudem::parity::dem_on(&ctx, &pipes, w, &opt).expect("parity runs");
+            if !r.pass {
+                for c in &r.checks {
+                    eprintln!(
+                        "{name} seed {seed}: {} {}: max_abs {:.3e} tol {:.3e}",
+                        if c.pass { "ok" } else { "FAIL" },
+                        c.quantity,
+                        c.max_abs,
+                        c.tolerance
+                    );
+                }
+                failed.push(format!("{name} seed {seed}"));
+            }
+        }
+    }
+    eprintln!("mesh springs after the warm-ups: {mesh_springs}");
+    assert!(
+        mesh_springs > 0,
+        "no seed touched the mesh in the warm-ups: the check compared nothing of it"
+    );
+    assert!(failed.is_empty(), "parity failed for {failed:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -33,11 +33,17 @@ struct MeshPose {
     shift: vec3<f32>,  // m
 }
 
-// The pose of the mesh of header `h` at time `t` (MeshMotion::pose): a placed point p is
-// at rot (p - pivot) + pivot + shift.
-fn mesh_pose(h: u32, t: f32) -> MeshPose {
+// The time of the mesh of header `h` in its motion, `since` s after the upload: (t0 +
+// since) - start, from the host's t0 - start (header word 8), s.
+fn mesh_elapsed(h: u32, since: f32) -> f32 {
+    return md_f(h + 8u) + since;
+}
+
+// The pose of the mesh of header `h`, `since` s after the upload (MeshMotion::pose): a
+// placed point p is at rot (p - pivot) + pivot + shift.
+fn mesh_pose(h: u32, since: f32) -> MeshPose {
     let kind = mesh_data[h];
-    let moving = max(min(t, md_f(h + 9u)) - md_f(h + 8u), 0.0);
+    let moving = clamp(mesh_elapsed(h, since), 0.0, md_f(h + 9u));
     if (kind == MESH_TRANSLATE) {
         return MeshPose(vec4<f32>(0.0, 0.0, 0.0, 1.0), vec3<f32>(0.0), md_v3(h + 1u) * moving);
     }
@@ -49,10 +55,12 @@ fn mesh_pose(h: u32, t: f32) -> MeshPose {
     return MeshPose(vec4<f32>(0.0, 0.0, 0.0, 1.0), vec3<f32>(0.0), vec3<f32>(0.0));
 }
 
-// The wall's velocity at world point p at time t (MeshMotion::velocity_at), m/s.
-fn mesh_velocity(h: u32, p: vec3<f32>, t: f32) -> vec3<f32> {
+// The wall's velocity at world point p, `since` s after the upload
+// (MeshMotion::velocity_at), m/s.
+fn mesh_velocity(h: u32, p: vec3<f32>, since: f32) -> vec3<f32> {
     let kind = mesh_data[h];
-    if (t < md_f(h + 8u) || t >= md_f(h + 9u)) {
+    let e = mesh_elapsed(h, since);
+    if (e < 0.0 || e >= md_f(h + 9u)) {
         return vec3<f32>(0.0);
     }
     if (kind == MESH_TRANSLATE) {

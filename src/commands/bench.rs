@@ -142,26 +142,6 @@ pub fn bench_scene(
             .unwrap_or(1)
     });
     let mut results = Vec::new();
-    // Mesh walls (a seed meter among them) have no GPU path yet.
-    let mut backend = backend;
-    if crate::calibrate::runner::has_meshes(&cfg) {
-        match backend {
-            BenchBackend::Gpu => {
-                return Err(CmdError::BadInput(format!(
-                    "--backend gpu: {} has mesh walls, which run on the CPU reference only so far (--backend cpu)",
-                    scene.display()
-                )));
-            }
-            BenchBackend::Both => {
-                eprintln!(
-                    "gpudem: {} has mesh walls: the CPU reference only (no GPU path yet)",
-                    scene.display()
-                );
-                backend = BenchBackend::Cpu;
-            }
-            BenchBackend::Cpu => {}
-        }
-    }
     if backend != BenchBackend::Cpu {
         let ctx = GpuContext::new(adapter)?;
         let pipes =

@@ -389,25 +389,26 @@ fn run_error(e: anyhow::Error, json: bool, out: &Path) -> CmdError {
     }
 }
 
-/// `gpudem run` of a seed-meter config: on the CPU reference (mesh walls have no WGSL
-/// path yet: `--backend gpu` is refused, `auto` says so and takes the CPU).
+/// `gpudem run` of a seed-meter config, on the engine `sim` selects (the GPU pipeline as a
+/// batch of one world, or the CPU reference).
 fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) -> CmdResult {
-    match sim.backend {
-        crate::backend::BackendChoice::Gpu => {
-            return Err(CmdError::BadInput(format!(
-                "{}: --backend gpu: a seed meter's walls are meshes, which run on the CPU reference only so far (--backend cpu)",
-                cfg.source
-            )));
+    let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
+    let r = match &backend {
+        crate::backend::Backend::Gpu(ctx) => {
+            let pipes =
+                crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?;
+            let runs = [(cfg.clone(), seed, out.to_path_buf())];
+            crate::run::run_meter_batch_metered(ctx, &pipes, &runs, None, false)?
+                .0
+                .pop()
+                .expect("one run")
+                .0
         }
-        crate::backend::BackendChoice::Auto => {
-            eprintln!(
-                "gpudem: a seed meter runs on the CPU reference (its mesh walls have no GPU path yet)"
-            );
+        crate::backend::Backend::Cpu { .. } => {
+            crate::run::run_meter(cfg, seed, out, "cpu-reference")
         }
-        crate::backend::BackendChoice::Cpu => {}
-    }
-    let r = crate::run::run_meter(cfg, seed, out, "cpu-reference")
-        .map_err(|e| run_error(e, json, out))?;
+    };
+    let r = r.map_err(|e| run_error(e, json, out))?;
     if json {
         return print_json(&r);
     }

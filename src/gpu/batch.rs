@@ -11,7 +11,8 @@ use crate::state::{SimError, World};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
 enum Msg {
-    Advance(usize, Box<World>),
+    /// Run i's world, and the steps it asks for.
+    Advance(usize, Box<World>, u32),
     Leave(usize),
 }
 
@@ -32,15 +33,18 @@ impl Sim for BatchedSim {
             .expect("the world is back between chunks")
     }
 
+    /// Every run of a batch must ask for the same chunk (the driver advances all worlds
+    /// together): [`CHUNK`] steps for the lifting cylinder, the meter's own chunk for a
+    /// seed meter. A run that asks for another gets an error.
     fn advance(&mut self, steps: u32) -> Result<(), SimError> {
-        assert_eq!(
-            steps, CHUNK,
-            "batched runs advance in chunks of CHUNK steps"
-        );
         let w = self.world.take().expect("world present");
         let lost = || SimError::Engine("the GPU batch driver stopped".into());
         // Keep a copy only if the driver is gone (then nothing else can be done anyway).
-        if self.tx.send(Msg::Advance(self.index, Box::new(w))).is_err() {
+        if self
+            .tx
+            .send(Msg::Advance(self.index, Box::new(w), steps))
+            .is_err()
+        {
             return Err(lost());
         }
         match self.rx.recv() {
@@ -144,12 +148,12 @@ pub fn run_batch<'f, R: Send>(
             })
             .collect();
         let mut live = vec![true; k];
-        let mut pending: Vec<Option<World>> = (0..k).map(|_| None).collect();
+        let mut pending: Vec<Option<(World, u32)>> = (0..k).map(|_| None).collect();
         'driver: loop {
             // Wait until every live run has asked for the next chunk or left.
             while (0..k).any(|i| live[i] && pending[i].is_none()) {
                 match rx.recv() {
-                    Ok(Msg::Advance(i, w)) => pending[i] = Some(*w),
+                    Ok(Msg::Advance(i, w, n)) => pending[i] = Some((*w, n)),
                     Ok(Msg::Leave(i)) => live[i] = false,
                     Err(_) => break 'driver,
                 }
@@ -157,13 +161,26 @@ pub fn run_batch<'f, R: Send>(
             if !live.iter().any(|l| *l) {
                 break;
             }
+            // The chunk: what the runs asked for (the same for all, or an error to all).
+            let asked: Vec<u32> = pending.iter().flatten().map(|p| p.1).collect();
+            let chunk = asked.first().copied().unwrap_or(CHUNK);
+            let mixed = asked.iter().any(|n| *n != chunk);
             for i in 0..k {
                 batch.active[i] = live[i];
-                if let Some(w) = pending[i].take() {
+                if let Some((w, _)) = pending[i].take() {
                     batch.worlds[i] = w;
                 }
             }
-            let res = batch.advance(CHUNK);
+            let res = if mixed {
+                Err(DemError::World {
+                    world: 0,
+                    message: format!(
+                        "the runs of one batch asked for chunks of {asked:?} steps: a batch advances all its worlds together (one scene kind per batch)"
+                    ),
+                })
+            } else {
+                batch.advance(chunk)
+            };
             let mut bad: Vec<(usize, SimError)> = std::mem::take(&mut batch.failed);
             let global_err = match res {
                 Ok(()) | Err(DemError::Unstable { .. }) => None,

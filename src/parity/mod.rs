@@ -301,7 +301,17 @@ pub fn dem(
     cfg: &Config,
     opt: &DemParityOptions,
 ) -> Result<ParityReport, String> {
-    let w0 = pour_state(cfg, opt.clumps, opt.seed)?;
+    dem_on(ctx, pipes, pour_state(cfg, opt.clumps, opt.seed)?, opt)
+}
+
+/// [`dem`] from a given initial state `w0` (for example a [`pour_state`] whose mesh walls
+/// a test has set in motion); `opt.clumps` and `opt.seed` only name it in the report.
+pub fn dem_on(
+    ctx: &GpuContext,
+    pipes: &DemPipelines,
+    w0: World,
+    opt: &DemParityOptions,
+) -> Result<ParityReport, String> {
     let max_r = crate::gpu::dem::max_radius(&w0);
     let min_d = 2.0
         * w0.templates

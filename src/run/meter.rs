@@ -513,6 +513,42 @@ pub fn run_meter(
     run_meter_on(cfg, seed, out, adapter_note, &mut sim, rig)
 }
 
+/// Seed-meter runs `(config, factory seed, output folder)` as one GPU batch, each
+/// [`crate::engine::Metered`] (cut at `stop_at` s simulated when given), with the batch's
+/// cost profile.
+#[allow(clippy::type_complexity)]
+pub fn run_meter_batch_metered(
+    ctx: &crate::gpu::GpuContext,
+    pipes: &crate::gpu::dem::DemPipelines,
+    runs: &[(Config, u64, std::path::PathBuf)],
+    stop_at: Option<f64>,
+    time_stages: bool,
+) -> anyhow::Result<(
+    Vec<(anyhow::Result<MeterResult>, crate::engine::Meter)>,
+    crate::gpu::dem::BatchProfile,
+)> {
+    let adapter = ctx.describe();
+    let mut jobs = Vec::new();
+    for (i, (cfg, seed, out)) in runs.iter().enumerate() {
+        let mut rig =
+            crate::scene::meter::build(cfg, *seed).map_err(|e| anyhow::anyhow!("run {i}: {e}"))?;
+        let seeds = rig.factory.total as usize;
+        let adapter = adapter.clone();
+        jobs.push(super::SceneJob {
+            seeds,
+            spheres: seeds * rig.factory.spheres_per_seed as usize,
+            max_radius: rig.max_sphere_radius,
+            max_time: cfg.scene().simulation.max_time,
+            world: rig.take_world(),
+            body: Box::new(move |sim: &mut dyn Sim| {
+                let mut sim = sim;
+                run_meter_on(cfg, *seed, out, &adapter, &mut sim, rig)
+            }),
+        });
+    }
+    super::run_scene_batch(ctx, pipes, jobs, stop_at, time_stages)
+}
+
 /// The meter seen along the wheel's axis (a PNG at `path`): the walls' outlines (every
 /// triangle seen edge-on: rim, pockets, guard, throat, hopper), the seeds' spheres, those
 /// in a cell in green, the others in brown.

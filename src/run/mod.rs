@@ -19,7 +19,8 @@ mod meter;
 mod phases;
 
 pub use meter::{
-    CountedCell, METER_METHOD, MeterResult, cell_indices, run_meter, run_meter_on, spacing_figures,
+    CountedCell, METER_METHOD, MeterResult, cell_indices, run_meter, run_meter_batch_metered,
+    run_meter_on, spacing_figures,
 };
 pub use phases::run_repose_on;
 
@@ -402,36 +403,94 @@ pub fn run_repose_batch_metered(
     time_stages: bool,
     done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
 ) -> anyhow::Result<(Vec<MeteredRun>, crate::gpu::dem::BatchProfile)> {
-    use crate::gpu::batch::{BatchedSim, Job, run_batch};
-    use crate::gpu::dem::Capacity;
     let adapter = ctx.describe();
-    let mut jobs: Vec<Job<'_, MeteredRun>> = Vec::new();
-    let mut max_radius = 0.0f32;
-    let mut total_time = 0.0f64;
+    let mut jobs = Vec::new();
     for (i, (cfg, seed, out)) in runs.iter().enumerate() {
         let mut rig = rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!("run {i}: {e}"))?;
-        max_radius = max_radius.max(rig.max_sphere_radius);
-        total_time += cfg.scene().simulation.max_time;
-        let capacity = Capacity {
-            clumps: rig.factory.total as usize,
-            spheres: rig.factory.total as usize * rig.factory.spheres_per_seed as usize,
-        };
+        let seeds = rig.factory.total as usize;
+        let spheres = seeds * rig.factory.spheres_per_seed as usize;
+        let radius = rig.max_sphere_radius;
         let world = rig.take_world();
         let adapter = adapter.clone();
-        jobs.push(Job {
+        jobs.push(SceneJob {
             world,
-            capacity,
-            body: Box::new(move |sim: &mut BatchedSim| {
-                let mut m = Metered::new(sim, stop_at);
-                let r = run_repose_on(cfg, *seed, out, &adapter, &mut m, rig);
+            seeds,
+            spheres,
+            max_radius: radius,
+            max_time: cfg.scene().simulation.max_time,
+            body: Box::new(move |sim: &mut dyn Sim| {
+                let mut sim = sim;
+                let r = run_repose_on(cfg, *seed, out, &adapter, &mut sim, rig);
                 done(i, &r);
-                if i == 0 {
-                    m.meter.contacts_per_sphere = contacts_per_sphere(m.inner.world());
-                }
-                (r, m.meter)
+                r
             }),
         });
     }
+    run_scene_batch(ctx, pipes, jobs, stop_at, time_stages)
+}
+
+/// The host logic of one [`SceneJob`] over its engine.
+pub type SceneBody<'f, R> = Box<dyn FnOnce(&mut dyn Sim) -> anyhow::Result<R> + Send + 'f>;
+
+/// One run of [`run_scene_batch`]: its initial world, the slots it needs (seeds and
+/// their spheres, all the factory will insert), its largest sphere (m), its time limit
+/// (s) and its host logic over the engine.
+pub struct SceneJob<'f, R> {
+    /// The initial world.
+    pub world: World,
+    /// Clump slots to reserve.
+    pub seeds: usize,
+    /// Sphere slots to reserve.
+    pub spheres: usize,
+    /// Largest sphere radius it will ever hold, m.
+    pub max_radius: f32,
+    /// Its `simulation.max_time`, s (for the progress message).
+    pub max_time: f64,
+    /// The run itself.
+    pub body: SceneBody<'f, R>,
+}
+
+/// Any scene's runs as one GPU batch, each [`Metered`] (cut at `stop_at` s simulated
+/// when given; the first run's contacts per sphere counted at its end), with a progress
+/// spinner, and the batch's cost profile.
+#[allow(clippy::type_complexity)]
+pub fn run_scene_batch<R: Send>(
+    ctx: &crate::gpu::GpuContext,
+    pipes: &crate::gpu::dem::DemPipelines,
+    jobs: Vec<SceneJob<'_, R>>,
+    stop_at: Option<f64>,
+    time_stages: bool,
+) -> anyhow::Result<(
+    Vec<(anyhow::Result<R>, Meter)>,
+    crate::gpu::dem::BatchProfile,
+)> {
+    use crate::gpu::batch::{BatchedSim, Job, run_batch};
+    use crate::gpu::dem::Capacity;
+    let n = jobs.len();
+    let max_radius = jobs.iter().map(|j| j.max_radius).fold(0.0f32, f32::max);
+    let total_time: f64 = jobs.iter().map(|j| j.max_time).sum();
+    let jobs: Vec<Job<'_, (anyhow::Result<R>, Meter)>> = jobs
+        .into_iter()
+        .enumerate()
+        .map(|(i, j)| {
+            let body = j.body;
+            Job {
+                world: j.world,
+                capacity: Capacity {
+                    clumps: j.seeds,
+                    spheres: j.spheres,
+                },
+                body: Box::new(move |sim: &mut BatchedSim| {
+                    let mut m = Metered::new(sim, stop_at);
+                    let r = body(&mut m);
+                    if i == 0 {
+                        m.meter.contacts_per_sphere = contacts_per_sphere(m.inner.world());
+                    }
+                    (r, m.meter)
+                }) as Box<dyn FnOnce(&mut BatchedSim) -> _ + Send>,
+            }
+        })
+        .collect();
     let bar = std::io::stderr().is_terminal().then(|| {
         let b = indicatif::ProgressBar::new_spinner();
         b.set_style(
@@ -440,7 +499,6 @@ pub fn run_repose_batch_metered(
         );
         b
     });
-    let n = runs.len();
     let progress = |live: usize, steps: u64| {
         if let Some(b) = &bar {
             b.set_message(format!(

@@ -16,8 +16,11 @@
 //!   the sphere can reach (half a cell >= the largest radius plus the snap reach).
 //!
 //! Header words: 0 motion kind ([`MESH_FIXED`], [`MESH_TRANSLATE`], [`MESH_ROTATE`]);
-//! 1-3 velocity (m/s) or unit axis; 4-6 centre of rotation (m); 7 omega (rad/s); 8 start,
-//! 9 stop (s; [`NEVER`] for none); 10-12 grid lower corner (m), 13 grid cell (m); 14-16
+//! 1-3 velocity (m/s) or unit axis; 4-6 centre of rotation (m); 7 omega (rad/s); 8 the
+//! time in motion at the upload's world time t0, t0 - start (s, negative before the
+//! start; computed in f64 as the CPU reference's pose is, so that a pose long after t = 0
+//! keeps the CPU's digits), 9 the motion's span stop - start (s; [`NEVER`] for none);
+//! 10-12 grid lower corner (m), 13 grid cell (m); 14-16
 //! grid dims; 17 offset of the grid's `start`, 18 of its `items`, 19 of the triangles;
 //! 20 the mesh's first triangle in its world's numbering (meshes in order, as the CPU
 //! reference's history keys); 21 triangles; 22-23 unused.
@@ -36,6 +39,14 @@ pub const MESH_FIXED: u32 = 0;
 pub const MESH_TRANSLATE: u32 = 1;
 /// See [`MESH_FIXED`].
 pub const MESH_ROTATE: u32 = 2;
+/// The shader's codes of where on a triangle a closest point lies (host:
+/// [`crate::physics::triangle::Feature`]): the face; edge k as `FEAT_EDGE + k`; corner k
+/// as `FEAT_VERTEX + k`. WGSL twins: `FEAT_FACE`, `FEAT_EDGE`, `FEAT_VERTEX`.
+pub const FEAT_FACE: u32 = 0;
+/// See [`FEAT_FACE`].
+pub const FEAT_EDGE: u32 = 1;
+/// See [`FEAT_FACE`].
+pub const FEAT_VERTEX: u32 = 4;
 /// Mesh spring keys are `n_spheres + triangle` (world numbering) stored as f32 in the
 /// spring tables, exact below 2^24.
 pub const MESH_KEY_LIMIT: u64 = 1 << 24;
@@ -66,10 +77,6 @@ pub(super) struct MeshTable {
 
 fn f(x: f32) -> u32 {
     x.to_bits()
-}
-
-fn time(t: f64) -> f32 {
-    if t.is_finite() { t as f32 } else { NEVER }
 }
 
 /// The half width of a GPU grid cell a sphere of radius up to `max_radius` needs on a
@@ -138,8 +145,8 @@ impl MeshTable {
             }
             self.data[rec + 9] = f(FEATURE_EPS * l);
             self.data[rec + 10] = f(2.0 * FEATURE_EPS * l);
-            for i in 0..3 {
-                self.data[rec + 11 + i] = tri[i];
+            for (i, v) in tri.iter().enumerate() {
+                self.data[rec + 11 + i] = *v;
             }
             for e in 0..3 {
                 let others: Vec<u32> = topo
@@ -152,9 +159,9 @@ impl MeshTable {
                 self.data[rec + 15 + 2 * e] = others.len() as u32;
                 self.data.extend(others);
             }
-            for v in 0..3 {
+            for (v, &id) in tri.iter().enumerate() {
                 let others: Vec<u32> = topo
-                    .vertex_holders(tri[v])
+                    .vertex_holders(id)
                     .iter()
                     .copied()
                     .filter(|o| *o != k as u32)
@@ -187,9 +194,14 @@ impl MeshTable {
         })
     }
 
-    /// The headers of world `wi` for its meshes' current motions (`meshes` must be the
-    /// ones the table was made from, in order).
-    pub(super) fn headers(&self, wi: usize, meshes: &[MeshWall]) -> Result<Vec<u32>, String> {
+    /// The headers of world `wi` for its meshes' current motions at world time `t0`, s
+    /// (`meshes` must be the ones the table was made from, in order).
+    pub(super) fn headers(
+        &self,
+        wi: usize,
+        meshes: &[MeshWall],
+        t0: f64,
+    ) -> Result<Vec<u32>, String> {
         let places = &self.places[wi];
         if meshes.len() != places.len()
             || meshes
@@ -206,8 +218,20 @@ impl MeshTable {
         let mut out = Vec::with_capacity(places.len() * MESH_HEADER_WORDS);
         for (m, p) in meshes.iter().zip(places) {
             let mut h = [0u32; MESH_HEADER_WORDS];
-            let (kind, v, c, omega, start, stop) = match m.motion {
-                MeshMotion::Fixed => (MESH_FIXED, [0.0; 3], [0.0; 3], 0.0, NEVER, NEVER),
+            // (t0 - start, stop - start) of a motion from `start` to `stop`.
+            let times = |start: f64, stop: f64| -> (f32, f32) {
+                if !start.is_finite() {
+                    return (-NEVER, NEVER);
+                }
+                let span = stop - start;
+                let since = t0 - start;
+                (
+                    since.clamp(-f64::from(NEVER), f64::from(NEVER)) as f32,
+                    if span.is_finite() { span as f32 } else { NEVER },
+                )
+            };
+            let (kind, v, c, omega, (since, span)) = match m.motion {
+                MeshMotion::Fixed => (MESH_FIXED, [0.0; 3], [0.0; 3], 0.0, (-NEVER, NEVER)),
                 MeshMotion::Translate {
                     velocity,
                     start,
@@ -217,8 +241,7 @@ impl MeshTable {
                     velocity.to_array(),
                     [0.0; 3],
                     0.0,
-                    time(start),
-                    time(stop),
+                    times(start, stop),
                 ),
                 MeshMotion::Rotate {
                     axis,
@@ -231,8 +254,7 @@ impl MeshTable {
                     axis.to_array(),
                     center.to_array(),
                     omega,
-                    time(start),
-                    time(stop),
+                    times(start, stop),
                 ),
             };
             h[0] = kind;
@@ -243,8 +265,8 @@ impl MeshTable {
                 h[14 + d] = p.dims[d];
             }
             h[7] = f(omega);
-            h[8] = f(start);
-            h[9] = f(stop);
+            h[8] = f(since);
+            h[9] = f(span);
             h[13] = f(p.cell);
             h[17] = p.start;
             h[18] = p.items;

@@ -42,6 +42,10 @@ mod upload;
 
 pub use buffers::BINDINGS;
 pub use layout::*;
+pub use mesh::{
+    FEAT_EDGE, FEAT_FACE, FEAT_VERTEX, MESH_FIXED, MESH_HEADER_WORDS, MESH_ROTATE, MESH_TRANSLATE,
+    TRI_WORDS,
+};
 pub use pipelines::{DemPipelines, STEP_STAGES};
 
 use super::context::GpuContext;

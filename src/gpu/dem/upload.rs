@@ -156,10 +156,11 @@ impl DemBatch<'_> {
                 world_params(w, self.active[wi], slot, self.meshes.base[wi])
                     .map_err(|message| DemError::World { world: wi, message })?,
             );
-            if !w.meshes.is_empty() {
+            // A masked world may be a placeholder without its meshes (`run_batch`).
+            if self.active[wi] && !w.meshes.is_empty() {
                 let h = self
                     .meshes
-                    .headers(wi, &w.meshes)
+                    .headers(wi, &w.meshes, w.time)
                     .map_err(|message| DemError::World { world: wi, message })?;
                 q.write_buffer(
                     &self.bufs.mesh_data,

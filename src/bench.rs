@@ -368,7 +368,8 @@ pub fn bench_scene_gpu(
     let t0 = std::time::Instant::now();
     let (out, prof) = if cfg.scene().meter.is_some() {
         // A seed meter: its own runs (no angle) over the same metered batch.
-        let (out, prof) = crate::run::run_meter_batch_metered(ctx, pipes, &runs, sim_time, true)?;
+        let (out, prof) =
+            crate::run::run_meter_batch_metered(ctx, pipes, &runs, sim_time, true, &|_, _| {})?;
         let out: Vec<(anyhow::Result<Option<f64>>, crate::engine::Meter)> =
             out.into_iter().map(|(r, m)| (r.map(|_| None), m)).collect();
         (out, prof)

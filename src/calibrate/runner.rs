@@ -329,8 +329,8 @@ pub(crate) fn checked(r: &crate::run::RunResult) -> anyhow::Result<Outcome> {
     })
 }
 
-/// Whether a config's scene has mesh walls (a seed meter among them): those run on the
-/// CPU reference only so far.
+/// Whether a config's scene has mesh walls (a seed meter among them): the Slurm GPU
+/// worker has no path for those yet.
 pub fn has_meshes(cfg: &Config) -> bool {
     let s = cfg.scene();
     s.meter.is_some() || !s.geometry.meshes.is_empty() || s.rig.cylinder_mesh.is_some()
@@ -371,22 +371,50 @@ fn run_stage_gpu(
             );
             let t = std::time::Instant::now();
             let record_err: Mutex<Option<String>> = Mutex::new(None);
-            let results = crate::run::run_repose_batch(gpu.ctx, gpu.pipes, &runs, &|i, res| {
+            let record = |i: usize, res: &anyhow::Result<Outcome>| {
                 let (job, seed) = chunk[i];
-                let res = res
-                    .as_ref()
-                    .map_err(|e| anyhow::anyhow!("{e}"))
-                    .and_then(checked);
-                let rec = RunRecord::of(stage, job, seed, &res, t.elapsed().as_secs_f64());
+                let rec = RunRecord::of(stage, job, seed, res, t.elapsed().as_secs_f64());
                 if let Err(e) = store.append(&rec) {
                     *record_err.lock().expect("lock") = Some(format!("cannot record a run: {e}"));
                 }
-            })?;
+            };
+            let results: Vec<anyhow::Result<Outcome>> =
+                if runs.iter().any(|r| r.0.scene().meter.is_some()) {
+                    crate::run::run_meter_batch_metered(
+                        gpu.ctx,
+                        gpu.pipes,
+                        &runs,
+                        None,
+                        false,
+                        &|i, res| {
+                            let res = res
+                                .as_ref()
+                                .map(meter_outcome)
+                                .map_err(|e| anyhow::anyhow!("{e}"));
+                            record(i, &res);
+                        },
+                    )?
+                    .0
+                    .into_iter()
+                    .map(|(r, _)| r.map(|r| meter_outcome(&r)))
+                    .collect()
+                } else {
+                    crate::run::run_repose_batch(gpu.ctx, gpu.pipes, &runs, &|i, res| {
+                        let res = res
+                            .as_ref()
+                            .map_err(|e| anyhow::anyhow!("{e}"))
+                            .and_then(checked);
+                        record(i, &res);
+                    })?
+                    .into_iter()
+                    .map(|r| r.and_then(|r| checked(&r)))
+                    .collect()
+                };
             if let Some(e) = record_err.into_inner().expect("lock") {
                 anyhow::bail!("{e}");
             }
             for ((job, seed), r) in chunk.iter().zip(results) {
-                if let Err(e) = r.and_then(|r| checked(&r)) {
+                if let Err(e) = r {
                     if attempt == 1 {
                         anyhow::bail!("run {stage} #{} failed twice: seed {seed}: {e}", job.index);
                     }
@@ -405,7 +433,11 @@ fn run_stage_gpu(
 /// Spheres a run's scene holds at most (seeds x spheres per seed).
 fn spheres_of(cfg: &Config) -> usize {
     let s = cfg.scene();
-    (s.rig.factory.count as usize * s.effects.shape.spheres_per_seed as usize).max(1)
+    let seeds = match &s.meter {
+        Some(m) => m.factory.count,
+        None => s.rig.factory.count,
+    };
+    (seeds as usize * s.effects.shape.spheres_per_seed as usize).max(1)
 }
 
 /// Consecutive batches of `jobs` (index ranges) whose runs' spheres, each from the run's
@@ -447,15 +479,11 @@ pub(crate) fn run_stage(
         jobs.len(),
         jobs.len() - todo.len()
     );
-    // Scenes with mesh walls have no GPU path yet: their runs take the CPU threads.
-    let meshes = has_meshes(base) || todo.iter().any(|j| j.cfg.as_ref().is_some_and(has_meshes));
     match (&opt.executor, opt.gpu) {
         (Executor::Slurm(ex), _) => {
             super::slurm::run_stage(base, stage, &todo, store, &opt.out, ex)?
         }
-        (Executor::Local, Some(gpu)) if !meshes => {
-            run_stage_gpu(base, stage, &todo, store, opt, gpu)?
-        }
+        (Executor::Local, Some(gpu)) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
         (Executor::Local, _) => run_stage_cpu(base, stage, &todo, store, opt)?,
     }
     Ok(jobs

@@ -778,7 +778,7 @@ pub(crate) fn run_stage(
                 .any(|j| j.cfg.as_ref().is_some_and(super::runner::has_meshes)))
     {
         anyhow::bail!(
-            "stage {stage}: the scene has mesh walls (a seed meter, a mesh cylinder or [[geometry.meshes]]), which run on the CPU reference only so far: run CPU tasks (leave out --slurm-gpus-per-task)"
+            "stage {stage}: the scene has mesh walls (a seed meter, a mesh cylinder or [[geometry.meshes]]), which the Slurm GPU worker does not take yet (run locally with --backend gpu, or run CPU tasks: leave out --slurm-gpus-per-task)"
         );
     }
     let out = std::path::absolute(out)

@@ -159,20 +159,10 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
         .unwrap_or_else(|| PathBuf::from("out/doe_run"));
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
     let meter = cfg.scene().meter.is_some();
-    let mut sim = super::SimOptions {
+    let sim = super::SimOptions {
         backend: a.backend,
         adapter: a.adapter.clone(),
     };
-    // Mesh walls have no GPU path yet: such a scene runs on the CPU reference.
-    if crate::calibrate::runner::has_meshes(&cfg) {
-        if a.backend == crate::backend::BackendChoice::Gpu {
-            return Err(CmdError::BadInput(format!(
-                "--backend gpu: {} has mesh walls, which run on the CPU reference only so far (--backend cpu)",
-                a.scene.display()
-            )));
-        }
-        sim.backend = crate::backend::BackendChoice::Cpu;
-    }
     let (slurm, backend, _) = a.exec.options().engines(&sim)?;
     let pipes = super::pipelines_for(&backend)?;
     let gpu = super::gpu_engine(&backend, &pipes);

@@ -398,7 +398,7 @@ fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) 
             let pipes =
                 crate::gpu::dem::DemPipelines::new(ctx).map_err(|e| CmdError::Other(e.into()))?;
             let runs = [(cfg.clone(), seed, out.to_path_buf())];
-            crate::run::run_meter_batch_metered(ctx, &pipes, &runs, None, false)?
+            crate::run::run_meter_batch_metered(ctx, &pipes, &runs, None, false, &|_, _| {})?
                 .0
                 .pop()
                 .expect("one run")

@@ -74,7 +74,7 @@ pub fn parity_pipeline(
     let cfg = Config::load_or_default(config)?;
     if cfg.scene().meter.is_some() {
         return Err(CmdError::BadInput(format!(
-            "{}: a seed-meter scene: its mesh walls have no GPU path yet, so there is no parity to check (the pipeline parity runs a rig config)",
+            "{}: a seed-meter scene: the pipeline parity pours seeds into a rig's cylinder, not a meter (the mesh walls' parity, fixed, lifting and turning, is tests/mesh_cylinder.rs; give a rig config, with rig.cylinder_mesh for a mesh)",
             cfg.source
         )));
     }

@@ -514,8 +514,8 @@ pub fn run_meter(
 }
 
 /// Seed-meter runs `(config, factory seed, output folder)` as one GPU batch, each
-/// [`crate::engine::Metered`] (cut at `stop_at` s simulated when given), with the batch's
-/// cost profile.
+/// [`crate::engine::Metered`] (cut at `stop_at` s simulated when given; `done(i, result)`
+/// called as run i ends), with the batch's cost profile.
 #[allow(clippy::type_complexity)]
 pub fn run_meter_batch_metered(
     ctx: &crate::gpu::GpuContext,
@@ -523,6 +523,7 @@ pub fn run_meter_batch_metered(
     runs: &[(Config, u64, std::path::PathBuf)],
     stop_at: Option<f64>,
     time_stages: bool,
+    done: &(dyn Fn(usize, &anyhow::Result<MeterResult>) + Sync),
 ) -> anyhow::Result<(
     Vec<(anyhow::Result<MeterResult>, crate::engine::Meter)>,
     crate::gpu::dem::BatchProfile,
@@ -542,7 +543,9 @@ pub fn run_meter_batch_metered(
             world: rig.take_world(),
             body: Box::new(move |sim: &mut dyn Sim| {
                 let mut sim = sim;
-                run_meter_on(cfg, *seed, out, &adapter, &mut sim, rig)
+                let r = run_meter_on(cfg, *seed, out, &adapter, &mut sim, rig);
+                done(i, &r);
+                r
             }),
         });
     }

@@ -303,8 +303,8 @@ pub struct World {
     pub bodies: Vec<Body>,
     /// Walls.
     pub walls: Vec<Wall>,
-    /// Mesh walls (the CPU reference only, for now: the GPU pipeline refuses a world that
-    /// has any).
+    /// Mesh walls (both engines: `physics::triangle` on the CPU reference,
+    /// `shaders/shared/mesh.wgsl` on the GPU pipeline).
     pub meshes: Vec<MeshWall>,
     /// Gravity, m/s^2.
     pub gravity: Vec3,

@@ -148,27 +148,13 @@ impl MeshTable {
             for (i, v) in tri.iter().enumerate() {
                 self.data[rec + 11 + i] = *v;
             }
+            // The other holders of each edge (words 14-19), then of each corner (20-25).
             for e in 0..3 {
-                let others: Vec<u32> = topo
-                    .edge_holders(tri[e], tri[(e + 1) % 3])
-                    .iter()
-                    .copied()
-                    .filter(|o| *o != k as u32)
-                    .collect();
-                self.data[rec + 14 + 2 * e] = self.data.len() as u32;
-                self.data[rec + 15 + 2 * e] = others.len() as u32;
-                self.data.extend(others);
+                let holders = topo.edge_holders(tri[e], tri[(e + 1) % 3]);
+                self.push_holders(rec + 14 + 2 * e, holders, k as u32);
             }
             for (v, &id) in tri.iter().enumerate() {
-                let others: Vec<u32> = topo
-                    .vertex_holders(id)
-                    .iter()
-                    .copied()
-                    .filter(|o| *o != k as u32)
-                    .collect();
-                self.data[rec + 20 + 2 * v] = self.data.len() as u32;
-                self.data[rec + 21 + 2 * v] = others.len() as u32;
-                self.data.extend(others);
+                self.push_holders(rec + 20 + 2 * v, topo.vertex_holders(id), k as u32);
             }
         }
         let start = self.data.len() as u32;
@@ -192,6 +178,15 @@ impl MeshTable {
             first_triangle: first,
             triangles: n as u32,
         })
+    }
+
+    /// Append the triangles of `holders` other than `own`, and write their (offset,
+    /// count) at `at`.
+    fn push_holders(&mut self, at: usize, holders: &[u32], own: u32) {
+        let first = self.data.len();
+        self.data.extend(holders.iter().filter(|o| **o != own));
+        self.data[at] = first as u32;
+        self.data[at + 1] = (self.data.len() - first) as u32;
     }
 
     /// The headers of world `wi` for its meshes' current motions at world time `t0`, s

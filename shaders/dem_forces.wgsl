@@ -239,6 +239,10 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let items = mesh_data[hh + 18u];
         let tris = mesh_data[hh + 19u];
         let key0 = params.n_spheres + mesh_data[hh + 20u];
+        // The seed against this mesh's material.
+        let mpair = vec4<f32>(md_f(hh + 22u), md_f(hh + 23u), md_f(hh + 24u), md_f(hh + 25u));
+        let mu_r_m = md_f(hh + 26u);
+        let coh_m = md_f(hh + 27u);
         for (var it = first; it < last; it++) {
             let tri = mesh_data[items + it];
             let rec = tris + tri * TRI_WORDS;
@@ -279,7 +283,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     break;
                 }
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
+            let out = hertz_mindlin(inp, mpair, mu_r_m, coh_m, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
             if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
                 if (n_new < SPRING_CAP) {
                     springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(key));

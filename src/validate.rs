@@ -192,6 +192,12 @@ enum Floor {
     MeshPlate,
     /// A triangulated cube below z = 0 and y = 0 (and x = 0), for edge and corner impacts.
     MeshBox,
+    /// [`Floor::MeshPlate`] of a material of its own: the world's seed-wall pair but the
+    /// static friction `mu_s` (restitution 0.2, no rolling friction).
+    MeshPlateOf {
+        /// Its static friction coefficient.
+        mu_s: f64,
+    },
 }
 
 impl Floor {
@@ -213,6 +219,17 @@ impl Floor {
                 crate::state::MeshMotion::Fixed,
                 0.01,
             )),
+            Floor::MeshPlateOf { mu_s } => {
+                let m = mats();
+                let mut plate = crate::state::MeshWall::new(
+                    "plate",
+                    mesh::plate(),
+                    crate::state::MeshMotion::Fixed,
+                    0.01,
+                );
+                plate.pair = Some(pair(&m.seed, &m.al, 0.2, mu_s, 0.0));
+                w.meshes.push(plate);
+            }
         }
     }
 }

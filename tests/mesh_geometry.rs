@@ -35,6 +35,59 @@ fn square(dir: &Path, name: &str) {
     std::fs::write(dir.join(name), gpudem::scene::stl::write(&tris, true)).unwrap();
 }
 
+/// A wall material of its own, and the seed's coefficients against it.
+const STEEL: &str =
+    "[materials.steel]\ndensity = 7850.0\npoisson_ratio = 0.3\nshear_modulus = 7.9e10\n";
+const SEED_STEEL: &str = "[interactions.seed_steel]\nrestitution = 0.4\nstatic_friction = 0.35\nrolling_friction = 0.2\n";
+
+/// A mesh of another material than the rig's aluminium gets the seed's pair against
+/// it (moduli from `[materials.NAME]`, coefficients from `[interactions.seed_NAME]`); an
+/// aluminium mesh keeps the world's seed-wall pair.
+#[test]
+fn a_mesh_of_its_own_material_gets_the_seeds_pair_against_it() {
+    let dir = tmp("material");
+    square(&dir, "sq.stl");
+    let mesh = |name: &str, material: &str| {
+        format!(
+            "[[geometry.meshes]]\nname = \"{name}\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"{material}\"\n"
+        )
+    };
+    let cfg = scene(
+        &dir,
+        &(mesh("a", "aluminium") + &mesh("b", "steel") + STEEL + SEED_STEEL),
+    )
+    .unwrap();
+    let s = cfg.scene();
+    let (steel, c) = s.wall_material("steel").expect("steel");
+    assert_eq!(steel.density, 7850.0);
+    assert_eq!(c.static_friction, 0.35);
+    let want = gpudem::physics::contact::PairParams::new(
+        &s.materials.seed,
+        steel,
+        c,
+        s.effects.rolling_friction.enabled,
+    );
+    let al = gpudem::scene::rig::mesh_wall(&cfg, 0, 0.01).unwrap();
+    let st = gpudem::scene::rig::mesh_wall(&cfg, 1, 0.01).unwrap();
+    assert_eq!(al.pair, None, "aluminium is the world's seed-wall pair");
+    assert_eq!(st.pair, Some(want));
+    // Steel is stiffer than aluminium (E 205 GPa against 67.5), the seed the softer side.
+    let rig = gpudem::scene::rig::build(&cfg, 1).unwrap();
+    assert!(want.e_star > rig.world.seed_wall.e_star);
+    assert_eq!(want.mu_s, 0.35);
+    // A changed pair is a changed scene: the config's identity covers it.
+    let other = scene(
+        &dir,
+        &(mesh("a", "aluminium")
+            + &mesh("b", "steel")
+            + STEEL
+            + &SEED_STEEL.replace("0.35", "0.36")),
+    )
+    .unwrap();
+    assert_ne!(cfg.hash_hex(), other.hash_hex());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn mesh_specs_are_refused_with_their_field_value_and_rule() {
     let dir = tmp("refused");
@@ -47,7 +100,31 @@ fn mesh_specs_are_refused_with_their_field_value_and_rule() {
         (mesh("scale = 0.0"), "geometry.meshes[0].scale = 0"),
         (
             mesh("").replace("\"aluminium\"", "\"steel\""),
-            "geometry.meshes[0].material = steel: must be \"aluminium\"",
+            "geometry.meshes[0].material = steel: must be \"aluminium\" or a material of the config ([materials.steel]",
+        ),
+        (
+            mesh("").replace("\"aluminium\"", "\"steel\"") + STEEL,
+            "geometry.meshes[0].material = steel: needs the seed's coefficients against it: [interactions.seed_steel]",
+        ),
+        (
+            mesh("") + STEEL,
+            "materials.steel = steel: is the material of no mesh",
+        ),
+        (
+            mesh("") + SEED_STEEL,
+            "interactions.seed_steel = seed_steel: must be seed_NAME for a [materials.NAME]",
+        ),
+        (
+            mesh("").replace("\"aluminium\"", "\"steel\"")
+                + &STEEL.replace("0.3", "0.7")
+                + SEED_STEEL,
+            "materials.steel.poisson_ratio = 0.7",
+        ),
+        (
+            mesh("").replace("\"aluminium\"", "\"steel\"")
+                + STEEL
+                + &SEED_STEEL.replace("0.35", "-0.35"),
+            "interactions.seed_steel.static_friction = -0.35",
         ),
         (
             mesh("") + &mesh(""),

@@ -8,7 +8,7 @@
 // triangle holding that edge or vertex finds its closest point there, taken once, by the
 // lowest-numbered holder within the radius.
 
-const MESH_HEADER: u32 = 24u;  // words per mesh header (host: MESH_HEADER_WORDS)
+const MESH_HEADER: u32 = 32u;  // words per mesh header (host: MESH_HEADER_WORDS)
 const TRI_WORDS: u32 = 26u;    // words per triangle record (host: TRI_WORDS)
 const MESH_FIXED: u32 = 0u;
 const MESH_TRANSLATE: u32 = 1u;

@@ -81,8 +81,9 @@ pub struct MeshSpec {
     pub file: String,
     /// Unit of its coordinates: "m" or "mm".
     pub units: MeshUnits,
-    /// Its material: `aluminium` (the only wall material so far; the seed-wall
-    /// coefficients are `interactions.seed_aluminium`).
+    /// Its material: `aluminium` (the seed's coefficients against it are
+    /// `interactions.seed_aluminium`) or the name of a `[materials.NAME]` with
+    /// `[interactions.seed_NAME]`.
     pub material: String,
     /// Scale factor after the units (default 1).
     #[serde(default = "one", skip_serializing_if = "is_one")]
@@ -198,14 +199,18 @@ impl Material {
     }
 }
 
-/// The two materials of the rig.
+/// The materials: the seeds, the rig's aluminium, and any other wall materials by name
+/// (`[materials.NAME]`, for mesh walls: `geometry.meshes[k].material = "NAME"`, with the
+/// seed's coefficients against it in `[interactions.seed_NAME]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Materials {
     /// The seeds.
     pub seed: Material,
     /// The plate and the cylinder.
     pub aluminium: Material,
+    /// Other wall materials by name (each must be some mesh's material).
+    #[serde(flatten)]
+    pub walls: std::collections::BTreeMap<String, Material>,
 }
 
 /// Contact coefficients of one material pair.
@@ -220,14 +225,32 @@ pub struct PairCoefficients {
     pub rolling_friction: f64,
 }
 
-/// The pairs of the rig.
+/// The pairs: seed-seed, seed-aluminium, and the seed against each other wall material
+/// (`[interactions.seed_NAME]` for `[materials.NAME]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Interactions {
     /// Seed against seed.
     pub seed_seed: PairCoefficients,
     /// Seed against the aluminium plate or cylinder.
     pub seed_aluminium: PairCoefficients,
+    /// Seed against the other wall materials, keyed `seed_NAME`.
+    #[serde(flatten)]
+    pub walls: std::collections::BTreeMap<String, PairCoefficients>,
+}
+
+impl SceneFile {
+    /// The material a mesh wall names and the seed's coefficients against it (aluminium:
+    /// `interactions.seed_aluminium`; another `NAME`: `materials.NAME` and
+    /// `interactions.seed_NAME`), or None where the config lacks either.
+    pub fn wall_material(&self, name: &str) -> Option<(&Material, &PairCoefficients)> {
+        if name == "aluminium" {
+            return Some((&self.materials.aluminium, &self.interactions.seed_aluminium));
+        }
+        Some((
+            self.materials.walls.get(name)?,
+            self.interactions.walls.get(&format!("seed_{name}"))?,
+        ))
+    }
 }
 
 /// A truncated normal distribution of one dimension, m.

@@ -110,27 +110,28 @@ impl World {
                 tscale[bj] += (cp - body_j.pos).length() * fl + rl;
             }
             // Walls, then mesh walls, each contact as (history key, unit normal towards
-            // the sphere, overlap, contact point, wall velocity there).
+            // the sphere, overlap, contact point, wall velocity there, material pair).
             surface_hits.clear();
             for (wk, wall) in self.walls.iter().enumerate() {
                 wall_hits.clear();
                 wall_contacts(wall, pi, ri, t, &mut wall_hits);
                 for &(nrm, overlap, cp, wv, face) in wall_hits.iter() {
                     let key = WALL_KEY + (wk as u32) * 8 + face;
-                    surface_hits.push((key, nrm, overlap, cp, wv));
+                    surface_hits.push((key, nrm, overlap, cp, wv, &self.seed_wall));
                 }
             }
             let mut first_triangle = 0u32;
             for mesh in &self.meshes {
                 mesh_hits.clear();
                 mesh.contacts(pi, ri, t_f64, &mut mesh_scratch, &mut mesh_hits);
+                let pair = mesh.pair.as_ref().unwrap_or(&self.seed_wall);
                 for &(hit, wv) in mesh_hits.iter() {
                     let key = MESH_KEY + first_triangle + hit.triangle;
-                    surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv));
+                    surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv, pair));
                 }
                 first_triangle += mesh.triangles() as u32;
             }
-            for &(key, nrm, overlap, cp, wv) in surface_hits.iter() {
+            for &(key, nrm, overlap, cp, wv, pair) in surface_hits.iter() {
                 contacts += 1;
                 let vi = body_i.vel + wi.cross(cp - body_i.pos);
                 let k = (i as u32, key);
@@ -148,7 +149,7 @@ impl World {
                         radius2: f32::INFINITY,
                         dt: self.dt,
                     },
-                    &self.seed_wall,
+                    pair,
                     &self.options,
                     &mut hist,
                 );

@@ -204,7 +204,19 @@ pub fn mesh_wall(cfg: &Config, k: usize, cell: f32) -> Result<crate::state::Mesh
             stop: stop.unwrap_or(f64::INFINITY),
         },
     };
-    Ok(crate::state::MeshWall::new(&spec.name, mesh, motion, cell))
+    let mut wall = crate::state::MeshWall::new(&spec.name, mesh, motion, cell);
+    // Aluminium is the world's seed-wall pair; another material has its own.
+    if spec.material != "aluminium" {
+        let s = cfg.scene();
+        let (m, c) = s.wall_material(&spec.material).ok_or_else(|| {
+            format!(
+                "geometry.meshes[{k}] ({}): material {:?} has no [materials.{1}] or [interactions.seed_{1}]",
+                spec.name, spec.material
+            )
+        })?;
+        wall.pair = Some(seed_against(s, m, c));
+    }
+    Ok(wall)
 }
 
 /// The seeds of a scene and the world they fall into, before any rig: the templates'
@@ -404,6 +416,27 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
     })
 }
 
+/// The seed's contact parameters against wall material `wall` with coefficients `c`,
+/// with the effects switched on (rolling friction; cohesion where it reaches the walls).
+fn seed_against(
+    s: &crate::config::SceneFile,
+    wall: &crate::config::Material,
+    c: &crate::config::PairCoefficients,
+) -> PairParams {
+    let coh = &s.effects.cohesion;
+    PairParams::new(
+        &s.materials.seed,
+        wall,
+        c,
+        s.effects.rolling_friction.enabled,
+    )
+    .with_cohesion(if coh.enabled && coh.walls {
+        coh.energy_density
+    } else {
+        0.0
+    })
+}
+
 /// The seed-seed and seed-wall contact parameters and the law's options, from the
 /// materials, interactions and the effects switched on (rolling friction, cohesion).
 fn contact_laws(s: &crate::config::SceneFile) -> (PairParams, PairParams, LawOptions) {
@@ -412,17 +445,7 @@ fn contact_laws(s: &crate::config::SceneFile) -> (PairParams, PairParams, LawOpt
     let coh = &s.effects.cohesion;
     let pp = PairParams::new(&m.seed, &m.seed, &s.interactions.seed_seed, rolling)
         .with_cohesion(if coh.enabled { coh.energy_density } else { 0.0 });
-    let pw = PairParams::new(
-        &m.seed,
-        &m.aluminium,
-        &s.interactions.seed_aluminium,
-        rolling,
-    )
-    .with_cohesion(if coh.enabled && coh.walls {
-        coh.energy_density
-    } else {
-        0.0
-    });
+    let pw = seed_against(s, &m.aluminium, &s.interactions.seed_aluminium);
     let opt = LawOptions {
         rolling_model: s.effects.rolling_friction.model,
         rolling_radius: s.effects.rolling_friction.radius,

@@ -231,10 +231,14 @@ pub struct MeshWall {
     snap_reach: f32,
     /// Its motion.
     pub motion: MeshMotion,
+    /// The seed's contact parameters against it; None: the world's seed-wall pair (the
+    /// rig's aluminium).
+    pub pair: Option<crate::physics::contact::PairParams>,
 }
 
 impl MeshWall {
-    /// A mesh wall; the grid's cells are `cell` m (about the largest sphere's diameter).
+    /// A mesh wall of the world's seed-wall material; the grid's cells are `cell` m (about
+    /// the largest sphere's diameter).
     pub fn new(name: &str, mesh: TriMesh, motion: MeshMotion, cell: f32) -> MeshWall {
         let grid = TriGrid::new(&mesh, cell);
         let topo = Topology::of(&mesh);
@@ -245,6 +249,7 @@ impl MeshWall {
             mesh: Arc::new(mesh),
             grid: Arc::new(grid),
             motion,
+            pair: None,
         }
     }
 

@@ -141,6 +141,19 @@ fn mesh_cases_inner(engine: Engine<'_>) -> Vec<Case> {
         ));
     }
     out.extend(incline_cases_on(engine, Floor::MeshPlate, "mesh: "));
+    // A mesh of its own material: the seed slides by the mesh's friction (0.3), not the
+    // world's seed-wall pair (0.55, under which it would slide at 2.17 m/s^2).
+    let (g, a, mu) = (9.81f64, 40f64.to_radians(), 0.3);
+    let mut s = settled_seed_on(engine, 0.55, 0.0, Floor::MeshPlateOf { mu_s: mu });
+    let (v1, t1) = tilt_and_run(&mut s, 40.0);
+    let w = s.world();
+    out.push(relative_case(
+        "mesh of its own material (mu_s 0.3; the world's pair 0.55): incline 40 deg slides at g (sin a - mu cos a)",
+        (f64::from(w.bodies[0].vel.x) - v1) / (w.time - t1),
+        g * (a.sin() - mu * a.cos()),
+        0.01,
+        "m/s^2",
+    ));
     let mu_r = 0.41;
     out.push(relative_case(
         "mesh: rolling sphere: angular deceleration (5/7) mu_r g / R",

@@ -67,6 +67,33 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
         "interactions.seed_aluminium",
         &s.interactions.seed_aluminium,
     );
+    // Other wall materials: each named by a mesh (a material no mesh uses is a typo or a
+    // leftover), each pair `seed_NAME` for a material of the config.
+    for (name, m) in &s.materials.walls {
+        let path = format!("materials.{name}");
+        c.material(&path, m);
+        if !s.geometry.meshes.iter().any(|g| &g.material == name) {
+            c.fail(
+                &path,
+                name,
+                "is the material of no mesh (geometry.meshes[k].material): the rig's walls are aluminium",
+            );
+        }
+    }
+    for (key, p) in &s.interactions.walls {
+        let path = format!("interactions.{key}");
+        c.pair(&path, p);
+        let known = key
+            .strip_prefix("seed_")
+            .is_some_and(|n| s.materials.walls.contains_key(n));
+        if !known {
+            c.fail(
+                &path,
+                key,
+                "must be seed_NAME for a [materials.NAME] of the config (the seed against that wall material)",
+            );
+        }
+    }
 
     c.size("particles.length", &s.particles.length);
     c.size("particles.width", &s.particles.width);
@@ -167,11 +194,27 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
         if m.file.trim().is_empty() {
             c.fail(&at("file"), "\"\"", "must name an STL file");
         }
-        if m.material != "aluminium" {
+        if m.material != "aluminium" && !s.materials.walls.contains_key(&m.material) {
             c.fail(
                 &at("material"),
                 &m.material,
-                "must be \"aluminium\": the only wall material so far (its seed-wall coefficients are interactions.seed_aluminium)",
+                &format!(
+                    "must be \"aluminium\" or a material of the config ([materials.{}] with its density, poisson_ratio and shear_modulus; materials now: {})",
+                    m.material,
+                    std::iter::once("aluminium")
+                        .chain(s.materials.walls.keys().map(String::as_str))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            );
+        } else if s.wall_material(&m.material).is_none() {
+            c.fail(
+                &at("material"),
+                &m.material,
+                &format!(
+                    "needs the seed's coefficients against it: [interactions.seed_{}] with restitution, static_friction and rolling_friction",
+                    m.material
+                ),
             );
         }
         c.positive(&at("scale"), m.scale);

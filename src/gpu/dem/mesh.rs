@@ -23,14 +23,17 @@
 //! 10-12 grid lower corner (m), 13 grid cell (m); 14-16
 //! grid dims; 17 offset of the grid's `start`, 18 of its `items`, 19 of the triangles;
 //! 20 the mesh's first triangle in its world's numbering (meshes in order, as the CPU
-//! reference's history keys); 21 triangles; 22-23 unused.
+//! reference's history keys); 21 triangles; 22-25 the seed's pair against the mesh's
+//! material (E* Pa, G* Pa, beta, mu_s), 26-27 (mu_r, cohesion energy density J/m^3), the
+//! world's seed-wall pair where the mesh has none of its own; 28-31 unused.
 
 use super::layout::NEVER;
+use crate::physics::contact::PairParams;
 use crate::physics::triangle::{FEATURE_EPS, longest_edge};
 use crate::state::{MeshMotion, MeshWall, TriGrid, World};
 
 /// Words of a mesh header. WGSL twin: `MESH_HEADER` in `shaders/shared/mesh.wgsl`.
-pub const MESH_HEADER_WORDS: usize = 24;
+pub const MESH_HEADER_WORDS: usize = 32;
 /// Words of a triangle record. WGSL twin: `TRI_WORDS`.
 pub const TRI_WORDS: usize = 26;
 /// Motion kinds in header word 0. WGSL twins: `MESH_FIXED`, `MESH_TRANSLATE`, `MESH_ROTATE`.
@@ -189,13 +192,15 @@ impl MeshTable {
         self.data[at + 1] = (self.data.len() - first) as u32;
     }
 
-    /// The headers of world `wi` for its meshes' current motions at world time `t0`, s
-    /// (`meshes` must be the ones the table was made from, in order).
+    /// The headers of world `wi` for its meshes' current motions at world time `t0`, s,
+    /// and their pairs (`seed_wall` for a mesh of the world's wall material; `meshes`
+    /// must be the ones the table was made from, in order).
     pub(super) fn headers(
         &self,
         wi: usize,
         meshes: &[MeshWall],
         t0: f64,
+        seed_wall: &PairParams,
     ) -> Result<Vec<u32>, String> {
         let places = &self.places[wi];
         if meshes.len() != places.len()
@@ -268,6 +273,13 @@ impl MeshTable {
             h[19] = p.tris;
             h[20] = p.first_triangle;
             h[21] = p.triangles;
+            let pair = m.pair.as_ref().unwrap_or(seed_wall);
+            h[22] = f(pair.e_star);
+            h[23] = f(pair.g_star);
+            h[24] = f(pair.beta);
+            h[25] = f(pair.mu_s);
+            h[26] = f(pair.mu_r);
+            h[27] = f(pair.cohesion);
             out.extend(h);
         }
         Ok(out)

@@ -160,7 +160,7 @@ impl DemBatch<'_> {
             if self.active[wi] && !w.meshes.is_empty() {
                 let h = self
                     .meshes
-                    .headers(wi, &w.meshes, w.time)
+                    .headers(wi, &w.meshes, w.time, &w.seed_wall)
                     .map_err(|message| DemError::World { world: wi, message })?;
                 q.write_buffer(
                     &self.bufs.mesh_data,

@@ -221,6 +221,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n_meshes = worlds[wi].n_meshes;
     let r2 = si.w * si.w;
     let since = f32(world_steps[wi] - 1u) * dt;
+    // Mesh springs a new contact of this sphere carried on this step (their keys).
+    var claimed: array<u32, MESH_CLAIMS>;
+    var n_claimed = 0u;
     for (var mk = 0u; mk < n_meshes; mk++) {
         let hh = worlds[wi].mesh_base + mk * MESH_HEADER;
         let pose = mesh_pose(hh, since);
@@ -272,15 +275,65 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let inp = ContactIn(
                 normal, si.w - dist, vi - wv, si.w, ci_w, ci_pos.w,
                 length(point - ci_pos.xyz), si.w, -1.0, dt);
-            var hold = vec3<f32>(0.0);
-            var rhold = vec3<f32>(0.0);
+            var src_q = NO_SLOT;
             for (var q = 0u; q < n_old; q++) {
                 if (u32(springs_in[sbase + q].w) == key) {
-                    hold = springs_in[sbase + q].xyz;
-                    if (epsd) {
-                        rhold = springs_in[roll_base + sbase + q].xyz;
-                    }
+                    src_q = q;
                     break;
+                }
+            }
+            if (src_q == NO_SLOT) {
+                // A new contact carries on the spring of the lowest-numbered triangle
+                // sharing a corner with it that had one and has no contact now, unless an
+                // earlier new contact took it (state::mesh::spring_source).
+                var best = NO_SLOT;
+                for (var kc = 0u; kc < 3u; kc++) {
+                    let list = rec + 20u + 2u * kc;
+                    let off = mesh_data[list];
+                    let cnt = mesh_data[list + 1u];
+                    for (var n = 0u; n < cnt; n++) {
+                        let o = mesh_data[off + n];
+                        if (o >= best) {
+                            continue;
+                        }
+                        var qo = NO_SLOT;
+                        for (var q = 0u; q < n_old; q++) {
+                            if (u32(springs_in[sbase + q].w) == key0 + o) {
+                                qo = q;
+                                break;
+                            }
+                        }
+                        if (qo == NO_SLOT) {
+                            continue;
+                        }
+                        var taken = false;
+                        for (var c = 0u; c < n_claimed; c++) {
+                            taken = taken || claimed[c] == key0 + o;
+                        }
+                        if (taken) {
+                            continue;
+                        }
+                        let on = tri_near(tris + o * TRI_WORDS, local, si.w);
+                        if (on.near && on.d2 < r2 && feature_is_mine(tris, o, on.feature, local, si.w)) {
+                            continue;
+                        }
+                        best = o;
+                        src_q = qo;
+                    }
+                }
+                if (best != NO_SLOT) {
+                    if (n_claimed < MESH_CLAIMS) {
+                        claimed[n_claimed] = key0 + best;
+                    }
+                    n_claimed++;
+                }
+            }
+            var hold = vec3<f32>(0.0);
+            var rhold = vec3<f32>(0.0);
+            if (src_q != NO_SLOT) {
+                hold = springs_in[sbase + src_q].xyz;
+                if (epsd) {
+                    rhold = springs_in[roll_base + sbase + src_q].xyz;
                 }
             }
             let out = hertz_mindlin(inp, mpair, mu_r_m, coh_m, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
@@ -296,6 +349,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             force += out.force;
             torque += cross(point - ci_pos.xyz, out.force) + out.rolling;
         }
+    }
+    if (n_claimed > MESH_CLAIMS) {
+        atomicMax(&status[ST_MESH_CLAIMS], n_claimed);
     }
     sphere_load[2u * i] = vec4<f32>(force, 0.0);
     sphere_load[2u * i + 1u] = vec4<f32>(torque, 0.0);

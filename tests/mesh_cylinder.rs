@@ -306,7 +306,6 @@ fn the_gpu_pipeline_matches_the_cpu_reference_on_a_fixed_lifting_and_turning_mes
         for seed in 1..=4 {
             let mut w = gpudem::parity::pour_state(&cfg, 20, seed).unwrap();
             assert_eq!(w.meshes.len(), 1, "the rig's cylinder is a mesh");
-            w.meshes[0].motion = motion;
             // The pour slumped for 5000 steps (0.11 s) under gravity tilted 25 deg towards
             // +x, so that the bed leans on the bore (lasting mesh contacts), its springs
             // then cleared so that both engines start the trajectory alike.
@@ -317,6 +316,33 @@ fn the_gpu_pipeline_matches_the_cpu_reference_on_a_fixed_lifting_and_turning_mes
             }
             w.history.clear();
             w.gravity = Vec3::new(4.15, 0.0, g.z);
+            // The motion starts with the compared run (as the rig's lift starts after the
+            // fill settles). Both engines hold the time in motion in f32 (the GPU as t0 -
+            // start plus the steps since the upload), so a motion begun long before puts
+            // the two poses an f32 rounding of that time apart (|v| ulp(t): 4e-10 m at
+            // 0.05 m/s after 0.11 s), a difference of the walls themselves that the
+            // stick-slip of sliding contacts then amplifies beyond the trajectory check.
+            w.meshes[0].motion = match motion {
+                MeshMotion::Translate { velocity, stop, .. } => MeshMotion::Translate {
+                    velocity,
+                    start: w.time,
+                    stop,
+                },
+                MeshMotion::Rotate {
+                    axis,
+                    center,
+                    omega,
+                    stop,
+                    ..
+                } => MeshMotion::Rotate {
+                    axis,
+                    center,
+                    omega,
+                    start: w.time,
+                    stop,
+                },
+                m => m,
+            };
             // The warm-up leaves springs on the mesh for the one-step check to carry.
             let mut warm = w.clone();
             for _ in 0..600 {
@@ -337,11 +363,12 @@ fn the_gpu_pipeline_matches_the_cpu_reference_on_a_fixed_lifting_and_turning_mes
             if !r.pass {
                 for c in &r.checks {
                     eprintln!(
-                        "{name} seed {seed}: {} {}: max_abs {:.3e} tol {:.3e}",
+                        "{name} seed {seed}: {} {}: max_abs {:.3e} tol {:.3e} ({})",
                         if c.pass { "ok" } else { "FAIL" },
                         c.quantity,
                         c.max_abs,
-                        c.tolerance
+                        c.tolerance,
+                        c.reason
                     );
                 }
                 failed.push(format!("{name} seed {seed}"));

@@ -19,6 +19,7 @@ const ST_REBUILDS: u32 = 3u;   // world neighbour-list rebuilds done (statistics
 const ST_BAD_KIND: u32 = 4u;   // 1: non-finite, 2: faster than MAX_SPEED
 const ST_WALL_SLOT: u32 = 5u;  // 1 + a wall face slot >= WALL_SLOTS (config error)
 const ST_SPRING_NEED: u32 = 6u; // largest loaded-spring count seen above SPRING_CAP
+const ST_MESH_CLAIMS: u32 = 7u; // largest count of carried mesh springs above MESH_CLAIMS
 const ST_WORLDS: u32 = 8u;     // then per world w (ST_PER_WORLD words): [+0] neighbour count
                                // needed above NBR_CAP, [+1] bad-state kind (as ST_BAD_KIND),
                                // [+2] loaded springs needed above SPRING_CAP

@@ -13,6 +13,7 @@ const TRI_WORDS: u32 = 26u;    // words per triangle record (host: TRI_WORDS)
 const MESH_FIXED: u32 = 0u;
 const MESH_TRANSLATE: u32 = 1u;
 const MESH_ROTATE: u32 = 2u;
+const MESH_CLAIMS: u32 = 8u;   // new contacts per sphere and step that carry on a spring (host: MESH_CLAIMS)
 // Features: 0 face, 1 + k edge k (corner k to k + 1), 4 + k corner k
 // (host: physics::triangle::Feature).
 const FEAT_FACE: u32 = 0u;

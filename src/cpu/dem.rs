@@ -38,6 +38,8 @@ impl World {
         let mut torque = vec![Vec3::ZERO; n];
         let mut fscale = vec![0.0f32; n];
         let mut tscale = vec![0.0f32; n];
+        let mut fround = vec![0.0f32; n];
+        let mut tround = vec![0.0f32; n];
         let spheres = self.spheres();
         self.candidates.refresh(&spheres);
         let w_world: Vec<Vec3> = self.bodies.iter().map(Body::w_world).collect();
@@ -50,6 +52,9 @@ impl World {
         let mut mesh_hits = Vec::new();
         let mut mesh_scratch = Vec::new();
         let mut surface_hits = Vec::new();
+        let mut claimed: Vec<u32> = Vec::new();
+        let poses: Vec<crate::state::mesh::MeshPose> =
+            self.meshes.iter().map(|m| m.posed(t_f64)).collect();
         for (i, &(pi, ri, bi)) in spheres.iter().enumerate() {
             let bi = bi as usize;
             let body_i = &self.bodies[bi];
@@ -108,6 +113,12 @@ impl World {
                 fscale[bj] += fl;
                 tscale[bi] += (cp - body_i.pos).length() * fl + rl;
                 tscale[bj] += (cp - body_j.pos).length() * fl + rl;
+                // The overlap is r_i + r_j less a centre distance: one ulp of that length.
+                let rnd = fl * 1.5 * f32::EPSILON * (ri + rj) / overlap;
+                fround[bi] += rnd;
+                fround[bj] += rnd;
+                tround[bi] += rnd * (cp - body_i.pos).length();
+                tround[bj] += rnd * (cp - body_j.pos).length();
             }
             // Walls, then mesh walls, each contact as (history key, unit normal towards
             // the sphere, overlap, contact point, wall velocity there, material pair).
@@ -117,25 +128,50 @@ impl World {
                 wall_contacts(wall, pi, ri, t, &mut wall_hits);
                 for &(nrm, overlap, cp, wv, face) in wall_hits.iter() {
                     let key = WALL_KEY + (wk as u32) * 8 + face;
-                    surface_hits.push((key, nrm, overlap, cp, wv, &self.seed_wall));
+                    surface_hits.push((key, nrm, overlap, cp, wv, &self.seed_wall, None));
                 }
             }
             let mut first_triangle = 0u32;
-            for mesh in &self.meshes {
+            for (m, (mesh, pose)) in self.meshes.iter().zip(&poses).enumerate() {
                 mesh_hits.clear();
-                mesh.contacts(pi, ri, t_f64, &mut mesh_scratch, &mut mesh_hits);
+                mesh.contacts_posed(pose, pi, ri, &mut mesh_scratch, &mut mesh_hits);
                 let pair = mesh.pair.as_ref().unwrap_or(&self.seed_wall);
                 for &(hit, wv) in mesh_hits.iter() {
                     let key = MESH_KEY + first_triangle + hit.triangle;
-                    surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv, pair));
+                    let on = Some((m, first_triangle, hit.triangle));
+                    surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv, pair, on));
                 }
                 first_triangle += mesh.triangles() as u32;
             }
-            for &(key, nrm, overlap, cp, wv, pair) in surface_hits.iter() {
+            claimed.clear();
+            for &(key, nrm, overlap, cp, wv, pair, on) in surface_hits.iter() {
                 contacts += 1;
                 let vi = body_i.vel + wi.cross(cp - body_i.pos);
                 let k = (i as u32, key);
-                let mut hist = self.history.get(&k).copied().unwrap_or_default();
+                let mut hist = match self.history.get(&k) {
+                    // (A zero spring is no spring: the GPU stores only non-zero ones.)
+                    Some(h) if !h.is_zero() => *h,
+                    // A new mesh contact carries on a neighbour's spring (one that slid
+                    // across an edge or a corner): see `state::mesh::spring_source`.
+                    _ => on
+                        .and_then(|(m, first, tri)| {
+                            let src =
+                                crate::state::mesh::spring_source(&self.meshes[m], tri, |o| {
+                                    let key = MESH_KEY + first + o;
+                                    !claimed.contains(&key)
+                                        && !surface_hits.iter().any(|h| h.0 == key)
+                                        && self
+                                            .history
+                                            .get(&(i as u32, key))
+                                            .is_some_and(|h| !h.is_zero())
+                                })?;
+                            claimed.push(MESH_KEY + first + src);
+                            self.history
+                                .get(&(i as u32, MESH_KEY + first + src))
+                                .copied()
+                        })
+                        .unwrap_or_default(),
+                };
                 let out = hertz_mindlin(
                     &ContactInput {
                         normal: nrm,
@@ -159,6 +195,11 @@ impl World {
                 let fl = out.force.length();
                 fscale[bi] += fl;
                 tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
+                // A wall's distance comes from the coordinates themselves.
+                let ulp = f32::EPSILON * pi.abs().max(cp.abs()).max_element();
+                let rnd = fl * 1.5 * ulp / overlap;
+                fround[bi] += rnd;
+                tround[bi] += rnd * (cp - body_i.pos).length();
             }
         }
         for (f, b) in force.iter_mut().zip(&self.bodies) {
@@ -170,6 +211,8 @@ impl World {
         self.torques = torque;
         self.force_scale = fscale;
         self.torque_scale = tscale;
+        self.force_rounding = fround;
+        self.torque_rounding = tround;
     }
 
     /// Advance one step. Stops with an error on a non-finite or exploding state.

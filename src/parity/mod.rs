@@ -393,7 +393,9 @@ impl PourRun<'_> {
         let mut tscale = 0.0f64;
         for i in 0..cpu.bodies.len() {
             let m = cpu.bodies[i].mass;
-            let ftol = LOAD_REL_TOL * f64::from(cpu.force_scale[i]) + 4.0 * ulp(m * 9.81);
+            let ftol = LOAD_REL_TOL * f64::from(cpu.force_scale[i])
+                + f64::from(cpu.force_rounding[i])
+                + 4.0 * ulp(m * 9.81);
             let d = f64::from((loads.forces[i] - cpu.forces[i]).length());
             if d / ftol > fr {
                 fr = d / ftol;
@@ -401,7 +403,9 @@ impl PourRun<'_> {
                 ft = ftol;
             }
             fscale = fscale.max(f64::from(cpu.forces[i].length()));
-            let ttol = LOAD_REL_TOL * f64::from(cpu.torque_scale[i]) + 1e-15;
+            let ttol = LOAD_REL_TOL * f64::from(cpu.torque_scale[i])
+                + f64::from(cpu.torque_rounding[i])
+                + 1e-15;
             let d = f64::from((loads.torques[i] - cpu.torques[i]).length());
             if d / ttol > tr {
                 tr = d / ttol;
@@ -411,7 +415,7 @@ impl PourRun<'_> {
             tscale = tscale.max(f64::from(cpu.torques[i].length()));
         }
         let why = format!(
-            "{LOAD_REL_TOL:e} x the body's sum of contact load magnitudes (f32 law rounding, Vulkan ulp allowances, summation order), per body"
+            "{LOAD_REL_TOL:e} x the body's sum of contact load magnitudes (f32 law rounding, Vulkan ulp allowances, summation order), plus what one ulp of each overlap's lengths moves its Hertz force (1.5 |F| ulp / overlap: large only for barely touching contacts), per body"
         );
         checks.push(Check {
             quantity: "one step: force on each clump (N)".into(),
@@ -433,11 +437,17 @@ impl PourRun<'_> {
         let g = &batch.worlds[0];
         let tol = |i: usize| {
             let b = &cpu.bodies[i];
-            let fv = (LOAD_REL_TOL * f64::from(cpu.force_scale[i]) + 4.0 * ulp(b.mass * 9.81))
+            let fv = (LOAD_REL_TOL * f64::from(cpu.force_scale[i])
+                + f64::from(cpu.force_rounding[i])
+                + 4.0 * ulp(b.mass * 9.81))
                 / f64::from(b.mass)
                 * dt;
             let imin = f64::from(b.inertia.min_element());
-            let wv = (LOAD_REL_TOL * f64::from(cpu.torque_scale[i]) + 1e-15) / imin * dt;
+            let wv = (LOAD_REL_TOL * f64::from(cpu.torque_scale[i])
+                + f64::from(cpu.torque_rounding[i])
+                + 1e-15)
+                / imin
+                * dt;
             [
                 fv * dt + 4.0 * ulp(b.pos.abs().max_element()),
                 fv + 4.0 * ulp(b.vel.abs().max_element()),

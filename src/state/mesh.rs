@@ -101,6 +101,41 @@ impl MeshMotion {
     }
 }
 
+/// Where a new contact of a sphere with triangle `tri` of `wall` takes its spring from:
+/// the lowest-numbered other triangle sharing a corner with `tri` for which `has` holds
+/// (on both engines: it had a spring with this sphere in the last step, has no contact
+/// with it now, and no earlier new contact of the sphere took its spring). So a contact
+/// that slides across an edge or a corner keeps its tangential history instead of
+/// starting again at zero; the law projects the spring onto the new tangent plane.
+pub fn spring_source(wall: &MeshWall, tri: u32, mut has: impl FnMut(u32) -> bool) -> Option<u32> {
+    let corners = wall.mesh.triangles[tri as usize];
+    let mut best: Option<u32> = None;
+    for v in corners {
+        for &o in wall.topo.vertex_holders(v) {
+            if o != tri && best.is_none_or(|b| o < b) && has(o) {
+                best = Some(o);
+            }
+        }
+    }
+    best
+}
+
+/// A mesh's pose at one time (see [`MeshMotion::pose`]): a placed point p is at
+/// `rot * (p - pivot) + pivot + shift`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeshPose {
+    /// Rotation.
+    pub rot: Quat,
+    /// Its inverse.
+    pub inverse: Quat,
+    /// Pivot of the rotation, m.
+    pub pivot: Vec3,
+    /// Translation, m.
+    pub shift: Vec3,
+    /// The time, s.
+    pub t: f64,
+}
+
 /// A uniform grid of a mesh's triangles in its own frame: cell size `cell`, each triangle
 /// listed in every cell its bounding box grown by `pad` (half a cell) touches. A query
 /// that reaches no farther than `pad` then needs only the cell holding the centre, whose
@@ -290,8 +325,39 @@ impl MeshWall {
         scratch: &mut Vec<u32>,
         out: &mut Vec<(MeshHit, Vec3)>,
     ) {
+        self.contacts_posed(&self.posed(t), c, r, scratch, out);
+    }
+
+    /// The mesh's pose and motion at time `t`, s, for [`MeshWall::contacts_posed`] (one
+    /// per step serves every sphere).
+    pub fn posed(&self, t: f64) -> MeshPose {
         let (rot, pivot, shift) = self.motion.pose(t);
-        let local = rot.inverse() * (c - pivot - shift) + pivot;
+        MeshPose {
+            rot,
+            inverse: rot.inverse(),
+            pivot,
+            shift,
+            t,
+        }
+    }
+
+    /// [`MeshWall::contacts`] with the pose already taken (`pose` from [`MeshWall::posed`]).
+    pub fn contacts_posed(
+        &self,
+        pose: &MeshPose,
+        c: Vec3,
+        r: f32,
+        scratch: &mut Vec<u32>,
+        out: &mut Vec<(MeshHit, Vec3)>,
+    ) {
+        let MeshPose {
+            rot,
+            inverse,
+            pivot,
+            shift,
+            t,
+        } = *pose;
+        let local = inverse * (c - pivot - shift) + pivot;
         // The reach covers the feature snap's neighbours (see sphere_contacts), and a
         // relative 1e-4 of rounding in the carried centre.
         self.grid

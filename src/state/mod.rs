@@ -336,6 +336,13 @@ pub struct World {
     pub force_scale: Vec<f32>,
     /// Per body, the sum of its contact torques' magnitudes (|lever x f| + |rolling|), N m.
     pub torque_scale: Vec<f32>,
+    /// Per body, how much its contact force moves if every overlap moves by one f32 ulp
+    /// of the length it is the difference of (sum over contacts of 1.5 |F| ulp / overlap,
+    /// N: Hertz goes as overlap^1.5): what another engine's rounding of a barely touching
+    /// contact may change (parity tolerances add it; see `cpu::forces::SphereLoad`).
+    pub force_rounding: Vec<f32>,
+    /// The same for its torque (each contact's term times its lever), N m.
+    pub torque_rounding: Vec<f32>,
     /// The CPU reference's candidate pairs (a cache: rebuilt when stale, never changes a
     /// result; see `cpu::pairs`).
     pub candidates: CandidatePairs,
@@ -431,6 +438,8 @@ impl World {
             torques: Vec::new(),
             force_scale: Vec::new(),
             torque_scale: Vec::new(),
+            force_rounding: Vec::new(),
+            torque_rounding: Vec::new(),
             candidates: CandidatePairs::default(),
         }
     }

@@ -61,6 +61,9 @@ pub mod status {
     pub const WALL_SLOT: usize = 5;
     /// Largest loaded-spring count above capacity.
     pub const SPRING_NEED: usize = 6;
+    /// Largest count of mesh springs one sphere's new contacts carried on in one step,
+    /// above `MESH_CLAIMS`.
+    pub const MESH_CLAIMS: usize = 7;
     /// Global words; then [`PER_WORLD`] per world: neighbour count needed, bad-state
     /// kind, loaded springs needed.
     pub const WORDS: usize = 8;

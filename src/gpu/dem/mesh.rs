@@ -50,6 +50,10 @@ pub const FEAT_FACE: u32 = 0;
 pub const FEAT_EDGE: u32 = 1;
 /// See [`FEAT_FACE`].
 pub const FEAT_VERTEX: u32 = 4;
+/// New mesh contacts per sphere and step that may carry on a neighbour's spring on the
+/// GPU (`state::mesh::spring_source`); more in one step is flagged, never guessed. WGSL
+/// twin: `MESH_CLAIMS`.
+pub const MESH_CLAIMS: u32 = 8;
 /// Mesh spring keys are `n_spheres + triangle` (world numbering) stored as f32 in the
 /// spring tables, exact below 2^24.
 pub const MESH_KEY_LIMIT: u64 = 1 << 24;

@@ -52,6 +52,14 @@ impl DemBatch<'_> {
                 hint: " (spheres per hash bucket; CELL_CAP must grow for this packing)",
             });
         }
+        if st[status::MESH_CLAIMS] != 0 {
+            return Err(DemError::Overflow {
+                buffer: "mesh claims",
+                capacity: u64::from(MESH_CLAIMS),
+                needed: u64::from(st[status::MESH_CLAIMS]),
+                hint: " (new mesh contacts of one sphere carrying on a spring in one step; MESH_CLAIMS must grow)",
+            });
+        }
         if st[status::WALL_SLOT] != 0 {
             return Err(DemError::Overflow {
                 buffer: "wall_hist",

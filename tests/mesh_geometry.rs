@@ -85,6 +85,32 @@ fn a_mesh_of_its_own_material_gets_the_seeds_pair_against_it() {
     )
     .unwrap();
     assert_ne!(cfg.hash_hex(), other.hash_hex());
+    // Its coefficients and moduli are model parameters for designs (`doe run` factors).
+    assert_eq!(
+        cfg.parameter("interactions.seed_steel.static_friction"),
+        Some(0.35)
+    );
+    let rougher = cfg
+        .with_model_parameter("interactions.seed_steel.static_friction", 0.5)
+        .unwrap();
+    let st = gpudem::scene::rig::mesh_wall(&rougher, 1, 0.01).unwrap();
+    assert_eq!(st.pair.map(|p| p.mu_s), Some(0.5));
+    let softer = cfg
+        .with_model_parameter("materials.steel.shear_modulus", 1e9)
+        .unwrap();
+    assert_eq!(softer.scene().materials.walls["steel"].shear_modulus, 1e9);
+    for path in [
+        "interactions.seed_brass.static_friction",
+        "materials.steel.density",
+        "interactions.seed_steel.friction",
+    ] {
+        assert!(cfg.with_model_parameter(path, 0.5).is_err(), "{path}");
+    }
+    let e = cfg
+        .with_model_parameter("interactions.seed_steel.static_friction", -0.5)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("interactions.seed_steel.static_friction"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

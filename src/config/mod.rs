@@ -594,8 +594,33 @@ fn parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
         }
         "effects.cohesion.energy_density" => &mut s.effects.cohesion.energy_density,
         "effects.size_distribution.std_scale" => &mut s.effects.size_distribution.std_scale,
-        _ => return mesh_parameter_mut(s, path),
+        _ if path.starts_with("geometry.meshes.") => return mesh_parameter_mut(s, path),
+        _ => return wall_parameter_mut(s, path),
     })
+}
+
+/// `materials.NAME.poisson_ratio` / `.shear_modulus` and
+/// `interactions.seed_NAME.restitution` / `.static_friction` / `.rolling_friction` of a
+/// wall material of the config's own (`[materials.NAME]`).
+fn wall_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
+    if let Some(rest) = path.strip_prefix("materials.") {
+        let (name, field) = rest.rsplit_once('.')?;
+        let m = s.materials.walls.get_mut(name)?;
+        return match field {
+            "poisson_ratio" => Some(&mut m.poisson_ratio),
+            "shear_modulus" => Some(&mut m.shear_modulus),
+            _ => None,
+        };
+    }
+    let rest = path.strip_prefix("interactions.")?;
+    let (key, field) = rest.rsplit_once('.')?;
+    let p = s.interactions.walls.get_mut(key)?;
+    match field {
+        "restitution" => Some(&mut p.restitution),
+        "static_friction" => Some(&mut p.static_friction),
+        "rolling_friction" => Some(&mut p.rolling_friction),
+        _ => None,
+    }
 }
 
 /// `geometry.meshes.NAME.scale`, `.motion.rpm`, `.motion.start` and `.motion.stop` of the
@@ -783,8 +808,10 @@ impl Config {
 
     /// A copy with any numeric model parameter set: the calibratable ones, the effect
     /// strengths `effects.cohesion.energy_density` and `effects.size_distribution.std_scale`,
-    /// and a mesh's `geometry.meshes.NAME.scale` / `.motion.rpm` / `.motion.start` /
-    /// `.motion.stop`.
+    /// a mesh's `geometry.meshes.NAME.scale` / `.motion.rpm` / `.motion.start` /
+    /// `.motion.stop`, and a wall material's own `materials.NAME.poisson_ratio` /
+    /// `.shear_modulus` and `interactions.seed_NAME.restitution` / `.static_friction` /
+    /// `.rolling_friction`.
     pub fn with_model_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
         let mut probe = self.scene.clone();
         if parameter_mut(&mut probe, path).is_none() {

@@ -3,7 +3,8 @@
 // evaluated by both spheres with the same arithmetic in canonical order (body 1 = the
 // smaller sphere id, as in the CPU reference), the larger id taking the opposite force
 // and rolling torque, so the two halves cancel exactly and both keep the same spring.
-// Sums run in list order (deterministic, see `dem_neighbors`), then over walls and faces.
+// Sums run in list order (deterministic, see `dem_neighbors`), then over walls and faces,
+// then over mesh walls (shared/mesh.wgsl) in triangle order.
 // Walls sit where they are at the world's time at the start of the step.
 // Springs: the loaded ones of the last step are read from `springs_in` (keyed by partner
 // id, in list order, so a cursor finds them; a rebuilt list is searched) and the new ones

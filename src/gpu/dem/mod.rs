@@ -10,7 +10,7 @@
 //! | `dem_bin` | spheres (indirect) | spheres of rebuilding worlds into their world's hash buckets |
 //! | `dem_sort_cells` | hash buckets (indirect) | each occupied bucket into ascending sphere id (deterministic lists) |
 //! | `dem_neighbors` | clumps (indirect) | per clump, one bucket search for all its spheres: lists within the skin, in cell order |
-//! | `dem_forces` | spheres | Hertz-Mindlin + Coulomb + rolling torque per sphere, pairs and walls; empties the buckets after a rebuild |
+//! | `dem_forces` | spheres | Hertz-Mindlin + Coulomb + rolling torque per sphere, pairs, walls and mesh walls (`mesh_data`, see `mesh`); empties the buckets after a rebuild |
 //! | `dem_integrate` | clumps | reduce sphere loads to the clump, integrate, place spheres, skin test |
 //!
 //! The neighbour-list stages run only on the steps after some sphere of a world moved

@@ -516,7 +516,6 @@ pub fn run_meter(
 /// Seed-meter runs `(config, factory seed, output folder)` as one GPU batch, each
 /// [`crate::engine::Metered`] (cut at `stop_at` s simulated when given; `done(i, result)`
 /// called as run i ends), with the batch's cost profile.
-#[allow(clippy::type_complexity)]
 pub fn run_meter_batch_metered(
     ctx: &crate::gpu::GpuContext,
     pipes: &crate::gpu::dem::DemPipelines,
@@ -524,10 +523,7 @@ pub fn run_meter_batch_metered(
     stop_at: Option<f64>,
     time_stages: bool,
     done: &(dyn Fn(usize, &anyhow::Result<MeterResult>) + Sync),
-) -> anyhow::Result<(
-    Vec<(anyhow::Result<MeterResult>, crate::engine::Meter)>,
-    crate::gpu::dem::BatchProfile,
-)> {
+) -> anyhow::Result<super::SceneBatch<MeterResult>> {
     let adapter = ctx.describe();
     let mut jobs = Vec::new();
     for (i, (cfg, seed, out)) in runs.iter().enumerate() {

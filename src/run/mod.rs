@@ -402,7 +402,7 @@ pub fn run_repose_batch_metered(
     stop_at: Option<f64>,
     time_stages: bool,
     done: &(dyn Fn(usize, &anyhow::Result<RunResult>) + Sync),
-) -> anyhow::Result<(Vec<MeteredRun>, crate::gpu::dem::BatchProfile)> {
+) -> anyhow::Result<SceneBatch<RunResult>> {
     let adapter = ctx.describe();
     let mut jobs = Vec::new();
     for (i, (cfg, seed, out)) in runs.iter().enumerate() {
@@ -429,6 +429,13 @@ pub fn run_repose_batch_metered(
     run_scene_batch(ctx, pipes, jobs, stop_at, time_stages)
 }
 
+/// What [`run_scene_batch`] returns: each run's result with what it cost, in job order,
+/// and the batch's cost profile.
+pub type SceneBatch<R> = (
+    Vec<(anyhow::Result<R>, Meter)>,
+    crate::gpu::dem::BatchProfile,
+);
+
 /// The host logic of one [`SceneJob`] over its engine.
 pub type SceneBody<'f, R> = Box<dyn FnOnce(&mut dyn Sim) -> anyhow::Result<R> + Send + 'f>;
 
@@ -453,17 +460,13 @@ pub struct SceneJob<'f, R> {
 /// Any scene's runs as one GPU batch, each [`Metered`] (cut at `stop_at` s simulated
 /// when given; the first run's contacts per sphere counted at its end), with a progress
 /// spinner, and the batch's cost profile.
-#[allow(clippy::type_complexity)]
 pub fn run_scene_batch<R: Send>(
     ctx: &crate::gpu::GpuContext,
     pipes: &crate::gpu::dem::DemPipelines,
     jobs: Vec<SceneJob<'_, R>>,
     stop_at: Option<f64>,
     time_stages: bool,
-) -> anyhow::Result<(
-    Vec<(anyhow::Result<R>, Meter)>,
-    crate::gpu::dem::BatchProfile,
-)> {
+) -> anyhow::Result<SceneBatch<R>> {
     use crate::gpu::batch::{BatchedSim, Job, run_batch};
     use crate::gpu::dem::Capacity;
     let n = jobs.len();

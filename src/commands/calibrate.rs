@@ -1,0 +1,233 @@
+//! `gpudem calibrate`: the plan announced, the output folder claimed, the chain run and
+//! its outcome printed.
+
+use super::*;
+
+/// Calibration profiles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Profile {
+    /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): the main job, two
+    /// responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
+    Quick,
+    /// The config's scene as written (the paper's 1400 seeds): 130 runs in 78 min on 2
+    /// cores (CPU reference; measured 1 h 17 min 53 s with the cores partly shared).
+    Paper,
+}
+
+/// `gpudem calibrate [config]`: the chain, each stage batched as GPU worlds (or on the
+/// CPU reference's threads), resumable in `out`.
+pub fn calibrate(
+    config: Option<&Path>,
+    sim: &SimOptions,
+    profile: Profile,
+    out: Option<&Path>,
+    threads: Option<usize>,
+    exec: &ExecutorOptions,
+) -> CmdResult {
+    let cfg = Config::load_or_default(config)?;
+    refuse_non_repose(&cfg, "calibrate")?;
+    if cfg.scene().calibration.factors.len() < 2 {
+        return Err(CmdError::BadInput(format!(
+            "calibration.factors has {} factors: the chain needs at least 2",
+            cfg.scene().calibration.factors.len()
+        )));
+    }
+    if cfg.scene().calibration.factors.len() + cfg.scene().calibration.dummies.len() > 11 {
+        return Err(CmdError::BadInput("calibration: factors + dummies must fit the 12-run Plackett-Burman design (at most 11)".into()));
+    }
+    let run_cfg = match profile {
+        Profile::Quick => crate::calibrate::quick_scene(&cfg)?,
+        Profile::Paper => cfg.clone(),
+    };
+    let out = out
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| std::path::PathBuf::from("out/calibration"));
+    crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
+    let hash_file = out.join("config_hash");
+    let (slurm, backend, engine) = exec.engines(sim)?;
+    let pipes = pipelines_for(&backend)?;
+    let gpu = gpu_engine(&backend, &pipes);
+    // The engine is part of the identity: GPU and CPU runs are the same physics but not
+    // the same bits, and one calibration must not mix them. The executor is not: a run is
+    // the same wherever it runs.
+    let hash = format!("{} {:?} {engine}", run_cfg.hash_hex(), profile);
+    claim_out_folder(&out, &hash_file, &hash)?;
+    let threads = threads.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), slurm.as_ref(), threads)?;
+    let rep = crate::calibrate::calibrate(
+        &run_cfg,
+        &crate::calibrate::CalibrateOptions {
+            out: out.clone(),
+            threads,
+            gpu,
+            executor: slurm.map_or(crate::calibrate::Executor::Local, |s| {
+                crate::calibrate::Executor::Slurm(s)
+            }),
+        },
+    )?;
+    print_calibration(&rep, &cfg, &out);
+    Ok(())
+}
+
+/// Claim `out` for the calibration whose identity is `hash` (config, profile, backend):
+/// a new folder records it in `hash_file`; one holding the same identity is resumed; one
+/// holding another is refused.
+fn claim_out_folder(out: &Path, hash_file: &Path, hash: &str) -> Result<(), CmdError> {
+    let held = if hash_file.exists() {
+        Some(
+            crate::util::read_text_bounded(hash_file, 4096, "calibration identity")
+                .map_err(|e| CmdError::BadInput(format!("--out: {e}")))?,
+        )
+    } else {
+        None
+    };
+    match held {
+        Some(h) if h.trim() != hash => {
+            return Err(CmdError::BadInput(format!(
+                "{} holds a calibration of another config, profile or backend ({}); use another --out folder",
+                out.display(),
+                h.trim()
+            )));
+        }
+        Some(_) => eprintln!("gpudem: resuming the calibration in {}", out.display()),
+        None => {
+            crate::util::write_atomically(hash_file, hash.as_bytes()).map_err(CmdError::Other)?
+        }
+    }
+    Ok(())
+}
+
+/// Say on stderr which engine runs the chain, its plan (design points per stage, the run
+/// count range) and the time a short CPU-reference throughput probe (two windows of 1000
+/// steps of the filling rig, `run::estimate_run_seconds`) estimates.
+fn announce_calibration_plan(
+    run_cfg: &Config,
+    profile: Profile,
+    gpu: Option<&crate::calibrate::GpuEngine<'_>>,
+    slurm: Option<&crate::calibrate::slurm::SlurmExecutor>,
+    threads: usize,
+) -> Result<(), CmdError> {
+    let s = run_cfg.scene();
+    let spheres = (s.rig.factory.count * s.effects.shape.spheres_per_seed) as f64;
+    let (per_run, per_sphere_step) =
+        crate::run::estimate_run_seconds(run_cfg).map_err(CmdError::Other)?;
+    let (fewest, most) = crate::calibrate::planned_runs(run_cfg);
+    let cal = &s.calibration;
+    let bulk = match (
+        &cal.bulk_density_rig,
+        cal.responses
+            .contains(&crate::config::ResponseKind::BulkDensity),
+    ) {
+        (Some(rig), true) => {
+            let b = run_cfg.modified(|s| s.rig = rig.clone())?;
+            let (t, _) = crate::run::estimate_run_seconds(&b).map_err(CmdError::Other)?;
+            Some((t, rig.factory.count))
+        }
+        _ => None,
+    };
+    let per_point = 1 + usize::from(bulk.is_some());
+    let point_s = per_run + bulk.map_or(0.0, |b| b.0);
+    // The estimate's "in all" divides by the runs that go at once: this machine's threads,
+    // or on Slurm, an unknown number of tasks (one is assumed: the figure is the serial cost).
+    let (threads, engine) = match (slurm, gpu) {
+        (Some(s), _) => (
+            1,
+            format!(
+                "Slurm job arrays, one per stage ({}; the estimate below is the serial cost, from a probe on this machine)",
+                s.describe()
+            ),
+        ),
+        (None, Some(g)) => (
+            threads,
+            format!(
+                "each stage as one GPU batch of worlds on {} (the estimate below is from a CPU-reference probe: on lavapipe, 2 cores, 13 quick-rig worlds took 106 s as one GPU batch against 62 s on the CPU reference's 2 threads, December 2026; a hardware GPU was not measured)",
+                g.ctx.describe()
+            ),
+        ),
+        (None, None) => (threads, format!("the CPU reference with {threads} threads")),
+    };
+    eprintln!(
+        "gpudem: the chain runs on {engine}\n\
+         responses: {}\n\
+         plan ({profile:?} profile): screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept) per replicate, up to {} replicates while a surface is not supported, verification 4 = {}-{} design points of {} seeds ({} spheres){} = {fewest}-{most} runs;\n\
+         estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all {} ({:.2e} s per sphere-step)",
+        cal.responses
+            .iter()
+            .map(|r| r.name())
+            .collect::<Vec<_>>()
+            .join(", "),
+        crate::calibrate::ccd_runs(2),
+        crate::calibrate::ccd_runs(cal.factors.len().min(3)),
+        cal.max_ccd_replicates,
+        fewest / per_point,
+        most / per_point,
+        s.rig.factory.count,
+        spheres,
+        match bulk {
+            Some((_, n)) => format!(", each with a bulk-density run of {n} seeds"),
+            None => String::new(),
+        },
+        point_s,
+        point_s * (most / per_point) as f64 / threads as f64 / 60.0,
+        if slurm.is_some() {
+            "one run after another (the Slurm tasks share it out)".to_string()
+        } else {
+            format!("on {threads} threads")
+        },
+        per_sphere_step
+    );
+    Ok(())
+}
+
+/// Print the calibration's outcome: the parameters, each response's verification, the
+/// responses not calibrated, the warnings and the evidence count.
+fn print_calibration(rep: &crate::calibrate::CalibrationReport, cfg: &Config, out: &Path) {
+    println!(
+        "calibrated: {}",
+        rep.final_parameters
+            .iter()
+            .map(|(k, v)| format!("{k} = {v:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    for c in &rep.verification.responses {
+        println!(
+            "verification: {} {:.2} +/- {:.2} {} ({:.2} % from the measured {}; predicted {:.2})",
+            c.response, c.mean, c.std, c.unit, c.relative_error_percent, c.measured, c.predicted
+        );
+    }
+    let cal = &cfg.scene().calibration;
+    if !cal
+        .responses
+        .contains(&crate::config::ResponseKind::ReposeAngle)
+    {
+        println!(
+            "angle (not calibrated): {:.2} +/- {:.2} deg (measured {})",
+            rep.verification.mean_angle_deg, rep.verification.std_angle_deg, rep.target_angle_deg
+        );
+    }
+    if !cal
+        .responses
+        .contains(&crate::config::ResponseKind::BulkDensity)
+    {
+        println!(
+            "bulk density (not calibrated; {}): {:.0} kg/m^3 (measured {})",
+            rep.bulk_density_method,
+            rep.verification.bulk_density_kg_m3,
+            cfg.scene().measured.bulk_density
+        );
+    }
+    for w in &rep.warnings {
+        println!("warning: {w}");
+    }
+    println!(
+        "evidence: {} of {} checks passed\nreport: {}",
+        rep.evidence.len() - rep.warnings.len(),
+        rep.evidence.len(),
+        out.join("report.md").display()
+    );
+}

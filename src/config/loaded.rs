@@ -1,0 +1,352 @@
+//! A loaded config ([`Config`]): a scene that passed every rule, with where it came from
+//! and the files it names; its model parameters by path, and its canonical form and hash.
+
+use super::*;
+
+/// The model parameters a calibration factor may set.
+pub const CALIBRATABLE_PARAMETERS: [&str; 10] = [
+    "materials.seed.poisson_ratio",
+    "materials.seed.shear_modulus",
+    "interactions.seed_seed.restitution",
+    "interactions.seed_seed.static_friction",
+    "interactions.seed_seed.rolling_friction",
+    "interactions.seed_aluminium.restitution",
+    "interactions.seed_aluminium.static_friction",
+    "interactions.seed_aluminium.rolling_friction",
+    "materials.aluminium.poisson_ratio",
+    "materials.aluminium.shear_modulus",
+];
+
+/// The model parameter at `path` (a [`CALIBRATABLE_PARAMETERS`] path, a wall material's
+/// or a mesh's), None when `path` names none.
+pub(super) fn parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
+    Some(match path {
+        "materials.seed.poisson_ratio" => &mut s.materials.seed.poisson_ratio,
+        "materials.seed.shear_modulus" => &mut s.materials.seed.shear_modulus,
+        "materials.aluminium.poisson_ratio" => &mut s.materials.aluminium.poisson_ratio,
+        "materials.aluminium.shear_modulus" => &mut s.materials.aluminium.shear_modulus,
+        "interactions.seed_seed.restitution" => &mut s.interactions.seed_seed.restitution,
+        "interactions.seed_seed.static_friction" => &mut s.interactions.seed_seed.static_friction,
+        "interactions.seed_seed.rolling_friction" => &mut s.interactions.seed_seed.rolling_friction,
+        "interactions.seed_aluminium.restitution" => &mut s.interactions.seed_aluminium.restitution,
+        "interactions.seed_aluminium.static_friction" => {
+            &mut s.interactions.seed_aluminium.static_friction
+        }
+        "interactions.seed_aluminium.rolling_friction" => {
+            &mut s.interactions.seed_aluminium.rolling_friction
+        }
+        "effects.cohesion.energy_density" => &mut s.effects.cohesion.energy_density,
+        "effects.size_distribution.std_scale" => &mut s.effects.size_distribution.std_scale,
+        _ if path.starts_with("geometry.meshes.") => return mesh_parameter_mut(s, path),
+        _ => return wall_parameter_mut(s, path),
+    })
+}
+
+/// `materials.NAME.poisson_ratio` / `.shear_modulus` and
+/// `interactions.seed_NAME.restitution` / `.static_friction` / `.rolling_friction` of a
+/// wall material of the config's own (`[materials.NAME]`).
+fn wall_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
+    if let Some(rest) = path.strip_prefix("materials.") {
+        let (name, field) = rest.rsplit_once('.')?;
+        let m = s.materials.walls.get_mut(name)?;
+        return match field {
+            "poisson_ratio" => Some(&mut m.poisson_ratio),
+            "shear_modulus" => Some(&mut m.shear_modulus),
+            _ => None,
+        };
+    }
+    let rest = path.strip_prefix("interactions.")?;
+    let (key, field) = rest.rsplit_once('.')?;
+    let p = s.interactions.walls.get_mut(key)?;
+    match field {
+        "restitution" => Some(&mut p.restitution),
+        "static_friction" => Some(&mut p.static_friction),
+        "rolling_friction" => Some(&mut p.rolling_friction),
+        _ => None,
+    }
+}
+
+/// `geometry.meshes.NAME.scale`, `.motion.rpm`, `.motion.start` and `.motion.stop` of the
+/// mesh named NAME (a stop must be set in the file to be varied).
+fn mesh_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
+    let rest = path.strip_prefix("geometry.meshes.")?;
+    let m = s.geometry.meshes.iter_mut().find(|m| {
+        rest.strip_prefix(m.name.as_str())
+            .is_some_and(|r| r.starts_with('.'))
+    })?;
+    let field = &rest[m.name.len() + 1..];
+    match (field, &mut m.motion) {
+        ("scale", _) => Some(&mut m.scale),
+        ("motion.rpm", Some(MotionSpec::Rotate { rpm, .. })) => Some(rpm),
+        (
+            "motion.start",
+            Some(MotionSpec::Rotate { start, .. } | MotionSpec::Translate { start, .. }),
+        ) => Some(start),
+        (
+            "motion.stop",
+            Some(MotionSpec::Rotate { stop, .. } | MotionSpec::Translate { stop, .. }),
+        ) => stop.as_mut(),
+        _ => None,
+    }
+}
+
+/// A scene file that passed every rule. Only [`Config::from_toml_str`] and
+/// [`Config::load`] make one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Config {
+    scene: SceneFile,
+    /// Where it came from (a path, or `<embedded ginseng_repose.toml>`).
+    pub source: String,
+    /// The files the scene reads (its meshes), each with a digest of its contents (or why
+    /// it could not be read), part of [`Config::hash_hex`].
+    assets: Vec<(String, String)>,
+}
+
+/// The mesh files a scene names: `rig.cylinder_mesh`, then `geometry.meshes` in order.
+fn asset_files(scene: &SceneFile) -> Vec<String> {
+    scene
+        .rig
+        .cylinder_mesh
+        .iter()
+        .map(|m| m.file.clone())
+        .chain(scene.geometry.meshes.iter().map(|m| m.file.clone()))
+        .collect()
+}
+
+/// `files` (as a scene names them, relative to `source`'s folder) with the FNV-1a digest
+/// of each one's bytes, or the reason it cannot be read (the run will say so).
+fn digest_assets(files: Vec<String>, source: &str) -> Vec<(String, String)> {
+    files
+        .into_iter()
+        .map(|f| {
+            let path = resolve(source, &f);
+            let d = match crate::util::read_bounded(&path, crate::util::limits::MESH_BYTES, "mesh")
+            {
+                Ok(b) => format!("{:016x}", crate::util::fnv1a64(&b)),
+                Err(e) => format!("unreadable: {}", e.reason()),
+            };
+            (f, d)
+        })
+        .collect()
+}
+
+/// A file a config at `source` names: relative to the config file's folder (the working
+/// folder for an embedded config), or absolute.
+fn resolve(source: &str, file: &str) -> std::path::PathBuf {
+    Path::new(source)
+        .parent()
+        .filter(|_| !source.starts_with('<'))
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+        .join(file)
+}
+
+impl Config {
+    /// A file this config names (a mesh): relative to the config file's folder (the
+    /// working folder for an embedded config), or absolute.
+    pub fn resolve(&self, file: &str) -> std::path::PathBuf {
+        resolve(&self.source, file)
+    }
+
+    fn made(scene: SceneFile, source: &str) -> Config {
+        let assets = digest_assets(asset_files(&scene), source);
+        Config {
+            scene,
+            source: source.to_string(),
+            assets,
+        }
+    }
+
+    /// Parse and validate TOML text. `source` names it in messages.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<Config, ConfigError> {
+        let scene: SceneFile = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            source_name: source.to_string(),
+            message: e.to_string(),
+        })?;
+        validate::validate(&scene)?;
+        Ok(Config::made(scene, source))
+    }
+
+    /// The scene as a JSON value (every field, as serialised), for a config that travels
+    /// in a file another process reads back with [`Config::from_scene_json`] (the Slurm
+    /// executor's run plans). The round trip keeps [`Config::hash_hex`].
+    pub fn scene_json(&self) -> serde_json::Value {
+        serde_json::to_value(&self.scene).expect("scene serialises")
+    }
+
+    /// Parse and validate a scene written by [`Config::scene_json`]. `source` names it in
+    /// messages.
+    pub fn from_scene_json(value: serde_json::Value, source: &str) -> Result<Config, ConfigError> {
+        let scene: SceneFile = serde_json::from_value(value).map_err(|e| ConfigError::Parse {
+            source_name: source.to_string(),
+            message: e.to_string(),
+        })?;
+        validate::validate(&scene)?;
+        Ok(Config::made(scene, source))
+    }
+
+    /// Read, parse and validate a file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text =
+            crate::util::read_text_bounded(path, crate::util::limits::CONFIG_BYTES, "config")
+                .map_err(|e| ConfigError::Io {
+                    path: path.display().to_string(),
+                    message: e.reason(),
+                })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// The embedded paper scene.
+    pub fn embedded_default() -> Config {
+        Self::from_toml_str(GINSENG_REPOSE_TOML, "<embedded ginseng_repose.toml>")
+            .expect("the embedded config is valid (tested)")
+    }
+
+    /// Load `path`, or the embedded default when `None`.
+    pub fn load_or_default(path: Option<&Path>) -> Result<Config, ConfigError> {
+        match path {
+            Some(p) => Self::load(p),
+            None => Ok(Self::embedded_default()),
+        }
+    }
+
+    /// The validated scene.
+    pub fn scene(&self) -> &SceneFile {
+        &self.scene
+    }
+
+    /// A copy changed by `f`, validated again (a change that breaks a rule is refused).
+    pub fn modified(&self, f: impl FnOnce(&mut SceneFile)) -> Result<Config, ConfigError> {
+        let mut scene = self.scene.clone();
+        f(&mut scene);
+        validate::validate(&scene)?;
+        let files = asset_files(&scene);
+        let same = files.len() == self.assets.len()
+            && files.iter().zip(&self.assets).all(|(f, (g, _))| f == g);
+        Ok(Config {
+            assets: if same {
+                self.assets.clone()
+            } else {
+                digest_assets(files, &self.source)
+            },
+            scene,
+            source: self.source.clone(),
+        })
+    }
+
+    /// A copy with one calibratable parameter (see [`CALIBRATABLE_PARAMETERS`]) set.
+    pub fn with_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
+        if !CALIBRATABLE_PARAMETERS.contains(&path) {
+            return Err(ConfigError::Invalid(vec![Violation {
+                path: path.to_string(),
+                value: value.to_string(),
+                rule: format!(
+                    "not a calibratable parameter ({})",
+                    CALIBRATABLE_PARAMETERS.join(", ")
+                ),
+            }]));
+        }
+        self.with_model_parameter(path, value)
+    }
+
+    /// A copy with any numeric model parameter set: the calibratable ones, the effect
+    /// strengths `effects.cohesion.energy_density` and `effects.size_distribution.std_scale`,
+    /// a mesh's `geometry.meshes.NAME.scale` / `.motion.rpm` / `.motion.start` /
+    /// `.motion.stop`, and a wall material's own `materials.NAME.poisson_ratio` /
+    /// `.shear_modulus` and `interactions.seed_NAME.restitution` / `.static_friction` /
+    /// `.rolling_friction`.
+    pub fn with_model_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
+        let mut probe = self.scene.clone();
+        if parameter_mut(&mut probe, path).is_none() {
+            return Err(ConfigError::Invalid(vec![Violation {
+                path: path.to_string(),
+                value: value.to_string(),
+                rule: "not a numeric model parameter".into(),
+            }]));
+        }
+        self.modified(|s| *parameter_mut(s, path).expect("checked") = value)
+    }
+
+    /// The current value of a calibratable parameter.
+    pub fn parameter(&self, path: &str) -> Option<f64> {
+        let mut s = self.scene.clone();
+        parameter_mut(&mut s, path).map(|v| *v)
+    }
+
+    /// A stable 64-bit FNV-1a hash of [`Config::canonical_form`], to tie results (run
+    /// stores, `result.json`) to a config: the same scene gives the same hash whatever its
+    /// file's layout, comments, key order or number spelling, and whatever the TOML or JSON
+    /// crates' formatting.
+    pub fn hash_hex(&self) -> String {
+        format!(
+            "{:016x}",
+            crate::util::fnv1a64(self.canonical_form().as_bytes())
+        )
+    }
+
+    /// The scene in a canonical form of gpudem's own: a version line
+    /// (`gpudem-config-v{CONFIG_HASH_VERSION}`), then the serialised scene as JSON with the
+    /// keys of every table sorted, no whitespace, integers in decimal and floats in Rust's
+    /// shortest round-trip exponent form (`1.66e6`). Defaults that are not serialised
+    /// (options added later) stay out of it, so older configs keep their identity.
+    pub fn canonical_form(&self) -> String {
+        let v = serde_json::to_value(&self.scene).expect("scene serialises");
+        let mut out = format!("gpudem-config-v{CONFIG_HASH_VERSION}\n");
+        canonical_json(&v, &mut out);
+        // The files it reads, by content: a mesh changed in place is another scene.
+        for (file, digest) in &self.assets {
+            out.push_str(&format!(
+                "\nasset {}: {digest}",
+                serde_json::to_string(file).expect("a string serialises")
+            ));
+        }
+        out
+    }
+}
+
+/// Version of [`Config::canonical_form`]; change it only with the form (every stored run
+/// identity changes with it).
+pub const CONFIG_HASH_VERSION: u32 = 1;
+
+fn canonical_json(v: &serde_json::Value, out: &mut String) {
+    use serde_json::Value;
+    match v {
+        Value::Null => out.push_str("null"),
+        Value::Bool(b) => out.push_str(if *b { "true" } else { "false" }),
+        Value::Number(n) => {
+            if let Some(i) = n.as_i64() {
+                out.push_str(&i.to_string());
+            } else if let Some(u) = n.as_u64() {
+                out.push_str(&u.to_string());
+            } else {
+                let f = n.as_f64().expect("a JSON number is i64, u64 or f64");
+                out.push_str(&format!("{f:e}"));
+            }
+        }
+        Value::String(s) => out.push_str(&serde_json::to_string(s).expect("a string serialises")),
+        Value::Array(a) => {
+            out.push('[');
+            for (k, x) in a.iter().enumerate() {
+                if k > 0 {
+                    out.push(',');
+                }
+                canonical_json(x, out);
+            }
+            out.push(']');
+        }
+        Value::Object(m) => {
+            let mut keys: Vec<&String> = m.keys().collect();
+            keys.sort();
+            out.push('{');
+            for (k, key) in keys.iter().enumerate() {
+                if k > 0 {
+                    out.push(',');
+                }
+                out.push_str(&serde_json::to_string(key).expect("a string serialises"));
+                out.push(':');
+                canonical_json(&m[*key], out);
+            }
+            out.push('}');
+        }
+    }
+}

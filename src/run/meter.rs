@@ -24,8 +24,13 @@
 
 use super::{Progress, RunInvalid, UnfinishedRun, mean_ke, write_mesh_vtk, write_vtk};
 use crate::config::Config;
+use crate::config::Meter;
 use crate::engine::Sim;
-use crate::scene::meter::{MeterRig, WheelFrame, cell_angle, cell_holding, meter_of, turned};
+use crate::scene::meter::{MeterRig, WheelFrame, cell_holding, meter_of, turned};
+use crate::state::World;
+
+mod count;
+use count::Count;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -197,96 +202,40 @@ pub fn run_meter_on<S: Sim>(
     let vtk_dt = s.measurement.vtk_interval;
     let mut next_vtk = 0.0;
     let mut phase_times = BTreeMap::new();
-    let mut warnings = Vec::new();
-    let frame = rig.frame;
-    let wheel = rig.wheel;
-    let beta = m.cell_half_angle();
-    let release = m.release_deg.to_radians();
-    let entry = m.fill_zone_deg[0].to_radians();
-    let reach = m.guard_clearance + s.particles.thickness.max;
-    // Each cell's next count: the wheel angle at which its leading edge reaches the
-    // release point.
-    let tau = std::f64::consts::TAU;
+    let (frame, wheel) = (rig.frame, rig.wheel);
     let t_now = sim.world().time;
     let now_turned = turned(sim.world(), wheel, t_now);
-    let mut next_event: Vec<f64> = (0..m.cells)
-        .map(|k| {
-            let first = release - beta - cell_angle(m, k);
-            first + tau * ((now_turned - first) / tau).ceil().max(0.0)
-        })
-        .collect();
-    let mut count_from: Option<f64> = None; // the wheel angle at which counting began
-    let mut fill_end: Option<f64> = None;
-    let mut cells: Vec<CountedCell> = Vec::new();
-    // Bodies of counted cells not yet on the belt; landings (belt place, m).
-    let mut tracked: Vec<usize> = Vec::new();
-    let mut landings: Vec<f64> = Vec::new();
-    let mut crossed = vec![false; 0];
-    let mut uncounted = 0u32;
-    // Seeds crushed at a jam (see `Meter::crush_force`), and where (deg from the top).
-    let mut parked: Vec<usize> = Vec::new();
-    let mut squeezed: Vec<u32> = Vec::new();
-    let mut crushed_at: Vec<f64> = Vec::new();
-    let mut last_count_t = f64::INFINITY;
-    let belt = m.belt_height;
+    let mut count = Count::new(m, frame, now_turned, s.particles.thickness.max);
     let g = s.simulation.gravity;
     let g_len = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-    let fall = ((frame.center.z + m.wheel_radius - belt).max(0.0) * 2.0 / g_len).sqrt();
+    let fall = ((frame.center.z + m.wheel_radius - m.belt_height).max(0.0) * 2.0 / g_len).sqrt();
     let wait = 2.0 * fall + 0.1;
-    let rpm = match sim.world().meshes[wheel].motion {
-        crate::state::MeshMotion::Rotate { omega, .. } => f64::from(omega) * 60.0 / tau,
-        _ => 0.0,
-    };
-    let xref = m.forward_speed * 60.0 / (rpm * f64::from(m.cells));
-    let phase = |fill_end: Option<f64>, count_from: Option<f64>| match (fill_end, count_from) {
-        (None, _) => "filling the hopper",
-        (Some(_), None) => "settling the hopper",
-        _ => "counting",
-    };
     let ended = loop {
         let w = sim.world();
         let t = w.time;
-        if cells.len() as u32 >= m.cells_counted
-            && (tracked.iter().all(|b| crossed[*b]) || t > last_count_t + wait)
-        {
+        if count.done(t, wait) {
             break None;
         }
         if t >= max_time {
-            break Some(phase(fill_end, count_from));
+            break Some(count.phase());
         }
-        if fill_end.is_none() {
+        if count.fill_end.is_none() {
             rig.factory.update(w).map_err(|e| anyhow::anyhow!("{e}"))?;
             if rig.factory.finished() {
-                fill_end = Some(t);
+                count.fill_end = Some(t);
                 phase_times.insert("filling the hopper".to_string(), t);
             }
         }
         if let Err(e) = sim.advance(METER_CHUNK) {
-            // Where in the meter: the fastest seed's place about the wheel.
-            let w = sim.world();
-            let th = turned(w, wheel, w.time);
-            let at = w
-                .bodies
-                .iter()
-                .max_by(|a, b| a.vel.length().total_cmp(&b.vel.length()))
-                .map(|b| {
-                    let (psi, rho, x) = frame.polar(b.pos.as_dvec3());
-                    format!(
-                        "; the fastest seed was at {:.1} deg from the top, {:.2} mm from the axis (rim {:.2} mm), {:.2} mm along it, with the wheel turned {:.1} deg",
-                        psi.to_degrees(),
-                        rho * 1000.0,
-                        m.wheel_radius * 1000.0,
-                        x * 1000.0,
-                        th.to_degrees().rem_euclid(360.0)
-                    )
-                })
-                .unwrap_or_default();
-            return Err(anyhow::anyhow!("{e}{at}"));
+            return Err(anyhow::anyhow!(
+                "{e}{}",
+                fastest_seed(sim.world(), m, &frame, wheel)
+            ));
         }
         let w = sim.world();
         let t = w.time;
         if w.steps.is_multiple_of(200) {
-            progress.update(w, phase(fill_end, count_from));
+            progress.update(w, count.phase());
         }
         if vtk_dt > 0.0 && t >= next_vtk {
             let ms = (t * 1000.0).round() as u64;
@@ -297,97 +246,85 @@ pub fn run_meter_on<S: Sim>(
             }
             next_vtk += vtk_dt;
         }
-        // Crushed seeds out (a squeeze that lasts: above the limit at CRUSH_LOOKS looks in
-        // a row, or at once when it already moves at CRUSH_SPEED; an impact's peak lasts a
-        // fraction of a millisecond): parked apart and at rest far from the meter, above
-        // the floor, at every look.
-        squeezed.resize(w.bodies.len(), 0);
-        for (b, body) in w.bodies.iter().enumerate() {
-            let pressed = w
-                .force_scale
-                .get(b)
-                .is_some_and(|f| f64::from(*f) > m.crush_force);
-            if pressed {
-                squeezed[b] += 1;
-            } else {
-                squeezed[b] = 0;
-            }
-            let crushed =
-                squeezed[b] >= CRUSH_LOOKS || (pressed && body.vel.length() > CRUSH_SPEED);
-            if crushed && !parked.contains(&b) {
-                parked.push(b);
-                crushed_at.push(frame.polar(body.pos.as_dvec3()).0.to_degrees());
-            }
-        }
-        for (k, b) in parked.iter().enumerate() {
-            let body = &mut w.bodies[*b];
-            body.pos = glam::Vec3::new(1.0 + 0.02 * k as f32, 0.0, 0.5);
-            body.vel = glam::Vec3::ZERO;
-            body.w_body = glam::Vec3::ZERO;
-        }
+        count.crush(w);
         let th = turned(w, wheel, t);
-        if count_from.is_none()
-            && let Some(t0) = fill_end
-            && t >= t0 + m.settle_time
-        {
-            count_from = Some(th);
+        if count.start_counting(t, th) {
+            let t0 = count.fill_end.expect("counting starts after the fill");
             phase_times.insert("settling the hopper".to_string(), t - t0);
         }
-        // Cells reaching the release point.
-        for (k, next) in next_event.iter_mut().enumerate() {
-            while th >= *next {
-                let entered = *next - (release - entry);
-                *next += tau;
-                if count_from.is_none_or(|c| entered < c) || cells.len() as u32 >= m.cells_counted {
-                    continue;
-                }
-                let mut n = 0;
-                for (b, body) in w.bodies.iter().enumerate() {
-                    if cell_holding(m, &frame, body.pos.as_dvec3(), th, reach) == Some(k as u32) {
-                        n += 1;
-                        if !tracked.contains(&b) {
-                            tracked.push(b);
-                        }
-                    }
-                }
-                cells.push(CountedCell {
-                    cell: k as u32,
-                    time_s: t,
-                    seeds: n,
-                });
-                last_count_t = t;
-            }
-        }
-        // Landings on the belt.
-        if crossed.len() < w.bodies.len() {
-            crossed.resize(w.bodies.len(), false);
-        }
-        for (b, body) in w.bodies.iter().enumerate() {
-            if crossed[b] || body.pos.z >= belt as f32 || parked.contains(&b) {
-                continue;
-            }
-            crossed[b] = true;
-            if !tracked.contains(&b) {
-                uncounted += 1;
-                continue;
-            }
-            // Back to the moment it crossed, from its velocity.
-            let vz = f64::from(body.vel.z).min(-1e-6);
-            let dt_back = (belt - f64::from(body.pos.z)) / -vz;
-            let p = body.pos.as_dvec3() - body.vel.as_dvec3() * dt_back;
-            // The planter moves along +side over the ground.
-            landings.push(p.dot(frame.side) + m.forward_speed * (t - dt_back));
-        }
+        count.count_cells(w, th, t);
+        count.land(w, t);
     };
     progress.finish();
+    let run = Ended {
+        cfg,
+        seed,
+        adapter_note,
+        backend: sim.backend(),
+        wall_time_s: start.elapsed().as_secs_f64(),
+    };
     let w = sim.world();
     if let Some(phase) = ended {
+        let u = run.unfinished(w, &rig, &count, phase, phase_times);
+        let text = serde_json::to_string_pretty(&u)?;
+        crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
+        return Err(anyhow::Error::new(RunInvalid(Box::new(u))));
+    }
+    if let Some(t0) = count.count_from.and(count.fill_end) {
+        phase_times.insert("counting".to_string(), w.time - t0 - m.settle_time);
+    }
+    let result = run.finished(w, &rig, count, wait, phase_times, out);
+    let text = serde_json::to_string_pretty(&result)?;
+    crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
+    Ok(result)
+}
+
+/// Where in the meter a run blew up: the fastest seed's place about the wheel.
+fn fastest_seed(w: &World, m: &Meter, frame: &WheelFrame, wheel: usize) -> String {
+    let th = turned(w, wheel, w.time);
+    w.bodies
+        .iter()
+        .max_by(|a, b| a.vel.length().total_cmp(&b.vel.length()))
+        .map(|b| {
+            let (psi, rho, x) = frame.polar(b.pos.as_dvec3());
+            format!(
+                "; the fastest seed was at {:.1} deg from the top, {:.2} mm from the axis (rim {:.2} mm), {:.2} mm along it, with the wheel turned {:.1} deg",
+                psi.to_degrees(),
+                rho * 1000.0,
+                m.wheel_radius * 1000.0,
+                x * 1000.0,
+                th.to_degrees().rem_euclid(360.0)
+            )
+        })
+        .unwrap_or_default()
+}
+
+/// What every meter outcome records of the run itself.
+struct Ended<'a> {
+    cfg: &'a Config,
+    seed: u64,
+    adapter_note: &'a str,
+    backend: &'static str,
+    wall_time_s: f64,
+}
+
+impl Ended<'_> {
+    /// The record of a run that `simulation.max_time` ended in `phase`.
+    fn unfinished(
+        &self,
+        w: &World,
+        rig: &MeterRig,
+        count: &Count,
+        phase: &str,
+        phase_times: BTreeMap<String, f64>,
+    ) -> UnfinishedRun {
+        let max_time = self.cfg.scene().simulation.max_time;
         let why = format!(
             "{} of {} cells counted by the end",
-            cells.len(),
-            m.cells_counted
+            count.cells.len(),
+            meter_of(self.cfg).map_or(0, |m| m.cells_counted)
         );
-        let u = UnfinishedRun {
+        UnfinishedRun {
             valid: false,
             reason: format!("{why} ({phase}, ended by simulation.max_time = {max_time} s)"),
             phase: phase.into(),
@@ -399,106 +336,120 @@ pub fn run_meter_on<S: Sim>(
             mean_kinetic_energy_per_seed_j: mean_ke(w),
             steps: w.steps,
             simulated_time_s: w.time,
-            wall_time_s: start.elapsed().as_secs_f64(),
-            backend: sim.backend().into(),
-            adapter: adapter_note.into(),
+            wall_time_s: self.wall_time_s,
+            backend: self.backend.into(),
+            adapter: self.adapter_note.into(),
+            config_hash: self.cfg.hash_hex(),
+            config: self.cfg.source.clone(),
+            seed: self.seed,
+            warnings: Vec::new(),
+        }
+    }
+
+    /// The result of a run that counted every cell: indices, spacings, what was left in
+    /// the meter, the warnings, and the side view written to `out`.
+    fn finished(
+        &self,
+        w: &World,
+        rig: &MeterRig,
+        count: Count,
+        wait: f64,
+        phase_times: BTreeMap<String, f64>,
+        out: &Path,
+    ) -> MeterResult {
+        let cfg = self.cfg;
+        let m = meter_of(cfg).expect("checked when the run began");
+        let mut warnings = Vec::new();
+        let not_landed = count.tracked.iter().filter(|b| !count.crossed[**b]).count() as u32;
+        if not_landed > 0 {
+            warnings.push(format!(
+                "{not_landed} seeds of counted cells had not reached the belt {wait:.2} s after the last count (stuck in a cell, or carried round again); they have no spacing"
+            ));
+        }
+        if !count.parked.is_empty() {
+            warnings.push(format!(
+                "{} seeds were crushed (contact forces above meter.crush_force = {} N: wedged between wheel and housing) and taken out, at {} deg from the top",
+                count.parked.len(),
+                m.crush_force,
+                count
+                    .crushed_at
+                    .iter()
+                    .map(|a| format!("{a:.0}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ));
+        }
+        if rig.factory.not_placed > 0 {
+            warnings.push(format!(
+                "the factory could not place {} of {} seeds (the hopper's fill region was full)",
+                rig.factory.not_placed, rig.factory.total
+            ));
+        }
+        let tau = std::f64::consts::TAU;
+        let rpm = match w.meshes[rig.wheel].motion {
+            crate::state::MeshMotion::Rotate { omega, .. } => f64::from(omega) * 60.0 / tau,
+            _ => 0.0,
+        };
+        let xref = m.forward_speed * 60.0 / (rpm * f64::from(m.cells));
+        let seeds: Vec<u32> = count.cells.iter().map(|c| c.seeds).collect();
+        let (qualified, multiple, missing) = cell_indices(&seeds);
+        let mut landings = count.landings;
+        landings.sort_by(f64::total_cmp);
+        let spacings: Vec<f64> = landings.windows(2).map(|p| p[1] - p[0]).collect();
+        let (cv, sp_multiple, sp_miss) = spacing_figures(&spacings, xref);
+        let in_meter = w
+            .bodies
+            .iter()
+            .enumerate()
+            .filter(|(k, b)| f64::from(b.pos.z) >= m.belt_height && !count.parked.contains(k))
+            .count() as u32;
+        let picture = out.join("meter_side.png");
+        if let Err(e) = side_view(w, rig, cfg, &picture) {
+            warnings.push(format!("{}: not written: {e}", picture.display()));
+        }
+        let wall = self.wall_time_s;
+        MeterResult {
+            valid: true,
+            test: "seed_meter".into(),
+            cells_counted: count.cells.len() as u32,
+            qualified_index_percent: qualified,
+            multiple_index_percent: multiple,
+            missing_index_percent: missing,
+            spacing_cv_percent: cv,
+            spacing_multiple_percent: sp_multiple,
+            spacing_miss_percent: sp_miss,
+            theoretical_spacing_m: xref,
+            spacings_m: spacings,
+            method: METER_METHOD.into(),
+            wheel_rpm: rpm,
+            forward_speed_m_s: m.forward_speed,
+            cells: count.cells,
+            seeds_on_belt: landings.len() as u32,
+            seeds_not_landed: not_landed,
+            seeds_released_uncounted: count.uncounted,
+            seeds_in_meter: in_meter,
+            seeds_crushed: count.parked.len() as u32,
+            crushed_at_deg: count.crushed_at,
+            seeds_placed: rig.factory.inserted,
+            seeds_not_placed: rig.factory.not_placed,
+            phase_times_s: phase_times,
+            particles: w.bodies.len(),
+            spheres: w.sphere_count(),
+            time_step_s: f64::from(w.dt),
+            steps: w.steps,
+            simulated_time_s: w.time,
+            wall_time_s: wall,
+            sphere_steps_per_s: w.sphere_count() as f64 * w.steps as f64 / wall,
+            backend: self.backend.into(),
+            adapter: self.adapter_note.into(),
             config_hash: cfg.hash_hex(),
             config: cfg.source.clone(),
-            seed,
+            seed: self.seed,
+            template_match: format!("{} (scale {:.4})", rig.shape_match.name(), rig.size_scale),
+            template: rig.template.clone(),
             warnings,
-        };
-        let text = serde_json::to_string_pretty(&u)?;
-        crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
-        return Err(anyhow::Error::new(RunInvalid(Box::new(u))));
+        }
     }
-    if let Some(t0) = count_from.and(fill_end) {
-        phase_times.insert("counting".to_string(), w.time - t0 - m.settle_time);
-    }
-    let not_landed = tracked.iter().filter(|b| !crossed[**b]).count() as u32;
-    if not_landed > 0 {
-        warnings.push(format!(
-            "{not_landed} seeds of counted cells had not reached the belt {wait:.2} s after the last count (stuck in a cell, or carried round again); they have no spacing"
-        ));
-    }
-    if !parked.is_empty() {
-        warnings.push(format!(
-            "{} seeds were crushed (contact forces above meter.crush_force = {} N: wedged between wheel and housing) and taken out, at {} deg from the top",
-            parked.len(),
-            m.crush_force,
-            crushed_at
-                .iter()
-                .map(|a| format!("{a:.0}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ));
-    }
-    if rig.factory.not_placed > 0 {
-        warnings.push(format!(
-            "the factory could not place {} of {} seeds (the hopper's fill region was full)",
-            rig.factory.not_placed, rig.factory.total
-        ));
-    }
-    let seeds: Vec<u32> = cells.iter().map(|c| c.seeds).collect();
-    let (qualified, multiple, missing) = cell_indices(&seeds);
-    landings.sort_by(f64::total_cmp);
-    let spacings: Vec<f64> = landings.windows(2).map(|p| p[1] - p[0]).collect();
-    let (cv, sp_multiple, sp_miss) = spacing_figures(&spacings, xref);
-    let in_meter = w
-        .bodies
-        .iter()
-        .enumerate()
-        .filter(|(k, b)| f64::from(b.pos.z) >= belt && !parked.contains(k))
-        .count() as u32;
-    let crushed = parked.len() as u32;
-    let wall = start.elapsed().as_secs_f64();
-    let picture = out.join("meter_side.png");
-    if let Err(e) = side_view(w, &rig, cfg, &picture) {
-        warnings.push(format!("{}: not written: {e}", picture.display()));
-    }
-    let result = MeterResult {
-        valid: true,
-        test: "seed_meter".into(),
-        cells_counted: cells.len() as u32,
-        qualified_index_percent: qualified,
-        multiple_index_percent: multiple,
-        missing_index_percent: missing,
-        spacing_cv_percent: cv,
-        spacing_multiple_percent: sp_multiple,
-        spacing_miss_percent: sp_miss,
-        theoretical_spacing_m: xref,
-        spacings_m: spacings,
-        method: METER_METHOD.into(),
-        wheel_rpm: rpm,
-        forward_speed_m_s: m.forward_speed,
-        cells,
-        seeds_on_belt: landings.len() as u32,
-        seeds_not_landed: not_landed,
-        seeds_released_uncounted: uncounted,
-        seeds_in_meter: in_meter,
-        seeds_crushed: crushed,
-        crushed_at_deg: crushed_at,
-        seeds_placed: rig.factory.inserted,
-        seeds_not_placed: rig.factory.not_placed,
-        phase_times_s: phase_times,
-        particles: w.bodies.len(),
-        spheres: w.sphere_count(),
-        time_step_s: f64::from(w.dt),
-        steps: w.steps,
-        simulated_time_s: w.time,
-        wall_time_s: wall,
-        sphere_steps_per_s: w.sphere_count() as f64 * w.steps as f64 / wall,
-        backend: sim.backend().into(),
-        adapter: adapter_note.into(),
-        config_hash: cfg.hash_hex(),
-        config: cfg.source.clone(),
-        seed,
-        template_match: format!("{} (scale {:.4})", rig.shape_match.name(), rig.size_scale),
-        template: rig.template.clone(),
-        warnings,
-    };
-    let text = serde_json::to_string_pretty(&result)?;
-    crate::util::write_atomically(&out.join("result.json"), text.as_bytes())?;
-    Ok(result)
 }
 
 /// Run the meter of `cfg` on the CPU reference.

@@ -303,6 +303,11 @@ enum Command {
     },
 }
 
+/// Each subcommand's arguments into its command's call.
+///
+/// Long by design (about 180 lines): one arm per subcommand, each only unpacking clap's
+/// fields into a call, so that the CLI's whole table reads in one place next to its
+/// definition above; no arm holds logic of its own.
 fn dispatch(cli: Cli) -> commands::CmdResult {
     match cli.command {
         Command::Adapters { json } => commands::adapters(json),

@@ -132,26 +132,36 @@ impl Effect {
         }
     }
 
-    /// The probe value simulated to measure the effect's signature: a strong but physical
-    /// setting away from the baseline (the fit interpolates linearly between the two).
-    pub fn probe(&self, cfg: &Config) -> Option<f64> {
+    /// The probe values simulated to measure the effect's signature, nearest the
+    /// baseline first: strong but physical settings away from it (the fit joins them
+    /// piecewise linearly through the baseline; see `surrogate`'s ladder). None for a
+    /// discrete effect.
+    ///
+    /// Cohesion from (near) none has two rungs under the EPSD rolling law, 1e5 and 2e5
+    /// J/m^3: its response grows faster than linearly in the energy density (the
+    /// cohesive force against the seed's weight), so one probe at 1e5 reads a truth at
+    /// 2e5 as a far weaker effect. Measured on the CI self-test's 30-seed rig (EPSD,
+    /// hidden k = 2e5, 5 seed sets): probed at 1e5 only, cohesion was named in 2 of 5;
+    /// probed at 2e5, in 5 of 5. Under the constant directional torque the ladder stops
+    /// at 1e5: there cohesion at 2e5 blows runs up (bodies at 80-190 m/s in 3 of 3 seed
+    /// sets; see the run error's cause), and a probe must be a setting the model can run.
+    pub fn probes(&self, cfg: &Config) -> Option<Vec<f64>> {
         let cur = self.current(cfg)?;
         Some(match self.kind {
             EffectKind::Cohesion => {
-                if cur < 5.0e4 {
-                    1.0e5
+                if cur >= 5.0e4 {
+                    vec![0.0]
+                } else if cfg.scene().effects.rolling_friction.enabled
+                    && cfg.scene().effects.rolling_friction.model
+                        == crate::config::RollingModel::ConstantDirectionalTorque
+                {
+                    vec![1.0e5]
                 } else {
-                    0.0
+                    vec![1.0e5, 2.0e5]
                 }
             }
-            EffectKind::SizeDistribution => {
-                if cur < 0.5 {
-                    1.0
-                } else {
-                    0.0
-                }
-            }
-            EffectKind::WallFriction => 0.5, // halved
+            EffectKind::SizeDistribution => vec![if cur < 0.5 { 1.0 } else { 0.0 }],
+            EffectKind::WallFriction => vec![0.5], // halved
             EffectKind::Shape
             | EffectKind::ParticleMass
             | EffectKind::RollingModel
@@ -159,19 +169,39 @@ impl Effect {
         })
     }
 
+    /// The first probe value (the coded unit of the fit: x = 1 there).
+    pub fn probe(&self, cfg: &Config) -> Option<f64> {
+        self.probes(cfg).map(|p| p[0])
+    }
+
+    /// Coded positions of the probes (the first at 1): (p_k - baseline) / (p_1 -
+    /// baseline); [1] for a discrete effect.
+    pub fn rungs(&self, cfg: &Config) -> Vec<f64> {
+        match (self.current(cfg), self.probes(cfg)) {
+            (Some(cur), Some(p)) => p.iter().map(|v| (v - cur) / (p[0] - cur)).collect(),
+            _ => vec![1.0],
+        }
+    }
+
+    /// Every probe's config and run label, nearest the baseline first (one, the other
+    /// variant, for a discrete effect).
+    pub fn probe_configs(&self, cfg: &Config) -> Result<Vec<(Config, String)>, ConfigError> {
+        match self.probes(cfg) {
+            Some(ps) => ps
+                .into_iter()
+                .map(|p| Ok((self.apply(cfg, p)?, format!("{}={p}", self.name))))
+                .collect(),
+            None => Ok(vec![(
+                self.apply(cfg, 0.0)?,
+                format!("{}:variant", self.name),
+            )]),
+        }
+    }
+
     /// (baseline value, probe value) of a continuous effect in `cfg`; None when discrete.
     /// The fit's coded x maps to the value baseline + x (probe - baseline).
     pub fn span(&self, cfg: &Config) -> Option<(f64, f64)> {
         Some((self.current(cfg)?, self.probe(cfg)?))
-    }
-
-    /// The probe's config and its run label (the label names its runs in runs.jsonl, so
-    /// the diagnosis and the self-test's power check share them).
-    pub fn probe_config(&self, cfg: &Config) -> Result<(Config, String), ConfigError> {
-        Ok(match self.probe(cfg) {
-            Some(p) => (self.apply(cfg, p)?, format!("{}={p}", self.name)),
-            None => (self.apply(cfg, 0.0)?, format!("{}:variant", self.name)),
-        })
     }
 
     /// `cfg` with the effect's parameter at `value` (continuous) or switched to its other

@@ -14,10 +14,13 @@
 //!    (the model is simulated twice, with independent seeds). chi^2 = sum z^2 over N points
 //!    against chi^2(N): p > 0.05 means "no missing effect detected", and the diagnosis
 //!    stops there.
-//! 2. **Candidates.** Each candidate's signature is simulated (its probe setting, or its
+//! 2. **Candidates.** Each candidate's signature is simulated (its probe settings, or its
 //!    other discrete variant, at every condition) against a second, independent set of
 //!    baseline runs, and so is a step of each refitted calibrated parameter. The response
-//!    is taken as linear between the simulated settings (a local design in coded units x: 0 baseline, 1 probe) and the
+//!    is taken as linear in each refitted parameter (coded units x: 0 baseline, 1 probe)
+//!    and piecewise linear in the candidate through its probes (the ladder of
+//!    `surrogate`: one probe for most effects, two for cohesion under the EPSD law, whose
+//!    response grows faster than linearly; [`effects::Effect::probes`]), and the
 //!    coded values are fitted by weighted least squares with effective variances (the
 //!    prediction mixes independently simulated means; see `Surrogate::sigma`), bounded to
 //!    the physical ranges:
@@ -194,7 +197,7 @@ pub struct Diagnosis {
 
 /// Run a diagnosis of `model` against `meas`.
 ///
-/// About 170 lines, a fifth of them comments: the five steps of the module docs in order,
+/// About 175 lines, a fifth of them comments: the five steps of the module docs in order,
 /// each a call into `uncertainty`, `selection` or a simulation, kept in one body so that
 /// the statistical choices (which runs a signature is taken against, which spread is the
 /// floor, the family-wise level) are stated where the values meet.
@@ -261,16 +264,20 @@ pub fn diagnose(
 
     // Signatures: refitted calibrated parameters, then the candidates.
     let (dir_runs, dir_values) = simulate_refit_steps(model, meas, opt)?;
-    let mut cand_runs = Vec::new();
+    // Each candidate's ladder: its runs at every probe (one for most effects).
+    let mut cand_runs: Vec<Vec<VariantRuns>> = Vec::new();
     for e in &cands {
-        let (cfg, label) = e.probe_config(model)?;
-        cand_runs.push(simulate_variant(&label, &cfg, meas, opt, SIGNATURE_SEEDS)?);
+        let mut rungs = Vec::new();
+        for (cfg, label) in e.probe_configs(model)? {
+            rungs.push(simulate_variant(&label, &cfg, meas, opt, SIGNATURE_SEEDS)?);
+        }
+        cand_runs.push(rungs);
     }
-    simulations += per_variant * (dir_runs.len() + cand_runs.len());
+    simulations += per_variant * (dir_runs.len() + cand_runs.iter().map(Vec::len).sum::<usize>());
     let variants: Vec<&VariantRuns> = [&base, &reference]
         .into_iter()
         .chain(&dir_runs)
-        .chain(&cand_runs)
+        .chain(cand_runs.iter().flatten())
         .collect();
     let sd = uncertainty::pooled_by_response(&variants);
     // The simulation spread per condition and response, pooled over every simulated
@@ -307,8 +314,10 @@ pub fn diagnose(
 
     // Name.
     let (best, ambiguous) = selection::name(&results);
-    let suggested = selection::pair_to_separate(&results, best, &ambiguous)
-        .map(|pair| fitting.suggest(meas, &results, &fits, &cand_runs, &var_mean, pair));
+    let suggested = selection::pair_to_separate(&results, best, &ambiguous).map(|pair| {
+        let rungs: Vec<Vec<f64>> = cands.iter().map(|e| e.rungs(model)).collect();
+        fitting.suggest(meas, &results, &fits, &cand_runs, &rungs, &var_mean, pair)
+    });
 
     // Add and show the gap shrink.
     let (augmented, named) = match best {
@@ -500,6 +509,7 @@ mod tests {
             base: base.clone(),
             var_sim: vec![1e-4; 4],
             dirs: vec![d1.clone(), d2.clone()],
+            ladder: None,
         };
         let all = |_: usize| true;
         let x = s.fit(&[0.0, 0.0], &[Some((-2.0, 2.0)), Some((-2.0, 2.0))], &all);
@@ -516,6 +526,67 @@ mod tests {
         assert!((x[0] - mean_shift).abs() < 1e-6, "{} vs {mean_shift}", x[0]);
     }
 
+    /// The ladder's weights: linear through 0 below the first rung, a partition of unity
+    /// between two rungs, the last segment extrapolated beyond the last rung.
+    #[test]
+    fn rung_weights_join_the_probes_piecewise_linearly() {
+        let close = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12);
+        let r = [1.0, 2.0];
+        assert!(close(&surrogate::rung_weights(0.0, &r), &[0.0, 0.0]));
+        assert!(close(&surrogate::rung_weights(0.5, &r), &[0.5, 0.0]));
+        assert!(close(&surrogate::rung_weights(1.0, &r), &[1.0, 0.0]));
+        assert!(close(&surrogate::rung_weights(1.25, &r), &[0.75, 0.25]));
+        assert!(close(&surrogate::rung_weights(2.0, &r), &[0.0, 1.0]));
+        assert!(close(&surrogate::rung_weights(3.0, &r), &[-1.0, 2.0]));
+        assert!(close(&surrogate::rung_weights(-0.5, &r), &[-0.5, 0.0]));
+        // One rung: the linear surrogate everywhere.
+        assert!(close(&surrogate::rung_weights(3.0, &[1.0]), &[3.0]));
+    }
+
+    /// Noise-free data made on the second segment of a two-rung ladder (a response that
+    /// grows faster than linearly), with a refitted direction beside it, are fitted back
+    /// exactly; the same data read with the first rung alone (the linear surrogate) are
+    /// not. Its effective variance weighs the two rungs' runs by their weights.
+    #[test]
+    fn a_two_rung_ladder_recovers_an_effect_between_its_probes() {
+        let base = vec![30.0, 31.0, 29.0, 35.0, 300.0, 310.0];
+        let d_refit = vec![2.0, 2.0, 2.0, 2.0, 0.0, 1.0];
+        let sig1 = vec![1.0, 0.5, 1.5, 1.0, -10.0, -12.0];
+        let sig2 = vec![6.0, 4.0, 7.0, 5.0, -60.0, -70.0];
+        let (x_refit, x_e) = (0.3, 1.6); // 60 % of the way from rung 1 to rung 2
+        let pts: Vec<Point> = (0..6)
+            .map(|i| {
+                let e = 0.4 * sig1[i] + 0.6 * sig2[i];
+                pt(i, base[i] + x_refit * d_refit[i] + e, 1e-4)
+            })
+            .collect();
+        let ladder = |sigs: Vec<Vec<f64>>, rungs: Vec<f64>| Surrogate {
+            points: &pts,
+            base: base.clone(),
+            var_sim: vec![1e-4; 6],
+            dirs: vec![d_refit.clone()],
+            ladder: Some(surrogate::Ladder { rungs, sigs }),
+        };
+        let s = ladder(vec![sig1.clone(), sig2.clone()], vec![1.0, 2.0]);
+        let all = |_: usize| true;
+        let bounds = [Some((-2.0, 2.0)), Some((0.0, 3.0))];
+        let x = s.fit(&[0.0, 0.0], &bounds, &all);
+        assert!(
+            (x[0] - x_refit).abs() < 1e-6 && (x[1] - x_e).abs() < 1e-6,
+            "{x:?}"
+        );
+        let c = s.chi2(&x, &all);
+        // The 1e-9 ridge (of the largest diagonal term, here ~1e4) moves x by ~1e-9 and
+        // the predictions by ~1e-7 against sigma ~2e-2: chi^2 ~1e-10 per point.
+        assert!(c < 1e-8, "chi2 {c}");
+        let one = ladder(vec![sig1.clone()], vec![1.0]);
+        let x1 = one.fit(&[0.0, 0.0], &bounds, &all);
+        assert!(one.chi2(&x1, &all) > 1e3, "{x1:?}: {}", one.chi2(&x1, &all));
+        // sigma at x_e = 1.6: coefficients (0.3; 0.4, 0.6), sum 1.3.
+        let f = 1.0 + 1.3f64.powi(2) + 0.3f64.powi(2) + 0.4f64.powi(2) + 0.6f64.powi(2);
+        assert!((s.sigma(0, &[0.3, 1.6]) - (1e-4 + 1e-4 * f).sqrt()).abs() < 1e-12);
+    }
+
     /// The effective variance of y_base + x (y_probe - y_ref): var_m + var_sim (1 + 2 x^2)
     /// for one direction (worked by hand: Var(y_base) + x^2 Var(y_probe) + x^2 Var(y_ref)).
     #[test]
@@ -526,6 +597,7 @@ mod tests {
             base: vec![0.0],
             var_sim: vec![4.0],
             dirs: vec![vec![1.0]],
+            ladder: None,
         };
         let want = (0.25f64 + 4.0 * (1.0 + 2.0 * 0.5 * 0.5)).sqrt();
         assert!((s.sigma(0, &[0.5]) - want).abs() < 1e-12);

@@ -5,7 +5,7 @@
 use super::effects::Effect;
 use super::gap::{Gap, Point, chi2_p, responses_made_worse};
 use super::measurements::{Measurements, Response};
-use super::surrogate::Surrogate;
+use super::surrogate::{Ladder, Surrogate, rung_weights};
 use super::uncertainty::VariantRuns;
 use super::{CandidateResult, round_sig};
 use crate::config::Config;
@@ -48,10 +48,14 @@ impl<'a> Fitting<'a> {
             .collect()
     }
 
-    /// The surrogate over the refit directions, plus `extra` directions.
-    fn surrogate(&self, extra: &[&VariantRuns]) -> Surrogate<'a> {
-        let mut dirs: Vec<Vec<f64>> = self.dir_runs.iter().map(|v| self.signature(v)).collect();
-        dirs.extend(extra.iter().map(|v| self.signature(v)));
+    /// The surrogate over the refit directions, plus a candidate's ladder (its rungs'
+    /// coded positions and runs) when there is one.
+    fn surrogate(&self, effect: Option<(Vec<f64>, &[VariantRuns])>) -> Surrogate<'a> {
+        let dirs: Vec<Vec<f64>> = self.dir_runs.iter().map(|v| self.signature(v)).collect();
+        let ladder = effect.map(|(rungs, runs)| Ladder {
+            rungs,
+            sigs: runs.iter().map(|v| self.signature(v)).collect(),
+        });
         Surrogate {
             points: self.points,
             base: self
@@ -61,6 +65,7 @@ impl<'a> Fitting<'a> {
                 .collect(),
             var_sim: self.var_sim.clone(),
             dirs,
+            ladder,
         }
     }
 
@@ -110,7 +115,7 @@ impl<'a> Fitting<'a> {
     pub(super) fn recalibration(&self, gap_before: &Gap) -> (M0, CandidateResult) {
         let nref = self.refit.len();
         let all_points = |_: usize| true;
-        let s0 = self.surrogate(&[]);
+        let s0 = self.surrogate(None);
         let x0 = s0.fit(&vec![0.0; nref], &self.refit_bounds, &all_points);
         let chi2 = s0.chi2(&x0, &all_points);
         let dof = self.points.len() as i64 - nref as i64;
@@ -133,19 +138,20 @@ impl<'a> Fitting<'a> {
         (M0 { chi2, dof }, rec)
     }
 
-    /// Candidate `e` (its probe's runs `runs`) fitted as M1 = M0 + e, tested against `m0`
-    /// at significance `alpha`; with its coded values (the refitted ones, then e's).
+    /// Candidate `e` (its probes' runs `runs`, nearest the baseline first) fitted as
+    /// M1 = M0 + e, tested against `m0` at significance `alpha`; with its coded values
+    /// (the refitted ones, then e's, in units of its first probe).
     pub(super) fn candidate(
         &self,
         model: &Config,
         e: &Effect,
-        runs: &VariantRuns,
+        runs: &[VariantRuns],
         m0: &M0,
         alpha: f64,
     ) -> (CandidateResult, Vec<f64>) {
         let nref = self.refit.len();
         let all_points = |_: usize| true;
-        let s1 = self.surrogate(&[runs]);
+        let s1 = self.surrogate(Some((e.rungs(model), runs)));
         let mut bounds = self.refit_bounds.clone();
         let mut start1 = vec![0.0; nref];
         let span = e.span(model);
@@ -191,7 +197,7 @@ impl<'a> Fitting<'a> {
         let signature = self
             .points
             .iter()
-            .zip(s1.dirs.last().expect("effect direction"))
+            .zip(&s1.ladder.as_ref().expect("a candidate has a ladder").sigs[0])
             .map(|(pt, d)| (pt.c, pt.r, *d))
             .collect();
         // Naming guards: no response made worse, no parameter fitted at its bound.
@@ -237,20 +243,23 @@ impl<'a> Fitting<'a> {
         meas: &Measurements,
         results: &[CandidateResult],
         fits: &[Vec<f64>],
-        cand_runs: &[VariantRuns],
+        cand_runs: &[Vec<VariantRuns>],
+        rungs: &[Vec<f64>],
         var_mean: &dyn Fn(usize, Response) -> f64,
         (a, b): (usize, usize),
     ) -> serde_json::Value {
         let nref = self.refit.len();
         let pred = |k: usize, c: usize, r: Response| -> f64 {
+            let sig = |v: &VariantRuns| v.mean(c, r) - self.reference.mean(c, r);
             let mut y = self.base.mean(c, r);
-            for (j, xj) in fits[k].iter().enumerate() {
-                let v: &VariantRuns = if j < nref {
-                    &self.dir_runs[j]
-                } else {
-                    &cand_runs[k]
-                };
-                y += xj * (v.mean(c, r) - self.reference.mean(c, r));
+            for (xj, v) in fits[k][..nref].iter().zip(self.dir_runs) {
+                y += xj * sig(v);
+            }
+            for (w, v) in rung_weights(fits[k][nref], &rungs[k])
+                .iter()
+                .zip(&cand_runs[k])
+            {
+                y += w * sig(v);
             }
             y
         };

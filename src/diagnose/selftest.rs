@@ -221,22 +221,26 @@ pub fn run(
         let d: Diagnosis = diagnose(&base, &meas, &case_opt)?;
         let truth_name = truth.effect.clone();
         // Power of the design for this truth: its signature (probe - reference runs, the
-        // diagnosis's own, cached) scaled to the truth's strength, against each point's sigma.
+        // diagnosis's own, cached) on the effect's ladder at the truth's strength, against
+        // each point's sigma.
         let (shift, identifiable) = match &truth.effect {
             None => (None, None),
             Some(name) => {
                 let e = super::effects::by_name(name).expect("checked above");
-                let (probe_cfg, label) = e.probe_config(&base)?;
                 let x_t = e
                     .span(&base)
                     .map_or(1.0, |(cur, p)| (truth.value - cur) / (p - cur));
-                let probe = super::simulate_variant_means(
-                    &label,
-                    &probe_cfg,
-                    &meas,
-                    &case_opt,
-                    super::SIGNATURE_SEEDS,
-                )?;
+                let weights = super::surrogate::rung_weights(x_t, &e.rungs(&base));
+                let mut probes = Vec::new();
+                for (probe_cfg, label) in e.probe_configs(&base)? {
+                    probes.push(super::simulate_variant_means(
+                        &label,
+                        &probe_cfg,
+                        &meas,
+                        &case_opt,
+                        super::SIGNATURE_SEEDS,
+                    )?);
+                }
                 let reference = super::simulate_variant_means(
                     "model:reference",
                     &base,
@@ -248,9 +252,14 @@ pub fn run(
                     .residuals_before
                     .iter()
                     .map(|p| {
-                        let s = x_t
-                            * (probe[p.condition][&p.response]
-                                - reference[p.condition][&p.response]);
+                        let s: f64 = weights
+                            .iter()
+                            .zip(&probes)
+                            .map(|(w, probe)| {
+                                w * (probe[p.condition][&p.response]
+                                    - reference[p.condition][&p.response])
+                            })
+                            .sum();
                         (s / p.sigma).powi(2)
                     })
                     .sum();

@@ -4,6 +4,10 @@ use super::{Checker, MAX_RIG_LENGTH, SceneFile};
 use crate::config::MotionSpec;
 
 /// Every rule of `s.meter` (none when the scene has no meter).
+///
+/// Long by design (about 220 lines), as `model_rules`: a flat list of independent rules,
+/// each a few lines naming the field, the value and the rule, in the order of the
+/// `[meter]` section; nothing in it branches on another rule's outcome.
 pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
     let Some(m) = &s.meter else { return };
     let g = s.simulation.gravity;

@@ -1,11 +1,11 @@
 //! `gpudem diagnose` on data with a hidden effect, reduced for CI: the 30-seed rig of
-//! tests/data/tiny_calibration.toml as written, four conditions, five simulated replicates
-//! (30 seeds scatter too much for three: the hidden case read "MISSED"), two candidates,
-//! truths "none" and "cohesion". The full blind suite is
+//! tests/data/tiny_calibration.toml under the EPSD rolling law, four conditions, five
+//! simulated replicates (30 seeds scatter too much for three: the hidden case read
+//! "MISSED"), two candidates, truths "none" and "cohesion". The full blind suite is
 //! `gpudem diagnose --selftest` (five conditions, five candidates, four truths).
 
 use gpudem::calibrate::CalibrateOptions;
-use gpudem::config::Config;
+use gpudem::config::{Config, RollingModel};
 use gpudem::diagnose::selftest::{self, SelftestPlan, Truth};
 use gpudem::diagnose::{DiagnoseOptions, SceneProfile};
 use std::path::Path;
@@ -30,7 +30,15 @@ fn options(dir: &Path) -> DiagnoseOptions<'static> {
 
 #[test]
 fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
-    let model = Config::load(Path::new("tests/data/tiny_calibration.toml")).expect("fixture");
+    // The EPSD law: under the constant directional torque, cohesion at 2e5 J/m^3 blows
+    // this rig's runs up (bodies at 80-190 m/s in 3 of 3 seed sets), so neither the truth
+    // nor cohesion's second probe could be simulated.
+    let model = Config::load(Path::new("tests/data/tiny_calibration.toml"))
+        .expect("fixture")
+        .modified(|s| {
+            s.effects.rolling_friction.model = RollingModel::ElasticPlasticSpringDashpot;
+        })
+        .expect("EPSD model");
     let dir = std::env::temp_dir().join(format!("gpudem-diagnose-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let plan = SelftestPlan {
@@ -45,7 +53,7 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
             },
             Truth {
                 effect: Some("cohesion".into()),
-                value: 1.0e5,
+                value: 2.0e5,
             },
         ],
     };
@@ -63,36 +71,35 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
         );
     }
     assert_eq!(res[0].named, None, "null case: {}", res[0].outcome);
-    // The hidden case: cohesion named (then the gap must shrink and the augmented model
-    // carry it), or the honest verdict that these conditions cannot identify it, with the
-    // expected chi^2 shift that says why; never another effect, never "MISSED".
-    //
-    // Not yet the name itself (issue 15 asks for it): measured on this 30-seed rig,
-    // k = 1e5 J/m^3 is "not identifiable" (expected chi^2 shift 5.8 with 5 replicates per
-    // condition; with 3 the verdict was "MISSED"), k = 2e5 blew a CPU run up (95 m/s at
-    // t = 1.19 s), and a hidden wall friction (scale 0.4) left a gap that no candidate
-    // explained significantly. A design that can name it needs more seeds per pile or
-    // more conditions than CI affords, or a cohesion law that does not blow up.
+    // The hidden case: cohesion named, alone, the gap shrunk and the augmented model
+    // carrying it. Measured with this design (seed_base 0, 1e5, ..., 4e5): named in 5 of 5
+    // seed sets, chi^2/dof 10.8-15.1 -> 0.72-1.78, and the null case named nothing in 5 of
+    // 5. With one probe at 1e5 (before cohesion had a ladder) it was named in 2 of 5; a
+    // truth between the rungs (1.5e5) is weaker here (see the closing note of issue 15).
     assert!(res[1].pass, "hidden cohesion: {}", res[1].outcome);
-    match res[1].named.as_deref() {
-        Some("cohesion") => {
-            let (b, a) = (
-                res[1].chi2_per_dof_before.unwrap(),
-                res[1].chi2_per_dof_after.unwrap(),
-            );
-            assert!(a < b, "the gap did not shrink: chi2/dof {b} -> {a}");
-            let aug = dir.join("cohesion").join("model_augmented.toml");
-            let cfg = Config::load(&aug).expect("the augmented model loads");
-            assert!(cfg.scene().effects.cohesion.enabled);
-        }
-        None => assert_eq!(
-            res[1].identifiable,
-            Some(false),
-            "none named although identifiable: {}",
-            res[1].outcome
-        ),
-        Some(other) => panic!("named {other} for hidden cohesion"),
-    }
+    assert_eq!(
+        res[1].named.as_deref(),
+        Some("cohesion"),
+        "hidden cohesion not named: {}",
+        res[1].outcome
+    );
+    assert!(
+        res[1].ambiguous_with.is_empty(),
+        "{:?}",
+        res[1].ambiguous_with
+    );
+    let (b, a) = (
+        res[1].chi2_per_dof_before.unwrap(),
+        res[1].chi2_per_dof_after.unwrap(),
+    );
+    assert!(a < b, "the gap did not shrink: chi2/dof {b} -> {a}");
+    let aug = dir.join("cohesion").join("model_augmented.toml");
+    let cfg = Config::load(&aug).expect("the augmented model loads");
+    assert!(cfg.scene().effects.cohesion.enabled);
+    // The fitted strength near the truth: within 40 % (over the 5 seed sets above the fit
+    // gave 1.63e5-2.01e5 J/m^3; the refitted rolling friction takes a share of the gap).
+    let k = cfg.scene().effects.cohesion.energy_density;
+    assert!((k - 2.0e5).abs() < 0.4 * 2.0e5, "fitted cohesion {k} J/m^3");
     // The JSON the checks read.
     let j: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("cohesion").join("diagnosis.json")).unwrap(),

@@ -221,7 +221,9 @@ pub fn diagnose(
     }
     let nc = meas.conditions.len();
     let per_variant = nc * opt.replicates;
-    announce_plan(model, meas, opt, cands.len())?;
+    // Variants of the candidates: one per probe (cohesion under EPSD has two).
+    let probes: usize = cands.iter().map(|e| e.rungs(model).len()).sum();
+    announce_plan(model, meas, opt, cands.len(), probes)?;
 
     let (measurement_sd, points) = uncertainty::measured_points(meas);
     let base = simulate_variant("model", model, meas, opt, 0)?;

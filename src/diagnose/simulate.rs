@@ -105,17 +105,17 @@ pub(super) fn announce_plan(
     meas: &Measurements,
     opt: &DiagnoseOptions,
     candidates: usize,
+    probes: usize,
 ) -> anyhow::Result<()> {
     let nc = meas.conditions.len();
     let per_variant = nc * opt.replicates;
     eprintln!(
         "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
-         variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {} candidate(s), \
+         variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {candidates} candidate(s) in {probes} probe variant(s), \
          and the augmented model: at most {} runs",
         opt.replicates,
         opt.refit.len(),
-        candidates,
-        per_variant * (3 + opt.refit.len() + candidates)
+        per_variant * (3 + opt.refit.len() + probes)
     );
     let mut est = 0.0;
     for mc in &meas.conditions {
@@ -131,7 +131,7 @@ pub(super) fn announce_plan(
         "gpudem: diagnose estimate (CPU-reference probe, {} threads): ~{:.0} s per variant, ~{:.0} min at most (cohesive variants run ~2-3x longer)",
         opt.runner.threads,
         per_variant_s,
-        per_variant_s * (3 + opt.refit.len() + candidates) as f64 / 60.0
+        per_variant_s * (3 + opt.refit.len() + probes) as f64 / 60.0
     );
     Ok(())
 }

@@ -489,6 +489,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
 }
 
 fn main() -> ExitCode {
+    quiet_device_select();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     match dispatch(cli) {
@@ -497,6 +498,39 @@ fn main() -> ExitCode {
             eprintln!("gpudem: error: {e}");
             ExitCode::from(e.exit_code())
         }
+    }
+}
+
+/// On a headless Linux machine (no `XDG_RUNTIME_DIR`), run this same command again with
+/// `NODEVICE_SELECT=1` in place of this process (exec: same pid, arguments, exit code and
+/// signals).
+///
+/// Mesa's Vulkan device-select layer (`libVkLayer_MESA_device_select.so`, loaded with every
+/// Mesa driver, lavapipe included) asks the Wayland compositor for its default GPU whenever
+/// an application enables `VK_KHR_wayland_surface`, which wgpu always does. Without a
+/// session, libwayland then prints `error: XDG_RUNTIME_DIR is invalid or not set in the
+/// environment.` twice at every adapter enumeration (found with strace: the writes follow
+/// the layer's loading), and a newcomer reads it as a failure. The layer only reorders
+/// the adapters, and gpudem ranks them itself (`gpu::context::rank`), so switching it off
+/// changes no choice. gpudem forbids unsafe code, so it cannot set the variable in its
+/// own environment; when the exec fails, the command runs on (and the message shows).
+fn quiet_device_select() {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        if std::env::var_os("XDG_RUNTIME_DIR").is_some()
+            || std::env::var_os("NODEVICE_SELECT").is_some()
+        {
+            return;
+        }
+        let Ok(exe) = std::env::current_exe() else {
+            return;
+        };
+        // exec returns only when it failed: then this process runs the command itself.
+        let _failed = std::process::Command::new(exe)
+            .args(std::env::args_os().skip(1))
+            .env("NODEVICE_SELECT", "1")
+            .exec();
     }
 }
 

@@ -72,10 +72,12 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
     }
     assert_eq!(res[0].named, None, "null case: {}", res[0].outcome);
     // The hidden case: cohesion named, alone, the gap shrunk and the augmented model
-    // carrying it. Measured with this design (seed_base 0, 1e5, ..., 4e5): named in 5 of 5
-    // seed sets, chi^2/dof 10.8-15.1 -> 0.72-1.78, and the null case named nothing in 5 of
-    // 5. With one probe at 1e5 (before cohesion had a ladder) it was named in 2 of 5; a
-    // truth between the rungs (1.5e5) is weaker here (see the closing note of issue 15).
+    // carrying it. Measured with this design over seed_base 0, 1e5, ..., 9e5: named in 9
+    // of 10 seed sets (chi^2/dof 6.5-19.6 -> 0.71-3.7; the miss fitted cohesion at its
+    // range's top, which the at-bound guard refuses), and the null case named nothing in
+    // 9 of 10 (once wall_friction, as the one-probe surrogate did too). With one probe at
+    // 1e5 (before cohesion had a ladder) it was named in 2 of 5; a truth between the rungs
+    // (1.5e5) in 3 of 5 (see the closing note of issue 15).
     assert!(res[1].pass, "hidden cohesion: {}", res[1].outcome);
     assert_eq!(
         res[1].named.as_deref(),

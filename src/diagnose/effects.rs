@@ -141,8 +141,9 @@ impl Effect {
     /// J/m^3: its response grows faster than linearly in the energy density (the
     /// cohesive force against the seed's weight), so one probe at 1e5 reads a truth at
     /// 2e5 as a far weaker effect. Measured on the CI self-test's 30-seed rig (EPSD,
-    /// hidden k = 2e5, 5 seed sets): probed at 1e5 only, cohesion was named in 2 of 5;
-    /// probed at 2e5, in 5 of 5. Under the constant directional torque the ladder stops
+    /// hidden k = 2e5): probed at 1e5 only, cohesion was named in 2 of 5 seed sets; with
+    /// this ladder, in 9 of 10 (a hidden 1.5e5, between the rungs: 3 of 5, against 1 of 5
+    /// with one probe). Under the constant directional torque the ladder stops
     /// at 1e5: there cohesion at 2e5 blows runs up (bodies at 80-190 m/s in 3 of 3 seed
     /// sets; see the run error's cause), and a probe must be a setting the model can run.
     pub fn probes(&self, cfg: &Config) -> Option<Vec<f64>> {

@@ -46,16 +46,7 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
         measured_replicates: 3,
         angle_noise_deg: 0.75,
         density_noise_rel: 0.02,
-        truths: vec![
-            Truth {
-                effect: None,
-                value: 0.0,
-            },
-            Truth {
-                effect: Some("cohesion".into()),
-                value: 2.0e5,
-            },
-        ],
+        truths: vec![Truth::none(), Truth::hidden("cohesion", 2.0e5)],
     };
     let opt = options(&dir);
     let res = selftest::run(&model, &plan, &opt).expect("selftest runs");

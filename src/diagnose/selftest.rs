@@ -24,6 +24,50 @@ pub struct Truth {
     pub effect: Option<String>,
     /// Its strength (the effect's parameter), when continuous.
     pub value: f64,
+    /// Model-form differences of the truth besides the hidden effect, as real data differ
+    /// from any model (another shape, another rolling law): effects by name with their
+    /// value (ignored for a discrete variant, which is switched). Naming one of them is
+    /// right too, since the truth does differ there; naming anything else is wrong.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub differs: Vec<(String, f64)>,
+}
+
+impl Truth {
+    /// The null case: nothing hidden, nothing else different.
+    pub fn none() -> Truth {
+        Truth {
+            effect: None,
+            value: 0.0,
+            differs: Vec::new(),
+        }
+    }
+
+    /// `effect` hidden at `value`, the truth otherwise the model.
+    pub fn hidden(effect: &str, value: f64) -> Truth {
+        Truth {
+            effect: Some(effect.into()),
+            value,
+            differs: Vec::new(),
+        }
+    }
+
+    /// The case's label (its folder): the hidden effect, then each difference.
+    pub fn label(&self) -> String {
+        let mut l = self.effect.clone().unwrap_or_else(|| "none".into());
+        for (d, _) in &self.differs {
+            l.push_str(&format!("+{d}"));
+        }
+        l
+    }
+
+    /// The names whose naming is right: the hidden effect and every difference.
+    fn right_names(&self) -> Vec<&str> {
+        self.effect
+            .iter()
+            .map(String::as_str)
+            .chain(self.differs.iter().map(|(d, _)| d.as_str()))
+            .collect()
+    }
 }
 
 /// The self-test plan.
@@ -59,22 +103,10 @@ impl SelftestPlan {
             angle_noise_deg: 0.75,
             density_noise_rel: 0.02,
             truths: vec![
-                Truth {
-                    effect: None,
-                    value: 0.0,
-                },
-                Truth {
-                    effect: Some("cohesion".into()),
-                    value: 8.0e4,
-                },
-                Truth {
-                    effect: Some("size_distribution".into()),
-                    value: 1.0,
-                },
-                Truth {
-                    effect: Some("wall_friction".into()),
-                    value: 0.4,
-                },
+                Truth::none(),
+                Truth::hidden("cohesion", 8.0e4),
+                Truth::hidden("size_distribution", 1.0),
+                Truth::hidden("wall_friction", 0.4),
             ],
         }
     }
@@ -189,6 +221,62 @@ pub fn synthesize(
     })
 }
 
+/// What a diagnosis said, as the rule of [`judge`] reads it.
+struct Verdict<'a> {
+    named: Option<&'a str>,
+    ambiguous_with: &'a [String],
+    suggested: bool,
+    /// No gap found in step 1 (p > 0.05).
+    no_gap: bool,
+    identifiable: Option<bool>,
+    shift: Option<f64>,
+    verdict: &'a str,
+}
+
+/// A case's outcome and whether it passes. Right: naming the hidden effect or one of the
+/// truth's model-form differences (alone, or tied with the discriminating measurement
+/// named); nothing named when nothing differs; nothing named when the design cannot
+/// identify the hidden effect (expected shift below the critical value) or, for
+/// differences alone, when no gap was found. Anything else fails: a false positive, a
+/// wrong name, or a gap left unexplained ("MISSED").
+fn judge(truth: &Truth, v: &Verdict) -> (String, bool) {
+    let right = truth.right_names();
+    let is_right = |n: &str| right.contains(&n);
+    match (&truth.effect, v.named) {
+        (None, None) if right.is_empty() => ("null: none named".to_string(), true),
+        (None, Some(n)) if right.is_empty() => (format!("FALSE POSITIVE: named {n}"), false),
+        (_, Some(n)) if is_right(n) && v.ambiguous_with.is_empty() => {
+            if truth.effect.as_deref() == Some(n) {
+                ("named".into(), true)
+            } else {
+                (format!("named {n}, where the truth differs too"), true)
+            }
+        }
+        (_, Some(n))
+            if (is_right(n) || v.ambiguous_with.iter().any(|a| is_right(a))) && v.suggested =>
+        {
+            (
+                "ambiguous, reported with the discriminating measurement".into(),
+                true,
+            )
+        }
+        (_, Some(n)) => (format!("WRONG: named {n}"), false),
+        (Some(_), None) if v.identifiable == Some(false) => (
+            format!(
+                "not identifiable from these conditions (expected chi^2 shift {:.1}); none named, no guess",
+                v.shift.unwrap_or(f64::NAN)
+            ),
+            true,
+        ),
+        (None, None) if v.no_gap => (
+            "not identifiable: the truth's differences leave no gap at these conditions; none named"
+                .into(),
+            true,
+        ),
+        (_, None) => (format!("MISSED: {}", v.verdict), false),
+    }
+}
+
 /// Run every case of `plan` from `model`'s self-test baseline. All cases share one
 /// runs.jsonl (`opt.runner.out`), so the diagnosis runs common to the cases (the
 /// baseline and the candidate signatures at the same conditions and seeds) run once.
@@ -201,15 +289,13 @@ pub fn run(
     let mut out = Vec::new();
     for (k, truth) in plan.truths.iter().enumerate() {
         let t = std::time::Instant::now();
-        let label = truth.effect.clone().unwrap_or_else(|| "none".into());
-        let truth_cfg = match &truth.effect {
-            None => base.clone(),
-            Some(name) => {
-                let e =
-                    super::effects::resolve(name).map_err(|e| anyhow::anyhow!("selftest: {e}"))?;
-                e.apply(&base, truth.value)?
-            }
-        };
+        let label = truth.label();
+        let mut truth_cfg = base.clone();
+        let applied = truth.effect.iter().map(|n| (n, truth.value));
+        for (name, value) in applied.chain(truth.differs.iter().map(|(n, v)| (n, *v))) {
+            let e = super::effects::resolve(name).map_err(|e| anyhow::anyhow!("selftest: {e}"))?;
+            truth_cfg = e.apply(&truth_cfg, value)?;
+        }
         let meas = synthesize(&truth_cfg, plan, opt, 7 + opt.seed_base + k as u64, &label)?;
         let dir = opt.report_dir.join(&label);
         std::fs::create_dir_all(&dir)?;
@@ -219,7 +305,6 @@ pub fn run(
             ..opt.clone()
         };
         let d: Diagnosis = diagnose(&base, &meas, &case_opt)?;
-        let truth_name = truth.effect.clone();
         // Power of the design for this truth: its signature (probe - reference runs, the
         // diagnosis's own, cached) on the effect's ladder at the truth's strength, against
         // each point's sigma.
@@ -270,29 +355,18 @@ pub fn run(
                 (Some(shift), Some(n + shift > crit))
             }
         };
-        let (outcome, pass) = match (&truth_name, &d.named_effect) {
-            (None, None) => ("null: none named".to_string(), true),
-            (None, Some(n)) => (format!("FALSE POSITIVE: named {n}"), false),
-            (Some(t), Some(n)) if t == n && d.ambiguous_with.is_empty() => ("named".into(), true),
-            (Some(t), Some(n))
-                if (t == n || d.ambiguous_with.contains(t))
-                    && d.suggested_measurement.is_some() =>
-            {
-                (
-                    "ambiguous, reported with the discriminating measurement".into(),
-                    true,
-                )
-            }
-            (Some(_), Some(n)) => (format!("WRONG: named {n}"), false),
-            (Some(_), None) if identifiable == Some(false) => (
-                format!(
-                    "not identifiable from these conditions (expected chi^2 shift {:.1}); none named, no guess",
-                    shift.unwrap_or(f64::NAN)
-                ),
-                true,
-            ),
-            (Some(_), None) => (format!("MISSED: {}", d.verdict), false),
-        };
+        let (outcome, pass) = judge(
+            truth,
+            &Verdict {
+                named: d.named_effect.as_deref(),
+                ambiguous_with: &d.ambiguous_with,
+                suggested: d.suggested_measurement.is_some(),
+                no_gap: d.gap_before.p_value.is_some_and(|p| p > 0.05),
+                identifiable,
+                shift,
+                verdict: &d.verdict,
+            },
+        );
         out.push(CaseResult {
             truth: truth.clone(),
             named: d.named_effect.clone(),
@@ -315,7 +389,7 @@ pub fn run(
     for c in &out {
         md.push_str(&format!(
             "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {:.0} |\n",
-            c.truth.effect.as_deref().unwrap_or("none"),
+            c.truth.label(),
             c.truth.value,
             super::fmt_opt(c.expected_chi2_shift, 1),
             c.named.as_deref().unwrap_or("none"),
@@ -334,4 +408,55 @@ pub fn run(
         serde_json::to_string_pretty(&out)?.as_bytes(),
     )?;
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn said<'a>(named: Option<&'a str>, ambiguous: &'a [String], no_gap: bool) -> Verdict<'a> {
+        Verdict {
+            named,
+            ambiguous_with: ambiguous,
+            suggested: false,
+            no_gap,
+            identifiable: Some(true),
+            shift: Some(20.0),
+            verdict: "a gap remains",
+        }
+    }
+
+    /// The rule over the cases a model-form difference adds: its name is right, another
+    /// is wrong, silence passes only without a gap; the null case is unchanged.
+    #[test]
+    fn naming_a_difference_of_the_truth_is_right_and_anything_else_is_not() {
+        let none: &[String] = &[];
+        let mut t = Truth::hidden("cohesion", 2e5);
+        t.differs = vec![("shape".into(), 0.0)];
+        assert_eq!(t.label(), "cohesion+shape");
+        assert!(judge(&t, &said(Some("cohesion"), none, false)).1);
+        let (o, pass) = judge(&t, &said(Some("shape"), none, false));
+        assert!(pass && o.contains("differs too"), "{o}");
+        assert!(!judge(&t, &said(Some("wall_friction"), none, false)).1);
+        assert!(
+            !judge(&t, &said(None, none, false)).1,
+            "a gap left unexplained"
+        );
+        // Differences alone: silence passes without a gap, fails with one.
+        let mut d = Truth::none();
+        d.differs = vec![("rolling_law".into(), 0.0)];
+        assert!(judge(&d, &said(Some("rolling_law"), none, false)).1);
+        assert!(!judge(&d, &said(Some("cohesion"), none, false)).1);
+        assert!(judge(&d, &said(None, none, true)).1);
+        assert!(!judge(&d, &said(None, none, false)).1);
+        // The null case as before.
+        assert!(judge(&Truth::none(), &said(None, none, true)).1);
+        assert!(!judge(&Truth::none(), &said(Some("cohesion"), none, false)).1);
+        // A tie with a right name passes only with the measurement that separates them.
+        let tie = vec!["shape".to_string()];
+        let mut v = said(Some("wall_friction"), &tie, false);
+        assert!(!judge(&t, &v).1);
+        v.suggested = true;
+        assert!(judge(&t, &v).1);
+    }
 }

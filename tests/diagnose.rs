@@ -46,7 +46,21 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
         measured_replicates: 3,
         angle_noise_deg: 0.75,
         density_noise_rel: 0.02,
-        truths: vec![Truth::none(), Truth::hidden("cohesion", 2.0e5)],
+        truths: vec![
+            Truth::none(),
+            Truth::hidden("cohesion", 2.0e5),
+            // Truths that differ from the model in form too (issue 19), neither difference
+            // a candidate: 3-sphere seeds (the model has 5), and the mass rule that gives
+            // the measured seed mass (the model keeps the extents: 21 % lighter seeds).
+            Truth {
+                differs: vec![("shape".into(), 0.0)],
+                ..Truth::hidden("cohesion", 2.0e5)
+            },
+            Truth {
+                differs: vec![("particle_mass".into(), 0.0)],
+                ..Truth::none()
+            },
+        ],
     };
     let opt = options(&dir);
     let res = selftest::run(&model, &plan, &opt).expect("selftest runs");
@@ -93,6 +107,20 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
     // gave 1.63e5-2.01e5 J/m^3; the refitted rolling friction takes a share of the gap).
     let k = cfg.scene().effects.cohesion.energy_density;
     assert!((k - 2.0e5).abs() < 0.4 * 2.0e5, "fitted cohesion {k} J/m^3");
+    // The model-form cases: right, or the honest "a gap left unexplained" (the verdict then
+    // says the missing physics is not among the candidates); never another name. Over 5
+    // seed sets of each (this design, seed_base 0 to 4e5): cohesion + shape named
+    // cohesion in 3 and left the gap honestly in 2; the heavier seeds left it honestly in
+    // 5 of 5 (with particle_mass a candidate, it was named in 3 of 5).
+    for c in &res[2..] {
+        assert!(c.pass, "{}: {}", c.truth.label(), c.outcome);
+        assert!(
+            c.named.is_none() || c.named.as_deref() == Some("cohesion"),
+            "{}: named {:?}",
+            c.truth.label(),
+            c.named
+        );
+    }
     // The JSON the checks read.
     let j: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(dir.join("cohesion").join("diagnosis.json")).unwrap(),

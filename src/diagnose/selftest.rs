@@ -5,6 +5,12 @@
 //! identify it, say that it is ambiguous and name the discriminating measurement), and
 //! must name none in the null case.
 //!
+//! A truth may also differ from the model in its form ([`Truth::differs`]: another shape,
+//! another rolling law, another mass rule), as real data differ from any model. Naming
+//! such a difference is right; so is leaving a gap unexplained when the difference is not
+//! a candidate, since the verdict then says that the missing physics is not among them
+//! (see `judge` for every rule).
+//!
 //! The measurements file written for each case holds only what a lab would have (test,
 //! conditions, responses, replicate): no hint of the truth. The truth runs use factory
 //! seeds disjoint from the diagnosis runs.
@@ -231,17 +237,27 @@ struct Verdict<'a> {
     identifiable: Option<bool>,
     shift: Option<f64>,
     verdict: &'a str,
+    /// The candidates the diagnosis fitted.
+    candidates: &'a [String],
 }
 
 /// A case's outcome and whether it passes. Right: naming the hidden effect or one of the
 /// truth's model-form differences (alone, or tied with the discriminating measurement
 /// named); nothing named when nothing differs; nothing named when the design cannot
 /// identify the hidden effect (expected shift below the critical value) or, for
-/// differences alone, when no gap was found. Anything else fails: a false positive, a
-/// wrong name, or a gap left unexplained ("MISSED").
+/// differences alone, when no gap was found; and a gap left unexplained when the truth
+/// differs in an effect that is not a candidate (the verdict then says what is true: the
+/// missing physics is not among the candidates). Anything else fails: a false positive,
+/// a wrong name, or a gap left unexplained that the candidates contain ("MISSED").
 fn judge(truth: &Truth, v: &Verdict) -> (String, bool) {
     let right = truth.right_names();
     let is_right = |n: &str| right.contains(&n);
+    let outside: Vec<&str> = truth
+        .differs
+        .iter()
+        .map(|(d, _)| d.as_str())
+        .filter(|d| !v.candidates.iter().any(|c| c == d))
+        .collect();
     match (&truth.effect, v.named) {
         (None, None) if right.is_empty() => ("null: none named".to_string(), true),
         (None, Some(n)) if right.is_empty() => (format!("FALSE POSITIVE: named {n}"), false),
@@ -271,6 +287,13 @@ fn judge(truth: &Truth, v: &Verdict) -> (String, bool) {
         (None, None) if v.no_gap => (
             "not identifiable: the truth's differences leave no gap at these conditions; none named"
                 .into(),
+            true,
+        ),
+        (_, None) if !outside.is_empty() => (
+            format!(
+                "honest: a gap left unexplained, and the truth differs in {}, which is not a candidate",
+                outside.join(", ")
+            ),
             true,
         ),
         (_, None) => (format!("MISSED: {}", v.verdict), false),
@@ -365,6 +388,7 @@ pub fn run(
                 identifiable,
                 shift,
                 verdict: &d.verdict,
+                candidates: &opt.candidates,
             },
         );
         out.push(CaseResult {
@@ -414,7 +438,16 @@ pub fn run(
 mod tests {
     use super::*;
 
-    fn said<'a>(named: Option<&'a str>, ambiguous: &'a [String], no_gap: bool) -> Verdict<'a> {
+    fn names(n: &[&str]) -> Vec<String> {
+        n.iter().map(|s| s.to_string()).collect()
+    }
+
+    fn said<'a>(
+        named: Option<&'a str>,
+        ambiguous: &'a [String],
+        no_gap: bool,
+        candidates: &'a [String],
+    ) -> Verdict<'a> {
         Verdict {
             named,
             ambiguous_with: ambiguous,
@@ -423,38 +456,45 @@ mod tests {
             identifiable: Some(true),
             shift: Some(20.0),
             verdict: "a gap remains",
+            candidates,
         }
     }
 
     /// The rule over the cases a model-form difference adds: its name is right, another
-    /// is wrong, silence passes only without a gap; the null case is unchanged.
+    /// is wrong; silence passes without a gap, or when the difference is not a candidate;
+    /// the null case is unchanged.
     #[test]
     fn naming_a_difference_of_the_truth_is_right_and_anything_else_is_not() {
         let none: &[String] = &[];
+        let with_shape = names(&["cohesion", "wall_friction", "shape"]);
+        let without = names(&["cohesion", "wall_friction"]);
         let mut t = Truth::hidden("cohesion", 2e5);
         t.differs = vec![("shape".into(), 0.0)];
         assert_eq!(t.label(), "cohesion+shape");
-        assert!(judge(&t, &said(Some("cohesion"), none, false)).1);
-        let (o, pass) = judge(&t, &said(Some("shape"), none, false));
+        assert!(judge(&t, &said(Some("cohesion"), none, false, &with_shape)).1);
+        let (o, pass) = judge(&t, &said(Some("shape"), none, false, &with_shape));
         assert!(pass && o.contains("differs too"), "{o}");
-        assert!(!judge(&t, &said(Some("wall_friction"), none, false)).1);
-        assert!(
-            !judge(&t, &said(None, none, false)).1,
-            "a gap left unexplained"
-        );
+        assert!(!judge(&t, &said(Some("wall_friction"), none, false, &with_shape)).1);
+        // A gap left unexplained: a miss when every difference is a candidate, the
+        // honest answer when one is not.
+        let (o, pass) = judge(&t, &said(None, none, false, &with_shape));
+        assert!(!pass && o.starts_with("MISSED"), "{o}");
+        let (o, pass) = judge(&t, &said(None, none, false, &without));
+        assert!(pass && o.starts_with("honest"), "{o}");
         // Differences alone: silence passes without a gap, fails with one.
         let mut d = Truth::none();
         d.differs = vec![("rolling_law".into(), 0.0)];
-        assert!(judge(&d, &said(Some("rolling_law"), none, false)).1);
-        assert!(!judge(&d, &said(Some("cohesion"), none, false)).1);
-        assert!(judge(&d, &said(None, none, true)).1);
-        assert!(!judge(&d, &said(None, none, false)).1);
+        let rl = names(&["cohesion", "rolling_law"]);
+        assert!(judge(&d, &said(Some("rolling_law"), none, false, &rl)).1);
+        assert!(!judge(&d, &said(Some("cohesion"), none, false, &rl)).1);
+        assert!(judge(&d, &said(None, none, true, &rl)).1);
+        assert!(!judge(&d, &said(None, none, false, &rl)).1);
         // The null case as before.
-        assert!(judge(&Truth::none(), &said(None, none, true)).1);
-        assert!(!judge(&Truth::none(), &said(Some("cohesion"), none, false)).1);
+        assert!(judge(&Truth::none(), &said(None, none, true, &rl)).1);
+        assert!(!judge(&Truth::none(), &said(Some("cohesion"), none, false, &rl)).1);
         // A tie with a right name passes only with the measurement that separates them.
         let tie = vec!["shape".to_string()];
-        let mut v = said(Some("wall_friction"), &tie, false);
+        let mut v = said(Some("wall_friction"), &tie, false, &with_shape);
         assert!(!judge(&t, &v).1);
         v.suggested = true;
         assert!(judge(&t, &v).1);

@@ -14,7 +14,8 @@
 //! difference is not resolved with 24 piles, and a test that only fails to reject
 //! "lower" would pass more easily the noisier the piles, so none is made there.
 //!
-//! Scale matters, and this test states only what this rig shows. In the paper's tall
+//! Scale matters, and this test states only what this rig shows (the measurements at three
+//! scales, with pictures: benches/cohesion/README.md). In the paper's tall
 //! 180 mm rig (1400 seeds, EPSD, 3 seeds per point; session 11) the angle did not change
 //! at 1e5 J/m^3 (37.5 +/- 1.2 dry, 37.3 +/- 4.8 cohesive), and at 3e5 the fill failed
 //! (seeds clogging the factory, 195 kg/m^3 beds): that is no longer a repose test.

@@ -77,6 +77,19 @@ fn mats() -> Mats {
     }
 }
 
+impl Mats {
+    /// The time step of the cases: 0.2 Rayleigh times of a seed-material sphere of
+    /// radius `r` (m), s.
+    fn step(&self, r: f64) -> f64 {
+        0.2 * rayleigh_time(
+            r,
+            self.seed.density,
+            self.seed.shear_modulus,
+            self.seed.poisson_ratio,
+        )
+    }
+}
+
 fn pair(
     m1: &crate::config::Material,
     m2: &crate::config::Material,
@@ -338,13 +351,7 @@ fn settled_seed_on<'a>(engine: Engine<'a>, mu_s: f64, mu_r: f64, floor: Floor) -
         .iter()
         .map(|e| e.radius)
         .fold(f32::INFINITY, f32::min);
-    let dt = 0.2
-        * rayleigh_time(
-            f64::from(rmin),
-            m.seed.density,
-            m.seed.shear_modulus,
-            m.seed.poisson_ratio,
-        );
+    let dt = m.step(f64::from(rmin));
     let mut w = World::new(
         Vec3::new(0.0, 0.0, -9.81),
         dt as f32,

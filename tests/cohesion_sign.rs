@@ -21,7 +21,6 @@
 //! (seeds clogging the factory, 195 kg/m^3 beds): that is no longer a repose test.
 
 use gpudem::config::{Config, RollingModel};
-use statrs::distribution::{ContinuousCDF, StudentsT};
 use std::path::Path;
 
 /// The repose angles of `seeds` runs of `cfg` (CPU reference, two threads).
@@ -67,14 +66,11 @@ fn mean_var(x: &[f64]) -> (f64, f64) {
     )
 }
 
-/// One-sided lower 99 % confidence bound of mean(b) - mean(a) (Welch).
+/// One-sided lower 99 % confidence bound of mean(b) - mean(a): the lower end of the
+/// 98 % interval of `parity::tost` (Welch's standard error and degrees of freedom, each
+/// side at 1 %; its margin plays no part in the interval).
 fn lower_bound_99(a: &[f64], b: &[f64]) -> f64 {
-    let ((ma, va), (mb, vb)) = (mean_var(a), mean_var(b));
-    let (na, nb) = (a.len() as f64, b.len() as f64);
-    let se2 = va / na + vb / nb;
-    let dof = se2.powi(2) / ((va / na).powi(2) / (na - 1.0) + (vb / nb).powi(2) / (nb - 1.0));
-    let t = StudentsT::new(0.0, 1.0, dof).unwrap().inverse_cdf(0.99);
-    mb - ma - t * se2.sqrt()
+    gpudem::parity::tost(b, a, 0.0, 0.01).interval.0
 }
 
 #[test]

@@ -59,6 +59,20 @@ pub(crate) struct Outcome {
 }
 
 impl RunRecord {
+    /// Whether this is a record of `job` of `stage`: its planned factory seed and factor
+    /// values (run with that seed or, rerun, with another).
+    pub(crate) fn answers(&self, stage: &str, job: &Job) -> bool {
+        self.stage == stage
+            && self.index == job.index
+            && self.seed == job.seed
+            && self.factors == job.factors
+    }
+
+    /// The factory seed the run was run with.
+    pub(crate) fn seed_run(&self) -> u64 {
+        self.run_seed.unwrap_or(self.seed)
+    }
+
     /// The record of `job` of `stage` run with factory `seed`: its outcome or its error,
     /// and its wall time, s.
     pub(crate) fn of(

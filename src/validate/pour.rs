@@ -38,13 +38,7 @@ pub fn pour(n: u32, time: f64, seed: u64) -> PourStats {
         std_scale: 1.0,
     };
     let rmin = s.particles.thickness.min / 2.0;
-    let dt = 0.2
-        * rayleigh_time(
-            rmin,
-            m.seed.density,
-            m.seed.shear_modulus,
-            m.seed.poisson_ratio,
-        );
+    let dt = m.step(rmin);
     let mut w = World::new(
         Vec3::new(0.0, 0.0, -9.81),
         dt as f32,

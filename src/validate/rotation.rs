@@ -15,13 +15,7 @@ fn sphere_on<'a>(engine: Engine<'a>, model: RollingModel, mu_r: f64, floor: Floo
     let m = mats();
     let tpl = sphere_template(R, m.seed.density, 64);
     let pw = pair(&m.seed, &m.al, 0.2, 0.55, mu_r);
-    let dt = 0.2
-        * rayleigh_time(
-            R,
-            m.seed.density,
-            m.seed.shear_modulus,
-            m.seed.poisson_ratio,
-        );
+    let dt = m.step(R);
     let mut w = World::new(
         Vec3::new(0.0, 0.0, -9.81),
         dt as f32,

@@ -37,12 +37,7 @@ impl Store {
             .expect("lock")
             .iter()
             .rev()
-            .find(|r| {
-                r.stage == stage
-                    && r.index == job.index
-                    && r.seed == job.seed
-                    && r.factors == job.factors
-            })
+            .find(|r| r.answers(stage, job))
             .cloned()
     }
 

@@ -288,15 +288,7 @@ fn submit(
 fn read_result(path: &Path, stage: &str, job: &Job, seed: u64) -> Option<RunRecord> {
     let bytes = std::fs::read(path).ok()?;
     match serde_json::from_slice::<RunRecord>(&bytes) {
-        Ok(r)
-            if r.stage == stage
-                && r.index == job.index
-                && r.seed == job.seed
-                && r.factors == job.factors
-                && r.run_seed.unwrap_or(r.seed) == seed =>
-        {
-            Some(r)
-        }
+        Ok(r) if r.answers(stage, job) && r.seed_run() == seed => Some(r),
         _ => {
             eprintln!(
                 "gpudem: warning: {} is not the result of run {stage} #{} seed {seed}; it will be redone",

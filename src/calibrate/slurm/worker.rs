@@ -114,13 +114,7 @@ fn pending<'a>(
         let done = std::fs::read(&path)
             .ok()
             .and_then(|b| serde_json::from_slice::<RunRecord>(&b).ok())
-            .is_some_and(|r| {
-                r.stage == plan.stage
-                    && r.index == run.index
-                    && r.seed == run.seed
-                    && r.factors == run.factors
-                    && r.run_seed.unwrap_or(r.seed) == run.run_seed
-            });
+            .is_some_and(|r| r.answers(&plan.stage, &job_of(run)) && r.seed_run() == run.run_seed);
         if done {
             skipped += 1;
             continue;
@@ -128,6 +122,16 @@ fn pending<'a>(
         todo.push((run, cfg, path));
     }
     Ok((todo, skipped))
+}
+
+/// The runner's job of a plan's run (its config is the plan's, already read).
+fn job_of(run: &PlanRun) -> Job {
+    Job {
+        index: run.index,
+        factors: run.factors.clone(),
+        seed: run.seed,
+        cfg: None,
+    }
 }
 
 /// Write `run`'s record to `path` (atomically) and say so; true when the run failed.
@@ -138,13 +142,7 @@ fn write_result(
     res: &anyhow::Result<Outcome>,
     wall_s: f64,
 ) -> anyhow::Result<bool> {
-    let job = Job {
-        index: run.index,
-        factors: run.factors.clone(),
-        seed: run.seed,
-        cfg: None,
-    };
-    let rec = RunRecord::of(stage, &job, run.run_seed, res, wall_s);
+    let rec = RunRecord::of(stage, &job_of(run), run.run_seed, res, wall_s);
     let line = serde_json::to_string(&rec)? + "\n";
     crate::util::write_atomically(path, line.as_bytes())?;
     eprintln!(

@@ -281,7 +281,7 @@ fn write_results(
             .map_err(|e| CmdError::Other(e.into()))?;
         let mut entry = serde_json::json!({
             "factors": rec.factors,
-            "seed": rec.run_seed.unwrap_or(rec.seed),
+            "seed": rec.seed_run(),
         });
         for (n, v) in names.iter().zip(&values) {
             entry[*n] = serde_json::json!(v);

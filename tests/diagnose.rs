@@ -103,10 +103,15 @@ fn diagnose_names_hidden_cohesion_names_nothing_in_the_null_case_and_resumes() {
     let aug = dir.join("cohesion").join("model_augmented.toml");
     let cfg = Config::load(&aug).expect("the augmented model loads");
     assert!(cfg.scene().effects.cohesion.enabled);
-    // The fitted strength near the truth: within 40 % (over the 5 seed sets above the fit
-    // gave 1.63e5-2.01e5 J/m^3; the refitted rolling friction takes a share of the gap).
+    // The fitted strength near the truth: within 25 %. Over 8 of the named seed sets the
+    // fit gave 1.63e5-2.01e5 J/m^3 (mean 1.79e5, sd 1.3e4; the refitted rolling friction
+    // takes a share of the gap), so the band leaves about one sd below the lowest. A 40 %
+    // band let an augmented model at 1.6 x the fitted value (2.7e5) pass.
     let k = cfg.scene().effects.cohesion.energy_density;
-    assert!((k - 2.0e5).abs() < 0.4 * 2.0e5, "fitted cohesion {k} J/m^3");
+    assert!(
+        (k - 2.0e5).abs() < 0.25 * 2.0e5,
+        "fitted cohesion {k} J/m^3"
+    );
     // The model-form cases: right, or the honest "a gap left unexplained" (the verdict then
     // says the missing physics is not among the candidates); never another name. Over 5
     // seed sets of each (this design, seed_base 0 to 4e5): cohesion + shape named

@@ -44,6 +44,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let limit = worlds[wi].tangential_limit;
     let rolling_model = worlds[wi].rolling_model;
     let epsd = rolling_model == ROLLING_EPSD;
+    let roll_visc = worlds[wi].seed_seed_r.z; // the world's EPSD rolling dashpot ratio
     let roll_base = params.roll_springs;
     let si = sphere_state[2u * i];
     let ci_pos = clumps[info.x].pos;
@@ -145,7 +146,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
             o = found + 1u;
         }
-        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, h, rh);
+        let out = hertz_mindlin(inp, seed_seed, mu_r_ss, coh_ss, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, roll_visc, h, rh);
         if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
             if (n_new < SPRING_CAP) {
                 springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(j));
@@ -205,7 +206,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     rhold = wall_roll_get(hk);
                 }
             }
-            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
+            let out = hertz_mindlin(inp, seed_wall, mu_r_sw, coh_sw, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, roll_visc, hold, rhold);
             wall_hist_set(hk, out.hist);
             if (epsd) {
                 wall_roll_set(hk, out.roll_hist);
@@ -337,7 +338,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
                     rhold = springs_in[roll_base + sbase + src_q].xyz;
                 }
             }
-            let out = hertz_mindlin(inp, mpair, mu_r_m, coh_m, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, hold, rhold);
+            let out = hertz_mindlin(inp, mpair, mu_r_m, coh_m, rolling_model, rolling_radius, rolling_torsion, clamp_att, limit, roll_visc, hold, rhold);
             if (any(out.hist != vec3<f32>(0.0)) || any(out.roll_hist != vec3<f32>(0.0))) {
                 if (n_new < SPRING_CAP) {
                     springs_out[sbase + n_new] = vec4<f32>(out.hist, f32(key));

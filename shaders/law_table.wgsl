@@ -17,7 +17,7 @@ struct LawTableParams {
 // (lever1, radius1, radius2 (< 0: wall), dt), (history, rolling torsion (0/1)), pair (E*, G*, beta, mu_s),
 // (mu_r, cohesion k, rolling_radius (0 contact distance, 1 effective), clamp (0/1)),
 // (rolling history, rolling model (0 CDT, 1 EPSD)), (tangential limit (0 spring and damping,
-// 1 spring), 0, 0, 0)
+// 1 spring), rolling dashpot eta_r, 0, 0)
 @group(0) @binding(1) var<storage, read> cases: array<vec4<f32>>;
 // 4 vec4 per case: (force, 0), (rolling torque, 0), (history, 0), (rolling history, 0)
 @group(0) @binding(2) var<storage, read_write> results: array<vec4<f32>>;
@@ -39,7 +39,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
     let rh = cases[b + 7u];
     let lim = cases[b + 8u];
     let inp = ContactIn(a.xyz, a.w, v.xyz, v.w, w.xyz, w.w, g.x, g.y, g.z, g.w);
-    let out = hertz_mindlin(inp, pair, o.x, o.y, u32(rh.w), u32(o.z), u32(h.w), u32(o.w), u32(lim.x), h.xyz, rh.xyz);
+    let out = hertz_mindlin(inp, pair, o.x, o.y, u32(rh.w), u32(o.z), u32(h.w), u32(o.w), u32(lim.x), lim.y, h.xyz, rh.xyz);
     results[4u * i] = vec4<f32>(out.force, 0.0);
     results[4u * i + 1u] = vec4<f32>(out.rolling, 0.0);
     results[4u * i + 2u] = vec4<f32>(out.hist, 0.0);

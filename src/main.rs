@@ -176,9 +176,12 @@ enum Command {
         selftest: bool,
         #[command(flatten)]
         sim: SimArgs,
-        /// Scene size: quick (the quick rig, 100 seeds, at the model's own condition) or paper (as written).
-        #[arg(long, value_enum, default_value_t = commands::Profile::Quick)]
-        profile: commands::Profile,
+        /// Scene size: paper (the config's rig as written, each measured condition at its own
+        /// scale, bulk density from `calibration.bulk_density_rig`; the default with
+        /// --measured) or quick (the quick rig, 100 seeds, at the model's own condition; the
+        /// default with --selftest; against measurements it is loudly qualified).
+        #[arg(long, value_enum)]
+        profile: Option<commands::Profile>,
         /// Candidate effects (default: all seven: cohesion, size_distribution, wall_friction, shape, particle_mass, rolling_model, rolling_law).
         #[arg(long, value_delimiter = ',')]
         candidates: Option<Vec<String>>,

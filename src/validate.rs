@@ -24,7 +24,10 @@ use engine::{Floor, Stepper};
 pub use mesh::{mesh_cases, mesh_cases_on};
 pub use pour::{PourStats, SETTLED_KE_PER_CLUMP, pour, pour_cases};
 use rotation::rolling_deceleration_on;
-pub use rotation::{epsd_rolling_cases, free_rotation_cases, rolling_case};
+pub use rotation::{
+    epsd_dashpot_cases, epsd_dashpot_cases_on, epsd_rolling_cases, free_rotation_cases,
+    rolling_case,
+};
 
 /// One case.
 #[derive(Debug, Clone, Serialize)]
@@ -116,6 +119,7 @@ fn options(clamp: bool) -> LawOptions {
         rolling_torsion: true,
         clamp_attractive: clamp,
         tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+        rolling_damping: 0.0,
     }
 }
 
@@ -509,6 +513,7 @@ pub fn run_all(pour_clumps: u32, pour_time: f64) -> (Vec<Case>, PourStats) {
     cases.extend(incline_cases());
     cases.push(rolling_case());
     cases.extend(epsd_rolling_cases());
+    cases.extend(epsd_dashpot_cases());
     cases.extend(free_rotation_cases());
     cases.extend(template_cases());
     cases.extend(mesh_cases());

@@ -224,6 +224,49 @@ fn the_rolling_law_is_a_named_option() {
     }
 }
 
+/// `effects.rolling_friction.viscous_damping` (the EPSD law's type-C rolling dashpot):
+/// written as 0 it is the config without it (same hash); a ratio changes the model; it is
+/// refused beside the constant directional torque (which has no spring to damp), below 0
+/// and above 1 (critical damping), each with the field, the value and the rule.
+#[test]
+fn the_rolling_dashpot_is_an_epsd_option_with_its_rules() {
+    let law = "model = \"constant_directional_torque\"";
+    let line = "viscous_damping = 0.0";
+    let epsd = |eta: &str| {
+        with(law, "model = \"elastic_plastic_spring_dashpot\"").replacen(
+            line,
+            &format!("viscous_damping = {eta}"),
+            1,
+        )
+    };
+    let plain = Config::from_toml_str(
+        &with(law, "model = \"elastic_plastic_spring_dashpot\"").replacen(line, "", 1),
+        "test",
+    )
+    .unwrap();
+    let zero = Config::from_toml_str(&epsd("0.0"), "test").unwrap();
+    assert_eq!(zero.hash_hex(), plain.hash_hex());
+    let damped = Config::from_toml_str(&epsd("0.3"), "test").unwrap();
+    assert_eq!(damped.scene().effects.rolling_friction.viscous_damping, 0.3);
+    assert_ne!(damped.hash_hex(), plain.hash_hex());
+    let cdt = violations(&with(line, "viscous_damping = 0.3"));
+    assert_eq!(cdt.len(), 1, "{cdt:?}");
+    assert!(
+        cdt[0].starts_with("effects.rolling_friction.viscous_damping = 0.3: is the rolling dashpot of the elastic_plastic_spring_dashpot law"),
+        "{cdt:?}"
+    );
+    assert_eq!(
+        violations(&epsd("1.5")),
+        vec![
+            "effects.rolling_friction.viscous_damping = 1.5: must be <= 1 (a damping ratio: 1 is critical damping of the rolling spring)"
+        ]
+    );
+    assert_eq!(
+        violations(&epsd("-0.1")),
+        vec!["effects.rolling_friction.viscous_damping = -0.1: must be >= 0"]
+    );
+}
+
 /// `contact.tangential_limit`: absent and written out as the default give the same model
 /// and hash (that the default is not serialised at all, so that existing run stores
 /// resume, is guarded by the pinned hash of `the_config_hash_is_canonical_versioned_and_pinned`);

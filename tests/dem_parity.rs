@@ -156,6 +156,28 @@ fn pipeline_matches_cpu_reference_with_the_epsd_rolling_law() {
     assert!(r.pass, "parity with the EPSD rolling law failed");
 }
 
+/// The EPSD law with its type-C rolling dashpot (`viscous_damping`): the ratio reaches the
+/// shader in the world's parameters, and the pipeline's pour follows the CPU reference's.
+#[test]
+fn pipeline_matches_cpu_reference_with_the_epsd_rolling_dashpot() {
+    let Some(ctx) =
+        common::gpu_or_skip("pipeline_matches_cpu_reference_with_the_epsd_rolling_dashpot")
+    else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper()
+        .modified(|s| {
+            s.effects.rolling_friction.model =
+                gpudem::config::RollingModel::ElasticPlasticSpringDashpot;
+            s.effects.rolling_friction.viscous_damping = 0.3;
+        })
+        .expect("config");
+    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
+    print_checks(&r);
+    assert!(r.pass, "parity with the EPSD rolling dashpot failed");
+}
+
 #[test]
 fn worlds_of_a_batch_never_interact_and_runs_are_deterministic() {
     let Some(ctx) = common::gpu_or_skip("worlds_of_a_batch_never_interact") else {

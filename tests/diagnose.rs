@@ -25,6 +25,7 @@ fn options(dir: &Path) -> DiagnoseOptions<'static> {
         refit: vec![("interactions.seed_seed.rolling_friction".into(), 0.05)],
         seed_base: 0,
         engine: "cpu".into(),
+        qualification: None,
     }
 }
 

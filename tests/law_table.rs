@@ -116,6 +116,13 @@ fn cases(seed: u64, n: usize) -> Vec<LawCase> {
                     } else {
                         TangentialLimit::SpringAndDamping
                     },
+                    // The EPSD rolling dashpot on 9 cases in 17 (17 is prime to the others),
+                    // at ratios 0.1-1.
+                    rolling_damping: if k % 17 < 9 {
+                        0.1 * (1 + k % 10) as f32
+                    } else {
+                        0.0
+                    },
                 },
                 history: if k % 8 == 0 {
                     ContactHistory::ZERO

@@ -30,6 +30,7 @@ fn world() -> World {
         rolling_torsion: true,
         clamp_attractive: false,
         tangential_limit: gpudem::config::TangentialLimit::SpringAndDamping,
+        rolling_damping: 0.0,
     };
     let mut w = World::new(Vec3::new(0.0, 0.0, -9.81), 1e-5, pair, pair, opt);
     let tris = [

@@ -69,6 +69,25 @@ fn epsd_rolling_law() {
     check(&validate::epsd_rolling_cases());
 }
 
+/// The EPSD rolling dashpot (type C): two spheres rolling on each other ring down at the
+/// closed-form damping ratio and period; without the dashpot they do not damp.
+#[test]
+fn epsd_rolling_dashpot_rings_down_at_the_closed_form_ratio() {
+    check(&validate::epsd_dashpot_cases());
+}
+
+/// The same ring-down on the WGSL pipeline (`shaders/shared/contact.wgsl`), to the same
+/// closed forms and tolerances.
+#[test]
+fn epsd_rolling_dashpot_rings_down_on_the_gpu_pipeline() {
+    let Some(ctx) = common::gpu_or_skip("epsd_rolling_dashpot_rings_down_on_the_gpu_pipeline")
+    else {
+        return;
+    };
+    let pipes = gpudem::gpu::dem::DemPipelines::new(&ctx).expect("pipelines");
+    check(&validate::epsd_dashpot_cases_on(Engine::Gpu(&ctx, &pipes)));
+}
+
 #[test]
 fn torque_free_clump_conserves_energy_and_momentum_and_flips_about_the_intermediate_axis() {
     check(&validate::free_rotation_cases());
@@ -106,6 +125,7 @@ fn a_too_large_time_step_stops_with_step_body_and_cause() {
         rolling_torsion: true,
         clamp_attractive: false,
         tangential_limit: gpudem::config::TangentialLimit::SpringAndDamping,
+        rolling_damping: 0.0,
     };
     let mut w = World::new(glam::Vec3::new(0.0, 0.0, -9.81), 2e-3, pw, pw, opt);
     w.walls.push(Wall::Plane {

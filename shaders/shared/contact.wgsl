@@ -30,12 +30,23 @@ const ROLLING_EPSD: u32 = 1u;
 const LIMIT_SPRING_AND_DAMPING: u32 = 0u; // the Coulomb limit bounds spring plus dashpot
 const LIMIT_SPRING: u32 = 1u;             // the spring alone (LIGGGHTS's history model)
 
+// The EPSD rolling dashpot's moment of inertia I_r, kg m^2 (rolling_inertia() in
+// src/physics/contact.rs): 1.4 m* R1 R2, against a wall 1.4 m* R1^2.
+fn rolling_inertia(inp: ContactIn) -> f32 {
+    var r2 = inp.radius1;
+    if (inp.radius2 >= 0.0) {
+        r2 = inp.radius2;
+    }
+    return 1.4 * inp.m_eff * inp.radius1 * r2;
+}
+
 // pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off);
 // cohesion: cohesion energy density k, J/m^3 (0 = off); rolling_model: ROLLING_CDT or
-// ROLLING_EPSD; limit: LIMIT_SPRING_AND_DAMPING or LIMIT_SPRING.
+// ROLLING_EPSD; limit: LIMIT_SPRING_AND_DAMPING or LIMIT_SPRING; roll_visc: the EPSD
+// rolling dashpot's damping ratio eta_r (0 = none).
 fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, rolling_model: u32,
                  rolling_radius: u32, rolling_torsion: u32, clamp_attractive: u32, limit: u32,
-                 history: vec3<f32>, roll_history: vec3<f32>) -> ContactOut {
+                 roll_visc: f32, history: vec3<f32>, roll_history: vec3<f32>) -> ContactOut {
     let e_star = pair.x;
     let g_star = pair.y;
     let beta = pair.z;
@@ -109,10 +120,17 @@ fn hertz_mindlin(inp: ContactIn, pair: vec4<f32>, mu_r: f32, cohesion: f32, roll
             let m_len = length(m);
             if (m_len > m_max) {
                 m *= m_max / m_len;
+                rolling = m;
+            } else if (roll_visc > 0.0) {
+                // Type C's dashpot, below the cap only: C_r = 2 eta_r sqrt(I_r k_r).
+                let i_r = rolling_inertia(inp);
+                rolling = m - 2.0 * roll_visc * sqrt(i_r * k_r) * w_r;
+            } else {
+                rolling = m;
             }
-            rolling = m;
+            // The history holds the spring alone, never the dashpot.
+            roll_hist = m;
         }
-        roll_hist = rolling;
     } else {
         let w = length(inp.w_rel);
         if (mu_r > 0.0 && w > 1e-12) {

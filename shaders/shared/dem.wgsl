@@ -71,9 +71,9 @@ struct WorldParams {
     mesh_base: u32,      // word offset of its first mesh header in mesh_data
     n_meshes: u32,       // its mesh walls (see shared/mesh.wgsl)
     seed_seed: vec4<f32>,   // E* (Pa), G* (Pa), beta, mu_s
-    seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
+    seed_seed_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, EPSD rolling dashpot eta_r (the world's), 0)
     seed_wall: vec4<f32>,
-    seed_wall_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, 0, 0)
+    seed_wall_r: vec4<f32>, // (mu_r, cohesion energy density J/m^3, eta_r as in seed_seed_r, 0)
     walls: array<Wall, 4>,
 }
 

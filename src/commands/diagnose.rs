@@ -18,8 +18,8 @@ pub struct DiagnoseArgs {
     pub selftest: bool,
     /// Engine choice.
     pub sim: SimOptions,
-    /// Scene profile.
-    pub profile: Profile,
+    /// Scene profile (None: `paper` for measured data, `quick` for the self-test).
+    pub profile: Option<Profile>,
     /// Candidate effects.
     pub candidates: Option<Vec<String>>,
     /// Refitted calibrated parameters.
@@ -37,7 +37,7 @@ pub struct DiagnoseArgs {
 }
 
 /// What a user must know when measured data are diagnosed on the quick profile.
-pub const QUICK_AGAINST_MEASURED: &str = "--profile quick simulates a scaled rig (100 seeds in a 16.3 mm cylinder) whose walls loosen the bed: its bulk density reads about 15 % low against a full-size measurement (437 kg/m^3 where the bulk-density test of configs/ginseng_bulk_density.toml reads 513 with the same parameters), so part of any bulk-density gap it reports is the rig's, not missing physics; diagnose measured data with --profile paper";
+pub const QUICK_AGAINST_MEASURED: &str = "--profile quick simulates a scaled rig (100 seeds in a 16.3 mm cylinder) whose walls loosen the bed: its bulk density reads about 15 % low against a full-size measurement (437 kg/m^3 where the bulk-density test of configs/ginseng_bulk_density.toml reads 513 with the same parameters), so part of any bulk-density gap it reports is the rig's, not missing physics; diagnose measured data with --profile paper (the default)";
 
 /// Load the model: a TOML config, or a calibration.json whose final parameters are applied
 /// to `config`. Returns the model and the calibration's significant factors' parameters
@@ -176,6 +176,13 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         })
     });
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
+    // Measured data at their own scale; the scaled quick rig for the self-test, whose
+    // synthetic "measurements" are made in that same rig.
+    let profile = a.profile.unwrap_or(if a.selftest {
+        Profile::Quick
+    } else {
+        Profile::Paper
+    });
     let (slurm, backend, engine) = a.exec.engines(&a.sim)?;
     let pipes = pipelines_for(&backend)?;
     let gpu = gpu_engine(&backend, &pipes);
@@ -195,7 +202,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
             },
         },
         report_dir: out.clone(),
-        profile: match a.profile {
+        profile: match profile {
             Profile::Quick => SceneProfile::Quick,
             Profile::Paper => SceneProfile::AsWritten,
         },
@@ -204,12 +211,20 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
         refit,
         seed_base: 0,
         engine: engine.to_string(),
+        qualification: (!a.selftest && profile == Profile::Quick)
+            .then(|| QUICK_AGAINST_MEASURED.to_string()),
     };
     eprintln!(
-        "gpudem: diagnose on {}; a quick-profile run takes ~20-60 s of one core (100 seeds at the model's condition; cohesive runs are the slow ones)",
+        "gpudem: diagnose on {}; {}",
         match &slurm {
             Some(s) => format!("Slurm job arrays ({})", s.describe()),
             None => format!("{} ({threads} threads)", backend.name()),
+        },
+        match profile {
+            Profile::Quick =>
+                "a quick-profile run takes ~20-60 s of one core (100 seeds at the model's condition; cohesive runs are the slow ones)",
+            Profile::Paper =>
+                "full size: a run of the paper's 1400 seeds takes ~2-3 min of one core on the CPU reference, its bulk-density test ~5-30 s",
         }
     );
     if a.selftest {
@@ -242,7 +257,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
     }
     let meas = meas.expect("checked");
     // Measured data on the scaled rig: said before and after, loudly.
-    let scaled = (a.profile == Profile::Quick).then_some(QUICK_AGAINST_MEASURED);
+    let scaled = (profile == Profile::Quick).then_some(QUICK_AGAINST_MEASURED);
     if let Some(w) = scaled {
         eprintln!("gpudem: warning: {w}");
     }

@@ -92,10 +92,11 @@ pub struct SizeDistributionEffect {
 pub enum RollingModel {
     /// EDEM's standard rolling friction: torque mu_r F_n R against the relative rotation.
     ConstantDirectionalTorque,
-    /// Elastic-plastic spring-dashpot (Ai et al. 2011, type C, as LIGGGHTS's `epsd2`, no
-    /// rolling dashpot): a rolling spring of stiffness S_t R^2 whose torque is remembered
-    /// per contact and capped at mu_r F_n R. The torque of a resting contact stays put
-    /// instead of reversing at every step (see src/physics/contact.rs).
+    /// Elastic-plastic spring-dashpot (Ai et al. 2011, type C, as LIGGGHTS's `epsd2`): a
+    /// rolling spring of stiffness S_t R^2 whose torque is remembered per contact and
+    /// capped at mu_r F_n R, and with `viscous_damping` > 0 the type-C rolling dashpot
+    /// beside it while the spring is below its cap. The torque of a resting contact stays
+    /// put instead of reversing at every step (see src/physics/contact.rs).
     ElasticPlasticSpringDashpot,
 }
 
@@ -135,6 +136,16 @@ pub struct RollingFrictionEffect {
     /// removes that (torsion) part and resists rolling alone.
     #[serde(default = "yes", skip_serializing_if = "is_true")]
     pub torsion: bool,
+    /// The rolling dashpot's damping ratio eta_r (Ai et al. 2011 type C; LIGGGHTS's
+    /// `coefficientRollingViscousDamping`), 0-1, EPSD only: a torque -C_r w_r with
+    /// C_r = 2 eta_r sqrt(I_r k_r) while the rolling spring is below its cap, none at full
+    /// mobilisation. Default 0: the spring alone (`epsd2`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub viscous_damping: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn yes() -> bool {

@@ -37,6 +37,9 @@ pub(super) fn parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a 
         }
         "effects.cohesion.energy_density" => &mut s.effects.cohesion.energy_density,
         "effects.size_distribution.std_scale" => &mut s.effects.size_distribution.std_scale,
+        "effects.rolling_friction.viscous_damping" => {
+            &mut s.effects.rolling_friction.viscous_damping
+        }
         _ if path.starts_with("geometry.meshes.") => return mesh_parameter_mut(s, path),
         _ => return wall_parameter_mut(s, path),
     })
@@ -250,7 +253,8 @@ impl Config {
     }
 
     /// A copy with any numeric model parameter set: the calibratable ones, the effect
-    /// strengths `effects.cohesion.energy_density` and `effects.size_distribution.std_scale`,
+    /// strengths `effects.cohesion.energy_density`, `effects.size_distribution.std_scale`
+    /// and `effects.rolling_friction.viscous_damping`,
     /// a mesh's `geometry.meshes.NAME.scale` / `.motion.rpm` / `.motion.start` /
     /// `.motion.stop`, and a wall material's own `materials.NAME.poisson_ratio` /
     /// `.shear_modulus` and `interactions.seed_NAME.restitution` / `.static_friction` /

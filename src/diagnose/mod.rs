@@ -122,6 +122,9 @@ pub struct DiagnoseOptions<'a> {
     /// The engine's name, part of each run's identity (CPU and GPU runs are the same
     /// physics, not the same bits; one diagnosis never mixes them).
     pub engine: String,
+    /// What qualifies every figure of this diagnosis (for example measured data simulated
+    /// in the scaled quick rig), written into the report; None when nothing does.
+    pub qualification: Option<String>,
 }
 
 /// A fitted candidate.
@@ -169,6 +172,11 @@ pub struct Diagnosis {
     pub gap_after: Gap,
     /// Verdict in one sentence.
     pub verdict: String,
+    /// How the responses were simulated: the rig and its scale, and where the bulk
+    /// density comes from.
+    pub scene: String,
+    /// What qualifies every figure (see [`DiagnoseOptions::qualification`]).
+    pub qualification: Option<String>,
     /// The re-calibration alone (M0).
     pub recalibration: CandidateResult,
     /// Every candidate.
@@ -250,7 +258,13 @@ pub fn diagnose(
         .iter()
         .map(|(r, v)| (r.column().into(), v.sqrt()))
         .collect();
+    let scene = simulate::describe_scene(model, opt.profile, meas)?;
     let finish = |d: Diagnosis| -> anyhow::Result<Diagnosis> {
+        let d = Diagnosis {
+            scene: scene.clone(),
+            qualification: opt.qualification.clone(),
+            ..d
+        };
         write_report(&d, meas, opt, &cands)?;
         Ok(d)
     };
@@ -366,6 +380,8 @@ pub fn diagnose(
         gap_before,
         gap_after,
         verdict,
+        scene: String::new(),
+        qualification: None,
         recalibration,
         candidates: results,
         suggested_measurement: suggested,
@@ -397,6 +413,8 @@ fn consistent(
             gap_before.chi2_per_dof.unwrap_or(f64::NAN),
             gap_before.p_value.unwrap_or(f64::NAN)
         ),
+        scene: String::new(),
+        qualification: None,
         recalibration: unfitted("recalibration", &gap_before),
         gap_before,
         candidates: Vec::new(),

@@ -20,13 +20,17 @@ pub(super) fn write_report(
     md.push_str("# gpudem diagnose\n\n");
     md.push_str(&format!("**Verdict:** {}\n\n", d.verdict));
     md.push_str(&format!(
-        "Measurements: `{}`, {} condition(s); {} replicate simulation(s) per condition, profile {:?}; {} simulations.\n\n",
+        "Measurements: `{}`, {} condition(s); {} replicate simulation(s) per condition, profile {:?}; {} simulations.\n\nScene: {}.\n\n",
         meas.source,
         meas.conditions.len(),
         opt.replicates,
         opt.profile,
-        d.simulations
+        d.simulations,
+        d.scene
     ));
+    if let Some(q) = &d.qualification {
+        md.push_str(&format!("**Warning:** {q}.\n\n"));
+    }
     md.push_str(&gap_section(d));
     md.push_str(&candidates_section(d, cands));
     md.push_str("## 3. Name it\n\n");

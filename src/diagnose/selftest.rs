@@ -173,6 +173,9 @@ pub fn synthesize(
     noise_seed: u64,
     label: &str,
 ) -> anyhow::Result<Measurements> {
+    // The truth's bulk density is measured as the model's will be (the bulk-density
+    // test beside each run at full size, when the config has its rig).
+    let bulk = super::simulate::bulk_rig_config_for(truth_cfg, opt.profile, true)?;
     let mut runs = Vec::new();
     for (ci, (v, d)) in plan.conditions.iter().enumerate() {
         let cond = Condition {
@@ -182,25 +185,36 @@ pub fn synthesize(
         };
         let cfg = condition_config(truth_cfg, opt.profile, &cond)?;
         for r in 0..plan.measured_replicates {
+            let seed = 90_000 + opt.seed_base + 1000 * ci as u64 + r as u64 + 1;
             runs.push(crate::calibrate::PlannedRun {
                 key: format!("{}:truth:{label}/c{ci}/r{r}", opt.engine),
                 cfg: cfg.clone(),
-                seed: 90_000 + opt.seed_base + 1000 * ci as u64 + r as u64 + 1,
+                seed,
                 labels: BTreeMap::new(),
             });
+            if let Some(b) = &bulk {
+                runs.push(crate::calibrate::PlannedRun {
+                    key: format!("{}:truth:{label}/c{ci}/r{r}/bulk", opt.engine),
+                    cfg: b.clone(),
+                    seed,
+                    labels: BTreeMap::new(),
+                });
+            }
         }
     }
     eprintln!("gpudem: selftest: truth {label}: {} runs", runs.len());
     let recs = crate::calibrate::run_planned("selftest_truth", &runs, &opt.runner)?;
+    let per = 1 + usize::from(bulk.is_some());
     let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(noise_seed);
     let unit = Normal::new(0.0, 1.0).expect("unit normal");
     let mut conditions = Vec::new();
     for (ci, (v, d)) in plan.conditions.iter().enumerate() {
         let mut values = BTreeMap::new();
         for r in 0..plan.measured_replicates {
-            let rec = &recs[ci * plan.measured_replicates + r];
+            let k = per * (ci * plan.measured_replicates + r);
+            let (rec, bulk_rec) = (&recs[k], &recs[k + per - 1]);
             let a = rec.angle_deg.expect("finished") + plan.angle_noise_deg * unit.sample(&mut rng);
-            let b = rec.bulk_density_kg_m3.expect("finished")
+            let b = bulk_rec.bulk_density_kg_m3.expect("finished")
                 * (1.0 + plan.density_noise_rel * unit.sample(&mut rng));
             values
                 .entry(Response::ReposeAngleDeg)

@@ -69,6 +69,7 @@ pub(super) fn simulate_variant(
     opt: &DiagnoseOptions,
     seed_offset: u64,
 ) -> anyhow::Result<VariantRuns> {
+    let bulk = bulk_rig_config(model, opt.profile, meas)?;
     let mut runs = Vec::new();
     for (ci, mc) in meas.conditions.iter().enumerate() {
         let cfg = condition_config(model, opt.profile, &mc.condition)?;
@@ -76,26 +77,115 @@ pub(super) fn simulate_variant(
             let mut labels = BTreeMap::new();
             labels.insert("condition".into(), ci as f64);
             labels.insert("replicate".into(), r as f64);
+            let seed = opt.seed_base + seed_offset + 1000 * ci as u64 + r as u64 + 1;
             runs.push(PlannedRun {
                 key: format!("{}:{label}/c{ci}/r{r}", opt.engine),
                 cfg: cfg.clone(),
-                seed: opt.seed_base + seed_offset + 1000 * ci as u64 + r as u64 + 1,
-                labels,
+                seed,
+                labels: labels.clone(),
             });
+            if let Some(b) = &bulk {
+                runs.push(PlannedRun {
+                    key: format!("{}:{label}/c{ci}/r{r}/bulk", opt.engine),
+                    cfg: b.clone(),
+                    seed,
+                    labels,
+                });
+            }
         }
     }
     eprintln!(
-        "gpudem: diagnose: {label}: {} runs ({} conditions x {} replicates)",
+        "gpudem: diagnose: {label}: {} runs ({} conditions x {} replicates{})",
         runs.len(),
         meas.conditions.len(),
-        opt.replicates
+        opt.replicates,
+        if bulk.is_some() {
+            ", each with its bulk-density test"
+        } else {
+            ""
+        }
     );
     let recs = crate::calibrate::run_planned("diagnose", &runs, &opt.runner)?;
-    Ok(VariantRuns::from_records(
-        &recs,
-        meas.conditions.len(),
-        opt.replicates,
-    ))
+    Ok(if bulk.is_some() {
+        // Alternate: the lifting-cylinder run (the angle), then its bulk-density test.
+        let (repose, bulk): (Vec<_>, Vec<_>) =
+            recs.chunks(2).map(|p| (p[0].clone(), p[1].clone())).unzip();
+        VariantRuns::from_records_with_bulk(&repose, &bulk, meas.conditions.len(), opt.replicates)
+    } else {
+        VariantRuns::from_records(&recs, meas.conditions.len(), opt.replicates)
+    })
+}
+
+/// The bulk-density test a variant runs beside each lifting-cylinder run: with the
+/// full-size profile ([`SceneProfile::AsWritten`]), measurements that hold a bulk density,
+/// and a `calibration.bulk_density_rig` in the model, the model in that rig (the
+/// standard's container filled to overflowing and struck off, as the measurement was
+/// made); None otherwise, and the bulk density is then the lifting cylinder's fill (the
+/// quick profile's self-test data are made in the same rig, so they compare like with
+/// like).
+pub(super) fn bulk_rig_config(
+    model: &Config,
+    profile: SceneProfile,
+    meas: &Measurements,
+) -> anyhow::Result<Option<Config>> {
+    let has_bulk = meas
+        .conditions
+        .iter()
+        .any(|c| c.values.contains_key(&Response::BulkDensityKgM3));
+    bulk_rig_config_for(model, profile, has_bulk)
+}
+
+/// [`bulk_rig_config`] for data that do (`has_bulk`) or do not hold a bulk density.
+pub(super) fn bulk_rig_config_for(
+    model: &Config,
+    profile: SceneProfile,
+    has_bulk: bool,
+) -> anyhow::Result<Option<Config>> {
+    let wanted = profile == SceneProfile::AsWritten && has_bulk;
+    match (&model.scene().calibration.bulk_density_rig, wanted) {
+        (Some(rig), true) => Ok(Some(model.modified(|s| s.rig = rig.clone())?)),
+        _ => Ok(None),
+    }
+}
+
+/// How the simulated responses are obtained, in one sentence (for the report).
+pub(super) fn describe_scene(
+    model: &Config,
+    profile: SceneProfile,
+    meas: &Measurements,
+) -> anyhow::Result<String> {
+    let s = model.scene();
+    let rig = match profile {
+        SceneProfile::Quick => {
+            let q = crate::scene::quick::QUICK_RIG;
+            format!(
+                "quick profile: a scaled rig, {} seeds in a {:.1} x {:.1} mm cylinder at the model's condition (other diameters scaled alike)",
+                q.seeds,
+                q.diameter * 1e3,
+                q.height * 1e3
+            )
+        }
+        SceneProfile::AsWritten => format!(
+            "full size: the model's rig as written, {} seeds in a {:.1} x {:.1} mm cylinder, each measured condition at its own diameter and lift speed",
+            s.rig.factory.count,
+            s.rig.cylinder_inner_diameter * 1e3,
+            s.rig.cylinder_height * 1e3
+        ),
+    };
+    let bulk = match bulk_rig_config(model, profile, meas)? {
+        Some(b) => format!(
+            "bulk density from the bulk-density test beside each run ({}; calibration.bulk_density_rig: a {:.1} x {:.1} mm container, {} seeds poured)",
+            crate::run::STRUCK_METHOD,
+            b.scene().rig.cylinder_inner_diameter * 1e3,
+            b.scene().rig.cylinder_height * 1e3,
+            b.scene().rig.factory.count
+        ),
+        None => format!(
+            "bulk density from the lifting cylinder's fill ({})",
+            crate::run::FILL_HEIGHT_METHOD
+        ),
+    };
+    Ok(format!("{rig}; {bulk}"))
 }
 
 /// Say on stderr what a diagnosis will run (runs per model variant, the variants, the
@@ -108,14 +198,20 @@ pub(super) fn announce_plan(
     probes: usize,
 ) -> anyhow::Result<()> {
     let nc = meas.conditions.len();
+    let bulk = bulk_rig_config(model, opt.profile, meas)?;
     let per_variant = nc * opt.replicates;
     eprintln!(
-        "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant; \
+        "gpudem: diagnose plan: {nc} conditions x {} replicates = {per_variant} runs per model variant{}; \
          variants: the model, then (if a gap is found) a second set of the model, {} refitted-parameter step(s), {candidates} candidate(s) in {probes} probe variant(s), \
          and the augmented model: at most {} runs",
         opt.replicates,
+        if bulk.is_some() {
+            ", each with its bulk-density test"
+        } else {
+            ""
+        },
         opt.refit.len(),
-        per_variant * (3 + opt.refit.len() + probes)
+        per_variant * (3 + opt.refit.len() + probes) * (1 + usize::from(bulk.is_some()))
     );
     let mut est = 0.0;
     for mc in &meas.conditions {
@@ -192,4 +288,39 @@ pub(super) fn simulate_refit_steps(
         dir_values.push((cur, probe));
     }
     Ok((dir_runs, dir_values))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The bulk-density test runs beside a lifting-cylinder run only at full size, for data
+    /// that hold a bulk density, and with a rig to run it in.
+    #[test]
+    fn the_bulk_test_runs_at_full_size_for_bulk_data_with_a_rig() {
+        let with_rig = Config::embedded_default();
+        assert!(with_rig.scene().calibration.bulk_density_rig.is_some());
+        let without = with_rig
+            .modified(|s| {
+                s.calibration.bulk_density_rig = None;
+                s.calibration.responses = vec![crate::config::ResponseKind::ReposeAngle];
+            })
+            .expect("config");
+        let b = bulk_rig_config_for(&with_rig, SceneProfile::AsWritten, true)
+            .expect("config")
+            .expect("a bulk test");
+        assert_eq!(b.scene().rig.test, crate::config::RigTest::BulkDensity);
+        for (cfg, profile, has_bulk) in [
+            (&with_rig, SceneProfile::Quick, true),
+            (&with_rig, SceneProfile::AsWritten, false),
+            (&without, SceneProfile::AsWritten, true),
+        ] {
+            assert!(
+                bulk_rig_config_for(cfg, profile, has_bulk)
+                    .expect("config")
+                    .is_none(),
+                "{profile:?} {has_bulk}"
+            );
+        }
+    }
 }

@@ -35,6 +35,27 @@ impl VariantRuns {
         }
         VariantRuns { values }
     }
+
+    /// The runs of a variant whose bulk density comes from a test of its own: the angle
+    /// from `repose[k]`, the bulk density from `bulk[k]` (both condition-major).
+    pub(super) fn from_records_with_bulk(
+        repose: &[RunRecord],
+        bulk: &[RunRecord],
+        conds: usize,
+        reps: usize,
+    ) -> VariantRuns {
+        let mut v = VariantRuns::from_records(repose, conds, reps);
+        for c in 0..conds {
+            v.values[c].insert(
+                Response::BulkDensityKgM3,
+                bulk[c * reps..(c + 1) * reps]
+                    .iter()
+                    .map(|r| r.bulk_density_kg_m3.expect("finished run"))
+                    .collect(),
+            );
+        }
+        v
+    }
 }
 
 /// The measured points (condition x response) and the measurement uncertainty used per

@@ -100,7 +100,7 @@ pub fn evaluate(ctx: &GpuContext, cases: &[LawCase]) -> Vec<LawResult> {
                 TangentialLimit::SpringAndDamping => 0.0,
                 TangentialLimit::Spring => 1.0,
             },
-            0.0,
+            c.options.rolling_damping,
             0.0,
             0.0,
         ));

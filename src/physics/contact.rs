@@ -29,12 +29,16 @@
 //! - rolling (EPSD, `effects.rolling_friction.model = "elastic_plastic_spring_dashpot"`;
 //!   Ai, Chen, Rotter & Ooi (2011), "Assessment of rolling resistance models in discrete
 //!   element simulations", model type C; the form of LIGGGHTS 3.8's `rolling_model epsd2`,
-//!   which has no rolling dashpot): a rolling spring whose torque is the contact's history,
+//!   with its rolling dashpot as an option): a rolling spring whose torque is the contact's history,
 //!   M <- M - k_r w_r dt with k_r = S_t R_r^2 (S_t the tangential stiffness above, R_r the
 //!   rolling radius), capped at |M| <= mu_r |F_n| R_r (full mobilisation, where the law
 //!   turns into the CDT torque). w_r is the relative rotation, less its normal (torsion)
 //!   part when `torsion` is off. A resting contact holds a steady torque instead of the
 //!   CDT's full torque reversing with the sign of a tiny rotation at every step.
+//!   With `effects.rolling_friction.viscous_damping` = eta_r > 0, type C's rolling dashpot
+//!   (LIGGGHTS's `epsd`) adds -C_r w_r, C_r = 2 eta_r sqrt(I_r k_r) ([`rolling_inertia`]),
+//!   while the spring is below its cap, and nothing at full mobilisation (Ai et al.'s
+//!   f = 0); the history keeps the spring's torque alone.
 //! - cohesion (effect `cohesion`, simplified JKR: EDEM Theory Reference Guide, "Linear
 //!   Cohesion"): an attractive normal force F_c = k A, k the cohesion energy density
 //!   (J/m^3) and A = pi a^2 = pi R* delta the Hertz contact area (a^2 = R* delta). It is
@@ -126,6 +130,8 @@ pub struct LawOptions {
     pub clamp_attractive: bool,
     /// What the Coulomb limit bounds (see the module docs).
     pub tangential_limit: TangentialLimit,
+    /// The EPSD rolling dashpot's damping ratio eta_r (0 = none; see the module docs).
+    pub rolling_damping: f32,
 }
 
 /// What a contact law reads.
@@ -184,6 +190,21 @@ pub struct ContactOutput {
     pub rolling_torque: Vec3,
     /// Normal force magnitude (may be negative at the end of a contact when not clamped), N.
     pub normal_force: f32,
+}
+
+/// The moment of inertia I_r of the EPSD rolling dashpot, kg m^2: a sphere rolling about
+/// its contact point has I + m R^2 = 7/5 m R^2, and a pair the reduced value of its two
+/// spheres, 1.4 (m1 R1^2)(m2 R2^2) / (m1 R1^2 + m2 R2^2) (as LIGGGHTS's `epsd`). With one
+/// effective mass m* for the pair this is 1.4 m* R1 R2, exact for equal spheres of equal
+/// bodies (every seed template here has one sphere radius); against a wall 1.4 m* R1^2.
+/// m* is the bodies' (the clumps') effective mass.
+pub fn rolling_inertia(inp: &ContactInput) -> f32 {
+    let r2 = if inp.radius2.is_finite() {
+        inp.radius2
+    } else {
+        inp.radius1
+    };
+    1.4 * inp.m_eff * inp.radius1 * r2
 }
 
 /// Hertz-Mindlin (no slip) + rolling friction (CDT or EPSD) + linear (simplified JKR)
@@ -271,21 +292,29 @@ pub fn hertz_mindlin(
         RollingModel::ElasticPlasticSpringDashpot => {
             // A rolling spring k_r = S_t R_r^2 loaded by the relative rotation, capped at
             // full mobilisation mu_r |F_n| R_r (no cap above zero: rolling friction off).
+            let mut spring = Vec3::ZERO;
             if p.mu_r > 0.0 {
                 let mut w_r = inp.w_rel;
                 if !opt.rolling_torsion {
                     w_r -= w_r.dot(n) * n;
                 }
                 let k_r = s_t * r * r;
-                let mut m = history.rolling - k_r * inp.dt * w_r;
+                spring = history.rolling - k_r * inp.dt * w_r;
                 let m_max = p.mu_r * f_n.abs() * r;
-                let m_len = m.length();
-                if m_len > m_max {
-                    m *= m_max / m_len;
-                }
-                rolling_torque = m;
+                let m_len = spring.length();
+                rolling_torque = if m_len > m_max {
+                    spring *= m_max / m_len;
+                    spring
+                } else if opt.rolling_damping > 0.0 {
+                    // Type C's dashpot, below the cap only: C_r = 2 eta_r sqrt(I_r k_r).
+                    let i_r = rolling_inertia(inp);
+                    spring - 2.0 * opt.rolling_damping * (i_r * k_r).sqrt() * w_r
+                } else {
+                    spring
+                };
             }
-            history.rolling = rolling_torque;
+            // The history holds the spring alone, never the dashpot.
+            history.rolling = spring;
         }
     }
     // Cohesion: attraction k pi R* delta along -n, after the friction and rolling limits.
@@ -342,6 +371,7 @@ mod tests {
             rolling_torsion: true,
             clamp_attractive: false,
             tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+            rolling_damping: 0.0,
         };
         let hertz = 4.0 / 3.0 * 2.4e6 * (1.2e-3f64).sqrt() * (2.0e-4f64).powf(1.5);
         let k = 8000.0;
@@ -359,6 +389,55 @@ mod tests {
         assert!((f64::from(moist.force.z) - want).abs() < 1e-5 * hertz);
     }
 
+    /// The EPSD rolling dashpot of type C: below the cap the torque is the spring's
+    /// (history - k_r dt w_r, k_r = S_t R^2) minus C_r w_r, C_r = 2 eta_r sqrt(I_r k_r),
+    /// I_r = 1.4 m* R1 R2, and the history keeps the spring alone; at full mobilisation
+    /// the torque is the capped spring and the dashpot adds nothing (Ai et al.'s f = 0).
+    #[test]
+    fn the_rolling_dashpot_acts_below_the_cap_only_and_is_never_remembered() {
+        let eta = 0.4f32;
+        let opt = |rolling_damping| LawOptions {
+            rolling_model: RollingModel::ElasticPlasticSpringDashpot,
+            rolling_radius: RollingRadius::ContactDistance,
+            rolling_torsion: true,
+            clamp_attractive: false,
+            tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+            rolling_damping,
+        };
+        let p = pair(0.4);
+        let inp = resting(Vec3::new(0.0, 2.0e-3, 0.0));
+        let s_t = 8.0 * 0.9e6 * (1.2e-3f64 * 2.0e-4).sqrt();
+        let k_r = s_t * 2.3e-3f64.powi(2);
+        let c_r = 2.0 * f64::from(eta) * (1.4 * 3.0e-5 * 2.4e-3 * 2.4e-3 * k_r).sqrt();
+        let spring = -k_r * 1e-5 * 2.0e-3;
+        let (mut h0, mut h1) = (ContactHistory::ZERO, ContactHistory::ZERO);
+        let plain = hertz_mindlin(&inp, &p, &opt(0.0), &mut h0);
+        let damped = hertz_mindlin(&inp, &p, &opt(eta), &mut h1);
+        let want = spring - c_r * 2.0e-3;
+        assert!((f64::from(plain.rolling_torque.y) - spring).abs() < 1e-5 * spring.abs());
+        assert!(
+            (f64::from(damped.rolling_torque.y) - want).abs() < 1e-5 * want.abs(),
+            "{} vs {want}",
+            damped.rolling_torque.y
+        );
+        assert_eq!(
+            h1.rolling, h0.rolling,
+            "the dashpot must not enter the history"
+        );
+        // A spring already at its cap: the torque is the cap, with or without the dashpot.
+        let cap = 0.4 * plain.normal_force * 2.3e-3;
+        let full = ContactHistory {
+            tangential: Vec3::ZERO,
+            rolling: Vec3::new(0.0, -2.0 * cap, 0.0),
+        };
+        let (mut f0, mut f1) = (full, full);
+        let at_cap = hertz_mindlin(&inp, &p, &opt(0.0), &mut f0);
+        let at_cap_damped = hertz_mindlin(&inp, &p, &opt(eta), &mut f1);
+        assert!((at_cap.rolling_torque.y + cap).abs() < 1e-5 * cap);
+        assert_eq!(at_cap_damped.rolling_torque, at_cap.rolling_torque);
+        assert_eq!(f1.rolling, f0.rolling);
+    }
+
     /// The rolling torque with and without its torsion part: with, it is -mu_r |F_n| R
     /// times the unit relative rotation (EDEM's CDT); without, the component along the
     /// normal is gone and the rolling part is unchanged (LIGGGHTS's CDT default).
@@ -373,6 +452,7 @@ mod tests {
                 rolling_torsion: torsion,
                 clamp_attractive: false,
                 tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+                rolling_damping: 0.0,
             };
             let mut history = ContactHistory::ZERO;
             hertz_mindlin(&inp, &p, &opt, &mut history)
@@ -398,6 +478,7 @@ mod tests {
             rolling_torsion: torsion,
             clamp_attractive: false,
             tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+            rolling_damping: 0.0,
         };
         let epsd = RollingModel::ElasticPlasticSpringDashpot;
         let w = Vec3::new(0.3, 0.0, 0.4);
@@ -472,6 +553,7 @@ mod tests {
             rolling_torsion: true,
             clamp_attractive: false,
             tangential_limit,
+            rolling_damping: 0.0,
         };
         let run = |spring: f64, limit_form| {
             let inp = ContactInput {

@@ -452,6 +452,7 @@ fn contact_laws(s: &crate::config::SceneFile) -> (PairParams, PairParams, LawOpt
         rolling_torsion: s.effects.rolling_friction.torsion,
         clamp_attractive: s.contact.clamp_attractive_normal_force,
         tangential_limit: s.contact.tangential_limit,
+        rolling_damping: s.effects.rolling_friction.viscous_damping as f32,
     };
     (pp, pw, opt)
 }

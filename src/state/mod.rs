@@ -532,6 +532,7 @@ mod tests {
                 rolling_torsion: true,
                 clamp_attractive: false,
                 tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+                rolling_damping: 0.0,
             },
         )
     }

@@ -225,3 +225,124 @@ pub fn free_rotation_cases() -> Vec<Case> {
         },
     ]
 }
+
+/// The relative spin's first two interior maxima of `w` (sampled every `dt` s from t = 0),
+/// each refined by a parabola through its three samples: (time s, value).
+fn first_two_peaks(w: &[f64], dt: f64) -> Option<[(f64, f64); 2]> {
+    let mut peaks = Vec::new();
+    for i in 1..w.len().saturating_sub(1) {
+        let (y0, y1, y2) = (w[i - 1], w[i], w[i + 1]);
+        if y1 > 0.0 && y0 < y1 && y1 >= y2 {
+            let curv = y0 - 2.0 * y1 + y2;
+            let p = if curv < 0.0 {
+                0.5 * (y0 - y2) / curv
+            } else {
+                0.0
+            };
+            peaks.push(((i as f64 + p) * dt, y1 - 0.25 * (y0 - y2) * p));
+            if peaks.len() == 2 {
+                return Some([peaks[0], peaks[1]]);
+            }
+        }
+    }
+    None
+}
+
+/// Case 5c: the EPSD rolling dashpot (Ai et al. 2011 type C, `viscous_damping` eta_r).
+///
+/// Two equal spheres (R = 2 mm) in zero gravity are held together at their equilibrium
+/// overlap delta = R* (3 pi k / (4 E*))^2 by cohesion (k = 1e5 J/m^3), and spun in
+/// opposite senses about an axis across the normal, so that their surfaces roll on each
+/// other without slip (no relative velocity at the contact, no tangential force). Each
+/// sphere then turns about its own fixed centre under the rolling torque alone, and the
+/// relative angle theta obeys I theta'' = -2 (k_r theta + C_r theta'): a damped oscillator
+/// with omega_0 = sqrt(2 k_r / I) and damping ratio zeta = C_r / (I omega_0), where
+/// k_r = S_t R_r^2 (S_t = 8 G* sqrt(R* delta), R_r = R - delta/2 the contact distance),
+/// C_r = 2 eta_r sqrt(I_r k_r), I_r = 1.4 m* R^2 ([`crate::physics::contact::rolling_inertia`])
+/// and I the sphere's own moment of inertia. The spin is 0.3 of what would load the
+/// spring to its cap mu_r F_n R_r, so the law stays in its elastic branch. Measured from
+/// the first two maxima of the relative spin: the damping ratio at eta_r = 0.1 (and at 0:
+/// the spring alone must not damp) and the damped period 2 pi / (omega_0 sqrt(1 - zeta^2)).
+pub fn epsd_dashpot_cases_on(engine: Engine<'_>) -> Vec<Case> {
+    let m = mats();
+    let (k, mu_r, eta) = (1.0e5, 0.3, 0.1f64);
+    let pp = pair(&m.seed, &m.seed, 0.3, 0.5, mu_r).with_cohesion(k);
+    let r_eff = R / 2.0;
+    let e_star = f64::from(pp.e_star);
+    let delta = r_eff * (3.0 * std::f64::consts::PI * k / (4.0 * e_star)).powi(2);
+    let tpl = sphere_template(R, m.seed.density, 64);
+    let (mass, inertia) = (tpl.mass, tpl.inertia[1]);
+    let s_t = 8.0 * f64::from(pp.g_star) * (r_eff * delta).sqrt();
+    let lever = R - delta / 2.0;
+    let k_r = s_t * lever * lever;
+    let omega0 = (2.0 * k_r / inertia).sqrt();
+    let i_r = 1.4 * (mass / 2.0) * R * R;
+    let f_n = k * std::f64::consts::PI * r_eff * delta;
+    // Spring amplitude k_r w_rel / omega0 at 0.3 of the cap.
+    let w_rel = 0.3 * mu_r * f_n * lever * omega0 / k_r;
+    let dt = 2.0 * std::f64::consts::PI / omega0 / 400.0;
+    let run = |eta_r: f64| -> Option<[(f64, f64); 2]> {
+        let mut w = World::new(
+            Vec3::ZERO,
+            dt as f32,
+            pp,
+            pp,
+            LawOptions {
+                rolling_model: RollingModel::ElasticPlasticSpringDashpot,
+                rolling_damping: eta_r as f32,
+                ..options(false)
+            },
+        );
+        let t = w.add_template(tpl.clone());
+        let x = (R - delta / 2.0) as f32;
+        let spin = Vec3::new(0.0, (w_rel / 2.0) as f32, 0.0);
+        w.add_body(t, Vec3::new(-x, 0.0, 0.0), Quat::IDENTITY, Vec3::ZERO, spin);
+        w.add_body(t, Vec3::new(x, 0.0, 0.0), Quat::IDENTITY, Vec3::ZERO, -spin);
+        let mut s = Stepper::new(engine, w);
+        let mut samples = vec![w_rel];
+        for _ in 0..1000 {
+            s.steps(1);
+            let w = s.world();
+            samples.push(f64::from(w.bodies[0].w_world().y - w.bodies[1].w_world().y));
+        }
+        first_two_peaks(&samples, dt)
+    };
+    let zeta_of = |p: Option<[(f64, f64); 2]>| {
+        p.map_or(f64::NAN, |[(_, a), (_, b)]| {
+            let d = (a / b).ln();
+            d / (4.0 * std::f64::consts::PI.powi(2) + d * d).sqrt()
+        })
+    };
+    let damped = run(eta);
+    let zeta_want = 2.0 * eta * (i_r * k_r).sqrt() / (inertia * omega0);
+    let period_want = 2.0 * std::f64::consts::PI / (omega0 * (1.0 - zeta_want * zeta_want).sqrt());
+    let period = damped.map_or(f64::NAN, |[(t1, _), (t2, _)]| t2 - t1);
+    vec![
+        relative_case(
+            "EPSD rolling dashpot: two spheres rolling on each other ring down at zeta = C_r / (I omega_0), eta_r = 0.1",
+            zeta_of(damped),
+            zeta_want,
+            0.02,
+            "damping ratio from the first two maxima of the relative spin (400 steps a period; parabolic peaks)",
+        ),
+        relative_case(
+            "EPSD rolling spring: the damped period 2 pi / (omega_0 sqrt(1 - zeta^2)), omega_0 = sqrt(2 k_r / I)",
+            period,
+            period_want,
+            0.01,
+            "s, between the first two maxima",
+        ),
+        case(
+            "EPSD rolling spring without its dashpot (eta_r = 0): damping ratio",
+            zeta_of(run(0.0)),
+            0.0,
+            0.002,
+            "the spring alone stores and returns the rolling energy (symplectic steps)",
+        ),
+    ]
+}
+
+/// [`epsd_dashpot_cases_on`] the CPU reference.
+pub fn epsd_dashpot_cases() -> Vec<Case> {
+    epsd_dashpot_cases_on(Engine::Cpu)
+}

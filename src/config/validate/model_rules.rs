@@ -129,6 +129,27 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
         "effects.cohesion.energy_density",
         s.effects.cohesion.energy_density,
     );
+    let rf = &s.effects.rolling_friction;
+    c.non_negative(
+        "effects.rolling_friction.viscous_damping",
+        rf.viscous_damping,
+    );
+    if rf.viscous_damping > 1.0 {
+        c.fail(
+            "effects.rolling_friction.viscous_damping",
+            rf.viscous_damping,
+            "must be <= 1 (a damping ratio: 1 is critical damping of the rolling spring)",
+        );
+    }
+    if rf.viscous_damping > 0.0
+        && rf.model != crate::config::RollingModel::ElasticPlasticSpringDashpot
+    {
+        c.fail(
+            "effects.rolling_friction.viscous_damping",
+            rf.viscous_damping,
+            "is the rolling dashpot of the elastic_plastic_spring_dashpot law: set effects.rolling_friction.model = \"elastic_plastic_spring_dashpot\" (the constant directional torque has no rolling spring to damp) or leave it at 0",
+        );
+    }
     if s.effects.cohesion.energy_density > 1.0e6 {
         c.fail(
             "effects.cohesion.energy_density",

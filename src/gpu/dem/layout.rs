@@ -158,11 +158,12 @@ pub struct WorldParams {
     pub n_meshes: u32,
     /// Seed-seed (E* Pa, G* Pa, beta, mu_s).
     pub seed_seed: [f32; 4],
-    /// Seed-seed (mu_r, cohesion energy density k in J/m^3, 0, 0).
+    /// Seed-seed (mu_r, cohesion energy density k in J/m^3, the world's EPSD rolling
+    /// dashpot ratio eta_r, 0).
     pub seed_seed_r: [f32; 4],
     /// Seed-wall (E* Pa, G* Pa, beta, mu_s).
     pub seed_wall: [f32; 4],
-    /// Seed-wall (mu_r, cohesion energy density k in J/m^3, 0, 0).
+    /// Seed-wall (mu_r, cohesion energy density k in J/m^3, eta_r as in `seed_seed_r`, 0).
     pub seed_wall_r: [f32; 4],
     /// Walls.
     pub walls: [GpuWall; MAX_WALLS],

@@ -36,9 +36,19 @@ fn world_params(
         mesh_base,
         n_meshes: w.meshes.len() as u32,
         seed_seed: pair(&w.seed_seed),
-        seed_seed_r: [w.seed_seed.mu_r, w.seed_seed.cohesion, 0.0, 0.0],
+        seed_seed_r: [
+            w.seed_seed.mu_r,
+            w.seed_seed.cohesion,
+            w.options.rolling_damping,
+            0.0,
+        ],
         seed_wall: pair(&w.seed_wall),
-        seed_wall_r: [w.seed_wall.mu_r, w.seed_wall.cohesion, 0.0, 0.0],
+        seed_wall_r: [
+            w.seed_wall.mu_r,
+            w.seed_wall.cohesion,
+            w.options.rolling_damping,
+            0.0,
+        ],
         walls,
     })
 }

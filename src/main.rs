@@ -182,7 +182,7 @@ enum Command {
         /// default with --selftest; against measurements it is loudly qualified).
         #[arg(long, value_enum)]
         profile: Option<commands::Profile>,
-        /// Candidate effects (default: all seven: cohesion, size_distribution, wall_friction, shape, particle_mass, rolling_model, rolling_law).
+        /// Candidate effects (default: every one of the nine that applies to the model: cohesion, size_distribution, wall_friction, shape, shape_fine, particle_mass, rolling_model, rolling_law, and rolling_damping for EPSD models).
         #[arg(long, value_delimiter = ',')]
         candidates: Option<Vec<String>>,
         /// Calibrated parameters refitted with each candidate (config paths; default: the

@@ -145,12 +145,20 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
             a.replicates
         )));
     }
-    let candidates = a
-        .candidates
-        .clone()
-        .unwrap_or_else(|| effects::all().iter().map(|e| e.name.to_string()).collect());
+    // Default: every effect that can be added to this model.
+    let candidates = a.candidates.clone().unwrap_or_else(|| {
+        effects::all()
+            .iter()
+            .filter(|e| e.inapplicable(&model).is_none())
+            .map(|e| e.name.to_string())
+            .collect()
+    });
     for c in &candidates {
-        effects::resolve(c).map_err(|e| CmdError::BadInput(format!("--candidates: {e}")))?;
+        let e =
+            effects::resolve(c).map_err(|e| CmdError::BadInput(format!("--candidates: {e}")))?;
+        if let Some(why) = e.inapplicable(&model) {
+            return Err(CmdError::BadInput(format!("--candidates: {why}")));
+        }
     }
     let refit_paths = a.refit.clone().unwrap_or_else(|| {
         vec![

@@ -219,18 +219,24 @@ pub enum EffectKind {
     RollingModel,
     /// The rolling law, `effects.rolling_friction.model` (discrete).
     RollingLaw,
+    /// A finer clump: more spheres in the inscribed layout (discrete).
+    ShapeFine,
+    /// The EPSD law's rolling dashpot, `effects.rolling_friction.viscous_damping`.
+    RollingDamping,
 }
 
 impl EffectKind {
     /// Every effect, in report order.
-    pub const ALL: [EffectKind; 7] = [
+    pub const ALL: [EffectKind; 9] = [
         EffectKind::Cohesion,
         EffectKind::SizeDistribution,
         EffectKind::WallFriction,
         EffectKind::Shape,
+        EffectKind::ShapeFine,
         EffectKind::ParticleMass,
         EffectKind::RollingModel,
         EffectKind::RollingLaw,
+        EffectKind::RollingDamping,
     ];
 
     /// The name used on the command line and in reports.
@@ -243,6 +249,8 @@ impl EffectKind {
             EffectKind::ParticleMass => "particle_mass",
             EffectKind::RollingModel => "rolling_model",
             EffectKind::RollingLaw => "rolling_law",
+            EffectKind::ShapeFine => "shape_fine",
+            EffectKind::RollingDamping => "rolling_damping",
         }
     }
 

@@ -3,7 +3,9 @@
 //! discrete variant), and exists on both engines (the config parts it sets are read by the
 //! CPU reference and the WGSL pipeline alike; see `tests/dem_parity.rs`).
 
-use crate::config::{Config, ConfigError, EffectKind, RollingModel, RollingRadius, ShapeMatch};
+use crate::config::{
+    Config, ConfigError, EffectKind, RollingModel, RollingRadius, ShapeLayout, ShapeMatch,
+};
 use serde::Serialize;
 
 /// One candidate effect.
@@ -70,8 +72,21 @@ pub fn effect(kind: EffectKind) -> Effect {
             }),
         ),
         EffectKind::Shape => (
-            "clump resolution: the other multi-sphere approximation of the seed (5 <-> 3 spheres; 1 -> 3)",
+            "clump resolution, coarser: the other multi-sphere approximation of the seed (5 <-> 3 spheres; 1 -> 3)",
             None,
+        ),
+        EffectKind::ShapeFine => (
+            "clump resolution, finer: more spheres in the inscribed layout (up to 8 -> 9, up to 14 -> 15, else 25), whose spheres fill the rim's corners, so the volume error and the surface deviation shrink (and the time step with the smallest sphere)",
+            None,
+        ),
+        EffectKind::RollingDamping => (
+            "the EPSD rolling law's dashpot (Ai et al. 2011 type C, LIGGGHTS's epsd): a torque -2 eta_r sqrt(I_r k_r) w_r while the rolling spring is below its cap; EPSD models only",
+            Some(EffectParameter {
+                name: "effects.rolling_friction.viscous_damping",
+                unit: "-",
+                range: [0.0, 1.0],
+                off: 0.0,
+            }),
         ),
         EffectKind::ParticleMass => (
             "the seed's mass: a clump that underfills the seed (the 5-sphere template weighs 21 % less than the measured 52.5 mg) given the density that makes the mean seed weigh the measured thousand-seed weight, its size kept (or back to the particle density)",
@@ -82,7 +97,7 @@ pub fn effect(kind: EffectKind) -> Effect {
             None,
         ),
         EffectKind::RollingLaw => (
-            "rolling-resistance law: EDEM's constant directional torque switched with the elastic-plastic spring-dashpot law (EPSD, Ai et al. 2011 type C, as LIGGGHTS's epsd2: a rolling spring S_t R^2 capped at mu_r F_n R), which holds a resting contact's torque steady instead of reversing it every step (the viscous rolling law is not implemented)",
+            "rolling-resistance law: EDEM's constant directional torque switched with the elastic-plastic spring-dashpot law (EPSD, Ai et al. 2011 type C, as LIGGGHTS's epsd2: a rolling spring S_t R^2 capped at mu_r F_n R), which holds a resting contact's torque steady instead of reversing it every step (its rolling dashpot is the candidate rolling_damping)",
             None,
         ),
     };
@@ -125,10 +140,39 @@ impl Effect {
                 0.0
             }),
             EffectKind::WallFriction => Some(1.0),
+            EffectKind::RollingDamping => Some(s.effects.rolling_friction.viscous_damping),
             EffectKind::Shape
+            | EffectKind::ShapeFine
             | EffectKind::ParticleMass
             | EffectKind::RollingModel
             | EffectKind::RollingLaw => None,
+        }
+    }
+
+    /// Why the effect cannot be added to `cfg`, or None when it can: the rolling dashpot
+    /// needs the EPSD law (the constant directional torque has no spring to damp), a finer
+    /// clump a model below 25 spheres.
+    pub fn inapplicable(&self, cfg: &Config) -> Option<String> {
+        let s = cfg.scene();
+        match self.kind {
+            EffectKind::RollingDamping => {
+                let rf = &s.effects.rolling_friction;
+                (!rf.enabled || rf.model != RollingModel::ElasticPlasticSpringDashpot).then(|| {
+                    format!(
+                        "rolling_damping is the dashpot of the elastic_plastic_spring_dashpot rolling law, and the model's rolling friction is {} (try rolling_law, or set effects.rolling_friction.model = \"elastic_plastic_spring_dashpot\")",
+                        if rf.enabled { rf.model.name() } else { "off" }
+                    )
+                })
+            }
+            EffectKind::ShapeFine => finer_count(s.effects.shape.spheres_per_seed)
+                .is_none()
+                .then(|| {
+                    format!(
+                        "shape_fine: the model's seeds already have {} spheres (the finest step is 25)",
+                        s.effects.shape.spheres_per_seed
+                    )
+                }),
+            _ => None,
         }
     }
 
@@ -163,7 +207,19 @@ impl Effect {
             }
             EffectKind::SizeDistribution => vec![if cur < 0.5 { 1.0 } else { 0.0 }],
             EffectKind::WallFriction => vec![0.5], // halved
+            // Two rungs, half of critical and critical: on the 30-seed rig (EPSD, 48 seeds
+            // per ratio) the bed's bulk density did not move up to 0.75 (295-313 kg/m^3
+            // against 295 at 0) and rose to 340 at 1.0, so one probe at 0.5 would read a
+            // strong dashpot as none.
+            EffectKind::RollingDamping => {
+                if cur < 0.25 {
+                    vec![0.5, 1.0]
+                } else {
+                    vec![0.0]
+                }
+            }
             EffectKind::Shape
+            | EffectKind::ShapeFine
             | EffectKind::ParticleMass
             | EffectKind::RollingModel
             | EffectKind::RollingLaw => return None,
@@ -225,6 +281,23 @@ impl Effect {
                 let n = s.effects.shape.spheres_per_seed;
                 s.effects.shape.spheres_per_seed = if n == 3 { 5 } else { 3 };
             }),
+            EffectKind::ShapeFine => {
+                let n = cfg.scene().effects.shape.spheres_per_seed;
+                let Some(m) = finer_count(n) else {
+                    return Err(ConfigError::Invalid(vec![crate::config::Violation {
+                        path: "effects.shape.spheres_per_seed".into(),
+                        value: n.to_string(),
+                        rule: "shape_fine needs fewer than 25 spheres per seed".into(),
+                    }]));
+                };
+                cfg.modified(|s| {
+                    s.effects.shape.spheres_per_seed = m;
+                    s.effects.shape.layout = ShapeLayout::Inscribed;
+                })
+            }
+            EffectKind::RollingDamping => cfg.modified(|s| {
+                s.effects.rolling_friction.viscous_damping = value;
+            }),
             EffectKind::ParticleMass => cfg.modified(|s| {
                 s.effects.shape.match_ = other_mass_match(s.effects.shape.match_);
             }),
@@ -274,11 +347,27 @@ impl Effect {
                     "rolling radius = contact distance instead of R1 R2/(R1+R2)".into()
                 }
             },
-            EffectKind::Cohesion | EffectKind::SizeDistribution | EffectKind::WallFriction => {
-                String::new()
+            EffectKind::ShapeFine => {
+                let n = s.effects.shape.spheres_per_seed;
+                match finer_count(n) {
+                    Some(m) => format!(
+                        "{m} spheres per seed in the inscribed layout instead of {n} ({})",
+                        s.effects.shape.layout.name()
+                    ),
+                    None => format!("no finer clump than {n} spheres"),
+                }
             }
+            EffectKind::Cohesion
+            | EffectKind::SizeDistribution
+            | EffectKind::WallFriction
+            | EffectKind::RollingDamping => String::new(),
         }
     }
+}
+
+/// The sphere count of `shape_fine`'s finer clump: the next of 9, 15 and 25 above `n`.
+fn finer_count(n: u32) -> Option<u32> {
+    [9, 15, 25].into_iter().find(|&m| m > n)
 }
 
 /// The other rolling law of `rolling_law`.
@@ -323,6 +412,10 @@ mod tests {
             let once = e.apply(&cfg, 0.0).expect("variant");
             assert_ne!(once.scene(), cfg.scene(), "{}: no change", e.name);
             assert!(!e.variant_label(&cfg).is_empty(), "{}: no label", e.name);
+            if e.kind == EffectKind::ShapeFine {
+                // A step along 9, 15, 25 spheres, not a switch.
+                continue;
+            }
             let twice = e.apply(&once, 0.0).expect("back");
             assert_eq!(
                 twice.scene(),
@@ -336,5 +429,35 @@ mod tests {
             epsd.scene().effects.rolling_friction.model,
             RollingModel::ElasticPlasticSpringDashpot
         );
+    }
+
+    /// The finer clump steps along 9, 15 and 25 spheres in the inscribed layout and stops
+    /// there; the rolling dashpot applies to EPSD models only, and there it is a continuous
+    /// parameter from 0 with its probes at half of critical and critical.
+    #[test]
+    fn the_finer_clump_and_the_rolling_dashpot_apply_where_they_can() {
+        let cfg = Config::embedded_default();
+        let fine = effect(EffectKind::ShapeFine);
+        let mut counts = Vec::new();
+        let mut c = cfg.clone();
+        while fine.inapplicable(&c).is_none() {
+            c = fine.apply(&c, 0.0).expect("finer");
+            assert_eq!(c.scene().effects.shape.layout, ShapeLayout::Inscribed);
+            counts.push(c.scene().effects.shape.spheres_per_seed);
+        }
+        assert_eq!(counts, [9, 15, 25]);
+        assert!(fine.apply(&c, 0.0).is_err());
+        let damping = effect(EffectKind::RollingDamping);
+        let why = damping
+            .inapplicable(&cfg)
+            .expect("the CDT has no spring to damp");
+        assert!(why.contains("constant_directional_torque"), "{why}");
+        let epsd = effect(EffectKind::RollingLaw).apply(&cfg, 0.0).unwrap();
+        assert_eq!(damping.inapplicable(&epsd), None);
+        assert_eq!(damping.current(&epsd), Some(0.0));
+        assert_eq!(damping.probes(&epsd), Some(vec![0.5, 1.0]));
+        let damped = damping.apply(&epsd, 0.5).expect("a valid ratio");
+        assert_eq!(damped.scene().effects.rolling_friction.viscous_damping, 0.5);
+        assert_eq!(damping.probes(&damped), Some(vec![0.0]));
     }
 }

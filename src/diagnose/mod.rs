@@ -43,6 +43,13 @@
 //!    the linear prediction); a leave-one-condition-out check (on the linear surrogate)
 //!    fits on the other conditions and predicts the held-out one, for M0 and each
 //!    candidate.
+//!
+//! Scale ([`SceneProfile`]): measured data are simulated at their own scale (the model's
+//! rig as written, each condition at its own diameter and lift speed), and when the data
+//! hold a bulk density and the model has a `calibration.bulk_density_rig`, every
+//! lifting-cylinder run has the bulk-density test beside it (same model, same seed), whose
+//! struck-off reading is the simulated bulk density, as the measurement was made. The
+//! scaled quick rig is the self-test's: its synthetic truths are made in the same rig.
 
 pub mod effects;
 pub mod gap;
@@ -221,6 +228,9 @@ pub fn diagnose(
         .iter()
         .map(|n| effects::resolve(n).map_err(|e| anyhow::anyhow!("--candidates: {e}")))
         .collect::<anyhow::Result<_>>()?;
+    if let Some(why) = cands.iter().find_map(|e| e.inapplicable(model)) {
+        anyhow::bail!("--candidates: {why}");
+    }
     if opt.replicates < 2 {
         anyhow::bail!(
             "replicates = {}: at least 2 are needed to estimate the simulation spread",

@@ -113,6 +113,18 @@ impl SelftestPlan {
                 Truth::hidden("cohesion", 8.0e4),
                 Truth::hidden("size_distribution", 1.0),
                 Truth::hidden("wall_friction", 0.4),
+                // Truths that differ from the model in form, as real data do (issue 19):
+                // 3-sphere seeds, and seeds of the measured mass (the model's shape and
+                // mass rule as written otherwise). Naming the difference, or leaving a gap
+                // honestly unexplained, is right; naming anything else is not.
+                Truth {
+                    differs: vec![("shape".into(), 0.0)],
+                    ..Truth::none()
+                },
+                Truth {
+                    differs: vec![("particle_mass".into(), 0.0)],
+                    ..Truth::none()
+                },
             ],
         }
     }

@@ -288,6 +288,13 @@ impl World {
             format!(
                 "{base}; with cohesion (k = {k:.3e} J/m^3) and the constant directional rolling torque both on, the rolling torques (mu_r times normal forces that cohesion makes many seed weights) reverse the spins every step: lower the time step (0.2 Rayleigh times held at k = 2e5 J/m^3 on the 30-seed rig, 0.4 did not), lower the cohesion, or use the spring rolling law (effects.rolling_friction.model = \"elastic_plastic_spring_dashpot\", which held k = 2e5 and 3e5 J/m^3 at 0.4 Rayleigh times on that rig where this law blew up in 12 of 12 runs)"
             )
+        } else if self.options.rolling_damping > 0.75 {
+            // Measured on the 30-seed rig at 0.2 Rayleigh times, EPSD, 48 seeds per ratio:
+            // none blew up at eta_r = 0, 0.25, 0.5 or 0.75, 1 of 48 at 1.0 (that one ran at 0.1).
+            format!(
+                "{base}; the EPSD rolling dashpot at eta_r = {} is integrated explicitly, and a clump with several contacts sums their dashpots: lower the time step or effects.rolling_friction.viscous_damping (on the 30-seed rig at 0.2 Rayleigh times 1 of 48 runs blew up at 1.0 and ran at 0.1 Rayleigh times, none of 48 at 0.75 or below)",
+                self.options.rolling_damping
+            )
         } else {
             base.to_string()
         }

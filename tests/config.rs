@@ -351,8 +351,18 @@ fn diagnose_refuses_bad_input_with_the_field_the_value_and_the_rule() {
     .unwrap();
     let good_csv = dir.join("good.csv");
     std::fs::write(&good_csv, "test,repose_angle_deg\nrepose_lift,38.5\n").unwrap();
-    let cases: [(Vec<&str>, &str); 5] = [
+    let cases: [(Vec<&str>, &str); 6] = [
         (vec!["diagnose"], "--measured"),
+        (
+            vec![
+                "diagnose",
+                "--measured",
+                good_csv.to_str().unwrap(),
+                "--candidates",
+                "cohesion,rolling_damping",
+            ],
+            "rolling_damping is the dashpot of the elastic_plastic_spring_dashpot rolling law, and the model's rolling friction is constant_directional_torque",
+        ),
         (
             vec![
                 "diagnose",

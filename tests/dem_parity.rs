@@ -35,6 +35,20 @@ fn paper() -> Config {
     Config::load(Path::new("configs/ginseng_repose.toml")).expect("paper config")
 }
 
+/// Parity of the paper's config with a law option set by `set` (200 clumps, 300 steps,
+/// seed 4), or None without an adapter (outside CI). The checks are printed.
+fn law_option_parity(
+    test: &str,
+    set: impl FnOnce(&mut gpudem::config::SceneFile),
+) -> Option<gpudem::parity::ParityReport> {
+    let ctx = common::gpu_or_skip(test)?;
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper().modified(set).expect("config");
+    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
+    print_checks(&r);
+    Some(r)
+}
+
 #[test]
 fn pipeline_matches_cpu_reference_for_one_step_and_a_300_step_pour() {
     let Some(ctx) = common::gpu_or_skip("pipeline_matches_cpu_reference") else {
@@ -111,21 +125,16 @@ fn parity_holds_over_a_sweep_of_seeds_and_two_scenes() {
 /// world parameters; a flag lost on the way fails the one-step force or torque check.
 #[test]
 fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
-    let Some(ctx) =
-        common::gpu_or_skip("pipeline_matches_cpu_reference_with_the_liggghts_rolling_form")
-    else {
-        return;
-    };
-    let pipes = DemPipelines::new(&ctx).expect("pipelines");
-    let cfg = paper()
-        .modified(|s| {
+    let Some(r) = law_option_parity(
+        "pipeline_matches_cpu_reference_with_the_liggghts_rolling_form",
+        |s| {
             s.effects.rolling_friction.radius = gpudem::config::RollingRadius::EffectiveRadius;
             s.effects.rolling_friction.torsion = false;
             s.contact.tangential_limit = gpudem::config::TangentialLimit::Spring;
-        })
-        .expect("config");
-    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
-    print_checks(&r);
+        },
+    ) else {
+        return;
+    };
     assert!(r.pass, "parity with the LIGGGHTS rolling form failed");
 }
 
@@ -134,19 +143,15 @@ fn pipeline_matches_cpu_reference_with_the_liggghts_rolling_form() {
 /// then compares them too) and carried from step to step on the pipeline.
 #[test]
 fn pipeline_matches_cpu_reference_with_the_epsd_rolling_law() {
-    let Some(ctx) = common::gpu_or_skip("pipeline_matches_cpu_reference_with_the_epsd_rolling_law")
-    else {
-        return;
-    };
-    let pipes = DemPipelines::new(&ctx).expect("pipelines");
-    let cfg = paper()
-        .modified(|s| {
+    let Some(r) = law_option_parity(
+        "pipeline_matches_cpu_reference_with_the_epsd_rolling_law",
+        |s| {
             s.effects.rolling_friction.model =
                 gpudem::config::RollingModel::ElasticPlasticSpringDashpot;
-        })
-        .expect("config");
-    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
-    print_checks(&r);
+        },
+    ) else {
+        return;
+    };
     assert!(
         r.checks
             .iter()
@@ -160,21 +165,16 @@ fn pipeline_matches_cpu_reference_with_the_epsd_rolling_law() {
 /// shader in the world's parameters, and the pipeline's pour follows the CPU reference's.
 #[test]
 fn pipeline_matches_cpu_reference_with_the_epsd_rolling_dashpot() {
-    let Some(ctx) =
-        common::gpu_or_skip("pipeline_matches_cpu_reference_with_the_epsd_rolling_dashpot")
-    else {
-        return;
-    };
-    let pipes = DemPipelines::new(&ctx).expect("pipelines");
-    let cfg = paper()
-        .modified(|s| {
+    let Some(r) = law_option_parity(
+        "pipeline_matches_cpu_reference_with_the_epsd_rolling_dashpot",
+        |s| {
             s.effects.rolling_friction.model =
                 gpudem::config::RollingModel::ElasticPlasticSpringDashpot;
             s.effects.rolling_friction.viscous_damping = 0.3;
-        })
-        .expect("config");
-    let r = parity::dem(&ctx, &pipes, &cfg, &options(200, 300, 4)).expect("parity runs");
-    print_checks(&r);
+        },
+    ) else {
+        return;
+    };
     assert!(r.pass, "parity with the EPSD rolling dashpot failed");
 }
 

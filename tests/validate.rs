@@ -26,12 +26,20 @@ fn mesh_walls_repeat_the_plate_cases_on_faces_edges_and_corners() {
 /// the impact by 24 %, a lost one lets the sphere through.
 #[test]
 fn mesh_walls_repeat_the_plate_cases_on_the_gpu_pipeline() {
-    let Some(ctx) = common::gpu_or_skip("mesh_walls_repeat_the_plate_cases_on_the_gpu_pipeline")
-    else {
+    check_on_gpu(
+        "mesh_walls_repeat_the_plate_cases_on_the_gpu_pipeline",
+        validate::mesh_cases_on,
+    );
+}
+
+/// `cases` on the WGSL pipeline of the software (or any) adapter, checked as on the CPU;
+/// skipped without an adapter outside CI.
+fn check_on_gpu(test: &str, cases: impl FnOnce(Engine<'_>) -> Vec<Case>) {
+    let Some(ctx) = common::gpu_or_skip(test) else {
         return;
     };
     let pipes = gpudem::gpu::dem::DemPipelines::new(&ctx).expect("pipelines");
-    check(&validate::mesh_cases_on(Engine::Gpu(&ctx, &pipes)));
+    check(&cases(Engine::Gpu(&ctx, &pipes)));
 }
 
 #[test]
@@ -80,12 +88,10 @@ fn epsd_rolling_dashpot_rings_down_at_the_closed_form_ratio() {
 /// closed forms and tolerances.
 #[test]
 fn epsd_rolling_dashpot_rings_down_on_the_gpu_pipeline() {
-    let Some(ctx) = common::gpu_or_skip("epsd_rolling_dashpot_rings_down_on_the_gpu_pipeline")
-    else {
-        return;
-    };
-    let pipes = gpudem::gpu::dem::DemPipelines::new(&ctx).expect("pipelines");
-    check(&validate::epsd_dashpot_cases_on(Engine::Gpu(&ctx, &pipes)));
+    check_on_gpu(
+        "epsd_rolling_dashpot_rings_down_on_the_gpu_pipeline",
+        validate::epsd_dashpot_cases_on,
+    );
 }
 
 #[test]

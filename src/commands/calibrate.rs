@@ -6,11 +6,12 @@ use super::*;
 /// Calibration profiles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Profile {
-    /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): the main job, two
-    /// responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
+    /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm). `calibrate`'s main
+    /// job, two responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
     Quick,
-    /// The config's scene as written (the paper's 1400 seeds): 130 runs in 78 min on 2
-    /// cores (CPU reference; measured 1 h 17 min 53 s with the cores partly shared).
+    /// The config's scene as written (the paper's 1400 seeds). `calibrate`: 130 runs in 78
+    /// min on 2 cores (CPU reference; measured 1 h 17 min 53 s with the cores partly
+    /// shared); `diagnose`: about 3.4 min of one core a run, with its bulk-density test.
     Paper,
 }
 

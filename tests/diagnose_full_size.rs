@@ -71,6 +71,8 @@ fn full_size_diagnosis_takes_the_bulk_density_from_the_bulk_density_test() {
             .collect()
     };
     let (lifting, bulk_tests) = (model_runs(true), model_runs(false));
+    // Every run of this diagnosis is in the fresh store, and the count says so.
+    assert_eq!(d.simulations, recs.len(), "simulations against the store");
     assert_eq!((lifting.len(), bulk_tests.len()), (2, 2), "{text}");
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let simulated = d

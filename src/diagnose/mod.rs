@@ -204,7 +204,7 @@ pub struct Diagnosis {
     /// The same per condition (pooled over the simulated variants): (condition, response,
     /// sd); the yardstick of step 2 on.
     pub simulation_sd_by_condition: Vec<(usize, Response, f64)>,
-    /// Simulations run or reused.
+    /// Simulations run or reused (lifting runs and bulk-density tests).
     pub simulations: usize,
     /// Wall time of this invocation, s.
     pub wall_time_s: f64,
@@ -238,7 +238,10 @@ pub fn diagnose(
         );
     }
     let nc = meas.conditions.len();
-    let per_variant = nc * opt.replicates;
+    // Runs per variant: a lifting run per condition and replicate, and the bulk-density
+    // test beside each at full size.
+    let bulk_tests = simulate::bulk_rig_config(model, opt.profile, meas)?.is_some();
+    let per_variant = nc * opt.replicates * (1 + usize::from(bulk_tests));
     // Variants of the candidates: one per probe (cohesion under EPSD has two).
     let probes: usize = cands.iter().map(|e| e.rungs(model).len()).sum();
     announce_plan(model, meas, opt, cands.len(), probes)?;

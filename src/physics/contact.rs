@@ -196,8 +196,9 @@ pub struct ContactOutput {
 /// its contact point has I + m R^2 = 7/5 m R^2, and a pair the reduced value of its two
 /// spheres, 1.4 (m1 R1^2)(m2 R2^2) / (m1 R1^2 + m2 R2^2) (as LIGGGHTS's `epsd`). With one
 /// effective mass m* for the pair this is 1.4 m* R1 R2, exact for equal spheres of equal
-/// bodies (every seed template here has one sphere radius); against a wall 1.4 m* R1^2.
-/// m* is the bodies' (the clumps') effective mass.
+/// bodies (the ring templates have one sphere radius; with the inscribed layout's unequal
+/// spheres it is an approximation); against a wall 1.4 m* R1^2. m* is the bodies' (the
+/// clumps') effective mass.
 pub fn rolling_inertia(inp: &ContactInput) -> f32 {
     let r2 = if inp.radius2.is_finite() {
         inp.radius2

@@ -47,7 +47,7 @@ fn full_size_diagnosis_takes_the_bulk_density_from_the_bulk_density_test() {
         refit: vec![("interactions.seed_seed.rolling_friction".into(), 0.05)],
         seed_base: 0,
         engine: "cpu".into(),
-        qualification: None,
+        qualification: Some("a test qualification".into()),
     };
     let d = gpudem::diagnose::diagnose(&model, &meas, &opt).expect("diagnosis");
     assert!(
@@ -55,6 +55,10 @@ fn full_size_diagnosis_takes_the_bulk_density_from_the_bulk_density_test() {
         "{}",
         d.scene
     );
+    // The qualification is in the JSON and at the top of the report.
+    assert_eq!(d.qualification.as_deref(), Some("a test qualification"));
+    let md = std::fs::read_to_string(dir.join("diagnosis.md")).expect("diagnosis.md");
+    assert!(md.contains("**Warning:** a test qualification."), "{md}");
     // The store: the model's runs (seeds 1 and 2) are two lifting-cylinder runs (with an
     // angle) and two bulk-density tests (without).
     let text = std::fs::read_to_string(dir.join("runs.jsonl")).expect("runs.jsonl");

@@ -91,6 +91,22 @@ pub fn planned_runs(cfg: &Config) -> (usize, usize) {
     )
 }
 
+/// How the bulk density of a run is measured, in words: the bulk-density test in `bulk`
+/// (the model in its `calibration.bulk_density_rig`), or the lifting cylinder's fill by its
+/// height when there is none. Calibrate and diagnose report it alike.
+pub fn bulk_density_method(bulk: Option<&Config>) -> String {
+    match bulk {
+        Some(b) => format!(
+            "{} (calibration.bulk_density_rig: a {:.1} x {:.1} mm container, {} seeds poured)",
+            crate::run::STRUCK_METHOD,
+            b.scene().rig.cylinder_inner_diameter * 1e3,
+            b.scene().rig.cylinder_height * 1e3,
+            b.scene().rig.factory.count
+        ),
+        None => crate::run::FILL_HEIGHT_METHOD.to_string(),
+    }
+}
+
 fn bulk_rig_runs(cfg: &Config) -> bool {
     let cal = &cfg.scene().calibration;
     cal.bulk_density_rig.is_some() && cal.responses.contains(&ResponseKind::BulkDensity)
@@ -393,16 +409,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
     } else {
         None
     };
-    let bulk_density_method = match &bulk_cfg {
-        Some(b) => format!(
-            "{} (calibration.bulk_density_rig: a {:.1} x {:.1} mm container, {} seeds poured)",
-            crate::run::STRUCK_METHOD,
-            b.scene().rig.cylinder_inner_diameter * 1e3,
-            b.scene().rig.cylinder_height * 1e3,
-            b.scene().rig.factory.count
-        ),
-        None => crate::run::FILL_HEIGHT_METHOD.to_string(),
-    };
+    let bulk_density_method = bulk_density_method(bulk_cfg.as_ref());
     let charts = opt.out.join("charts");
     std::fs::create_dir_all(&charts)?;
     let mut chain = Chain {

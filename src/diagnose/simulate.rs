@@ -172,19 +172,16 @@ pub(super) fn describe_scene(
             s.rig.cylinder_height * 1e3
         ),
     };
-    let bulk = match bulk_rig_config(model, profile, meas)? {
-        Some(b) => format!(
-            "bulk density from the bulk-density test beside each run ({}; calibration.bulk_density_rig: a {:.1} x {:.1} mm container, {} seeds poured)",
-            crate::run::STRUCK_METHOD,
-            b.scene().rig.cylinder_inner_diameter * 1e3,
-            b.scene().rig.cylinder_height * 1e3,
-            b.scene().rig.factory.count
-        ),
-        None => format!(
-            "bulk density from the lifting cylinder's fill ({})",
-            crate::run::FILL_HEIGHT_METHOD
-        ),
-    };
+    let bulk = bulk_rig_config(model, profile, meas)?;
+    let bulk = format!(
+        "bulk density from {} ({})",
+        if bulk.is_some() {
+            "the bulk-density test beside each run"
+        } else {
+            "the lifting cylinder's fill"
+        },
+        crate::calibrate::bulk_density_method(bulk.as_ref())
+    );
     Ok(format!("{rig}; {bulk}"))
 }
 

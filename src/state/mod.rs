@@ -598,5 +598,13 @@ mod tests {
             assert!(!c.contains("cohesion"), "mu_r {mu_r}, k {k}: {c}");
             assert!(c.starts_with("time step too large"), "{c}");
         }
+        // The EPSD rolling dashpot near critical is named; below 0.75 it is not.
+        for (eta, named) in [(1.0, true), (0.75, false)] {
+            let mut w = world(0.5, 0.0);
+            w.options.rolling_model = crate::config::RollingModel::ElasticPlasticSpringDashpot;
+            w.options.rolling_damping = eta;
+            let c = w.unstable_cause();
+            assert_eq!(c.contains("viscous_damping"), named, "eta_r {eta}: {c}");
+        }
     }
 }

@@ -100,12 +100,13 @@ pub struct Config {
     scene: SceneFile,
     /// Where it came from (a path, or `<embedded ginseng_repose.toml>`).
     pub source: String,
-    /// The files the scene reads (its meshes), each with a digest of its contents (or why
+    /// The files the scene reads (its meshes, a packing), each with a digest of its contents (or why
     /// it could not be read), part of [`Config::hash_hex`].
     assets: Vec<(String, String)>,
 }
 
-/// The mesh files a scene names: `rig.cylinder_mesh`, then `geometry.meshes` in order.
+/// The files a scene reads: `rig.cylinder_mesh`, then `geometry.meshes` in order (STL
+/// meshes), then `rig.factory.packing` (a dump).
 fn asset_files(scene: &SceneFile) -> Vec<String> {
     scene
         .rig
@@ -113,6 +114,7 @@ fn asset_files(scene: &SceneFile) -> Vec<String> {
         .iter()
         .map(|m| m.file.clone())
         .chain(scene.geometry.meshes.iter().map(|m| m.file.clone()))
+        .chain(scene.rig.factory.packing.iter().cloned())
         .collect()
 }
 
@@ -123,8 +125,9 @@ fn digest_assets(files: Vec<String>, source: &str) -> Vec<(String, String)> {
         .into_iter()
         .map(|f| {
             let path = resolve(source, &f);
-            let d = match crate::util::read_bounded(&path, crate::util::limits::MESH_BYTES, "mesh")
-            {
+            // The larger of the two limits: each file's own reader applies its own.
+            let limit = crate::util::limits::MESH_BYTES.max(crate::util::limits::DUMP_BYTES);
+            let d = match crate::util::read_bounded(&path, limit, "scene file") {
                 Ok(b) => format!("{:016x}", crate::util::fnv1a64(&b)),
                 Err(e) => format!("unreadable: {}", e.reason()),
             };

@@ -342,6 +342,15 @@ pub struct Factory {
     /// funnel's drop height.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drop_height: Option<f64>,
+    /// Start from this packing instead of pouring: a LAMMPS/LIGGGHTS text dump (`x y z
+    /// radius` columns, SI units; `gpudem run` writes one with `measurement.dumps`), its
+    /// path relative to the config file's folder. Every sphere becomes a one-sphere seed
+    /// of its own radius at rest where the dump has it, all at once; the fill then settles
+    /// and the test goes on as after a pour. For comparing codes from one packing: needs
+    /// `effects.shape.spheres_per_seed = 1` (a dump holds centres, not clump orientations),
+    /// no size distribution (the dump gives the sizes), and `count` equal to its spheres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub packing: Option<String>,
 }
 
 /// Which test a rig runs.
@@ -580,4 +589,11 @@ pub struct Measurement {
     /// Write particle snapshots (legacy VTK) every this many seconds of simulated time
     /// (0 = none).
     pub vtk_interval: f64,
+    /// Write the bed as LAMMPS/LIGGGHTS text dumps, `fill.dump` (the settled fill, before
+    /// the lift) and `final.dump` (the settled pile), columns `id mol type x y z radius
+    /// mass` in SI units: for `gpudem measure-pile`, for another code to start from, or
+    /// for `rig.factory.packing` (default false; not serialised when false, so config
+    /// hashes keep their values).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub dumps: bool,
 }

@@ -28,6 +28,7 @@ use crate::config::Config;
 use crate::engine::{CpuSim, Meter, Metered, Sim, contacts_per_sphere};
 use crate::scene::rig;
 use crate::state::World;
+use glam::Vec3;
 use serde::Serialize;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -267,6 +268,53 @@ pub fn write_vtk(w: &World, path: &Path) -> std::io::Result<()> {
     let _ = writeln!(t, "SCALARS body int 1\nLOOKUP_TABLE default");
     for (_, _, b) in &s {
         let _ = writeln!(t, "{b}");
+    }
+    crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
+}
+
+/// Write the bed as a LAMMPS/LIGGGHTS text dump (`write_dump custom` layout: timestep,
+/// atom count, box bounds, then `id mol type x y z radius mass`, SI units): one line per
+/// sphere, `mol` its clump (1-based), `mass` its clump's mass shared equally among the
+/// clump's spheres (so the dump's total is the bed's mass), type 1. Read back by
+/// [`crate::measure::bed::read_dump`] (`measure-pile`, `rig.factory.packing`).
+pub fn write_dump(w: &World, path: &Path) -> std::io::Result<()> {
+    use std::fmt::Write as _;
+    let s = w.spheres();
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for (p, r, _) in &s {
+        lo = lo.min(*p - Vec3::splat(*r));
+        hi = hi.max(*p + Vec3::splat(*r));
+    }
+    if s.is_empty() {
+        (lo, hi) = (Vec3::ZERO, Vec3::ZERO);
+    }
+    let mut t = String::new();
+    let _ = writeln!(
+        t,
+        "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\nITEM: BOX BOUNDS ff ff ff\n{} {}\n{} {}\n{} {}\nITEM: ATOMS id mol type x y z radius mass",
+        w.steps,
+        s.len(),
+        lo.x,
+        hi.x,
+        lo.y,
+        hi.y,
+        lo.z,
+        hi.z
+    );
+    for (k, (p, r, b)) in s.iter().enumerate() {
+        let body = &w.bodies[*b as usize];
+        let n = w.templates[body.template as usize].elements.len().max(1);
+        let m = body.mass as f64 / n as f64;
+        let _ = writeln!(
+            t,
+            "{} {} 1 {} {} {} {} {m:e}",
+            k + 1,
+            b + 1,
+            p.x,
+            p.y,
+            p.z,
+            r
+        );
     }
     crate::util::write_atomically(path, t.as_bytes()).map_err(std::io::Error::other)
 }

@@ -5,7 +5,7 @@
 
 use super::{
     FILL_HEIGHT_METHOD, Progress, RunInvalid, RunResult, STRUCK_METHOD, UnfinishedRun, View,
-    mean_ke, settling_verdict, write_mesh_vtk, write_vtk,
+    mean_ke, settling_verdict, write_dump, write_mesh_vtk, write_vtk,
 };
 use crate::config::{Config, RigTest};
 use crate::engine::{CHUNK, Sim};
@@ -68,6 +68,16 @@ impl<'a, S: Sim> Runner<'a, S> {
             self.next_vtk += vtk_dt;
         }
         Ok(())
+    }
+
+    /// Write the bed to `name` in the run's folder when `measurement.dumps` asks for it.
+    fn dump(&mut self, name: &str) -> anyhow::Result<()> {
+        if !self.cfg.scene().measurement.dumps {
+            return Ok(());
+        }
+        let path = self.out.join(name);
+        write_dump(self.sim.world(), &path)
+            .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
     }
 
     /// When a phase that began at `t0` with `budget` s (config field `field`) must end, s,
@@ -416,6 +426,7 @@ pub fn run_repose_on<S: Sim>(
         next_vtk: 0.0,
     };
     r.fill()?;
+    r.dump("fill.dump")?;
     let fill = r.measure_fill();
     if s.rig.test == RigTest::BulkDensity {
         let Some(struck) = fill.struck else {
@@ -436,6 +447,7 @@ pub fn run_repose_on<S: Sim>(
     let creeping = r.settle_or_end("pile", "measured as it stood", budget, Some(fill.bulk))?;
     let stop = if creeping { "creeping" } else { "at rest" }.to_string();
     r.progress.finish();
+    r.dump("final.dump")?;
     let (angles, views) = r.measure_pile()?;
     r.finished(
         &fill,

@@ -3,7 +3,8 @@
 //! gets up to `max_attempts` random positions per step; a seed that fits nowhere waits
 //! and is retried at the next steps (the seeds below fall out of the way), and counts as
 //! not placed (reported) only once the factory is `patience` seconds past its schedule.
-//! A seed is never inserted overlapping.
+//! A seed is never inserted overlapping. Or, instead of pouring, it places a given packing
+//! (a dump's spheres) all at once.
 
 use super::template::{Layout, TemplateError, layout_template, random_orientation};
 use crate::config::SizeDistribution;
@@ -110,6 +111,10 @@ pub struct Factory {
     pub inserted: u32,
     /// Seeds that could not be placed.
     pub not_placed: u32,
+    /// A packing to start from instead of pouring (`rig.factory.packing`): sphere centres
+    /// (m) and radii (m), each placed at rest as a one-sphere seed at the first update.
+    /// Empty: pour.
+    pub packing: Vec<(Vec3, f32)>,
     rng: rand::rngs::Xoshiro256PlusPlus,
     pending: Option<super::template::ClumpTemplate>,
 }
@@ -141,6 +146,7 @@ impl Factory {
             deferred: 0,
             inserted: 0,
             not_placed: 0,
+            packing: Vec::new(),
             rng: rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed),
             pending: None,
         }
@@ -187,8 +193,27 @@ impl Factory {
         }
     }
 
+    /// Place the whole packing at once, at rest, with the identity orientation (a sphere
+    /// has none); the factory is then finished. Returns how many were placed.
+    fn place_packing(&mut self, world: &mut World) -> u32 {
+        if self.inserted > 0 {
+            return 0;
+        }
+        for &(p, r) in &self.packing {
+            let tpl = super::template::sphere_template(f64::from(r), self.density, 32);
+            let ti = world.add_template(tpl);
+            world.add_body(ti, p, glam::Quat::IDENTITY, Vec3::ZERO, Vec3::ZERO);
+        }
+        self.inserted = self.packing.len() as u32;
+        self.total = self.inserted;
+        self.inserted
+    }
+
     /// Insert the seeds due by the world's time. Returns how many were inserted now.
     pub fn update(&mut self, world: &mut World) -> Result<u32, TemplateError> {
+        if !self.packing.is_empty() {
+            return Ok(self.place_packing(world));
+        }
         let due = (((world.time - self.start).max(0.0) * self.rate).floor() as u64 + 1)
             .min(u64::from(self.total)) as u32;
         let mut now = 0;

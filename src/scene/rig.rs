@@ -339,6 +339,69 @@ impl SeedModel {
     }
 }
 
+/// The spheres of `rig.factory.packing` (`file`, a text dump), checked against the rig:
+/// as many as `rig.factory.count`, none larger than the seed model's largest sphere
+/// (`max_radius`, m: the contact search is sized for it), and none into the plate or the
+/// cylinder's wall by more than a tenth of its radius (a dump of a settled bed overlaps
+/// its walls by far less).
+fn packing(cfg: &Config, file: &str, max_radius: f32) -> Result<Vec<(Vec3, f32)>, String> {
+    let s = cfg.scene();
+    let rig = &s.rig;
+    let path = cfg.resolve(file);
+    let at = |e: String| format!("rig.factory.packing ({}): {e}", path.display());
+    let bytes = crate::util::read_bounded(&path, crate::util::limits::DUMP_BYTES, "dump")
+        .map_err(|e| at(e.to_string()))?;
+    let text = String::from_utf8(bytes).map_err(|_| at("not UTF-8 text".into()))?;
+    let spheres = crate::measure::bed::read_dump(&text, s.materials.seed.density).map_err(at)?;
+    if spheres.len() != rig.factory.count as usize {
+        return Err(at(format!(
+            "holds {} spheres, rig.factory.count is {} (they must be equal)",
+            spheres.len(),
+            rig.factory.count
+        )));
+    }
+    let (ri, th, h) = (
+        (rig.cylinder_inner_diameter / 2.0) as f32,
+        rig.cylinder_wall_thickness as f32,
+        rig.cylinder_height as f32,
+    );
+    for (k, d) in spheres.iter().enumerate() {
+        let (p, r) = (d.pos, d.radius);
+        if r > max_radius * 1.001 {
+            return Err(at(format!(
+                "sphere {} has radius {r} m, above the seed model's sphere ({max_radius} m)",
+                k + 1
+            )));
+        }
+        // The wall's section is the rectangle ri <= rho <= ri + th, 0 <= z <= h.
+        let rho = p.truncate().length();
+        let d_rho = (ri - rho).max(rho - ri - th).max(0.0);
+        let d_z = (p.z - h).max(-p.z).max(0.0);
+        let into_wall = if d_rho == 0.0 && d_z == 0.0 {
+            r + (rho - ri).min(ri + th - rho)
+        } else {
+            r - d_rho.hypot(d_z)
+        };
+        let into_plate = r - p.z;
+        if into_wall > 0.1 * r || into_plate > 0.1 * r {
+            return Err(at(format!(
+                "sphere {} at ({:.5}, {:.5}, {:.5}) m overlaps the {} by {:.2e} m, more than a tenth of its radius {r} m",
+                k + 1,
+                p.x,
+                p.y,
+                p.z,
+                if into_wall > into_plate {
+                    "cylinder's wall"
+                } else {
+                    "plate"
+                },
+                into_wall.max(into_plate)
+            )));
+        }
+    }
+    Ok(spheres.iter().map(|d| (d.pos, d.radius)).collect())
+}
+
 /// Every mesh wall of `geometry.meshes`, in order, with grid cells of `cell` m.
 pub fn mesh_walls(cfg: &Config, cell: f32) -> Result<Vec<crate::state::MeshWall>, String> {
     (0..cfg.scene().geometry.meshes.len())
@@ -401,7 +464,10 @@ pub fn build(cfg: &Config, seed: u64) -> Result<Rig, String> {
             as f32,
         height: region_h,
     };
-    let factory = model.factory(region, rig.factory.rate, rig.factory.count, seed);
+    let mut factory = model.factory(region, rig.factory.rate, rig.factory.count, seed);
+    if let Some(file) = &rig.factory.packing {
+        factory.packing = packing(cfg, file, max_sphere_radius)?;
+    }
     Ok(Rig {
         world,
         factory,

@@ -33,8 +33,17 @@ pub enum TemplateError {
 }
 
 /// Volume, centre of mass and inertia tensor (about the COM) of a union of spheres at
-/// unit density, on a grid of `n` cells along the longest side.
+/// unit density, on a grid of `n` cells along the longest side; exact for one sphere
+/// (4/3 pi r^3, 2/5 V r^2: the factory's 32-cell grid read a sphere's volume 0.57 % high,
+/// so one-sphere seeds weighed that much more than a sphere of their radius).
 fn union_properties(spheres: &[(Vec3, f32)], n: usize) -> (f64, [f64; 3], [[f64; 3]; 3]) {
+    if let [(c, r)] = spheres {
+        let r = f64::from(*r);
+        let v = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        let i = 0.4 * v * r * r;
+        let com = [f64::from(c.x), f64::from(c.y), f64::from(c.z)];
+        return (v, com, [[i, 0.0, 0.0], [0.0, i, 0.0], [0.0, 0.0, i]]);
+    }
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for (c, r) in spheres {
@@ -643,5 +652,26 @@ mod tests {
         let expect = (l / 2.0).hypot(t / 2.0) - r;
         // 1e-9 m: f32 radius.
         assert!((dmax - expect).abs() < 1e-9, "{dmax} vs {expect}");
+    }
+
+    /// A one-sphere template weighs its sphere, 4/3 pi r^3 rho, with inertia 2/5 m r^2,
+    /// whatever the voxel grid (the factory's 32-cell grid read 0.57 % more volume).
+    #[test]
+    fn a_one_sphere_template_has_the_sphere_s_mass_and_inertia() {
+        let (r, rho) = (2.2425e-3f64, 878.0);
+        let m = rho * 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        for grid in [8, 32, 64] {
+            let t = sphere_template(r, rho, grid);
+            // 1e-6: the radius is stored as f32.
+            assert!(
+                (t.mass - m).abs() < 1e-6 * m,
+                "grid {grid}: {} vs {m}",
+                t.mass
+            );
+            for i in t.inertia {
+                let want = 0.4 * m * r * r;
+                assert!((i - want).abs() < 1e-6 * want, "grid {grid}: {i} vs {want}");
+            }
+        }
     }
 }

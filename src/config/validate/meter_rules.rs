@@ -10,6 +10,13 @@ use crate::config::MotionSpec;
 /// `[meter]` section; nothing in it branches on another rule's outcome.
 pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
     let Some(m) = &s.meter else { return };
+    if let Some(f) = &s.rig.factory.packing {
+        c.fail(
+            "rig.factory.packing",
+            format!("{f:?}"),
+            "applies to the rig's tests only, not to a seed meter (its hopper is filled by pouring)",
+        );
+    }
     let g = s.simulation.gravity;
     let g_len = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
     if !(g_len.is_finite() && g_len > 0.0 && g[0] == 0.0 && g[1] == 0.0 && g[2] < 0.0) {

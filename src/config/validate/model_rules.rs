@@ -335,6 +335,25 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
             );
         }
     }
+    if let Some(f) = &rig.factory.packing {
+        if f.trim().is_empty() {
+            c.fail("rig.factory.packing", "\"\"", "must name a dump file");
+        }
+        if s.effects.shape.spheres_per_seed != 1 {
+            c.fail(
+                "effects.shape.spheres_per_seed",
+                s.effects.shape.spheres_per_seed,
+                "must be 1 with rig.factory.packing (a dump holds sphere centres, not clump orientations)",
+            );
+        }
+        if s.effects.size_distribution.enabled {
+            c.fail(
+                "effects.size_distribution.enabled",
+                true,
+                "must be false with rig.factory.packing (the dump gives every seed's radius)",
+            );
+        }
+    }
     let max_len = s.particles.length.max;
     if rig.cylinder_inner_diameter.is_finite()
         && max_len.is_finite()

@@ -161,7 +161,9 @@ pub struct CandidateResult {
     /// ([`responses_made_worse`]): such an effect is never named.
     pub worsens: Vec<String>,
     /// The effect's parameter was fitted at a bound of its physical range: it stands in
-    /// for something the candidates do not contain, and is never named.
+    /// for something the candidates do not contain, and is never named. For the
+    /// re-calibration: a refitted parameter ended at a bound of its calibration range
+    /// (the verdict then says so).
     pub at_bound: bool,
 }
 

@@ -133,7 +133,10 @@ impl<'a> Fitting<'a> {
             held_out_chi2_per_point: self.held_out(&s0, &vec![0.0; nref], &self.refit_bounds),
             chi2_by_response: by_name(&self.chi2_of(&s0, &x0)),
             worsens: Vec::new(),
-            at_bound: false,
+            at_bound: x0
+                .iter()
+                .zip(&self.refit_bounds)
+                .any(|(x, b)| b.is_some_and(|b| at_bound(*x, b))),
         };
         (M0 { chi2, dof }, rec)
     }
@@ -206,13 +209,7 @@ impl<'a> Fitting<'a> {
             .iter()
             .map(|r| r.column().to_string())
             .collect();
-        let at_bound = match bounds[nref] {
-            Some((lo, hi)) => {
-                let tol = 1e-6 * (hi - lo).abs().max(1e-12);
-                (xe - lo).abs() <= tol || (xe - hi).abs() <= tol
-            }
-            None => false,
-        };
+        let at_bound = bounds[nref].is_some_and(|b| at_bound(xe, b));
         let result = CandidateResult {
             effect: e.name.into(),
             parameters: params,
@@ -351,6 +348,28 @@ pub(super) struct VerdictInputs<'a> {
     pub(super) suggested: bool,
 }
 
+/// Coded `x` sits on a bound of `(lo, hi)` (to 1e-6 of the range: the fit clamps there).
+fn at_bound(x: f64, (lo, hi): (f64, f64)) -> bool {
+    let tol = 1e-6 * (hi - lo).abs().max(1e-12);
+    (x - lo).abs() <= tol || (x - hi).abs() <= tol
+}
+
+/// What a re-calibration at the edge of its range leaves open (empty when none is there).
+fn recalibration_caveat(rec: &CandidateResult) -> String {
+    if !rec.at_bound {
+        return String::new();
+    }
+    let at: Vec<String> = rec
+        .parameters
+        .iter()
+        .map(|(k, v)| format!("{k} = {v}"))
+        .collect();
+    format!(
+        "; but the re-calibration ends at a bound of its calibration range ({}): the data may ask for more than the range allows, or for an effect the candidates do not contain",
+        at.join(", ")
+    )
+}
+
 /// The verdict in one sentence: named, ambiguous, re-calibration enough, not
 /// identifiable, or a gap no candidate explains; with the response that carries the gap
 /// and the candidates the naming guards set aside.
@@ -405,10 +424,11 @@ pub(super) fn verdict(v: &VerdictInputs) -> String {
             v.ambiguous.iter().map(|i| results[*i].effect.clone()).collect::<Vec<_>>().join(", ")
         ),
         (None, _) if rec.p_value.is_some_and(|p| p > 0.05) => format!(
-            "no missing effect detected: re-calibrating {} alone makes the model consistent (chi^2/dof {:.2}, p = {:.3}); no candidate improves it significantly",
+            "no missing effect detected: re-calibrating {} alone makes the model consistent (chi^2/dof {:.2}, p = {:.3}); no candidate improves it significantly{}",
             v.refit.iter().map(|r| r.0.clone()).collect::<Vec<_>>().join(", "),
             rec.chi2_per_dof.unwrap_or(f64::NAN),
-            rec.p_value.unwrap_or(f64::NAN)
+            rec.p_value.unwrap_or(f64::NAN),
+            recalibration_caveat(rec)
         ),
         (None, _) if v.dof0 <= 1 => format!(
             "not identifiable: {} measured point(s) leave no degrees of freedom to test a candidate beside {} refitted parameter(s); measure more conditions{}",
@@ -422,5 +442,66 @@ pub(super) fn verdict(v: &VerdictInputs) -> String {
         format!("{verdict}{guarded}")
     } else {
         format!("{verdict} ({carrier}){guarded}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A re-calibration that makes the model consistent is the verdict; when it ends at a
+    /// bound of its calibration range the verdict says so and names the value (the paper's
+    /// data at full size refitted seed-seed rolling friction to its range's top, 0.56).
+    #[test]
+    fn a_recalibration_at_its_range_bound_is_qualified_in_the_verdict() {
+        let gap = |chi2: f64| Gap {
+            rmse: 1.0,
+            chi2_per_dof: Some(chi2),
+            chi2,
+            dof: 1,
+            p_value: Some(0.01),
+            by_response: BTreeMap::new(),
+        };
+        let (before, after) = (gap(4.3), gap(0.3));
+        let path = "interactions.seed_seed.rolling_friction".to_string();
+        let refit = [(path.clone(), 0.49)];
+        let say = |at_bound: bool| {
+            let mut rec = super::super::unfitted("recalibration", &after);
+            rec.p_value = Some(0.59);
+            rec.chi2_per_dof = Some(0.29);
+            rec.parameters.insert(path.clone(), serde_json::json!(0.56));
+            rec.at_bound = at_bound;
+            verdict(&VerdictInputs {
+                named: None,
+                best: None,
+                ambiguous: &[],
+                results: &[],
+                recalibration: &rec,
+                refit: &refit,
+                gap_before: &before,
+                gap_after: &after,
+                points: 2,
+                dof0: 1,
+                suggested: false,
+            })
+        };
+        let (inside, edge) = (say(false), say(true));
+        assert!(inside.starts_with("no missing effect detected"), "{inside}");
+        assert!(!inside.contains("bound"), "{inside}");
+        assert!(edge.starts_with("no missing effect detected"), "{edge}");
+        assert!(
+            edge.contains("bound of its calibration range")
+                && edge.contains("interactions.seed_seed.rolling_friction = 0.56"),
+            "{edge}"
+        );
+    }
+
+    /// The bound test: on either end to 1e-6 of the range, not inside.
+    #[test]
+    fn at_bound_is_either_end_of_the_range() {
+        assert!(at_bound(-1.0, (-1.0, 2.0)));
+        assert!(at_bound(2.0 - 1e-7, (-1.0, 2.0)));
+        assert!(!at_bound(1.99, (-1.0, 2.0)));
+        assert!(!at_bound(0.0, (-1.0, 2.0)));
     }
 }

@@ -674,4 +674,55 @@ mod tests {
             }
         }
     }
+
+    /// The blow-up hint's overlap threshold (`state::OVERLAP_HINT`) falls between the
+    /// paper seed's templates that held at 0.2 Rayleigh times (ring 1, 5, 9: overlap 1.0,
+    /// 1.9, 3.1; inscribed 15 and 25, at their halved steps: 3.8, 3.3) and those that blew
+    /// up (ring 15: 5.0; ring 25: 8.3).
+    #[test]
+    fn the_overlap_hint_separates_the_ring_templates_that_blew_up() {
+        let (l, w, t) = SEED;
+        let inscribed =
+            |n: u32| Layout::Fitted(std::sync::Arc::new(inscribed_layout(l, w, t, n).unwrap()));
+        let world_of = |layout: Layout| {
+            let tpl = layout_template(l, w, t, &layout, 1107.0, GRID).unwrap();
+            let p = crate::physics::contact::PairParams {
+                e_star: 2.4e6,
+                g_star: 0.9e6,
+                beta: -0.3,
+                mu_s: 0.7,
+                mu_r: 0.5,
+                cohesion: 0.0,
+            };
+            let opt = crate::physics::contact::LawOptions {
+                rolling_model: crate::config::RollingModel::ConstantDirectionalTorque,
+                rolling_radius: crate::config::RollingRadius::ContactDistance,
+                rolling_torsion: true,
+                clamp_attractive: false,
+                tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
+                rolling_damping: 0.0,
+            };
+            let mut world = crate::state::World::new(Vec3::ZERO, 1e-5, p, p, opt);
+            world.add_template(tpl);
+            world
+        };
+        for (layout, named) in [
+            (Layout::Ring(1), false),
+            (Layout::Ring(5), false),
+            (Layout::Ring(9), false),
+            (Layout::Ring(15), true),
+            (Layout::Ring(25), true),
+            (inscribed(15), false),
+            (inscribed(25), false),
+        ] {
+            let w = world_of(layout.clone());
+            let c = w.unstable_cause();
+            assert_eq!(
+                c.contains("overlap heavily"),
+                named,
+                "{}: {c}",
+                layout.count()
+            );
+        }
+    }
 }

@@ -288,6 +288,14 @@ impl World {
             format!(
                 "{base}; with cohesion (k = {k:.3e} J/m^3) and the constant directional rolling torque both on, the rolling torques (mu_r times normal forces that cohesion makes many seed weights) reverse the spins every step: lower the time step (0.2 Rayleigh times held at k = 2e5 J/m^3 on the 30-seed rig, 0.4 did not), lower the cohesion, or use the spring rolling law (effects.rolling_friction.model = \"elastic_plastic_spring_dashpot\", which held k = 2e5 and 3e5 J/m^3 at 0.4 Rayleigh times on that rig where this law blew up in 12 of 12 runs)"
             )
+        } else if self.sphere_overlap() > OVERLAP_HINT {
+            // Ring 15 (paper rig, t = 0.26 s) and ring 25 (bulk test) blew up at 0.2
+            // Rayleigh times; ring 9 and the inscribed layouts (whose smallest spheres
+            // already halve the step) did not.
+            format!(
+                "{base}; the clumps' spheres overlap heavily (their volumes sum to {:.1} times the clump's): two clumps touch at several sphere contacts at once, whose stiffnesses add, while each sphere carries a fraction of a sphere's mass: lower the time step for this template (ring 15 and ring 25 blew up at 0.2 Rayleigh times; `gpudem templates` shows the inscribed layouts' steps)",
+                self.sphere_overlap()
+            )
         } else if self.options.rolling_damping > 0.75 {
             // Measured on the 30-seed rig at 0.2 Rayleigh times, EPSD, 48 seeds per ratio:
             // none blew up at eta_r = 0, 0.25, 0.5 or 0.75, 1 of 48 at 1.0 (that one ran at 0.1).
@@ -300,6 +308,12 @@ impl World {
         }
     }
 }
+
+/// Above this ratio of the spheres' summed volume to the clump's, [`World::unstable_cause`]
+/// names the clumps' overlap. The paper seed's templates at 0.2 Rayleigh times: ring 9
+/// (3.1) and inscribed 15 and 25 (3.8 and 3.3, at their halved steps) held; ring 15 (5.0)
+/// and ring 25 (8.3) blew up.
+pub const OVERLAP_HINT: f64 = 4.5;
 
 /// The reference world.
 #[derive(Clone)]
@@ -449,6 +463,23 @@ impl World {
             torque_rounding: Vec::new(),
             candidates: CandidatePairs::default(),
         }
+    }
+
+    /// The largest ratio, over the templates, of the spheres' summed volume to the clump's
+    /// (union) volume: 1 for one sphere, below 1 for spheres that barely touch, several for
+    /// spheres heaped on each other. 0 without templates.
+    pub fn sphere_overlap(&self) -> f64 {
+        self.templates
+            .iter()
+            .map(|t| {
+                let sum: f64 = t
+                    .elements
+                    .iter()
+                    .map(|e| 4.0 / 3.0 * std::f64::consts::PI * f64::from(e.radius).powi(3))
+                    .sum();
+                sum / t.volume.max(f64::MIN_POSITIVE)
+            })
+            .fold(0.0, f64::max)
     }
 
     /// Total spheres.

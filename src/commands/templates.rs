@@ -30,6 +30,10 @@ pub struct TemplateRow {
     /// The time step that radius and density give with the config's moduli and Rayleigh
     /// fraction, s.
     pub time_step_s: f64,
+    /// The spheres' summed volume over the clump's: above `state::OVERLAP_HINT` (marked
+    /// `!`) clump pairs touch at several sphere contacts at once, and the Rayleigh step of
+    /// one sphere is too long (ring 15 and 25 of the paper's seed blew up at 0.2).
+    pub sphere_overlap: f64,
     /// Cost of simulating one seed for one simulated second, relative to the config's own
     /// template (spheres / time step; the contact count per sphere taken equal).
     pub relative_cost: f64,
@@ -94,6 +98,7 @@ pub fn row(cfg: &Config, layout: ShapeLayout, n: u32) -> Result<TemplateRow, Cmd
         smallest_radius_m: rmin,
         density_kg_m3: density,
         time_step_s: dt,
+        sphere_overlap: tpl.sphere_overlap(),
         relative_cost: 0.0,
     })
 }
@@ -159,7 +164,7 @@ pub fn templates_cmd(config: Option<&Path>, spheres: &str, layouts: &str, json: 
         own.layout
     );
     println!(
-        "{:<10} {:>7} {:>13} {:>22} {:>14} {:>12} {:>13} {:>10} {:>9}",
+        "{:<10} {:>7} {:>13} {:>22} {:>14} {:>12} {:>13} {:>10} {:>9} {:>9}",
         "layout",
         "spheres",
         "volume err %",
@@ -168,11 +173,12 @@ pub fn templates_cmd(config: Option<&Path>, spheres: &str, layouts: &str, json: 
         "r_min (mm)",
         "rho (kg/m^3)",
         "dt (us)",
-        "cost"
+        "cost",
+        "overlap"
     );
     for r in &rows {
         println!(
-            "{:<10} {:>7} {:>13.1} {:>13.3} mm ({:>3.0}) {:>14.3} {:>12.3} {:>13.0} {:>10.2} {:>9.2}",
+            "{:<10} {:>7} {:>13.1} {:>13.3} mm ({:>3.0}) {:>14.3} {:>12.3} {:>13.0} {:>10.2} {:>9.2} {:>8.1}{}",
             r.layout,
             r.spheres,
             100.0 * r.volume_error,
@@ -182,7 +188,22 @@ pub fn templates_cmd(config: Option<&Path>, spheres: &str, layouts: &str, json: 
             r.smallest_radius_m * 1e3,
             r.density_kg_m3,
             r.time_step_s * 1e6,
-            r.relative_cost
+            r.relative_cost,
+            r.sphere_overlap,
+            if r.sphere_overlap > crate::state::OVERLAP_HINT {
+                "!"
+            } else {
+                " "
+            }
+        );
+    }
+    if rows
+        .iter()
+        .any(|r| r.sphere_overlap > crate::state::OVERLAP_HINT)
+    {
+        println!(
+            "! overlap above {}: the spheres' volumes sum to that many clump volumes, so two clumps touch at several sphere contacts at once; the one-sphere Rayleigh step above is then too long (ring 15 and 25 of the paper's seed blew up at 0.2 Rayleigh times): lower simulation.time_step_rayleigh_fraction for them",
+            crate::state::OVERLAP_HINT
         );
     }
     Ok(())

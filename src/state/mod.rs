@@ -47,6 +47,20 @@ pub struct ClumpTemplate {
     pub integration_error: f64,
 }
 
+impl ClumpTemplate {
+    /// The spheres' summed volume over the clump's (union) volume: 1 for one sphere,
+    /// several for spheres heaped on each other, whose clump pairs then touch at several
+    /// sphere contacts at once (see [`OVERLAP_HINT`]).
+    pub fn sphere_overlap(&self) -> f64 {
+        let sum: f64 = self
+            .elements
+            .iter()
+            .map(|e| 4.0 / 3.0 * std::f64::consts::PI * f64::from(e.radius).powi(3))
+            .sum();
+        sum / self.volume.max(f64::MIN_POSITIVE)
+    }
+}
+
 /// HashMap for small integer keys (cells, sphere-id pairs): rustc-hash's Fx hash, several
 /// times faster than the default SipHash, whose DoS resistance these keys do not need.
 pub type IntMap<K, V> = rustc_hash::FxHashMap<K, V>;
@@ -471,14 +485,7 @@ impl World {
     pub fn sphere_overlap(&self) -> f64 {
         self.templates
             .iter()
-            .map(|t| {
-                let sum: f64 = t
-                    .elements
-                    .iter()
-                    .map(|e| 4.0 / 3.0 * std::f64::consts::PI * f64::from(e.radius).powi(3))
-                    .sum();
-                sum / t.volume.max(f64::MIN_POSITIVE)
-            })
+            .map(ClumpTemplate::sphere_overlap)
             .fold(0.0, f64::max)
     }
 

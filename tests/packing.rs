@@ -145,8 +145,13 @@ fn a_run_dumps_its_bed_and_a_run_from_that_packing_keeps_it() {
         (ha - hb).abs() < 0.25 * 2.57e-3,
         "fill heights {ha} and {hb} m"
     );
-    // The packing's file is part of the config's identity.
-    assert_ne!(a["config_hash"], b["config_hash"]);
+    // The packing's contents are part of the config's identity (as a mesh's are): the
+    // same config text over another bed is another model.
+    let hash = || gpudem::config::Config::load(&from).unwrap().hash_hex();
+    let before = hash();
+    assert_eq!(b["config_hash"].as_str(), Some(before.as_str()));
+    std::fs::copy(&fin, &fill).unwrap();
+    assert_ne!(hash(), before, "the hash did not follow the packing's contents");
 }
 
 #[test]

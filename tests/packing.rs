@@ -151,7 +151,11 @@ fn a_run_dumps_its_bed_and_a_run_from_that_packing_keeps_it() {
     let before = hash();
     assert_eq!(b["config_hash"].as_str(), Some(before.as_str()));
     std::fs::copy(&fin, &fill).unwrap();
-    assert_ne!(hash(), before, "the hash did not follow the packing's contents");
+    assert_ne!(
+        hash(),
+        before,
+        "the hash did not follow the packing's contents"
+    );
 }
 
 #[test]

@@ -176,3 +176,60 @@ fn a_run_cut_short_in_any_phase_reports_no_angle_and_fails() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `simulation.pile_hold_time`: the settled pile is simulated that much longer before it
+/// is measured (the phase is in `phase_times_s`, the run's simulated time grows by it); a
+/// hold that `max_time` cuts short is not a result, in the hold's own phase.
+#[test]
+fn a_pile_hold_runs_for_its_time_and_max_time_still_cuts_it() {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/tiny_calibration.toml"
+    ))
+    .unwrap();
+    assert!(base.contains("\nmax_time = 4.0"), "fixture layout changed");
+    let dir = std::env::temp_dir().join(format!("gpudem-run-hold-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let run = |name: &str, max_time: f64, hold: Option<f64>| {
+        let extra = hold.map_or(String::new(), |h| format!("\npile_hold_time = {h}"));
+        let cfg = dir.join(format!("{name}.toml"));
+        std::fs::write(
+            &cfg,
+            base.replace(
+                "\nmax_time = 4.0",
+                &format!("\nmax_time = {max_time}{extra}"),
+            ),
+        )
+        .unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+            .args(["run", cfg.to_str().unwrap(), "--backend", "cpu", "--json"])
+            .arg("--out")
+            .arg(dir.join(name))
+            .output()
+            .unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        (o.status.code(), v)
+    };
+    let (code, plain) = run("plain", 4.0, None);
+    assert_eq!(code, Some(0), "{plain}");
+    let (code, held) = run("held", 4.0, Some(0.3));
+    assert_eq!(code, Some(0), "{held}");
+    let t = |v: &serde_json::Value| v["simulated_time_s"].as_f64().unwrap();
+    let phase = held["phase_times_s"]["holding the pile"].as_f64().unwrap();
+    // One engine chunk of steps past the hold at most (well under 0.01 s here).
+    assert!((0.3..0.31).contains(&phase), "hold {phase} s");
+    assert!(
+        (t(&held) - t(&plain) - phase).abs() < 1e-6,
+        "{} vs {}",
+        t(&held),
+        t(&plain)
+    );
+    assert!(plain["phase_times_s"].get("holding the pile").is_none());
+    // A max_time that ends inside the hold: not valid, in the hold's phase.
+    let (code, cut) = run("cut", t(&plain) + 0.1, Some(0.3));
+    assert_eq!(code, Some(1), "{cut}");
+    assert_eq!(cut["valid"], false);
+    assert_eq!(cut["phase"], "holding the pile");
+    let _ = std::fs::remove_dir_all(&dir);
+}

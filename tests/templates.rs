@@ -40,7 +40,11 @@ fn the_table_has_one_row_per_layout_and_count_and_the_configs_own_costs_one() {
     // The spheres' overlap: ring 25's spheres of radius T/2 heap up (8.3 clump volumes),
     // ring 5's far less (1.9); the inscribed fill's smaller spheres overlap less than ring 25.
     let overlap = |r: &serde_json::Value| r["sphere_overlap"].as_f64().unwrap();
-    assert!((overlap(find("ring", 5)) - 1.9).abs() < 0.05, "{}", overlap(find("ring", 5)));
+    assert!(
+        (overlap(find("ring", 5)) - 1.9).abs() < 0.05,
+        "{}",
+        overlap(find("ring", 5))
+    );
     assert!((overlap(ring) - 8.3).abs() < 0.1, "{}", overlap(ring));
     assert!(overlap(ins) < overlap(ring));
 }

@@ -178,6 +178,12 @@ pub struct Simulation {
     /// [`DEFAULT_SETTLE_TIME`]). A pile still moving then ends the run, as not valid.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pile_settle_time: Option<f64>,
+    /// Go on simulating the pile this long after it came to rest before measuring it, s
+    /// (default 0: measure at rest). A fixed-time protocol such as LIGGGHTS's in
+    /// benches/peers (lift 3.4 s, settle 1.5 s) measures its pile seconds later; a pile
+    /// that still creeps then reads lower.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pile_hold_time: Option<f64>,
 }
 
 /// Default budget of the fill's and the pile's settling phases, s.

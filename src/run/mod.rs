@@ -322,7 +322,7 @@ pub fn write_dump(w: &World, path: &Path) -> std::io::Result<()> {
 /// A settling phase whose budget ends with the mean translational kinetic energy per seed below this
 /// many times the rest criterion is creeping, not flowing: the run moves on (the fill) or
 /// measures the pile as it stands, with a warning. Above it the run is not valid.
-/// (10 x 1e-9 J is a 52.5 mg seed moving at ~0.6 mm/s.)
+/// (10 x 1e-9 J is a 52.5 mg seed moving at 19.5 mm/s.)
 pub const CREEP_FACTOR: f64 = 10.0;
 
 /// How a settling phase of `what` ("fill", "pile") ended: at rest (`Ok(None)`), creeping

@@ -70,6 +70,27 @@ impl<'a, S: Sim> Runner<'a, S> {
         Ok(())
     }
 
+    /// (4b) Go on simulating the settled pile for `hold` s (`simulation.pile_hold_time`)
+    /// before it is measured; `simulation.max_time` still ends the run, as not valid.
+    fn hold(&mut self, hold: f64, bulk: f64) -> anyhow::Result<()> {
+        if hold <= 0.0 {
+            return Ok(());
+        }
+        let t0 = self.sim.world().time;
+        let (until, by) = self.deadline(t0, hold, "pile_hold_time");
+        while self.sim.world().time < t0 + hold {
+            if self.sim.world().time >= until {
+                let why = "the pile's hold had not ended".to_string();
+                return Err(self.unfinished("holding the pile", by, why, Some(bulk)));
+            }
+            self.step("holding the pile")?;
+        }
+        let t1 = self.sim.world().time;
+        self.phase_times
+            .insert("holding the pile".to_string(), t1 - t0);
+        Ok(())
+    }
+
     /// Write the bed to `name` in the run's folder when `measurement.dumps` asks for it.
     fn dump(&mut self, name: &str) -> anyhow::Result<()> {
         if !self.cfg.scene().measurement.dumps {
@@ -445,6 +466,7 @@ pub fn run_repose_on<S: Sim>(
     r.lift(fill.bulk)?;
     let budget = (s.simulation.pile_settle_time, "pile_settle_time");
     let creeping = r.settle_or_end("pile", "measured as it stood", budget, Some(fill.bulk))?;
+    r.hold(s.simulation.pile_hold_time.unwrap_or(0.0), fill.bulk)?;
     let stop = if creeping { "creeping" } else { "at rest" }.to_string();
     r.progress.finish();
     r.dump("final.dump")?;

@@ -55,6 +55,9 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
             c.positive(path, v);
         }
     }
+    if let Some(v) = sim.pile_hold_time {
+        c.non_negative("simulation.pile_hold_time", v);
+    }
     c.positive(
         "simulation.rest_kinetic_energy_per_seed",
         sim.rest_kinetic_energy_per_seed,

@@ -48,7 +48,8 @@ for code, name in CASES:
         if r is not None and r[0] is not None:
             got.append(r)
     rows[name] = got
-    src = "its own pour" if name.endswith("poured") else name.split("_from_")[1] + "'s fill"
+    src = "its own pour" if name.endswith("poured") else \
+        {"gpudem": "gpudem's fill", "liggghts": "LIGGGHTS's fill"}[name.split("_from_")[1]]
     if not got:
         print(f"| {code} | {src} | - | - | - | - |")
         continue

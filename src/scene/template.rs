@@ -686,23 +686,7 @@ mod tests {
             |n: u32| Layout::Fitted(std::sync::Arc::new(inscribed_layout(l, w, t, n).unwrap()));
         let world_of = |layout: Layout| {
             let tpl = layout_template(l, w, t, &layout, 1107.0, GRID).unwrap();
-            let p = crate::physics::contact::PairParams {
-                e_star: 2.4e6,
-                g_star: 0.9e6,
-                beta: -0.3,
-                mu_s: 0.7,
-                mu_r: 0.5,
-                cohesion: 0.0,
-            };
-            let opt = crate::physics::contact::LawOptions {
-                rolling_model: crate::config::RollingModel::ConstantDirectionalTorque,
-                rolling_radius: crate::config::RollingRadius::ContactDistance,
-                rolling_torsion: true,
-                clamp_attractive: false,
-                tangential_limit: crate::config::TangentialLimit::SpringAndDamping,
-                rolling_damping: 0.0,
-            };
-            let mut world = crate::state::World::new(Vec3::ZERO, 1e-5, p, p, opt);
+            let mut world = crate::state::tests::world(0.5, 0.0);
             world.add_template(tpl);
             world
         };

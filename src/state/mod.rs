@@ -554,10 +554,12 @@ impl World {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn world(mu_r: f32, cohesion: f32) -> World {
+    /// An empty world under gravity (seed-like pair parameters, EDEM's CDT rolling law),
+    /// for unit tests here and in other modules.
+    pub(crate) fn world(mu_r: f32, cohesion: f32) -> World {
         let p = PairParams {
             e_star: 2.4e6,
             g_star: 0.9e6,

@@ -439,12 +439,16 @@ pub fn bench_scene_cpu(
     sim_time: Option<f64>,
 ) -> anyhow::Result<SceneBench> {
     let runs = scene_runs(cfg, worlds, "cpu");
-    let threads = threads.clamp(1, runs.len());
+    // K worlds at a time, the threads left over shared among them (one world: all of
+    // them on it).
+    let workers = threads.clamp(1, runs.len());
+    let per_world = (threads / workers).max(1);
+    let threads = workers * per_world;
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
     let t0 = std::time::Instant::now();
     std::thread::scope(|sc| {
-        for _ in 0..threads {
+        for _ in 0..workers {
             sc.spawn(|| {
                 loop {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -457,7 +461,7 @@ pub fn bench_scene_cpu(
                             let mut rig = crate::scene::meter::build(cfg, *seed)
                                 .map_err(|e| anyhow::anyhow!(e))?;
                             let mut sim = crate::engine::Metered::new(
-                                crate::engine::CpuSim(rig.take_world()),
+                                crate::engine::CpuSim::on_threads(rig.take_world(), per_world)?,
                                 sim_time,
                             );
                             let r = crate::run::run_meter_on(
@@ -477,7 +481,7 @@ pub fn bench_scene_cpu(
                         let mut rig =
                             crate::scene::rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!(e))?;
                         let mut sim = crate::engine::Metered::new(
-                            crate::engine::CpuSim(rig.take_world()),
+                            crate::engine::CpuSim::on_threads(rig.take_world(), per_world)?,
                             sim_time,
                         );
                         let r = crate::run::run_repose_on(
@@ -521,8 +525,13 @@ pub fn bench_scene_cpu(
     Ok(SceneBench {
         backend: "cpu".into(),
         adapter: format!(
-            "cpu-reference ({threads} thread{})",
-            if threads == 1 { "" } else { "s" }
+            "cpu-reference ({threads} thread{}{})",
+            if threads == 1 { "" } else { "s" },
+            if per_world > 1 {
+                format!(", {per_world} per world")
+            } else {
+                String::new()
+            }
         ),
         scene: cfg.scene().name.clone(),
         worlds: runs.len(),

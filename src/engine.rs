@@ -41,15 +41,27 @@ impl<S: Sim + ?Sized> Sim for &mut S {
 /// The CPU reference as a [`Sim`].
 pub struct CpuSim(pub World);
 
+impl CpuSim {
+    /// The CPU reference stepping `world` on `threads` threads (the same result for
+    /// every count: `cpu::parallel`).
+    pub fn on_threads(mut world: World, threads: usize) -> anyhow::Result<CpuSim> {
+        world.set_threads(threads)?;
+        Ok(CpuSim(world))
+    }
+}
+
 impl Sim for CpuSim {
     fn world(&mut self) -> &mut World {
         &mut self.0
     }
     fn advance(&mut self, steps: u32) -> Result<(), SimError> {
-        for _ in 0..steps {
-            self.0.step()?;
-        }
-        Ok(())
+        let threads = self.0.threads.clone();
+        threads.install(|| {
+            for _ in 0..steps {
+                self.0.step()?;
+            }
+            Ok(())
+        })
     }
     fn backend(&self) -> &'static str {
         "cpu"

@@ -68,6 +68,10 @@ enum Command {
         /// Output directory.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// CPU reference: threads this one run is stepped on (default: the cores
+        /// available). The result is the same bits for every count.
+        #[arg(long, value_parser = at_least_one)]
+        threads: Option<usize>,
         /// Print one JSON document.
         #[arg(long)]
         json: bool,
@@ -148,8 +152,9 @@ enum Command {
         /// the whole run).
         #[arg(long)]
         sim_time: Option<f64>,
-        /// Scene benchmark: threads of the CPU reference (one world each; default: the
-        /// cores available, at most K).
+        /// Scene benchmark: threads of the CPU reference (default: the cores available):
+        /// K worlds at a time up to this many, the rest shared among them (`--batch 1`:
+        /// every thread on the one world).
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
         /// Adapter substring.
@@ -320,8 +325,9 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             sim,
             seed,
             out,
+            threads,
             json,
-        } => commands::run(&config, &sim.options(), seed, out.as_deref(), json),
+        } => commands::run(&config, &sim.options(), seed, out.as_deref(), threads, json),
         Command::Parity {
             stage: ParityStage::FreeFall,
             steps,

@@ -298,6 +298,13 @@ impl ExecutorOptions {
     }
 }
 
+/// The cores available to this process (1 where that cannot be read).
+pub fn available_threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
+}
+
 /// `gpudem run <config>`: the lifting-cylinder repose test, on the WGSL pipeline (a
 /// batch of one world) or the CPU reference.
 pub fn run(
@@ -305,9 +312,11 @@ pub fn run(
     sim: &SimOptions,
     seed: Option<u64>,
     out: Option<&Path>,
+    threads: Option<usize>,
     json: bool,
 ) -> CmdResult {
     let cfg = Config::load(config)?;
+    let threads = threads.unwrap_or_else(available_threads);
     let seed = seed.unwrap_or(cfg.scene().simulation.seed);
     let out = out
         .map(Path::to_path_buf)
@@ -315,7 +324,7 @@ pub fn run(
     // A run whose results cannot be written is refused before it simulates.
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
     if cfg.scene().meter.is_some() {
-        return run_meter(&cfg, sim, seed, &out, json);
+        return run_meter(&cfg, sim, seed, &out, threads, json);
     }
     let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
     let r = match &backend {
@@ -328,7 +337,7 @@ pub fn run(
                 .expect("one run")
         }
         crate::backend::Backend::Cpu { .. } => {
-            crate::run::run_repose(&cfg, seed, &out, "cpu-reference")
+            crate::run::run_repose_threads(&cfg, seed, &out, "cpu-reference", threads)
         }
     };
     // A run that did not finish its phases has no angle: exit 1 with its record.
@@ -393,7 +402,14 @@ fn run_error(e: anyhow::Error, json: bool, out: &Path) -> CmdError {
 
 /// `gpudem run` of a seed-meter config, on the engine `sim` selects (the GPU pipeline as a
 /// batch of one world, or the CPU reference).
-fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) -> CmdResult {
+fn run_meter(
+    cfg: &Config,
+    sim: &SimOptions,
+    seed: u64,
+    out: &Path,
+    threads: usize,
+    json: bool,
+) -> CmdResult {
     let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;
     let r = match &backend {
         crate::backend::Backend::Gpu(ctx) => {
@@ -407,7 +423,7 @@ fn run_meter(cfg: &Config, sim: &SimOptions, seed: u64, out: &Path, json: bool) 
                 .0
         }
         crate::backend::Backend::Cpu { .. } => {
-            crate::run::run_meter(cfg, seed, out, "cpu-reference")
+            crate::run::run_meter_threads(cfg, seed, out, "cpu-reference", threads)
         }
     };
     let r = r.map_err(|e| run_error(e, json, out))?;

@@ -15,9 +15,81 @@
 //!   energy and angular momentum within 2.1e-5 and 1.1e-5 relative over 1e4 steps at
 //!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
+use crate::cpu::parallel::SPHERES_PER_CHUNK;
 use crate::physics::contact::{ContactHistory, ContactInput, hertz_mindlin};
 use crate::state::{Body, IntMap, MAX_SPEED, MESH_KEY, SimError, WALL_KEY, World, wall_contacts};
 use glam::{Quat, Vec3};
+
+/// What every sphere's contact evaluation reads besides the world (built once a step).
+struct Shared<'a> {
+    /// The spheres (centre m, radius m, body), as `World::spheres` gives them.
+    spheres: &'a [(Vec3, f32, u32)],
+    /// Each body's angular velocity in the world frame, rad/s.
+    w_world: &'a [Vec3],
+    /// Each mesh's pose at this step's time.
+    poses: &'a [crate::state::mesh::MeshPose],
+}
+
+/// A wall or mesh contact of one sphere: history key, unit normal towards the sphere,
+/// overlap m, contact point, wall velocity there, material pair, and for a mesh
+/// (mesh index, its first triangle's number, the triangle).
+type SurfaceHit<'a> = (
+    u32,
+    Vec3,
+    f32,
+    Vec3,
+    Vec3,
+    &'a crate::physics::contact::PairParams,
+    Option<(usize, u32, u32)>,
+);
+
+/// One chunk's reusable buffers for the wall and mesh queries.
+#[derive(Default)]
+struct Scratch<'a> {
+    wall_hits: Vec<crate::state::WallHit>,
+    mesh_hits: Vec<(crate::physics::triangle::MeshHit, Vec3)>,
+    mesh_scratch: Vec<u32>,
+    surface_hits: Vec<SurfaceHit<'a>>,
+    claimed: Vec<u32>,
+}
+
+/// One contact's share of the sums, as the parallel pass computes it and the serial pass
+/// adds it (see [`World::compute_forces`]): every product is formed where the contact is
+/// evaluated, so that the serial pass only adds, in the order the oracle fixes.
+#[derive(Clone, Copy, Debug)]
+pub struct Contribution {
+    /// Body of the sphere whose contact this is (body 1).
+    pub body: u32,
+    /// Body 2 of a particle pair; [`Contribution::SURFACE`] for a wall or mesh contact.
+    pub other: u32,
+    /// Force on body 1, N (body 2 gets the opposite).
+    pub force: Vec3,
+    /// Torque on body 1 about its centre (lever x force + rolling torque), N m.
+    pub torque: Vec3,
+    /// Torque on body 2 about its centre, N m (pairs only).
+    pub torque_other: Vec3,
+    /// |force|, N: each body's `force_scale` term.
+    pub force_len: f32,
+    /// Body 1's `torque_scale` term, N m.
+    pub torque_scale: f32,
+    /// Body 2's `torque_scale` term, N m (pairs only).
+    pub torque_scale_other: f32,
+    /// Each body's `force_rounding` term, N.
+    pub rounding: f32,
+    /// Body 1's `torque_rounding` term, N m.
+    pub torque_rounding: f32,
+    /// Body 2's `torque_rounding` term, N m (pairs only).
+    pub torque_rounding_other: f32,
+    /// The contact's history key and its updated history.
+    pub key: (u32, u32),
+    /// Its history after this step.
+    pub history: ContactHistory,
+}
+
+impl Contribution {
+    /// `other` of a wall or mesh contact.
+    pub const SURFACE: u32 = u32::MAX;
+}
 
 impl World {
     /// Compute forces and torques on every body (world frame) for the current state,
@@ -27,181 +99,64 @@ impl World {
     /// stale), each evaluated once in canonical order (body 1 = the smaller sphere id),
     /// spheres in ascending id, each sphere's pairs (j > i ascending) and then its walls.
     ///
-    /// Long by design (about 150 lines): it is the oracle the shaders are read against,
-    /// so the pair loop, the wall loop and the sums stay in one pass in the order they
-    /// are summed (which fixes the f32 result); split into helpers, the order of the sums
-    /// would hide across calls. The stage mirrors in `cpu::forces` and
-    /// `cpu::integrate` are the per-stage view.
+    /// Two passes, so that the world's threads share the work and the result does not
+    /// depend on how many there are (`cpu::parallel`):
+    /// 1. in parallel, chunk by chunk of [`SPHERES_PER_CHUNK`] spheres, each sphere's
+    ///    contacts are evaluated (`sphere_contacts`) into that chunk's list of
+    ///    [`Contribution`]s, in the order above;
+    /// 2. serially, the lists are summed chunk after chunk, contribution after
+    ///    contribution: the same f32 sums in the same order as one loop over the spheres,
+    ///    so one thread and eight give the same bits.
     pub fn compute_forces(&mut self) {
         let n = self.bodies.len();
-        let mut force = vec![Vec3::ZERO; n];
-        let mut torque = vec![Vec3::ZERO; n];
-        let mut fscale = vec![0.0f32; n];
-        let mut tscale = vec![0.0f32; n];
-        let mut fround = vec![0.0f32; n];
-        let mut tround = vec![0.0f32; n];
         let spheres = self.spheres();
-        self.candidates.refresh(&spheres);
+        self.candidates.refresh_on(&spheres, &self.threads);
         let w_world: Vec<Vec3> = self.bodies.iter().map(Body::w_world).collect();
-        let mut new_history: IntMap<(u32, u32), ContactHistory> =
-            IntMap::with_capacity_and_hasher(self.history.len(), Default::default());
-        let mut contacts = 0usize;
-        let t = self.time as f32;
         let t_f64 = self.time;
-        let mut wall_hits = Vec::new();
-        let mut mesh_hits = Vec::new();
-        let mut mesh_scratch = Vec::new();
-        let mut surface_hits = Vec::new();
-        let mut claimed: Vec<u32> = Vec::new();
         let poses: Vec<crate::state::mesh::MeshPose> =
             self.meshes.iter().map(|m| m.posed(t_f64)).collect();
-        for (i, &(pi, ri, bi)) in spheres.iter().enumerate() {
-            let bi = bi as usize;
-            let body_i = &self.bodies[bi];
-            let wi = w_world[bi];
-            // Pairs (i, j > i) in ascending j: the candidates that may touch (cpu::pairs).
-            for &j in self.candidates.partners(i) {
-                let (pj, rj, bj) = spheres[j as usize];
-                let bj = bj as usize;
-                let d = pi - pj;
-                // Most candidates are apart: a squared test (with a margin
-                // for f32 rounding) spares their square root; the exact
-                // test below decides.
-                let reach = (ri + rj) * 1.00001;
-                if d.length_squared() >= reach * reach {
-                    continue;
+        let mut chunks = std::mem::take(&mut self.contributions);
+        chunks.resize_with(spheres.len().div_ceil(SPHERES_PER_CHUNK), Vec::new);
+        {
+            let this = &*self;
+            let ctx = Shared {
+                spheres: &spheres,
+                w_world: &w_world,
+                poses: &poses,
+            };
+            self.threads.for_each_slot(&mut chunks, |c, out| {
+                out.clear();
+                let mut scratch = Scratch::default();
+                let first = c * SPHERES_PER_CHUNK;
+                for i in first..(first + SPHERES_PER_CHUNK).min(spheres.len()) {
+                    this.sphere_contacts(i, &ctx, &mut scratch, out);
                 }
-                let dist = d.length();
-                let overlap = ri + rj - dist;
-                if overlap <= 0.0 || dist <= 0.0 {
-                    continue;
-                }
-                contacts += 1;
-                let nrm = d / dist;
-                let cp = pi - nrm * (ri - overlap * 0.5);
-                let body_j = &self.bodies[bj];
-                let wj = w_world[bj];
-                let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                let vj = body_j.vel + wj.cross(cp - body_j.pos);
-                let k = (i as u32, j);
-                let mut hist = self.history.get(&k).copied().unwrap_or_default();
-                let out = hertz_mindlin(
-                    &ContactInput {
-                        normal: nrm,
-                        overlap,
-                        r_eff: ri * rj / (ri + rj),
-                        m_eff: body_i.mass * body_j.mass / (body_i.mass + body_j.mass),
-                        v_rel: vi - vj,
-                        w_rel: wi - wj,
-                        lever1: (cp - body_i.pos).length(),
-                        radius1: ri,
-                        radius2: rj,
-                        dt: self.dt,
-                    },
-                    &self.seed_seed,
-                    &self.options,
-                    &mut hist,
-                );
-                new_history.insert(k, hist);
-                force[bi] += out.force;
-                torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
-                force[bj] -= out.force;
-                torque[bj] += (cp - body_j.pos).cross(-out.force) - out.rolling_torque;
-                let fl = out.force.length();
-                let rl = out.rolling_torque.length();
-                fscale[bi] += fl;
-                fscale[bj] += fl;
-                tscale[bi] += (cp - body_i.pos).length() * fl + rl;
-                tscale[bj] += (cp - body_j.pos).length() * fl + rl;
-                // The overlap is r_i + r_j less a centre distance: one ulp of that length.
-                let rnd = fl * 1.5 * f32::EPSILON * (ri + rj) / overlap;
-                fround[bi] += rnd;
-                fround[bj] += rnd;
-                tround[bi] += rnd * (cp - body_i.pos).length();
-                tround[bj] += rnd * (cp - body_j.pos).length();
-            }
-            // Walls, then mesh walls, each contact as (history key, unit normal towards
-            // the sphere, overlap, contact point, wall velocity there, material pair).
-            surface_hits.clear();
-            for (wk, wall) in self.walls.iter().enumerate() {
-                wall_hits.clear();
-                wall_contacts(wall, pi, ri, t, &mut wall_hits);
-                for &(nrm, overlap, cp, wv, face) in wall_hits.iter() {
-                    let key = WALL_KEY + (wk as u32) * 8 + face;
-                    surface_hits.push((key, nrm, overlap, cp, wv, &self.seed_wall, None));
-                }
-            }
-            let mut first_triangle = 0u32;
-            for (m, (mesh, pose)) in self.meshes.iter().zip(&poses).enumerate() {
-                mesh_hits.clear();
-                mesh.contacts_posed(pose, pi, ri, &mut mesh_scratch, &mut mesh_hits);
-                let pair = mesh.pair.as_ref().unwrap_or(&self.seed_wall);
-                for &(hit, wv) in mesh_hits.iter() {
-                    let key = MESH_KEY + first_triangle + hit.triangle;
-                    let on = Some((m, first_triangle, hit.triangle));
-                    surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv, pair, on));
-                }
-                first_triangle += mesh.triangles() as u32;
-            }
-            claimed.clear();
-            for &(key, nrm, overlap, cp, wv, pair, on) in surface_hits.iter() {
-                contacts += 1;
-                let vi = body_i.vel + wi.cross(cp - body_i.pos);
-                let k = (i as u32, key);
-                let mut hist = match self.history.get(&k) {
-                    // (A zero spring is no spring: the GPU stores only non-zero ones.)
-                    Some(h) if !h.is_zero() => *h,
-                    // A new mesh contact carries on a neighbour's spring (one that slid
-                    // across an edge or a corner): see `state::mesh::spring_source`.
-                    _ => on
-                        .and_then(|(m, first, tri)| {
-                            let src =
-                                crate::state::mesh::spring_source(&self.meshes[m], tri, |o| {
-                                    let key = MESH_KEY + first + o;
-                                    !claimed.contains(&key)
-                                        && !surface_hits.iter().any(|h| h.0 == key)
-                                        && self
-                                            .history
-                                            .get(&(i as u32, key))
-                                            .is_some_and(|h| !h.is_zero())
-                                })?;
-                            claimed.push(MESH_KEY + first + src);
-                            self.history
-                                .get(&(i as u32, MESH_KEY + first + src))
-                                .copied()
-                        })
-                        .unwrap_or_default(),
-                };
-                let out = hertz_mindlin(
-                    &ContactInput {
-                        normal: nrm,
-                        overlap,
-                        r_eff: ri,
-                        m_eff: body_i.mass,
-                        v_rel: vi - wv,
-                        w_rel: wi,
-                        lever1: (cp - body_i.pos).length(),
-                        radius1: ri,
-                        radius2: f32::INFINITY,
-                        dt: self.dt,
-                    },
-                    pair,
-                    &self.options,
-                    &mut hist,
-                );
-                new_history.insert(k, hist);
-                force[bi] += out.force;
-                torque[bi] += (cp - body_i.pos).cross(out.force) + out.rolling_torque;
-                let fl = out.force.length();
-                fscale[bi] += fl;
-                tscale[bi] += (cp - body_i.pos).length() * fl + out.rolling_torque.length();
-                // A wall's distance comes from the coordinates themselves.
-                let ulp = f32::EPSILON * pi.abs().max(cp.abs()).max_element();
-                let rnd = fl * 1.5 * ulp / overlap;
-                fround[bi] += rnd;
-                tround[bi] += rnd * (cp - body_i.pos).length();
-            }
+            });
         }
+        // The history and the sums read the contributions apart: two tasks.
+        let all = || chunks.iter().flatten();
+        let history_len = self.history.len();
+        let (new_history, sums) = self.threads.join(
+            || {
+                let mut h: IntMap<(u32, u32), ContactHistory> =
+                    IntMap::with_capacity_and_hasher(history_len, Default::default());
+                all().for_each(|c| {
+                    h.insert(c.key, c.history);
+                });
+                h
+            },
+            || sum_contributions(n, all()),
+        );
+        let Sums {
+            contacts,
+            mut force,
+            torque,
+            fscale,
+            tscale,
+            fround,
+            tround,
+        } = sums;
+        self.contributions = chunks;
         for (f, b) in force.iter_mut().zip(&self.bodies) {
             *f += self.gravity * b.mass;
         }
@@ -214,18 +169,247 @@ impl World {
         self.force_rounding = fround;
         self.torque_rounding = tround;
     }
+}
+
+/// The per-body sums of one step's contributions (see [`World::compute_forces`]).
+struct Sums {
+    contacts: usize,
+    force: Vec<Vec3>,
+    torque: Vec<Vec3>,
+    fscale: Vec<f32>,
+    tscale: Vec<f32>,
+    fround: Vec<f32>,
+    tround: Vec<f32>,
+}
+
+/// Sum `contributions` over `n` bodies, in their order.
+fn sum_contributions<'a>(n: usize, contributions: impl Iterator<Item = &'a Contribution>) -> Sums {
+    let mut s = Sums {
+        contacts: 0,
+        force: vec![Vec3::ZERO; n],
+        torque: vec![Vec3::ZERO; n],
+        fscale: vec![0.0f32; n],
+        tscale: vec![0.0f32; n],
+        fround: vec![0.0f32; n],
+        tround: vec![0.0f32; n],
+    };
+    for c in contributions {
+        s.contacts += 1;
+        let bi = c.body as usize;
+        s.force[bi] += c.force;
+        s.torque[bi] += c.torque;
+        s.fscale[bi] += c.force_len;
+        s.tscale[bi] += c.torque_scale;
+        s.fround[bi] += c.rounding;
+        s.tround[bi] += c.torque_rounding;
+        if c.other != Contribution::SURFACE {
+            let bj = c.other as usize;
+            s.force[bj] -= c.force;
+            s.torque[bj] += c.torque_other;
+            s.fscale[bj] += c.force_len;
+            s.tscale[bj] += c.torque_scale_other;
+            s.fround[bj] += c.rounding;
+            s.tround[bj] += c.torque_rounding_other;
+        }
+    }
+    s
+}
+
+impl World {
+    /// The contacts of sphere `i` (its pairs (i, j > i) in ascending j, then its walls,
+    /// then its mesh walls), evaluated against the current state and the last step's
+    /// history, appended to `out` in that order.
+    ///
+    /// Long by design (about 150 lines): it is the oracle the shaders are read against,
+    /// so the pair loop and the wall loop stay in one piece in the order their
+    /// contributions are summed (which fixes the f32 result). The stage mirrors in
+    /// `cpu::forces` and `cpu::integrate` are the per-stage view.
+    fn sphere_contacts<'a>(
+        &'a self,
+        i: usize,
+        ctx: &Shared,
+        scratch: &mut Scratch<'a>,
+        out: &mut Vec<Contribution>,
+    ) {
+        let Scratch {
+            wall_hits,
+            mesh_hits,
+            mesh_scratch,
+            surface_hits,
+            claimed,
+        } = scratch;
+        let spheres = ctx.spheres;
+        let t = self.time as f32;
+        let (pi, ri, bi) = spheres[i];
+        let body = bi;
+        let bi = bi as usize;
+        let body_i = &self.bodies[bi];
+        let wi = ctx.w_world[bi];
+        // Pairs (i, j > i) in ascending j: the candidates that may touch (cpu::pairs).
+        for &j in self.candidates.partners(i) {
+            let (pj, rj, bj) = spheres[j as usize];
+            let other = bj;
+            let bj = bj as usize;
+            let d = pi - pj;
+            // Most candidates are apart: a squared test (with a margin
+            // for f32 rounding) spares their square root; the exact
+            // test below decides.
+            let reach = (ri + rj) * 1.00001;
+            if d.length_squared() >= reach * reach {
+                continue;
+            }
+            let dist = d.length();
+            let overlap = ri + rj - dist;
+            if overlap <= 0.0 || dist <= 0.0 {
+                continue;
+            }
+            let nrm = d / dist;
+            let cp = pi - nrm * (ri - overlap * 0.5);
+            let body_j = &self.bodies[bj];
+            let wj = ctx.w_world[bj];
+            let vi = body_i.vel + wi.cross(cp - body_i.pos);
+            let vj = body_j.vel + wj.cross(cp - body_j.pos);
+            let k = (i as u32, j);
+            let mut hist = self.history.get(&k).copied().unwrap_or_default();
+            let res = hertz_mindlin(
+                &ContactInput {
+                    normal: nrm,
+                    overlap,
+                    r_eff: ri * rj / (ri + rj),
+                    m_eff: body_i.mass * body_j.mass / (body_i.mass + body_j.mass),
+                    v_rel: vi - vj,
+                    w_rel: wi - wj,
+                    lever1: (cp - body_i.pos).length(),
+                    radius1: ri,
+                    radius2: rj,
+                    dt: self.dt,
+                },
+                &self.seed_seed,
+                &self.options,
+                &mut hist,
+            );
+            let fl = res.force.length();
+            let rl = res.rolling_torque.length();
+            // The overlap is r_i + r_j less a centre distance: one ulp of that length.
+            let rnd = fl * 1.5 * f32::EPSILON * (ri + rj) / overlap;
+            out.push(Contribution {
+                body,
+                other,
+                force: res.force,
+                torque: (cp - body_i.pos).cross(res.force) + res.rolling_torque,
+                torque_other: (cp - body_j.pos).cross(-res.force) - res.rolling_torque,
+                force_len: fl,
+                torque_scale: (cp - body_i.pos).length() * fl + rl,
+                torque_scale_other: (cp - body_j.pos).length() * fl + rl,
+                rounding: rnd,
+                torque_rounding: rnd * (cp - body_i.pos).length(),
+                torque_rounding_other: rnd * (cp - body_j.pos).length(),
+                key: k,
+                history: hist,
+            });
+        }
+        // Walls, then mesh walls, each contact as (history key, unit normal towards
+        // the sphere, overlap, contact point, wall velocity there, material pair).
+        surface_hits.clear();
+        for (wk, wall) in self.walls.iter().enumerate() {
+            wall_hits.clear();
+            wall_contacts(wall, pi, ri, t, wall_hits);
+            for &(nrm, overlap, cp, wv, face) in wall_hits.iter() {
+                let key = WALL_KEY + (wk as u32) * 8 + face;
+                surface_hits.push((key, nrm, overlap, cp, wv, &self.seed_wall, None));
+            }
+        }
+        let mut first_triangle = 0u32;
+        for (m, (mesh, pose)) in self.meshes.iter().zip(ctx.poses).enumerate() {
+            mesh_hits.clear();
+            mesh.contacts_posed(pose, pi, ri, mesh_scratch, mesh_hits);
+            let pair = mesh.pair.as_ref().unwrap_or(&self.seed_wall);
+            for &(hit, wv) in mesh_hits.iter() {
+                let key = MESH_KEY + first_triangle + hit.triangle;
+                let on = Some((m, first_triangle, hit.triangle));
+                surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv, pair, on));
+            }
+            first_triangle += mesh.triangles() as u32;
+        }
+        claimed.clear();
+        for &(key, nrm, overlap, cp, wv, pair, on) in surface_hits.iter() {
+            let vi = body_i.vel + wi.cross(cp - body_i.pos);
+            let k = (i as u32, key);
+            let mut hist = match self.history.get(&k) {
+                // (A zero spring is no spring: the GPU stores only non-zero ones.)
+                Some(h) if !h.is_zero() => *h,
+                // A new mesh contact carries on a neighbour's spring (one that slid
+                // across an edge or a corner): see `state::mesh::spring_source`.
+                _ => on
+                    .and_then(|(m, first, tri)| {
+                        let src = crate::state::mesh::spring_source(&self.meshes[m], tri, |o| {
+                            let key = MESH_KEY + first + o;
+                            !claimed.contains(&key)
+                                && !surface_hits.iter().any(|h| h.0 == key)
+                                && self
+                                    .history
+                                    .get(&(i as u32, key))
+                                    .is_some_and(|h| !h.is_zero())
+                        })?;
+                        claimed.push(MESH_KEY + first + src);
+                        self.history
+                            .get(&(i as u32, MESH_KEY + first + src))
+                            .copied()
+                    })
+                    .unwrap_or_default(),
+            };
+            let res = hertz_mindlin(
+                &ContactInput {
+                    normal: nrm,
+                    overlap,
+                    r_eff: ri,
+                    m_eff: body_i.mass,
+                    v_rel: vi - wv,
+                    w_rel: wi,
+                    lever1: (cp - body_i.pos).length(),
+                    radius1: ri,
+                    radius2: f32::INFINITY,
+                    dt: self.dt,
+                },
+                pair,
+                &self.options,
+                &mut hist,
+            );
+            let fl = res.force.length();
+            // A wall's distance comes from the coordinates themselves.
+            let ulp = f32::EPSILON * pi.abs().max(cp.abs()).max_element();
+            let rnd = fl * 1.5 * ulp / overlap;
+            out.push(Contribution {
+                body,
+                other: Contribution::SURFACE,
+                force: res.force,
+                torque: (cp - body_i.pos).cross(res.force) + res.rolling_torque,
+                torque_other: Vec3::ZERO,
+                force_len: fl,
+                torque_scale: (cp - body_i.pos).length() * fl + res.rolling_torque.length(),
+                torque_scale_other: 0.0,
+                rounding: rnd,
+                torque_rounding: rnd * (cp - body_i.pos).length(),
+                torque_rounding_other: 0.0,
+                key: k,
+                history: hist,
+            });
+        }
+    }
 
     /// Advance one step. Stops with an error on a non-finite or exploding state.
     pub fn step(&mut self) -> Result<(), SimError> {
         self.compute_forces();
         let dt = self.dt;
-        for (i, b) in self.bodies.iter_mut().enumerate() {
-            b.vel += self.forces[i] / b.mass * dt;
+        let (forces, torques) = (&self.forces, &self.torques);
+        // Each body on its own: the threads cannot change a bit of it.
+        self.threads.for_each(&mut self.bodies, |i, b| {
+            b.vel += forces[i] / b.mass * dt;
             b.pos += b.vel * dt;
-            let (q, w) = rotate_rk4(b.q, b.w_body, b.inertia, self.torques[i], dt);
+            let (q, w) = rotate_rk4(b.q, b.w_body, b.inertia, torques[i], dt);
             b.q = q;
             b.w_body = w;
-        }
+        });
         self.time += f64::from(dt);
         self.steps += 1;
         for (i, b) in self.bodies.iter().enumerate() {

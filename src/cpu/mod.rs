@@ -11,3 +11,4 @@ pub mod free_fall;
 pub mod integrate;
 pub mod neighbors;
 pub mod pairs;
+pub mod parallel;

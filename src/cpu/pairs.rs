@@ -15,27 +15,51 @@
 //! depend on the skin or on when the list was built: a result is a function of the state
 //! alone (`the_result_does_not_depend_on_the_skin` checks it bitwise).
 
-use crate::state::{CandidatePairs, IntMap};
+use crate::cpu::parallel::{SPHERES_PER_CHUNK, Threads};
+use crate::state::CandidatePairs;
 use glam::Vec3;
 
 /// Relative margin on the build's cut-off: f32 rounding must never drop a pair that the
 /// displacement bound says may touch before the next build.
 const CUT_MARGIN: f32 = 1.0001;
 
-/// A uniform grid of sphere indices, cells of edge `cell`.
+/// A uniform grid of sphere indices, cells of edge `cell`, its cells hashed into a table
+/// of buckets (a power of two, at least twice the spheres) filled by a counting sort: two
+/// passes over the spheres and no allocation per cell, which matters because a pouring
+/// scene rebuilds its list every 10-30 steps. Cells that share a bucket are listed
+/// together; callers keep only the spheres within their cut-off, so a shared bucket
+/// costs a few distance tests, never a pair.
 struct Grid {
     cell: f32,
-    cells: IntMap<(i32, i32, i32), Vec<u32>>,
+    mask: usize,
+    /// Bucket b's spheres are `members[start[b]..start[b + 1]]`.
+    start: Vec<u32>,
+    members: Vec<u32>,
 }
 
 impl Grid {
     fn new(spheres: &[(Vec3, f32, u32)], cell: f32) -> Grid {
+        let buckets = (2 * spheres.len()).next_power_of_two().max(64);
         let mut g = Grid {
             cell: cell.max(1e-6),
-            cells: IntMap::default(),
+            mask: buckets - 1,
+            start: vec![0; buckets + 1],
+            members: vec![0; spheres.len()],
         };
-        for (i, s) in spheres.iter().enumerate() {
-            g.cells.entry(g.key(s.0)).or_default().push(i as u32);
+        let bucket: Vec<u32> = spheres
+            .iter()
+            .map(|s| g.bucket(g.key(s.0)) as u32)
+            .collect();
+        for &b in &bucket {
+            g.start[b as usize + 1] += 1;
+        }
+        for b in 0..buckets {
+            g.start[b + 1] += g.start[b];
+        }
+        let mut fill = g.start[..buckets].to_vec();
+        for (i, &b) in bucket.iter().enumerate() {
+            g.members[fill[b as usize] as usize] = i as u32;
+            fill[b as usize] += 1;
         }
         g
     }
@@ -48,16 +72,36 @@ impl Grid {
         )
     }
 
-    /// Call `f(j)` for every sphere in the 27 cells around `p` (not in any order).
+    /// The bucket of a cell (the usual spatial hash: three large primes, xor-ed).
+    fn bucket(&self, (x, y, z): (i32, i32, i32)) -> usize {
+        let h = (x as u32).wrapping_mul(73_856_093)
+            ^ (y as u32).wrapping_mul(19_349_663)
+            ^ (z as u32).wrapping_mul(83_492_791);
+        h as usize & self.mask
+    }
+
+    /// Call `f(j)` for every sphere in the 27 cells around `p`, each once (not in any
+    /// order; with the other spheres of their buckets).
     fn around(&self, p: Vec3, mut f: impl FnMut(u32)) {
         let (kx, ky, kz) = self.key(p);
+        let mut buckets = [0usize; 27];
+        let mut k = 0;
         for dx in -1..=1 {
             for dy in -1..=1 {
                 for dz in -1..=1 {
-                    if let Some(members) = self.cells.get(&(kx + dx, ky + dy, kz + dz)) {
-                        members.iter().for_each(|&j| f(j));
-                    }
+                    buckets[k] = self.bucket((kx + dx, ky + dy, kz + dz));
+                    k += 1;
                 }
+            }
+        }
+        // Two cells in one bucket: visit it once.
+        buckets.sort_unstable();
+        let mut last = usize::MAX;
+        for &b in &buckets {
+            if b != last {
+                let members = &self.members[self.start[b] as usize..self.start[b + 1] as usize];
+                members.iter().for_each(|&j| f(j));
+                last = b;
             }
         }
     }
@@ -85,6 +129,11 @@ impl CandidatePairs {
     /// `skin_fraction` times the largest radius) where it is stale, the new spheres' pairs
     /// added where spheres were only appended; true if it changed.
     pub fn refresh(&mut self, spheres: &[(Vec3, f32, u32)]) -> bool {
+        self.refresh_on(spheres, &Threads::default())
+    }
+
+    /// [`CandidatePairs::refresh`] on `threads` (the same list for every thread count).
+    pub fn refresh_on(&mut self, spheres: &[(Vec3, f32, u32)], threads: &Threads) -> bool {
         match self.standing(spheres) {
             Standing::Valid => false,
             Standing::Grown => {
@@ -93,7 +142,7 @@ impl CandidatePairs {
             }
             Standing::Stale => {
                 let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
-                self.build(spheres, self.skin_fraction * max_r);
+                self.build_on(spheres, self.skin_fraction * max_r, threads);
                 true
             }
         }
@@ -121,22 +170,46 @@ impl CandidatePairs {
 
     /// Build the list for `spheres` with the given skin, m.
     pub fn build(&mut self, spheres: &[(Vec3, f32, u32)], skin: f32) {
+        self.build_on(spheres, skin, &Threads::default())
+    }
+
+    /// [`CandidatePairs::build`] on `threads`: each chunk of spheres lists its partners
+    /// on its own, and the chunks are joined in order (the same list for every count).
+    pub fn build_on(&mut self, spheres: &[(Vec3, f32, u32)], skin: f32, threads: &Threads) {
         let max_r = spheres.iter().map(|s| s.1).fold(0.0f32, f32::max);
         let grid = Grid::new(spheres, 2.0 * max_r + skin);
+        // Per chunk: its spheres' partner counts and the partners themselves.
+        let mut chunks: Vec<(Vec<u32>, Vec<u32>)> =
+            vec![Default::default(); spheres.len().div_ceil(SPHERES_PER_CHUNK)];
+        threads.for_each_slot(&mut chunks, |c, (counts, partners)| {
+            let first = c * SPHERES_PER_CHUNK;
+            let mut mine = Vec::new();
+            for (i, &si) in spheres
+                .iter()
+                .enumerate()
+                .skip(first)
+                .take(SPHERES_PER_CHUNK)
+            {
+                mine.clear();
+                grid.around(si.0, |j| {
+                    if j as usize > i && near(si, spheres[j as usize], skin) {
+                        mine.push(j);
+                    }
+                });
+                mine.sort_unstable();
+                partners.extend_from_slice(&mine);
+                counts.push(mine.len() as u32);
+            }
+        });
         self.start.clear();
         self.partners.clear();
         self.start.push(0);
-        let mut mine = Vec::new();
-        for (i, &si) in spheres.iter().enumerate() {
-            mine.clear();
-            grid.around(si.0, |j| {
-                if j as usize > i && near(si, spheres[j as usize], skin) {
-                    mine.push(j);
-                }
-            });
-            mine.sort_unstable();
-            self.partners.extend_from_slice(&mine);
-            self.start.push(self.partners.len() as u32);
+        for (counts, partners) in &chunks {
+            self.partners.extend_from_slice(partners);
+            for &k in counts {
+                let last = *self.start.last().expect("start begins with 0");
+                self.start.push(last + k);
+            }
         }
         self.built = spheres.to_vec();
         self.skin = skin;

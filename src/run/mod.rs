@@ -20,7 +20,7 @@ mod phases;
 
 pub use meter::{
     CountedCell, METER_METHOD, MeterResult, cell_indices, run_meter, run_meter_batch_metered,
-    run_meter_on, spacing_figures,
+    run_meter_on, run_meter_threads, spacing_figures,
 };
 pub use phases::run_repose_on;
 
@@ -358,8 +358,20 @@ pub fn run_repose(
     out: &Path,
     adapter_note: &str,
 ) -> anyhow::Result<RunResult> {
+    run_repose_threads(cfg, seed, out, adapter_note, 1)
+}
+
+/// [`run_repose`] with the world stepped on `threads` threads (the same result for every
+/// count; only the wall time differs).
+pub fn run_repose_threads(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    adapter_note: &str,
+    threads: usize,
+) -> anyhow::Result<RunResult> {
     let mut rig = rig::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
-    let mut sim = CpuSim(rig.take_world());
+    let mut sim = CpuSim::on_threads(rig.take_world(), threads)?;
     run_repose_on(cfg, seed, out, adapter_note, &mut sim, rig)
 }
 

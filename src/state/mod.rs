@@ -381,6 +381,12 @@ pub struct World {
     /// The CPU reference's candidate pairs (a cache: rebuilt when stale, never changes a
     /// result; see `cpu::pairs`).
     pub candidates: CandidatePairs,
+    /// The threads the CPU reference steps this world on (one by default; never changes
+    /// a result: see `cpu::parallel`). Set with [`World::set_threads`].
+    pub threads: crate::cpu::parallel::Threads,
+    /// The force pass's per-chunk contributions (reused buffers of
+    /// `World::compute_forces`; their contents are the last step's).
+    pub contributions: Vec<Vec<crate::cpu::dem::Contribution>>,
 }
 
 /// Candidate contact pairs of the CPU reference (a Verlet list; built and used by
@@ -476,7 +482,18 @@ impl World {
             force_rounding: Vec::new(),
             torque_rounding: Vec::new(),
             candidates: CandidatePairs::default(),
+            threads: crate::cpu::parallel::Threads::default(),
+            contributions: Vec::new(),
         }
+    }
+
+    /// Step this world on `count` threads (1: the calling thread). The result does not
+    /// depend on it (`cpu::parallel`); only the wall time does.
+    pub fn set_threads(&mut self, count: usize) -> anyhow::Result<()> {
+        if count != self.threads.count() {
+            self.threads = crate::cpu::parallel::Threads::new(count)?;
+        }
+        Ok(())
     }
 
     /// The largest ratio, over the templates, of the spheres' summed volume to the clump's
@@ -526,16 +543,23 @@ impl World {
 
     /// World positions and radii of every sphere, with their body.
     pub fn spheres(&self) -> Vec<(Vec3, f32, u32)> {
-        let mut out = Vec::with_capacity(self.sphere_count());
-        for (bi, b) in self.bodies.iter().enumerate() {
-            for e in &self.templates[b.template as usize].elements {
-                out.push((
-                    b.pos + b.q * Vec3::from_array(e.offset),
-                    e.radius,
-                    bi as u32,
-                ));
+        // Bodies in chunks of 256 on the world's threads, joined in order.
+        const BODIES: usize = 256;
+        let parts = self.threads.map(self.bodies.len().div_ceil(BODIES), |c| {
+            let mut out = Vec::new();
+            for (bi, b) in self.bodies.iter().enumerate().skip(c * BODIES).take(BODIES) {
+                for e in &self.templates[b.template as usize].elements {
+                    out.push((
+                        b.pos + b.q * Vec3::from_array(e.offset),
+                        e.radius,
+                        bi as u32,
+                    ));
+                }
             }
-        }
+            out
+        });
+        let mut out = Vec::with_capacity(self.sphere_count());
+        parts.iter().for_each(|p| out.extend_from_slice(p));
         out
     }
 

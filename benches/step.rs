@@ -33,7 +33,7 @@ fn dem_step(c: &mut Criterion) {
     for n in [1_000usize, 20_000, 100_000] {
         group.throughput(Throughput::Elements((n as u64) * 20));
         group.bench_with_input(BenchmarkId::new("cpu", n), &n, |b, &n| {
-            b.iter(|| bench::bench_cpu(n, 1, 20))
+            b.iter(|| bench::bench_cpu(n, 1, 20, 1))
         });
         if let (Some(ctx), Some(p)) = (&gpu, &pipes) {
             group.bench_with_input(BenchmarkId::new("gpu", n), &n, |b, &n| {

@@ -141,23 +141,32 @@ pub struct BenchResult {
     pub note: String,
 }
 
-/// Time `steps` steps of the CPU reference on the bed (one thread), after `warmup`.
-pub fn bench_cpu(spheres: usize, warmup: u32, steps: u32) -> BenchResult {
+/// Time `steps` steps of the CPU reference on the bed (its world on `threads` threads),
+/// after `warmup`.
+pub fn bench_cpu(spheres: usize, warmup: u32, steps: u32, threads: usize) -> BenchResult {
     let mut w = dense_bed(spheres);
-    for _ in 0..warmup {
-        w.step().expect("bed stays stable");
-    }
-    let t0 = std::time::Instant::now();
-    for _ in 0..steps {
-        w.step().expect("bed stays stable");
-    }
-    let secs = t0.elapsed().as_secs_f64();
+    w.set_threads(threads).expect("threads start");
+    let pool = w.threads.clone();
+    let threads = pool.count();
+    let secs = pool.install(|| {
+        for _ in 0..warmup {
+            w.step().expect("bed stays stable");
+        }
+        let t0 = std::time::Instant::now();
+        for _ in 0..steps {
+            w.step().expect("bed stays stable");
+        }
+        t0.elapsed().as_secs_f64()
+    });
     let n = w.sphere_count();
     let mut stage_ms = std::collections::BTreeMap::new();
     stage_ms.insert("step".into(), secs * 1000.0 / f64::from(steps.max(1)));
     BenchResult {
         backend: "cpu".into(),
-        adapter: "cpu-reference (1 thread)".into(),
+        adapter: format!(
+            "cpu-reference ({threads} thread{})",
+            if threads == 1 { "" } else { "s" }
+        ),
         spheres: n,
         clumps: w.bodies.len(),
         steps,
@@ -167,8 +176,7 @@ pub fn bench_cpu(spheres: usize, warmup: u32, steps: u32) -> BenchResult {
         rebuilds: None,
         list_length: None,
         stage_ms,
-        note: "CPU reference World::step (hash grid rebuilt every step, pair loop, history map)"
-            .into(),
+        note: "CPU reference World::step (Verlet list, pair loop, history map)".into(),
     }
 }
 
@@ -444,6 +452,7 @@ pub fn bench_scene_cpu(
     let workers = threads.clamp(1, runs.len());
     let per_world = (threads / workers).max(1);
     let threads = workers * per_world;
+    let threads_per_world = crate::parallel::Threads::new(per_world)?;
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
     let t0 = std::time::Instant::now();
@@ -461,7 +470,10 @@ pub fn bench_scene_cpu(
                             let mut rig = crate::scene::meter::build(cfg, *seed)
                                 .map_err(|e| anyhow::anyhow!(e))?;
                             let mut sim = crate::engine::Metered::new(
-                                crate::engine::CpuSim::on_threads(rig.take_world(), per_world)?,
+                                crate::engine::CpuSim::on_threads(
+                                    rig.take_world(),
+                                    threads_per_world.clone(),
+                                ),
                                 sim_time,
                             );
                             let r = crate::run::run_meter_on(
@@ -481,7 +493,10 @@ pub fn bench_scene_cpu(
                         let mut rig =
                             crate::scene::rig::build(cfg, *seed).map_err(|e| anyhow::anyhow!(e))?;
                         let mut sim = crate::engine::Metered::new(
-                            crate::engine::CpuSim::on_threads(rig.take_world(), per_world)?,
+                            crate::engine::CpuSim::on_threads(
+                                rig.take_world(),
+                                threads_per_world.clone(),
+                            ),
                             sim_time,
                         );
                         let r = crate::run::run_repose_on(

@@ -1,6 +1,7 @@
 //! The engine interface: what the host logic of a run needs from an engine (the CPU
 //! reference or the GPU pipeline), the chunk schedule both follow, and a meter.
 
+use crate::parallel::Threads;
 use crate::state::{SimError, World};
 
 /// Steps between two looks of the host at a run (factory insertions, rest and lift
@@ -42,11 +43,11 @@ impl<S: Sim + ?Sized> Sim for &mut S {
 pub struct CpuSim(pub World);
 
 impl CpuSim {
-    /// The CPU reference stepping `world` on `threads` threads (the same result for
-    /// every count: `cpu::parallel`).
-    pub fn on_threads(mut world: World, threads: usize) -> anyhow::Result<CpuSim> {
-        world.set_threads(threads)?;
-        Ok(CpuSim(world))
+    /// The CPU reference stepping `world` on `threads` (the same result for every count:
+    /// `parallel`).
+    pub fn on_threads(mut world: World, threads: Threads) -> CpuSim {
+        world.threads = threads;
+        CpuSim(world)
     }
 }
 
@@ -55,6 +56,11 @@ impl Sim for CpuSim {
         &mut self.0
     }
     fn advance(&mut self, steps: u32) -> Result<(), SimError> {
+        // A run of a queue follows its share of the queue's threads.
+        self.0
+            .threads
+            .rebalance()
+            .map_err(|e| SimError::Engine(format!("{e:#}")))?;
         let threads = self.0.threads.clone();
         threads.install(|| {
             for _ in 0..steps {

@@ -21,6 +21,7 @@ pub mod doe;
 pub mod engine;
 pub mod gpu;
 pub mod measure;
+pub mod parallel;
 pub mod parity;
 pub mod physics;
 pub mod run;

@@ -152,9 +152,9 @@ enum Command {
         /// the whole run).
         #[arg(long)]
         sim_time: Option<f64>,
-        /// Scene benchmark: threads of the CPU reference (default: the cores available):
-        /// K worlds at a time up to this many, the rest shared among them (`--batch 1`:
-        /// every thread on the one world).
+        /// Threads of the CPU reference. Scene benchmark (default: the cores available): K
+        /// worlds at a time up to this many, the rest shared among them (`--batch 1`:
+        /// every thread on the one world). Bed benchmark (default 1): the bed's world.
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
         /// Adapter substring.
@@ -409,6 +409,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
                 cpu_max,
                 batch,
                 batch_config.as_deref(),
+                threads,
                 adapter.as_deref(),
                 json,
             ),

@@ -1,4 +1,4 @@
-//! The CPU reference on T threads within one world (`cpu::parallel`): a result must not
+//! The CPU reference on T threads within one world (`parallel`): a result must not
 //! depend on T, bit for bit, or a run's record would depend on the machine that ran it.
 //! T = 1, 2, 3 and 8 (8 on this 2-core machine: more threads than cores, so the chunks
 //! are taken in a different interleaving at every step).
@@ -117,8 +117,11 @@ fn a_whole_quick_run_is_the_same_record_on_every_thread_count() {
         .iter()
         .map(|&t| {
             let out = dir.join(format!("t{t}"));
-            let r =
-                gpudem::run::run_repose_threads(&cfg, 4, &out, "cpu-reference", t).expect("run");
+            let r = {
+                let threads = gpudem::parallel::Threads::new(t).expect("threads");
+                gpudem::run::run_repose_threads(&cfg, 4, &out, "cpu-reference", threads)
+                    .expect("run")
+            };
             assert!(r.valid, "{t} threads: the run must finish its phases");
             let mut v = serde_json::to_value(&r).expect("json");
             let o = v.as_object_mut().expect("object");

@@ -77,8 +77,8 @@ fn top(m: &str) -> &str {
     m.split("::").next().unwrap_or("")
 }
 
-#[test]
-fn no_import_cycle_crosses_top_level_modules() {
+/// The crate's modules and the edges between them (see the file's doc).
+fn module_graph() -> (BTreeSet<String>, BTreeMap<String, BTreeSet<String>>) {
     let src = Path::new("src");
     let mut files = Vec::new();
     rust_files(src, &mut files);
@@ -127,6 +127,14 @@ fn no_import_cycle_crosses_top_level_modules() {
             }
         }
     }
+    (modules, edges)
+}
+
+/// The strongly connected components of a graph (Tarjan).
+fn components(
+    modules: &BTreeSet<String>,
+    edges: &BTreeMap<String, BTreeSet<String>>,
+) -> Vec<Vec<String>> {
     // Tarjan's strongly connected components.
     struct T<'a> {
         edges: &'a BTreeMap<String, BTreeSet<String>>,
@@ -171,7 +179,7 @@ fn no_import_cycle_crosses_top_level_modules() {
         }
     }
     let mut t = T {
-        edges: &edges,
+        edges,
         index: BTreeMap::new(),
         low: BTreeMap::new(),
         stack: Vec::new(),
@@ -179,18 +187,25 @@ fn no_import_cycle_crosses_top_level_modules() {
         next: 0,
         sccs: Vec::new(),
     };
-    for m in &modules {
+    for m in modules {
         if !t.index.contains_key(m) {
             visit(&mut t, m);
         }
     }
+    t.sccs
+}
+
+#[test]
+fn no_import_cycle_crosses_top_level_modules() {
+    let (modules, edges) = module_graph();
+    let sccs = components(&modules, &edges);
     let edge_count: usize = edges.values().map(BTreeSet::len).sum();
     assert!(
         edge_count > 50,
         "too few edges found ({edge_count}): the scan is broken"
     );
     let mut cycles = Vec::new();
-    for comp in &t.sccs {
+    for comp in &sccs {
         let tops: BTreeSet<&str> = comp.iter().map(|m| top(m)).collect();
         if tops.len() > 1 {
             let set: BTreeSet<&String> = comp.iter().collect();
@@ -207,4 +222,61 @@ fn no_import_cycle_crosses_top_level_modules() {
         }
     }
     assert!(cycles.is_empty(), "import cycles:\n{}", cycles.join("\n"));
+}
+
+/// Sibling modules inside a top-level module do not import each other both ways (issue
+/// 38: `calibrate::runner` and `calibrate::slurm` did; `doe::saved_model` and
+/// `doe::optimize` did too): an edge a -> b between two modules of which neither contains
+/// the other is an edge between the children of their closest common module on the way
+/// to each, and a cycle of those children is a cycle between siblings. A parent and its
+/// children may use each other's items (a `mod.rs` and its parts). Top-level modules are
+/// the other test's (file by file: `config::validate` reads `physics::time_scales` while
+/// `physics::contact` reads `config`'s types, which is no cycle of files).
+#[test]
+fn no_import_cycle_between_sibling_modules() {
+    let (modules, edges) = module_graph();
+    let path = |m: &str| -> Vec<String> { m.split("::").map(String::from).collect() };
+    let mut siblings: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut nodes = BTreeSet::new();
+    for (a, bs) in &edges {
+        for b in bs {
+            let (pa, pb) = (path(a), path(b));
+            let common = pa.iter().zip(&pb).take_while(|(x, y)| x == y).count();
+            if common >= 1 && common < pa.len() && common < pb.len() {
+                let ca = pa[..=common].join("::");
+                let cb = pb[..=common].join("::");
+                siblings.entry(ca.clone()).or_default().insert(cb.clone());
+                nodes.insert(ca);
+                nodes.insert(cb);
+            }
+        }
+    }
+    assert!(
+        siblings
+            .get("calibrate::slurm")
+            .is_some_and(|s| s.contains("calibrate::runner")),
+        "the Slurm executor uses the runner: the scan is broken"
+    );
+    let _ = modules;
+    let cycles: Vec<String> = components(&nodes, &siblings)
+        .into_iter()
+        .filter(|c| c.len() > 1)
+        .map(|c| {
+            let set: BTreeSet<&String> = c.iter().collect();
+            c.iter()
+                .flat_map(|a| {
+                    siblings[a]
+                        .iter()
+                        .filter(|b| set.contains(b))
+                        .map(move |b| format!("{a} -> {b}"))
+                })
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect();
+    assert!(
+        cycles.is_empty(),
+        "import cycles between sibling modules:\n{}",
+        cycles.join("\n")
+    );
 }

@@ -8,10 +8,12 @@
 //! of what failed. A stage runs on the GPU as batches of worlds or on CPU threads.
 
 use crate::config::Config;
+use crate::parallel::{RunQueue, Threads};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use std::sync::Mutex;
 
@@ -132,8 +134,32 @@ pub enum Executor {
     /// On this machine: the CPU reference's threads or the GPU's batches of worlds.
     #[default]
     Local,
-    /// Each stage as one Slurm job array of `gpudem worker` tasks ([`super::slurm`]).
-    Slurm(super::slurm::SlurmExecutor),
+    /// Elsewhere, through an executor that brings every run of a stage into the store
+    /// (the Slurm executor, `calibrate::slurm`: each stage as one job array of `gpudem
+    /// worker` tasks; `Executor::from(SlurmExecutor)` makes one).
+    Cluster(Arc<dyn StageExecutor>),
+}
+
+/// The interface the runner owns for running a stage's runs away from this machine: an
+/// executor takes [`StageRuns`] and returns once every one of them has a record in the
+/// store (done, or failed twice), or with an error that stops the stage.
+pub trait StageExecutor: std::fmt::Debug + Send + Sync {
+    /// Run `runs` and record them in its store.
+    fn run_stage(&self, runs: &StageRuns) -> anyhow::Result<()>;
+}
+
+/// One stage's runs, as the runner hands them to a [`StageExecutor`].
+pub struct StageRuns<'a> {
+    /// The stage's base config (a run's own config where it has one).
+    pub(crate) base: &'a Config,
+    /// The stage's name (the store's and the result files' key).
+    pub(crate) stage: &'a str,
+    /// The runs not in the store yet.
+    pub(crate) todo: &'a [&'a Job],
+    /// The run store.
+    pub(crate) store: &'a Store,
+    /// The calibration's output folder.
+    pub(crate) out: &'a Path,
 }
 
 /// Most spheres in one GPU batch: every per-sphere buffer must fit one storage binding
@@ -172,17 +198,29 @@ fn config_for(base: &Config, factors: &BTreeMap<String, f64>) -> anyhow::Result<
 }
 
 /// One run on the CPU reference.
-fn simulate(base: &Config, job: &Job, seed: u64, out: &Path) -> anyhow::Result<Outcome> {
-    simulate_cpu(&job_config(base, job)?, seed, out)
+fn simulate(
+    base: &Config,
+    job: &Job,
+    seed: u64,
+    out: &Path,
+    threads: Threads,
+) -> anyhow::Result<Outcome> {
+    simulate_cpu(&job_config(base, job)?, seed, out, threads)
 }
 
-/// One run of `cfg` on the CPU reference: its rig's test, or its seed meter.
-pub(crate) fn simulate_cpu(cfg: &Config, seed: u64, out: &Path) -> anyhow::Result<Outcome> {
+/// One run of `cfg` on the CPU reference (its world on `threads`: the same result for
+/// every count): its rig's test, or its seed meter.
+pub(crate) fn simulate_cpu(
+    cfg: &Config,
+    seed: u64,
+    out: &Path,
+    threads: Threads,
+) -> anyhow::Result<Outcome> {
     if cfg.scene().meter.is_some() {
-        let r = crate::run::run_meter(cfg, seed, out, "cpu-reference")?;
+        let r = crate::run::run_meter_threads(cfg, seed, out, "cpu-reference", threads)?;
         return Ok(meter_outcome(&r));
     }
-    let r = crate::run::run_repose(cfg, seed, out, "cpu-reference")?;
+    let r = crate::run::run_repose_threads(cfg, seed, out, "cpu-reference", threads)?;
     checked(&r)
 }
 
@@ -376,9 +414,13 @@ pub(crate) fn run_stage(
         jobs.len() - todo.len()
     );
     match (&opt.executor, opt.gpu) {
-        (Executor::Slurm(ex), _) => {
-            super::slurm::run_stage(base, stage, &todo, store, &opt.out, ex)?
-        }
+        (Executor::Cluster(ex), _) => ex.run_stage(&StageRuns {
+            base,
+            stage,
+            todo: &todo,
+            store,
+            out: &opt.out,
+        })?,
         (Executor::Local, Some(gpu)) => run_stage_gpu(base, stage, &todo, store, opt, gpu)?,
         (Executor::Local, _) => run_stage_cpu(base, stage, &todo, store, opt)?,
     }
@@ -439,7 +481,8 @@ pub fn run_planned(
 }
 
 /// The CPU side of [`run_stage`]: the runs on `opt.threads` workers, each recorded as it
-/// finishes; a failed run is rerun once with another factory seed.
+/// finishes; a failed run is rerun once with another factory seed. The stage's last runs
+/// take the threads the finished ones leave idle (`parallel::RunQueue`).
 fn run_stage_cpu(
     base: &Config,
     stage: &str,
@@ -459,6 +502,7 @@ fn run_stage_cpu(
         b
     });
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let queue = RunQueue::new(opt.threads.max(1), todo.len());
     let failure: Mutex<Option<String>> = Mutex::new(None);
     std::thread::scope(|sc| {
         for _ in 0..opt.threads.max(1) {
@@ -470,13 +514,16 @@ fn run_stage_cpu(
                         break;
                     }
                     let mut seed = job.seed;
+                    // One run of the queue, its rerun included.
+                    let _ticket = queue.start();
                     for attempt in 0..2 {
                         let dir = opt
                             .out
                             .join("runs")
                             .join(format!("{stage}_{:02}", job.index));
                         let t = std::time::Instant::now();
-                        let res = simulate(base, job, seed, &dir);
+                        let res = Threads::queued(queue.clone())
+                            .and_then(|t| simulate(base, job, seed, &dir, t));
                         let rec = RunRecord::of(stage, job, seed, &res, t.elapsed().as_secs_f64());
                         if let Err(e) = store.append(&rec) {
                             *failure.lock().expect("lock") =

@@ -21,9 +21,11 @@ pub fn bench(
     cpu_max: usize,
     batch: Option<usize>,
     batch_config: Option<&Path>,
+    threads: Option<usize>,
     adapter: Option<&str>,
     json: bool,
 ) -> CmdResult {
+    let threads = threads.unwrap_or(1);
     let batch_scene = match batch_config {
         Some(p) => Some(Config::load(p)?),
         None => None,
@@ -73,7 +75,7 @@ pub fn bench(
             }
         }
         if backend != BenchBackend::Gpu && n <= cpu_max {
-            let r = crate::bench::bench_cpu(n, (steps / 10).max(10), steps);
+            let r = crate::bench::bench_cpu(n, (steps / 10).max(10), steps, threads);
             if !json {
                 print_bench_row(&r);
             }

@@ -65,9 +65,10 @@ pub fn calibrate(
             out: out.clone(),
             threads,
             gpu,
-            executor: slurm.map_or(crate::calibrate::Executor::Local, |s| {
-                crate::calibrate::Executor::Slurm(s)
-            }),
+            executor: slurm.map_or(
+                crate::calibrate::Executor::Local,
+                crate::calibrate::Executor::from,
+            ),
         },
     )?;
     print_calibration(&rep, &cfg, &out);

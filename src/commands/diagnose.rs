@@ -205,7 +205,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
             threads,
             gpu,
             executor: match &slurm {
-                Some(s) => crate::calibrate::Executor::Slurm(s.clone()),
+                Some(s) => crate::calibrate::Executor::from(s.clone()),
                 None => crate::calibrate::Executor::Local,
             },
         },

@@ -316,7 +316,8 @@ pub fn run(
     json: bool,
 ) -> CmdResult {
     let cfg = Config::load(config)?;
-    let threads = threads.unwrap_or_else(available_threads);
+    let threads = crate::parallel::Threads::new(threads.unwrap_or_else(available_threads))
+        .map_err(CmdError::Other)?;
     let seed = seed.unwrap_or(cfg.scene().simulation.seed);
     let out = out
         .map(Path::to_path_buf)
@@ -407,7 +408,7 @@ fn run_meter(
     sim: &SimOptions,
     seed: u64,
     out: &Path,
-    threads: usize,
+    threads: crate::parallel::Threads,
     json: bool,
 ) -> CmdResult {
     let backend = crate::backend::select(sim.backend, sim.adapter.as_deref())?;

@@ -15,9 +15,11 @@
 //!   energy and angular momentum within 2.1e-5 and 1.1e-5 relative over 1e4 steps at
 //!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
-use crate::cpu::parallel::SPHERES_PER_CHUNK;
+use crate::parallel::SPHERES_PER_CHUNK;
 use crate::physics::contact::{ContactHistory, ContactInput, hertz_mindlin};
-use crate::state::{Body, IntMap, MAX_SPEED, MESH_KEY, SimError, WALL_KEY, World, wall_contacts};
+use crate::state::{
+    Body, Contribution, IntMap, MAX_SPEED, MESH_KEY, SimError, WALL_KEY, World, wall_contacts,
+};
 use glam::{Quat, Vec3};
 
 /// What every sphere's contact evaluation reads besides the world (built once a step).
@@ -53,44 +55,6 @@ struct Scratch<'a> {
     claimed: Vec<u32>,
 }
 
-/// One contact's share of the sums, as the parallel pass computes it and the serial pass
-/// adds it (see [`World::compute_forces`]): every product is formed where the contact is
-/// evaluated, so that the serial pass only adds, in the order the oracle fixes.
-#[derive(Clone, Copy, Debug)]
-pub struct Contribution {
-    /// Body of the sphere whose contact this is (body 1).
-    pub body: u32,
-    /// Body 2 of a particle pair; [`Contribution::SURFACE`] for a wall or mesh contact.
-    pub other: u32,
-    /// Force on body 1, N (body 2 gets the opposite).
-    pub force: Vec3,
-    /// Torque on body 1 about its centre (lever x force + rolling torque), N m.
-    pub torque: Vec3,
-    /// Torque on body 2 about its centre, N m (pairs only).
-    pub torque_other: Vec3,
-    /// |force|, N: each body's `force_scale` term.
-    pub force_len: f32,
-    /// Body 1's `torque_scale` term, N m.
-    pub torque_scale: f32,
-    /// Body 2's `torque_scale` term, N m (pairs only).
-    pub torque_scale_other: f32,
-    /// Each body's `force_rounding` term, N.
-    pub rounding: f32,
-    /// Body 1's `torque_rounding` term, N m.
-    pub torque_rounding: f32,
-    /// Body 2's `torque_rounding` term, N m (pairs only).
-    pub torque_rounding_other: f32,
-    /// The contact's history key and its updated history.
-    pub key: (u32, u32),
-    /// Its history after this step.
-    pub history: ContactHistory,
-}
-
-impl Contribution {
-    /// `other` of a wall or mesh contact.
-    pub const SURFACE: u32 = u32::MAX;
-}
-
 impl World {
     /// Compute forces and torques on every body (world frame) for the current state,
     /// updating the contact history.
@@ -100,7 +64,7 @@ impl World {
     /// spheres in ascending id, each sphere's pairs (j > i ascending) and then its walls.
     ///
     /// Two passes, so that the world's threads share the work and the result does not
-    /// depend on how many there are (`cpu::parallel`):
+    /// depend on how many there are (`parallel`):
     /// 1. in parallel, chunk by chunk of [`SPHERES_PER_CHUNK`] spheres, each sphere's
     ///    contacts are evaluated (`sphere_contacts`) into that chunk's list of
     ///    [`Contribution`]s, in the order above;

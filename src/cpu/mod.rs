@@ -11,4 +11,3 @@ pub mod free_fall;
 pub mod integrate;
 pub mod neighbors;
 pub mod pairs;
-pub mod parallel;

@@ -15,7 +15,7 @@
 //! depend on the skin or on when the list was built: a result is a function of the state
 //! alone (`the_result_does_not_depend_on_the_skin` checks it bitwise).
 
-use crate::cpu::parallel::{SPHERES_PER_CHUNK, Threads};
+use crate::parallel::{SPHERES_PER_CHUNK, Threads};
 use crate::state::CandidatePairs;
 use glam::Vec3;
 

@@ -342,9 +342,7 @@ fn distinct<T>(all: Vec<T>, coded: impl Fn(&T) -> &Vec<f64>) -> Vec<T> {
     out
 }
 
-/// Largest coded half-width a search box (or a saved model's design extent) may have.
-/// Designs span at most a few coded units (a rotatable CCD of 6 factors: alpha = 2.83).
-pub const MAX_CODED_REGION: f64 = 100.0;
+pub use super::saved_model::MAX_CODED_REGION;
 
 /// Most random starts of one optimisation (each a compass search).
 pub const MAX_STARTS: usize = 100_000;

@@ -5,6 +5,10 @@ use super::DoeError;
 use super::model::Term;
 use serde::{Deserialize, Serialize};
 
+/// Largest coded half-width a search box (or a saved model's design extent) may have.
+/// Designs span at most a few coded units (a rotatable CCD of 6 factors: alpha = 2.83).
+pub const MAX_CODED_REGION: f64 = 100.0;
+
 /// Everything `doe optimize` needs to predict: the model in coded units plus its ranges.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SavedModel {
@@ -130,13 +134,13 @@ impl SavedModel {
             .design_extent
             .iter()
             .enumerate()
-            .find(|(_, e)| !(**e > 0.0 && **e <= crate::doe::optimize::MAX_CODED_REGION))
+            .find(|(_, e)| !(**e > 0.0 && **e <= MAX_CODED_REGION))
         {
             return bad(
                 &format!("design_extent[{i}]"),
                 format!(
                     "{e}: must be > 0 and at most {} coded units",
-                    crate::doe::optimize::MAX_CODED_REGION
+                    MAX_CODED_REGION
                 ),
             );
         }

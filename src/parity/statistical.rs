@@ -122,6 +122,7 @@ pub fn statistical(
         .map(|n| n.get())
         .unwrap_or(1);
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let queue = crate::parallel::RunQueue::new(threads, replicates);
     let cpu: std::sync::Mutex<Vec<(usize, anyhow::Result<crate::run::RunResult>)>> =
         std::sync::Mutex::new(Vec::new());
     std::thread::scope(|sc| {
@@ -133,15 +134,15 @@ pub fn statistical(
                         break;
                     }
                     let out = dir.join(format!("cpu_{i}"));
-                    let mut r =
-                        crate::run::run_repose(run_cfg, seed + i as u64, &out, "cpu-reference");
+                    // The last replicates take the idle threads (the same results).
+                    let _ticket = queue.start();
+                    let run = |s: u64| {
+                        let t = crate::parallel::Threads::queued(queue.clone())?;
+                        crate::run::run_repose_threads(run_cfg, s, &out, "cpu-reference", t)
+                    };
+                    let mut r = run(seed + i as u64);
                     if r.is_err() {
-                        r = crate::run::run_repose(
-                            run_cfg,
-                            seed + i as u64 + 1_000_000,
-                            &out,
-                            "cpu-reference",
-                        );
+                        r = run(seed + i as u64 + 1_000_000);
                     }
                     cpu.lock().expect("lock").push((i, r));
                 }
@@ -206,7 +207,7 @@ pub fn statistical_on_slurm(
             out: out.to_path_buf(),
             threads: 1,
             gpu: None,
-            executor: Executor::Slurm(e),
+            executor: Executor::from(e),
         };
         let recs = run_planned(&format!("parity_{}", backend.name()), &runs, &opt)?;
         Ok(recs

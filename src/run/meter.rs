@@ -26,6 +26,7 @@ use super::{Progress, RunInvalid, UnfinishedRun, mean_ke, write_mesh_vtk, write_
 use crate::config::Config;
 use crate::config::Meter;
 use crate::engine::Sim;
+use crate::parallel::Threads;
 use crate::scene::meter::{MeterRig, WheelFrame, cell_holding, meter_of, turned};
 use crate::state::World;
 
@@ -459,20 +460,20 @@ pub fn run_meter(
     out: &Path,
     adapter_note: &str,
 ) -> anyhow::Result<MeterResult> {
-    run_meter_threads(cfg, seed, out, adapter_note, 1)
+    run_meter_threads(cfg, seed, out, adapter_note, Threads::default())
 }
 
-/// [`run_meter`] with the world stepped on `threads` threads (the same result for every
-/// count; only the wall time differs).
+/// [`run_meter`] with the world stepped on `threads` (the same result for every count;
+/// only the wall time differs).
 pub fn run_meter_threads(
     cfg: &Config,
     seed: u64,
     out: &Path,
     adapter_note: &str,
-    threads: usize,
+    threads: Threads,
 ) -> anyhow::Result<MeterResult> {
     let mut rig = crate::scene::meter::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
-    let mut sim = crate::engine::CpuSim::on_threads(rig.take_world(), threads)?;
+    let mut sim = crate::engine::CpuSim::on_threads(rig.take_world(), threads);
     run_meter_on(cfg, seed, out, adapter_note, &mut sim, rig)
 }
 

@@ -26,6 +26,7 @@ pub use phases::run_repose_on;
 
 use crate::config::Config;
 use crate::engine::{CpuSim, Meter, Metered, Sim, contacts_per_sphere};
+use crate::parallel::Threads;
 use crate::scene::rig;
 use crate::state::World;
 use glam::Vec3;
@@ -358,20 +359,20 @@ pub fn run_repose(
     out: &Path,
     adapter_note: &str,
 ) -> anyhow::Result<RunResult> {
-    run_repose_threads(cfg, seed, out, adapter_note, 1)
+    run_repose_threads(cfg, seed, out, adapter_note, Threads::default())
 }
 
-/// [`run_repose`] with the world stepped on `threads` threads (the same result for every
-/// count; only the wall time differs).
+/// [`run_repose`] with the world stepped on `threads` (the same result for every count;
+/// only the wall time differs).
 pub fn run_repose_threads(
     cfg: &Config,
     seed: u64,
     out: &Path,
     adapter_note: &str,
-    threads: usize,
+    threads: Threads,
 ) -> anyhow::Result<RunResult> {
     let mut rig = rig::build(cfg, seed).map_err(|e| anyhow::anyhow!(e))?;
-    let mut sim = CpuSim::on_threads(rig.take_world(), threads)?;
+    let mut sim = CpuSim::on_threads(rig.take_world(), threads);
     run_repose_on(cfg, seed, out, adapter_note, &mut sim, rig)
 }
 

@@ -382,11 +382,11 @@ pub struct World {
     /// result; see `cpu::pairs`).
     pub candidates: CandidatePairs,
     /// The threads the CPU reference steps this world on (one by default; never changes
-    /// a result: see `cpu::parallel`). Set with [`World::set_threads`].
-    pub threads: crate::cpu::parallel::Threads,
+    /// a result: see `parallel`). Set with [`World::set_threads`].
+    pub threads: crate::parallel::Threads,
     /// The force pass's per-chunk contributions (reused buffers of
     /// `World::compute_forces`; their contents are the last step's).
-    pub contributions: Vec<Vec<crate::cpu::dem::Contribution>>,
+    pub contributions: Vec<Vec<Contribution>>,
 }
 
 /// Candidate contact pairs of the CPU reference (a Verlet list; built and used by
@@ -431,6 +431,44 @@ impl Default for CandidatePairs {
             appends: 0,
         }
     }
+}
+
+/// One contact's share of the sums, as the parallel pass computes it and the serial pass
+/// adds it (see `World::compute_forces` in `cpu::dem`): every product is formed where the contact is
+/// evaluated, so that the serial pass only adds, in the order the oracle fixes.
+#[derive(Clone, Copy, Debug)]
+pub struct Contribution {
+    /// Body of the sphere whose contact this is (body 1).
+    pub body: u32,
+    /// Body 2 of a particle pair; [`Contribution::SURFACE`] for a wall or mesh contact.
+    pub other: u32,
+    /// Force on body 1, N (body 2 gets the opposite).
+    pub force: Vec3,
+    /// Torque on body 1 about its centre (lever x force + rolling torque), N m.
+    pub torque: Vec3,
+    /// Torque on body 2 about its centre, N m (pairs only).
+    pub torque_other: Vec3,
+    /// |force|, N: each body's `force_scale` term.
+    pub force_len: f32,
+    /// Body 1's `torque_scale` term, N m.
+    pub torque_scale: f32,
+    /// Body 2's `torque_scale` term, N m (pairs only).
+    pub torque_scale_other: f32,
+    /// Each body's `force_rounding` term, N.
+    pub rounding: f32,
+    /// Body 1's `torque_rounding` term, N m.
+    pub torque_rounding: f32,
+    /// Body 2's `torque_rounding` term, N m (pairs only).
+    pub torque_rounding_other: f32,
+    /// The contact's history key and its updated history.
+    pub key: (u32, u32),
+    /// Its history after this step.
+    pub history: ContactHistory,
+}
+
+impl Contribution {
+    /// `other` of a wall or mesh contact.
+    pub const SURFACE: u32 = u32::MAX;
 }
 
 /// Offset of wall keys in the history map.
@@ -482,16 +520,16 @@ impl World {
             force_rounding: Vec::new(),
             torque_rounding: Vec::new(),
             candidates: CandidatePairs::default(),
-            threads: crate::cpu::parallel::Threads::default(),
+            threads: crate::parallel::Threads::default(),
             contributions: Vec::new(),
         }
     }
 
     /// Step this world on `count` threads (1: the calling thread). The result does not
-    /// depend on it (`cpu::parallel`); only the wall time does.
+    /// depend on it (`parallel`); only the wall time does.
     pub fn set_threads(&mut self, count: usize) -> anyhow::Result<()> {
         if count != self.threads.count() {
-            self.threads = crate::cpu::parallel::Threads::new(count)?;
+            self.threads = crate::parallel::Threads::new(count)?;
         }
         Ok(())
     }

@@ -113,6 +113,18 @@ pub struct SlurmExecutor {
     pub exe: PathBuf,
 }
 
+impl super::runner::StageExecutor for SlurmExecutor {
+    fn run_stage(&self, runs: &super::runner::StageRuns) -> anyhow::Result<()> {
+        run_stage(runs.base, runs.stage, runs.todo, runs.store, runs.out, self)
+    }
+}
+
+impl From<SlurmExecutor> for super::runner::Executor {
+    fn from(ex: SlurmExecutor) -> Self {
+        super::runner::Executor::Cluster(std::sync::Arc::new(ex))
+    }
+}
+
 impl SlurmExecutor {
     /// An executor whose options `sbatch` accepts: checks that Slurm's client commands are
     /// on PATH and asks `sbatch --test-only` about a one-task array with these options, so

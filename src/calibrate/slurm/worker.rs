@@ -157,9 +157,11 @@ fn write_result(
     Ok(rec.error.is_some())
 }
 
-/// The CPU reference on `threads` threads, each taking the next run.
+/// The CPU reference on `threads` threads, each taking the next run (the last runs with
+/// the threads the finished ones leave idle: `parallel::RunQueue`).
 fn run_cpu(todo: &[Pending], threads: usize, write: &WriteResult) -> anyhow::Result<()> {
     let next = std::sync::atomic::AtomicUsize::new(0);
+    let queue = crate::parallel::RunQueue::new(threads, todo.len());
     let error: std::sync::Mutex<Option<anyhow::Error>> = std::sync::Mutex::new(None);
     std::thread::scope(|sc| {
         for _ in 0..threads.clamp(1, todo.len().max(1)) {
@@ -170,7 +172,10 @@ fn run_cpu(todo: &[Pending], threads: usize, write: &WriteResult) -> anyhow::Res
                         break;
                     };
                     let t = Instant::now();
-                    let res = simulate_cpu(cfg, run.run_seed, &run.dir);
+                    let ticket = queue.start();
+                    let res = crate::parallel::Threads::queued(queue.clone())
+                        .and_then(|t| simulate_cpu(cfg, run.run_seed, &run.dir, t));
+                    drop(ticket);
                     if let Err(e) = write(run, path, &res, t.elapsed().as_secs_f64()) {
                         *error.lock().expect("lock") = Some(e);
                         break;

@@ -88,7 +88,7 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
         gpu,
         executor: slurm.map_or(
             crate::calibrate::Executor::Local,
-            crate::calibrate::Executor::Slurm,
+            crate::calibrate::Executor::from,
         ),
     };
     let recs = crate::calibrate::run_planned("doe", &design.runs, &opt).map_err(CmdError::Other)?;

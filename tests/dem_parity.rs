@@ -119,6 +119,28 @@ fn parity_holds_over_a_sweep_of_seeds_and_two_scenes() {
     assert!(failed.is_empty(), "parity failed for {failed:?}");
 }
 
+/// `gpudem parity configs/ginseng_repose.toml --seed S` as the command runs it (500
+/// clumps, 300 warm-up steps, a 300-step trajectory) for seeds 1-20 (issue 38: seed 9
+/// failed the trajectory check at a fixed 1e-3 d; its deviation is chaos, which the
+/// check's ensemble now measures: see `parity::CHAOS_MEMBERS`).
+#[test]
+fn parity_holds_for_the_commands_seeds_1_to_20() {
+    let Some(ctx) = common::gpu_or_skip("parity_holds_for_the_commands_seeds_1_to_20") else {
+        return;
+    };
+    let pipes = DemPipelines::new(&ctx).expect("pipelines");
+    let cfg = paper();
+    let mut failed = Vec::new();
+    for seed in 1..=20 {
+        let r = parity::dem(&ctx, &pipes, &cfg, &options(500, 300, seed)).expect("parity runs");
+        if !r.pass {
+            print_checks(&r);
+            failed.push(seed);
+        }
+    }
+    assert!(failed.is_empty(), "parity failed for seeds {failed:?}");
+}
+
 /// The contact forms of LIGGGHTS (the peer comparison's): the effective radius
 /// R1 R2 / (R1 + R2) and no torsion part in the CDT, and the Coulomb limit on the spring
 /// alone (`contact.tangential_limit = "spring"`). The options reach the shader through the

@@ -147,9 +147,30 @@ use glam::{Quat, Vec3};
 pub const LOAD_REL_TOL: f64 = 1.0e-5;
 
 /// Trajectory tolerance as a fraction of the smallest sphere diameter: f32 rounding
-/// differences of ~1e-7 relative grow through collisions (the dynamics is chaotic), but
-/// over a few hundred steps of a loose pour the growth is far below 1e-3 of a diameter.
+/// differences of ~1e-7 relative grow through collisions (the dynamics is chaotic), and
+/// over a few hundred steps of a loose pour the growth mostly stays far below 1e-3 of a
+/// diameter. Where it does not, the chaos ensemble says so: the check's tolerance is the
+/// larger of this and [`CHAOS_FACTOR`] times the ensemble's largest deviation.
 pub const TRAJECTORY_DIAMETER_FRACTION: f64 = 1.0e-3;
+
+/// Members of the trajectory check's chaos ensemble: the CPU reference against itself,
+/// each member with one rounding (a relative +-2^-23, seeded) of every clump's velocity
+/// and spin at every step, as another engine's rounding differs at every step.
+///
+/// Why per step and not once (issue 38): `parity configs/ginseng_repose.toml --seed 9
+/// --steps 300` ends 5.0e-6 m off, twice the 2.48e-6 m of 1e-3 d. The deviation jumps
+/// tenfold between steps 175 and 200 at clumps 476-481 and then grows linearly (a
+/// velocity difference: a contact at a threshold). One rounding of the initial
+/// velocities reads 3.1e-7 m there; four members perturbed at every step read 2.3e-6,
+/// 4.7e-6, 5.7e-6 and 6.4e-6 m, at the same clumps after the same jump. The GPU's
+/// 5.0e-6 m is inside that spread: chaos, not a difference of the laws (whose sharp
+/// test is the one-step check).
+pub const CHAOS_MEMBERS: u64 = 3;
+
+/// The trajectory tolerance's factor on the chaos ensemble's largest deviation: the
+/// four members above spread by a factor 2.8 (2.3e-6 to 6.4e-6 m), so a draw of the
+/// GPU's rounding may sit 3x above the largest of three members by chance alone.
+pub const CHAOS_FACTOR: f64 = 3.0;
 
 /// A pour of `clumps` seeds of the config's material in the config's rig (plate and
 /// cylinder): sampled sizes and random orientations on a lattice of one seed length
@@ -534,15 +555,21 @@ impl PourRun<'_> {
         let w0 = self.w0;
         let mut checks = Vec::new();
         // (2) Trajectory from the pour's initial state, with a chaos baseline: the CPU
-        // reference against itself from a state perturbed by one rounding (every velocity
-        // scaled by 1 + 2^-23), to show how far rounding alone carries each quantity.
+        // reference against itself with one rounding of every velocity and spin at every
+        // step ([`CHAOS_MEMBERS`]), to show how far rounding alone carries each quantity.
         let mut cpu = w0.clone();
-        let mut cpu_b = w0.clone();
-        for b in &mut cpu_b.bodies {
-            b.vel *= 1.0 + f32::EPSILON;
-        }
-        for _ in 0..=steps {
-            cpu_b.step().map_err(|e| e.to_string())?;
+        let mut ensemble = Vec::new();
+        for member in 0..CHAOS_MEMBERS {
+            let mut w = w0.clone();
+            for _ in 0..=steps {
+                w.step().map_err(|e| e.to_string())?;
+                let mut rng = rand::rngs::StdRng::seed_from_u64(member << 32 | w.steps);
+                for b in &mut w.bodies {
+                    b.vel *= 1.0 + f32::EPSILON * rng.random_range(-1.0f32..1.0);
+                    b.w_body *= 1.0 + f32::EPSILON * rng.random_range(-1.0f32..1.0);
+                }
+            }
+            ensemble.push(w);
         }
         let mut batch = self.batch(w0.clone())?;
         let mut left = steps;
@@ -558,18 +585,22 @@ impl PourRun<'_> {
         batch.advance(1).map_err(|e| e.to_string())?;
         cpu.step().map_err(|e| e.to_string())?;
         let g = &batch.worlds[0];
-        let dmax = g
-            .bodies
-            .iter()
-            .zip(&cpu.bodies)
-            .map(|(a, b)| f64::from((a.pos - b.pos).length()))
-            .fold(0.0f64, f64::max);
+        let deviation = |w: &World| {
+            w.bodies
+                .iter()
+                .zip(&cpu.bodies)
+                .map(|(a, b)| f64::from((a.pos - b.pos).length()))
+                .fold(0.0f64, f64::max)
+        };
+        let dmax = deviation(g);
+        let base_dx = ensemble.iter().map(deviation).fold(0.0f64, f64::max);
+        let fixed = TRAJECTORY_DIAMETER_FRACTION * f64::from(min_d);
         checks.push(check(
             &format!("{} steps: clump position (m)", steps + 1),
             dmax,
             f64::from(min_d),
-            TRAJECTORY_DIAMETER_FRACTION * f64::from(min_d),
-            &format!("{TRAJECTORY_DIAMETER_FRACTION:e} of the smallest sphere diameter ({:.3} mm): rounding differences grow through collisions but stay far below it over a few hundred steps", min_d * 1000.0),
+            fixed.max(CHAOS_FACTOR * base_dx),
+            &format!("the larger of {TRAJECTORY_DIAMETER_FRACTION:e} of the smallest sphere diameter ({:.3} mm: {fixed:.3e} m) and {CHAOS_FACTOR} x the chaos ensemble's largest deviation ({base_dx:.3e} m: the CPU reference against itself, {CHAOS_MEMBERS} members with one rounding of every velocity and spin per step)", min_d * 1000.0),
         ));
         let loads = batch.read_loads(0);
         checks.push(check(
@@ -582,24 +613,18 @@ impl PourRun<'_> {
         let gh = batch.read_history(0);
         let gmap: std::collections::HashMap<(u32, u32), Vec3> =
             gh.iter().map(|(k, v)| (*k, v.tangential)).collect();
-        let base_dx = cpu_b
-            .bodies
+        let base_dh = ensemble
             .iter()
-            .zip(&cpu.bodies)
-            .map(|(a, b)| f64::from((a.pos - b.pos).length()))
-            .fold(0.0f64, f64::max);
-        let base_dh = cpu
-            .history
-            .iter()
-            .filter_map(|(k, v)| {
-                cpu_b
-                    .history
-                    .get(k)
-                    .map(|u| f64::from((u.tangential - v.tangential).length()))
+            .flat_map(|w| {
+                cpu.history.iter().filter_map(|(k, v)| {
+                    w.history
+                        .get(k)
+                        .map(|u| f64::from((u.tangential - v.tangential).length()))
+                })
             })
             .fold(0.0f64, f64::max);
         log::info!(
-            "chaos baseline (CPU vs CPU perturbed by one rounding): position {base_dx:.3e} m, spring {base_dh:.3e} m"
+            "chaos baseline (CPU vs CPU with one rounding per step, {CHAOS_MEMBERS} members): position {base_dx:.3e} m, spring {base_dh:.3e} m"
         );
         let mut devs = Vec::new();
         let mut hscale = 0.0f64;
@@ -642,7 +667,7 @@ impl PourRun<'_> {
             median,
             hscale,
             1e-2 * hscale,
-            &format!("1 % of the largest spring ({hscale:.3e} m); largest single deviation {largest:.3e} m (a stick/slip collision amplifies rounding; chaos baseline, CPU against itself perturbed by one rounding: {base_dh:.3e} m for springs, {base_dx:.3e} m for positions)"),
+            &format!("1 % of the largest spring ({hscale:.3e} m); largest single deviation {largest:.3e} m (a stick/slip collision amplifies rounding; chaos baseline, CPU against itself with one rounding per step: {base_dh:.3e} m for springs, {base_dx:.3e} m for positions)"),
         ));
         Ok(checks)
     }

@@ -80,28 +80,18 @@ impl Grid {
         h as usize & self.mask
     }
 
-    /// Call `f(j)` for every sphere in the 27 cells around `p`, each once (not in any
-    /// order; with the other spheres of their buckets).
+    /// Call `f(j)` for every sphere in the 27 cells around `p` (not in any order; with
+    /// the other spheres of their buckets, and twice where two of the cells share a
+    /// bucket: callers sort and dedup what they keep).
     fn around(&self, p: Vec3, mut f: impl FnMut(u32)) {
         let (kx, ky, kz) = self.key(p);
-        let mut buckets = [0usize; 27];
-        let mut k = 0;
         for dx in -1..=1 {
             for dy in -1..=1 {
                 for dz in -1..=1 {
-                    buckets[k] = self.bucket((kx + dx, ky + dy, kz + dz));
-                    k += 1;
+                    let b = self.bucket((kx + dx, ky + dy, kz + dz));
+                    let members = &self.members[self.start[b] as usize..self.start[b + 1] as usize];
+                    members.iter().for_each(|&j| f(j));
                 }
-            }
-        }
-        // Two cells in one bucket: visit it once.
-        buckets.sort_unstable();
-        let mut last = usize::MAX;
-        for &b in &buckets {
-            if b != last {
-                let members = &self.members[self.start[b] as usize..self.start[b + 1] as usize];
-                members.iter().for_each(|&j| f(j));
-                last = b;
             }
         }
     }
@@ -197,6 +187,7 @@ impl CandidatePairs {
                     }
                 });
                 mine.sort_unstable();
+                mine.dedup();
                 partners.extend_from_slice(&mine);
                 counts.push(mine.len() as u32);
             }
@@ -243,6 +234,7 @@ impl CandidatePairs {
                 partners.extend_from_slice(self.partners(i));
             }
             extra.sort_unstable();
+            extra.dedup();
             partners.extend_from_slice(extra);
             start.push(partners.len() as u32);
         }

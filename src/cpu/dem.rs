@@ -63,14 +63,14 @@ impl World {
     /// stale), each evaluated once in canonical order (body 1 = the smaller sphere id),
     /// spheres in ascending id, each sphere's pairs (j > i ascending) and then its walls.
     ///
-    /// Two passes, so that the world's threads share the work and the result does not
-    /// depend on how many there are (`parallel`):
-    /// 1. in parallel, chunk by chunk of [`SPHERES_PER_CHUNK`] spheres, each sphere's
-    ///    contacts are evaluated (`sphere_contacts`) into that chunk's list of
-    ///    [`Contribution`]s, in the order above;
+    /// Each contact is evaluated (`sphere_contacts`) into a [`Contribution`] and summed
+    /// in that order. On several threads, so that the result does not depend on how many
+    /// there are (`parallel`), in two passes:
+    /// 1. in parallel, chunk by chunk of [`SPHERES_PER_CHUNK`] spheres, into that chunk's
+    ///    list of contributions, in the order above;
     /// 2. serially, the lists are summed chunk after chunk, contribution after
-    ///    contribution: the same f32 sums in the same order as one loop over the spheres,
-    ///    so one thread and eight give the same bits.
+    ///    contribution: the same f32 sums in the same order as one thread's, which sums
+    ///    each contribution as it is made; so one thread and eight give the same bits.
     pub fn compute_forces(&mut self) {
         let n = self.bodies.len();
         let spheres = self.spheres();
@@ -79,38 +79,59 @@ impl World {
         let t_f64 = self.time;
         let poses: Vec<crate::state::mesh::MeshPose> =
             self.meshes.iter().map(|m| m.posed(t_f64)).collect();
-        let mut chunks = std::mem::take(&mut self.contributions);
-        chunks.resize_with(spheres.len().div_ceil(SPHERES_PER_CHUNK), Vec::new);
-        {
+        let ctx = Shared {
+            spheres: &spheres,
+            w_world: &w_world,
+            poses: &poses,
+        };
+        let history_len = self.history.len();
+        let new_map = || -> IntMap<(u32, u32), ContactHistory> {
+            IntMap::with_capacity_and_hasher(history_len, Default::default())
+        };
+        let (new_history, sums) = if self.threads.count() == 1 {
+            // One thread: each contribution is summed as it is made (the same sums in the
+            // same order as below, without storing the lists).
+            let mut h = new_map();
+            let mut sums = Sums::new(n);
+            let mut scratch = Scratch::default();
+            for i in 0..spheres.len() {
+                self.sphere_contacts(i, &ctx, &mut scratch, &mut |c| {
+                    h.insert(c.key, c.history);
+                    sums.add(c);
+                });
+            }
+            (h, sums)
+        } else {
+            let mut chunks = std::mem::take(&mut self.contributions);
+            chunks.resize_with(spheres.len().div_ceil(SPHERES_PER_CHUNK), Vec::new);
             let this = &*self;
-            let ctx = Shared {
-                spheres: &spheres,
-                w_world: &w_world,
-                poses: &poses,
-            };
             self.threads.for_each_slot(&mut chunks, |c, out| {
                 out.clear();
                 let mut scratch = Scratch::default();
                 let first = c * SPHERES_PER_CHUNK;
                 for i in first..(first + SPHERES_PER_CHUNK).min(spheres.len()) {
-                    this.sphere_contacts(i, &ctx, &mut scratch, out);
+                    this.sphere_contacts(i, &ctx, &mut scratch, &mut |c| out.push(*c));
                 }
             });
-        }
-        // The history and the sums read the contributions apart: two tasks.
-        let all = || chunks.iter().flatten();
-        let history_len = self.history.len();
-        let (new_history, sums) = self.threads.join(
-            || {
-                let mut h: IntMap<(u32, u32), ContactHistory> =
-                    IntMap::with_capacity_and_hasher(history_len, Default::default());
-                all().for_each(|c| {
-                    h.insert(c.key, c.history);
-                });
-                h
-            },
-            || sum_contributions(n, all()),
-        );
+            // The history and the sums read the contributions apart: two tasks.
+            let all = || chunks.iter().flatten();
+            let r = self.threads.join(
+                || {
+                    let mut h = new_map();
+                    all().for_each(|c| {
+                        h.insert(c.key, c.history);
+                    });
+                    h
+                },
+                || {
+                    let mut sums = Sums::new(n);
+                    all().for_each(|c| sums.add(c));
+                    sums
+                },
+            );
+            self.contributions = chunks;
+            r
+        };
         let Sums {
             contacts,
             mut force,
@@ -120,7 +141,6 @@ impl World {
             fround,
             tround,
         } = sums;
-        self.contributions = chunks;
         for (f, b) in force.iter_mut().zip(&self.bodies) {
             *f += self.gravity * b.mass;
         }
@@ -146,43 +166,46 @@ struct Sums {
     tround: Vec<f32>,
 }
 
-/// Sum `contributions` over `n` bodies, in their order.
-fn sum_contributions<'a>(n: usize, contributions: impl Iterator<Item = &'a Contribution>) -> Sums {
-    let mut s = Sums {
-        contacts: 0,
-        force: vec![Vec3::ZERO; n],
-        torque: vec![Vec3::ZERO; n],
-        fscale: vec![0.0f32; n],
-        tscale: vec![0.0f32; n],
-        fround: vec![0.0f32; n],
-        tround: vec![0.0f32; n],
-    };
-    for c in contributions {
-        s.contacts += 1;
-        let bi = c.body as usize;
-        s.force[bi] += c.force;
-        s.torque[bi] += c.torque;
-        s.fscale[bi] += c.force_len;
-        s.tscale[bi] += c.torque_scale;
-        s.fround[bi] += c.rounding;
-        s.tround[bi] += c.torque_rounding;
-        if c.other != Contribution::SURFACE {
-            let bj = c.other as usize;
-            s.force[bj] -= c.force;
-            s.torque[bj] += c.torque_other;
-            s.fscale[bj] += c.force_len;
-            s.tscale[bj] += c.torque_scale_other;
-            s.fround[bj] += c.rounding;
-            s.tround[bj] += c.torque_rounding_other;
+impl Sums {
+    /// Nothing summed yet, for `n` bodies.
+    fn new(n: usize) -> Sums {
+        Sums {
+            contacts: 0,
+            force: vec![Vec3::ZERO; n],
+            torque: vec![Vec3::ZERO; n],
+            fscale: vec![0.0f32; n],
+            tscale: vec![0.0f32; n],
+            fround: vec![0.0f32; n],
+            tround: vec![0.0f32; n],
         }
     }
-    s
+
+    /// Add one contribution (in the oracle's order: see [`World::compute_forces`]).
+    fn add(&mut self, c: &Contribution) {
+        self.contacts += 1;
+        let bi = c.body as usize;
+        self.force[bi] += c.force;
+        self.torque[bi] += c.torque;
+        self.fscale[bi] += c.force_len;
+        self.tscale[bi] += c.torque_scale;
+        self.fround[bi] += c.rounding;
+        self.tround[bi] += c.torque_rounding;
+        if c.other != Contribution::SURFACE {
+            let bj = c.other as usize;
+            self.force[bj] -= c.force;
+            self.torque[bj] += c.torque_other;
+            self.fscale[bj] += c.force_len;
+            self.tscale[bj] += c.torque_scale_other;
+            self.fround[bj] += c.rounding;
+            self.tround[bj] += c.torque_rounding_other;
+        }
+    }
 }
 
 impl World {
     /// The contacts of sphere `i` (its pairs (i, j > i) in ascending j, then its walls,
     /// then its mesh walls), evaluated against the current state and the last step's
-    /// history, appended to `out` in that order.
+    /// history, handed to `out` in that order.
     ///
     /// Long by design (about 150 lines): it is the oracle the shaders are read against,
     /// so the pair loop and the wall loop stay in one piece in the order their
@@ -193,7 +216,7 @@ impl World {
         i: usize,
         ctx: &Shared,
         scratch: &mut Scratch<'a>,
-        out: &mut Vec<Contribution>,
+        out: &mut impl FnMut(&Contribution),
     ) {
         let Scratch {
             wall_hits,
@@ -256,7 +279,7 @@ impl World {
             let rl = res.rolling_torque.length();
             // The overlap is r_i + r_j less a centre distance: one ulp of that length.
             let rnd = fl * 1.5 * f32::EPSILON * (ri + rj) / overlap;
-            out.push(Contribution {
+            out(&Contribution {
                 body,
                 other,
                 force: res.force,
@@ -343,7 +366,7 @@ impl World {
             // A wall's distance comes from the coordinates themselves.
             let ulp = f32::EPSILON * pi.abs().max(cp.abs()).max_element();
             let rnd = fl * 1.5 * ulp / overlap;
-            out.push(Contribution {
+            out(&Contribution {
                 body,
                 other: Contribution::SURFACE,
                 force: res.force,

@@ -581,22 +581,31 @@ impl World {
 
     /// World positions and radii of every sphere, with their body.
     pub fn spheres(&self) -> Vec<(Vec3, f32, u32)> {
+        let push = |out: &mut Vec<(Vec3, f32, u32)>, bi: usize, b: &Body| {
+            for e in &self.templates[b.template as usize].elements {
+                out.push((
+                    b.pos + b.q * Vec3::from_array(e.offset),
+                    e.radius,
+                    bi as u32,
+                ));
+            }
+        };
+        let mut out = Vec::with_capacity(self.sphere_count());
+        if self.threads.count() == 1 {
+            for (bi, b) in self.bodies.iter().enumerate() {
+                push(&mut out, bi, b);
+            }
+            return out;
+        }
         // Bodies in chunks of 256 on the world's threads, joined in order.
         const BODIES: usize = 256;
         let parts = self.threads.map(self.bodies.len().div_ceil(BODIES), |c| {
-            let mut out = Vec::new();
+            let mut part = Vec::new();
             for (bi, b) in self.bodies.iter().enumerate().skip(c * BODIES).take(BODIES) {
-                for e in &self.templates[b.template as usize].elements {
-                    out.push((
-                        b.pos + b.q * Vec3::from_array(e.offset),
-                        e.radius,
-                        bi as u32,
-                    ));
-                }
+                push(&mut part, bi, b);
             }
-            out
+            part
         });
-        let mut out = Vec::with_capacity(self.sphere_count());
         parts.iter().for_each(|p| out.extend_from_slice(p));
         out
     }

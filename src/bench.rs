@@ -452,7 +452,6 @@ pub fn bench_scene_cpu(
     let workers = threads.clamp(1, runs.len());
     let per_world = (threads / workers).max(1);
     let threads = workers * per_world;
-    let threads_per_world = crate::parallel::Threads::new(per_world)?;
     let next = std::sync::atomic::AtomicUsize::new(0);
     let results = std::sync::Mutex::new(Vec::new());
     let t0 = std::time::Instant::now();
@@ -472,7 +471,7 @@ pub fn bench_scene_cpu(
                             let mut sim = crate::engine::Metered::new(
                                 crate::engine::CpuSim::on_threads(
                                     rig.take_world(),
-                                    threads_per_world.clone(),
+                                    crate::parallel::Threads::new(per_world)?,
                                 ),
                                 sim_time,
                             );
@@ -495,7 +494,7 @@ pub fn bench_scene_cpu(
                         let mut sim = crate::engine::Metered::new(
                             crate::engine::CpuSim::on_threads(
                                 rig.take_world(),
-                                threads_per_world.clone(),
+                                crate::parallel::Threads::new(per_world)?,
                             ),
                             sim_time,
                         );

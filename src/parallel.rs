@@ -6,7 +6,7 @@
 //! output into its own slot, the chunks are cut the same way for every thread count, and
 //! whatever is summed across chunks is summed afterwards, serially, in chunk order. So one
 //! thread and eight give the same bits (`tests/cpu_threads.rs` checks it for 1, 2, 3 and
-//! 8 threads on a pour and a whole quick run).
+//! 8 threads on a pour, the seed meter and a whole quick run).
 //!
 //! Each world owns its pool (not rayon's global one), so that a calibration can give the
 //! last runs of a stage the threads that the finished ones left idle.
@@ -57,6 +57,7 @@ impl Threads {
         }
         Ok(())
     }
+
     /// Run `f` on one of these threads, so that the parallel loops inside it start from
     /// a thread of the pool (the others stay awake between loops) instead of handing each
     /// loop over from outside: a run's steps are many short loops (about 0.1-1 ms each).
@@ -125,6 +126,14 @@ impl Threads {
             }
         }
     }
+}
+
+/// The cores available to this process (1 where that cannot be read): every command's
+/// default thread count.
+pub fn available_threads() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// A pool of `count` threads (None for one: the calling thread).

@@ -138,11 +138,7 @@ pub fn bench_scene(
             "--sim-time = {t}: must be a positive number of seconds"
         )));
     }
-    let threads = threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
+    let threads = threads.unwrap_or_else(crate::parallel::available_threads);
     let mut results = Vec::new();
     if backend != BenchBackend::Cpu {
         let ctx = GpuContext::new(adapter)?;

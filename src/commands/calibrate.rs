@@ -53,11 +53,7 @@ pub fn calibrate(
     // the same wherever it runs.
     let hash = format!("{} {:?} {engine}", run_cfg.hash_hex(), profile);
     claim_out_folder(&out, &hash_file, &hash)?;
-    let threads = threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
+    let threads = threads.unwrap_or_else(crate::parallel::available_threads);
     announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), slurm.as_ref(), threads)?;
     let rep = crate::calibrate::calibrate(
         &run_cfg,

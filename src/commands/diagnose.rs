@@ -194,11 +194,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
     let (slurm, backend, engine) = a.exec.engines(&a.sim)?;
     let pipes = pipelines_for(&backend)?;
     let gpu = gpu_engine(&backend, &pipes);
-    let threads = a.threads.unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
+    let threads = a.threads.unwrap_or_else(crate::parallel::available_threads);
     let opt = DiagnoseOptions {
         runner: crate::calibrate::CalibrateOptions {
             out: out.clone(),

@@ -130,11 +130,7 @@ pub fn worker(plan: &Path, task: usize, threads: Option<usize>, json: bool) -> C
                 .ok()
                 .and_then(|v| v.parse().ok())
         })
-        .unwrap_or_else(|| {
-            std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1)
-        });
+        .unwrap_or_else(crate::parallel::available_threads);
     let s = crate::calibrate::slurm::work(plan, task, threads).map_err(CmdError::Other)?;
     if json {
         print_json(&s)?;
@@ -298,13 +294,6 @@ impl ExecutorOptions {
     }
 }
 
-/// The cores available to this process (1 where that cannot be read).
-pub fn available_threads() -> usize {
-    std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1)
-}
-
 /// `gpudem run <config>`: the lifting-cylinder repose test, on the WGSL pipeline (a
 /// batch of one world) or the CPU reference.
 pub fn run(
@@ -316,8 +305,9 @@ pub fn run(
     json: bool,
 ) -> CmdResult {
     let cfg = Config::load(config)?;
-    let threads = crate::parallel::Threads::new(threads.unwrap_or_else(available_threads))
-        .map_err(CmdError::Other)?;
+    let threads =
+        crate::parallel::Threads::new(threads.unwrap_or_else(crate::parallel::available_threads))
+            .map_err(CmdError::Other)?;
     let seed = seed.unwrap_or(cfg.scene().simulation.seed);
     let out = out
         .map(Path::to_path_buf)

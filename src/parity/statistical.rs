@@ -118,9 +118,7 @@ pub fn statistical(
             g[i] = res;
         }
     }
-    let threads = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
+    let threads = crate::parallel::available_threads();
     let next = std::sync::atomic::AtomicUsize::new(0);
     let queue = crate::parallel::RunQueue::new(threads, replicates);
     let cpu: std::sync::Mutex<Vec<(usize, anyhow::Result<crate::run::RunResult>)>> =

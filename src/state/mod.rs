@@ -433,9 +433,9 @@ impl Default for CandidatePairs {
     }
 }
 
-/// One contact's share of the sums, as the parallel pass computes it and the serial pass
-/// adds it (see `World::compute_forces` in `cpu::dem`): every product is formed where the contact is
-/// evaluated, so that the serial pass only adds, in the order the oracle fixes.
+/// One contact's share of the sums, as `World::compute_forces` (`cpu::dem`) evaluates it:
+/// every product is formed where the contact is evaluated, so that summing only adds, in
+/// the order the oracle fixes (as it is made on one thread, afterwards on several).
 #[derive(Clone, Copy, Debug)]
 pub struct Contribution {
     /// Body of the sphere whose contact this is (body 1).

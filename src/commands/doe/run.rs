@@ -62,11 +62,10 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
     let (slurm, backend, _) = a.exec.options().engines(&sim)?;
     let pipes = crate::commands::pipelines_for(&backend)?;
     let gpu = crate::commands::gpu_engine(&backend, &pipes);
-    let threads = a.threads.map(|t| t as usize).unwrap_or_else(|| {
-        std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1)
-    });
+    let threads = a
+        .threads
+        .map(|t| t as usize)
+        .unwrap_or_else(crate::parallel::available_threads);
     eprintln!(
         "gpudem: doe run: {} rows of {} factor(s) ({}) on {}",
         design.runs.len(),

@@ -263,6 +263,14 @@ enum Command {
         /// Write the views' overlays (pile_K.png) here.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Side views at azimuths k x 180 / N deg (default: the config's
+        /// `measurement.views`).
+        #[arg(long)]
+        views: Option<u32>,
+        /// Fitted height window LO,HI, fractions of the pile height (default: the config's
+        /// `measurement.window_low`, `window_high`).
+        #[arg(long)]
+        window: Option<String>,
         /// Print one JSON document.
         #[arg(long)]
         json: bool,
@@ -454,10 +462,17 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             dump,
             config,
             out,
+            views,
+            window,
             json,
-        } => {
-            commands::measure_pile::measure_pile_cmd(&dump, config.as_deref(), out.as_deref(), json)
-        }
+        } => commands::measure_pile::measure_pile_cmd(
+            &dump,
+            config.as_deref(),
+            out.as_deref(),
+            views,
+            window.as_deref(),
+            json,
+        ),
         Command::MeterGeometry { config, check } => {
             commands::meter::meter_geometry_cmd(&config, check)
         }

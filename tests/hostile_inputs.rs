@@ -230,6 +230,14 @@ fn every_command_refuses_unusable_input_with_exit_2() {
             vec!["measure-pile", "/dev/zero"],
             "is a character device, not a regular file",
         ),
+        (
+            vec!["measure-pile", &notadump, "--window", "0.8,0.2"],
+            "--window \"0.8,0.2\": out of range (expected LO,HI with 0 <= LO < HI <= 1",
+        ),
+        (
+            vec!["measure-pile", &notadump, "--views", "0"],
+            "--views 0: the number of side views must lie in 1..=360",
+        ),
     ];
     let mut failures = Vec::new();
     for (args, expect) in &cases {

@@ -390,3 +390,78 @@ fn an_oversized_picture_is_refused_from_its_header() {
         "{e}"
     );
 }
+
+/// Spheres of radius `r` centred on the surface of a cone of `angle` deg and base radius
+/// `rb` whose axis is at `axis` (m), on a grid of `r` / 2 jittered by up to r / 4 (seeded):
+/// their envelope is the cone raised by r / cos(angle), a cone of the same angle.
+fn sphere_cone(angle: f32, rb: f32, r: f32, axis: [f32; 2], seed: u64) -> Vec<(glam::Vec3, f32)> {
+    let mut rng = rand::rngs::Xoshiro256PlusPlus::seed_from_u64(seed);
+    let t = angle.to_radians().tan();
+    let step = r / 2.0;
+    let n = (rb / step) as i32;
+    let mut spheres = Vec::new();
+    for i in -n..=n {
+        for j in -n..=n {
+            let x = i as f32 * step + (rng.random::<f32>() - 0.5) * step / 2.0;
+            let y = j as f32 * step + (rng.random::<f32>() - 0.5) * step / 2.0;
+            let rho = (x * x + y * y).sqrt();
+            if rho <= rb {
+                spheres.push((glam::Vec3::new(x + axis[0], y + axis[1], (rb - rho) * t), r));
+            }
+        }
+    }
+    spheres
+}
+
+#[test]
+fn a_cone_fitted_to_the_whole_surface_reads_the_angle_of_a_sphere_cone_off_the_axis() {
+    use gpudem::measure::bed::{ViewSettings, mean_sd, measure_views};
+    use gpudem::measure::cone::fit_cone;
+    // Cones of 30, 38.5 and 45 deg whose apex is 6 mm off the cylinder's axis in x and
+    // -4 mm in y, plus a seed lying apart (it must not join the pile); three jitters each.
+    for (k, angle) in [30.0f32, 38.5, 45.0].into_iter().enumerate() {
+        for seed in 1..=3u64 {
+            let mut spheres =
+                sphere_cone(angle, 0.03, 0.0015, [0.006, -0.004], seed + 10 * k as u64);
+            spheres.push((glam::Vec3::new(0.08, 0.0, 0.0015), 0.0015));
+            let c = fit_cone(&spheres, 0.2, 0.8).expect("a cone");
+            let settings = ViewSettings {
+                views: 4,
+                px_per_mm: 10.0,
+                window_low: 0.2,
+                window_high: 0.8,
+            };
+            let (views, _) = mean_sd(&measure_views(&spheres, &settings, None).unwrap());
+            eprintln!(
+                "cone {angle} seed {seed}: fitted {:.2} deg, axis ({:.2}, {:.2}) mm, {} cells, rms {:.3} mm; 4 views {views:.2}",
+                c.angle_deg,
+                c.axis_m[0] * 1e3,
+                c.axis_m[1] * 1e3,
+                c.cells,
+                c.rms_m * 1e3
+            );
+            // 0.5 deg: the envelope of spheres jittered by r / 4 is bumpy by about 0.05 mm
+            // on a 17-30 mm high flank; the height map's cells are 0.25 mm.
+            assert!(
+                (c.angle_deg - f64::from(angle)).abs() < 0.5,
+                "{angle}: {:.2}",
+                c.angle_deg
+            );
+            // The views of the same cone read the same angle (the 2D definition).
+            assert!(
+                (views - f64::from(angle)).abs() < 0.5,
+                "{angle}: views {views:.2}"
+            );
+            // The apex axis found within 0.5 mm of the cone's.
+            assert!(
+                (c.axis_m[0] - 0.006).abs() < 5e-4 && (c.axis_m[1] + 0.004).abs() < 5e-4,
+                "axis {:?}",
+                c.axis_m
+            );
+        }
+    }
+    // No pile, or no window.
+    assert!(fit_cone(&[], 0.2, 0.8).is_none());
+    let cone = sphere_cone(38.5, 0.03, 0.0015, [0.0, 0.0], 1);
+    assert!(fit_cone(&cone, 0.8, 0.2).is_none(), "an inverted window");
+}

@@ -29,6 +29,13 @@ pub struct PileReading {
     pub angle_from_positions_deg: Option<f64>,
     /// The views (empty where the pile could not be measured).
     pub views: Vec<View>,
+    /// A cone fitted to the pile's whole top surface over the same height window
+    /// ([`crate::measure::cone`]): every azimuth at once (`None` where no pile is found).
+    pub cone: Option<crate::measure::cone::ConeFit>,
+    /// The views and window used: the config's, or `--views` / `--window`.
+    pub views_count: u32,
+    /// Height window fitted, fractions of the pile height (low, high).
+    pub window: [f64; 2],
     /// Why the views could not be measured (for example a dump of the fill inside the
     /// cylinder, which has no free flank).
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -47,10 +54,26 @@ pub fn measure_pile_cmd(
     dump: &Path,
     config: Option<&Path>,
     out: Option<&Path>,
+    views: Option<u32>,
+    window: Option<&str>,
     json: bool,
 ) -> CmdResult {
     let cfg = Config::load_or_default(config)?;
     let s = cfg.scene();
+    let mut settings = ViewSettings::from(&s.measurement);
+    if let Some(v) = views {
+        if !(1..=360).contains(&v) {
+            return Err(CmdError::BadInput(format!(
+                "--views {v}: the number of side views must lie in 1..=360"
+            )));
+        }
+        settings.views = v;
+    }
+    if let Some(w) = window {
+        let (lo, hi) = parse_window(w).map_err(CmdError::BadInput)?;
+        settings.window_low = lo;
+        settings.window_high = hi;
+    }
     if let Some(dir) = out {
         crate::util::ensure_writable_dir(dir, "--out").map_err(CmdError::BadInput)?;
     }
@@ -62,7 +85,6 @@ pub fn measure_pile_cmd(
     let seeds: Vec<(Vec3, f64)> = atoms.iter().map(|a| (a.pos, a.mass)).collect();
     let (ri, h) = (s.rig.cylinder_inner_diameter / 2.0, s.rig.cylinder_height);
     let fill = read_fill(&seeds, ri, h);
-    let settings = ViewSettings::from(&s.measurement);
     let (views, views_error) = match measure_views(&spheres, &settings, out) {
         Ok(v) => (v, None),
         Err(e) => (Vec::new(), Some(e.to_string())),
@@ -81,10 +103,13 @@ pub fn measure_pile_cmd(
         angle_from_positions_deg: angle_from_positions(
             &spheres,
             [0.0, 0.0],
-            s.measurement.window_low,
-            s.measurement.window_high,
+            settings.window_low,
+            settings.window_high,
         ),
         views,
+        cone: crate::measure::cone::fit_cone(&spheres, settings.window_low, settings.window_high),
+        views_count: settings.views,
+        window: [settings.window_low, settings.window_high],
         views_error,
         fill,
         bulk_density_method: FILL_HEIGHT_METHOD.into(),
@@ -107,6 +132,16 @@ pub fn measure_pile_cmd(
             reading.views_error.as_deref().unwrap_or("no view")
         ),
     }
+    if let Some(c) = &reading.cone {
+        println!(
+            "  cone fitted to the whole surface: {:.2} deg ({} cells, rms {:.2} mm, axis at {:.1}, {:.1} mm)",
+            c.angle_deg,
+            c.cells,
+            1000.0 * c.rms_m,
+            1000.0 * c.axis_m[0],
+            1000.0 * c.axis_m[1]
+        );
+    }
     println!(
         "  in the {:.1} mm x {:.1} mm cylinder: fill height {:.1} mm, bulk density {:.1} kg/m^3, {} seeds spilled, {} above the rim",
         2000.0 * ri,
@@ -117,4 +152,19 @@ pub fn measure_pile_cmd(
         fill.above_rim
     );
     Ok(())
+}
+
+/// `--window LO,HI`: the fitted height window as fractions of the pile height,
+/// 0 <= LO < HI <= 1.
+fn parse_window(w: &str) -> Result<(f64, f64), String> {
+    let bad = |why: &str| {
+        format!("--window {w:?}: {why} (expected LO,HI with 0 <= LO < HI <= 1, e.g. 0.2,0.8)")
+    };
+    let (a, b) = w.split_once(',').ok_or_else(|| bad("no comma"))?;
+    let lo: f64 = a.trim().parse().map_err(|_| bad("LO is not a number"))?;
+    let hi: f64 = b.trim().parse().map_err(|_| bad("HI is not a number"))?;
+    if !((0.0..1.0).contains(&lo) && lo < hi && hi <= 1.0) {
+        return Err(bad("out of range"));
+    }
+    Ok((lo, hi))
 }

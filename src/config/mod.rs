@@ -596,7 +596,8 @@ pub struct Measurement {
     /// (0 = none).
     pub vtk_interval: f64,
     /// Write the bed as LAMMPS/LIGGGHTS text dumps, `fill.dump` (the settled fill, before
-    /// the lift) and `final.dump` (the settled pile), columns `id mol type x y z radius
+    /// the lift) and `final.dump` (the settled pile; with `simulation.pile_hold_time`,
+    /// also `rest.dump`, the pile as it came to rest before the hold), columns `id mol type x y z radius
     /// mass` in SI units: for `gpudem measure-pile`, for another code to start from, or
     /// for `rig.factory.packing` (default false; not serialised when false, so config
     /// hashes keep their values).

@@ -3,5 +3,6 @@
 //! silhouettes) and photographs alike.
 
 pub mod bed;
+pub mod cone;
 pub mod repose;
 pub mod silhouette;

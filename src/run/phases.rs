@@ -466,7 +466,13 @@ pub fn run_repose_on<S: Sim>(
     r.lift(fill.bulk)?;
     let budget = (s.simulation.pile_settle_time, "pile_settle_time");
     let creeping = r.settle_or_end("pile", "measured as it stood", budget, Some(fill.bulk))?;
-    r.hold(s.simulation.pile_hold_time.unwrap_or(0.0), fill.bulk)?;
+    let hold = s.simulation.pile_hold_time.unwrap_or(0.0);
+    if hold > 0.0 {
+        // The pile as it came to rest, beside `final.dump` after the hold: how much it
+        // creeps in between is a part of the noise budget (benches/noise).
+        r.dump("rest.dump")?;
+    }
+    r.hold(hold, fill.bulk)?;
     let stop = if creeping { "creeping" } else { "at rest" }.to_string();
     r.progress.finish();
     r.dump("final.dump")?;

@@ -72,6 +72,11 @@ enum Command {
         /// available). The result is the same bits for every count.
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
+        /// A one-off change of any config field, PATH=VALUE by its dotted TOML path
+        /// (`--set rig.cylinder_height=0.18 --set simulation.pile_hold_time=1`); the
+        /// changed scene passes every rule again.
+        #[arg(long = "set", value_name = "PATH=VALUE")]
+        set: Vec<String>,
         /// Print one JSON document.
         #[arg(long)]
         json: bool,
@@ -334,8 +339,17 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             seed,
             out,
             threads,
+            set,
             json,
-        } => commands::run(&config, &sim.options(), seed, out.as_deref(), threads, json),
+        } => commands::run(
+            &config,
+            &sim.options(),
+            seed,
+            out.as_deref(),
+            threads,
+            &set,
+            json,
+        ),
         Command::Parity {
             stage: ParityStage::FreeFall,
             steps,

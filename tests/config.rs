@@ -610,3 +610,69 @@ fn the_config_hash_is_canonical_versioned_and_pinned() {
     // the form).
     assert_eq!(base.hash_hex(), "52dffc229e7dcc19");
 }
+
+#[test]
+fn set_changes_any_field_by_its_path_and_refuses_what_does_not_fit() {
+    let cfg = Config::embedded_default();
+    let set = |a: &[&str]| cfg.with_settings(&a.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+    // Nothing set, or a field set to its own value: the same config, the same hash.
+    assert_eq!(set(&[]).unwrap().hash_hex(), cfg.hash_hex());
+    assert_eq!(
+        set(&["rig.cylinder_height=0.098"]).unwrap().hash_hex(),
+        cfg.hash_hex()
+    );
+    // A number, an integer, a field that was absent (an option), a boolean, a variant,
+    // a list's element.
+    let c = set(&[
+        "rig.cylinder_height=0.18",
+        "rig.factory.count=822",
+        "simulation.pile_hold_time=1.5",
+        "measurement.dumps=true",
+        "effects.rolling_friction.model=elastic_plastic_spring_dashpot",
+        "calibration.factors.6.high=0.6",
+    ])
+    .unwrap();
+    let s = c.scene();
+    assert_eq!(s.rig.cylinder_height, 0.18);
+    assert_eq!(s.rig.factory.count, 822);
+    assert_eq!(s.simulation.pile_hold_time, Some(1.5));
+    assert!(s.measurement.dumps);
+    assert_eq!(s.calibration.factors[6].high, 0.6);
+    assert_ne!(c.hash_hex(), cfg.hash_hex());
+    // Refusals name the path, the value and the rule.
+    let cases = [
+        (
+            "rig.cylinder_hieght=0.18",
+            "rig.cylinder_hieght = 0.18: does not fit the scene: unknown field `cylinder_hieght`",
+        ),
+        (
+            "rigs.count=1",
+            "rigs.count = 1: the scene has no section `rigs`",
+        ),
+        (
+            "rig.cylinder_height=tall",
+            "rig.cylinder_height = tall: the field holds 0.098: give a value of that type",
+        ),
+        (
+            "rig.factory.count=822.5",
+            "rig.factory.count = 822.5: does not fit the scene: invalid type: floating point `822.5`, expected u32",
+        ),
+        (
+            "rig.cylinder_height=-1",
+            "rig.cylinder_height = -1: must be > 0",
+        ),
+        (
+            "calibration.factors.9.high=1",
+            "calibration.factors.9.high = 1: `calibration.factors.9`: index 9 of a list of 8",
+        ),
+        (
+            "rig.cylinder_height",
+            "rig.cylinder_height = : --set takes PATH=VALUE (no `=`)",
+        ),
+        ("rig..x=1", "rig..x = 1: not a dotted field path"),
+    ];
+    for (a, expect) in cases {
+        let e = set(&[a]).unwrap_err().to_string();
+        assert!(e.contains(expect), "{a}: {e}");
+    }
+}

@@ -302,9 +302,10 @@ pub fn run(
     seed: Option<u64>,
     out: Option<&Path>,
     threads: Option<usize>,
+    set: &[String],
     json: bool,
 ) -> CmdResult {
-    let cfg = Config::load(config)?;
+    let cfg = Config::load(config)?.with_settings(set)?;
     let threads =
         crate::parallel::Threads::new(threads.unwrap_or_else(crate::parallel::available_threads))
             .map_err(CmdError::Other)?;

@@ -240,6 +240,102 @@ impl Config {
         })
     }
 
+    /// A copy with `PATH=VALUE` assignments applied (`gpudem run --set`): any field of the
+    /// scene by its dotted TOML path (`rig.cylinder_height=0.18`, `rig.factory.count=822`,
+    /// `simulation.pile_hold_time=1.0`, `effects.rolling_friction.model=...`). VALUE is
+    /// read as JSON where it parses (a number, `true`, `false`, a quoted string) and as a
+    /// string otherwise; a field that takes a number is given a number. The result passes
+    /// every rule again. Refused, with the path and the rule: an assignment without `=`, a
+    /// path whose sections do not exist, a field the scene does not have, a value of the
+    /// wrong type, a value that breaks a rule.
+    pub fn with_settings(&self, assignments: &[String]) -> Result<Config, ConfigError> {
+        if assignments.is_empty() {
+            return Ok(self.clone());
+        }
+        let bad = |path: &str, value: &str, rule: String| {
+            ConfigError::Invalid(vec![Violation {
+                path: path.to_string(),
+                value: value.to_string(),
+                rule,
+            }])
+        };
+        let mut json = self.scene_json();
+        for a in assignments {
+            let Some((path, text)) = a.split_once('=') else {
+                return Err(bad(a, "", "--set takes PATH=VALUE (no `=`)".into()));
+            };
+            let (path, text) = (path.trim(), text.trim());
+            let keys: Vec<&str> = path.split('.').collect();
+            if path.is_empty() || keys.iter().any(|k| k.is_empty()) {
+                return Err(bad(path, text, "not a dotted field path".into()));
+            }
+            let value: serde_json::Value = serde_json::from_str(text)
+                .unwrap_or_else(|_| serde_json::Value::String(text.to_string()));
+            let mut node = &mut json;
+            for (depth, key) in keys[..keys.len() - 1].iter().enumerate() {
+                let section = keys[..=depth].join(".");
+                node = match node {
+                    serde_json::Value::Object(m) => m.get_mut(*key).ok_or_else(|| {
+                        bad(path, text, format!("the scene has no section `{section}`"))
+                    })?,
+                    serde_json::Value::Array(v) => {
+                        let i: usize = key.parse().map_err(|_| {
+                            bad(
+                                path,
+                                text,
+                                format!("`{section}` is a list: index it by number"),
+                            )
+                        })?;
+                        let n = v.len();
+                        v.get_mut(i).ok_or_else(|| {
+                            bad(
+                                path,
+                                text,
+                                format!("`{section}`: index {i} of a list of {n}"),
+                            )
+                        })?
+                    }
+                    _ => {
+                        return Err(bad(
+                            path,
+                            text,
+                            format!("`{section}` is a value, not a section"),
+                        ));
+                    }
+                };
+            }
+            let last = keys[keys.len() - 1];
+            let serde_json::Value::Object(m) = node else {
+                return Err(bad(path, text, "its parent is not a section".into()));
+            };
+            if let Some(old) = m.get(last) {
+                let fits = matches!(
+                    (old, &value),
+                    (serde_json::Value::Number(_), serde_json::Value::Number(_))
+                        | (serde_json::Value::Bool(_), serde_json::Value::Bool(_))
+                        | (serde_json::Value::String(_), serde_json::Value::String(_))
+                        | (serde_json::Value::Null, _)
+                );
+                if !fits {
+                    return Err(bad(
+                        path,
+                        text,
+                        format!("the field holds {old}: give a value of that type"),
+                    ));
+                }
+            }
+            m.insert(last.to_string(), value);
+            // Each assignment checked on its own, so that a refusal names it.
+            if let Err(e) = serde_json::from_value::<SceneFile>(json.clone()) {
+                return Err(bad(path, text, format!("does not fit the scene: {e}")));
+            }
+        }
+        let source = self.source.clone();
+        let scene: SceneFile = serde_json::from_value(json).expect("checked per assignment");
+        validate::validate(&scene)?;
+        Ok(Config::made(scene, &source))
+    }
+
     /// A copy with one calibratable parameter (see [`CALIBRATABLE_PARAMETERS`]) set.
     pub fn with_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
         if !CALIBRATABLE_PARAMETERS.contains(&path) {

@@ -2,6 +2,8 @@
 //! folder skips the finished runs and ends with the same answer as an uninterrupted job.
 //! Uses tests/data/tiny_calibration.toml (30 seeds, a fixture for the orchestration).
 
+mod common;
+
 use std::process::{Command, Stdio};
 
 fn calibrate(out: &std::path::Path) -> Command {
@@ -37,7 +39,7 @@ fn killed_calibration_resumes_to_the_uninterrupted_answer() {
     let (a, b) = (root.join("a"), root.join("b"));
 
     let o = calibrate(&a).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::assert_calibration_exit(o.status.code(), &String::from_utf8_lossy(&o.stderr), &a);
     let full: serde_json::Value =
         serde_json::from_slice(&std::fs::read(a.join("calibration.json")).unwrap()).unwrap();
     assert!(a.join("report.md").exists() && a.join("charts/screening_pareto.png").exists());
@@ -71,7 +73,7 @@ fn killed_calibration_resumes_to_the_uninterrupted_answer() {
 
     let o = calibrate(&b).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    common::assert_calibration_exit(o.status.code(), &err, &b);
     assert!(err.contains("resuming"), "{err}");
     // Skipped, not rerun: the store keeps the complete records as they were and ends with
     // exactly one record per run, as many as the uninterrupted job's (a rerun of the

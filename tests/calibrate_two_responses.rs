@@ -6,6 +6,8 @@
 //! to within a seed of its rim: a design point with a dense packing did not overflow, and
 //! its bulk test was refused as not struck off.)
 
+mod common;
+
 use std::process::Command;
 
 fn two_response_config(dir: &std::path::Path) -> std::path::PathBuf {
@@ -73,7 +75,7 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::assert_calibration_exit(o.status.code(), &String::from_utf8_lossy(&o.stderr), &out);
     assert!(stdout.contains("verification: repose_angle"), "{stdout}");
     assert!(stdout.contains("verification: bulk_density"), "{stdout}");
 
@@ -134,6 +136,31 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
     assert_eq!(rep["targets"]["bulk_density"], 513.0);
     let checks = rep["verification"]["responses"].as_array().unwrap();
     assert_eq!(checks.len(), 2);
+    // Each response's 95 % CI is mean +/- t(0.975, n - 1) sd / sqrt(n); four runs: the
+    // table's t(0.975, 3) = 3.182446 (to the 1e-6 the table gives).
+    for c in checks {
+        let (m, sd, n) = (
+            c["mean"].as_f64().unwrap(),
+            c["sd"].as_f64().unwrap(),
+            c["runs"].as_u64().unwrap(),
+        );
+        assert_eq!(n, 4);
+        assert_eq!(c["values"].as_array().unwrap().len(), 4);
+        let half = 3.182446 * sd / 2.0;
+        let ci = [
+            c["ci95"][0].as_f64().unwrap(),
+            c["ci95"][1].as_f64().unwrap(),
+        ];
+        assert!(
+            (ci[0] - (m - half)).abs() <= 1e-6 * sd && (ci[1] - (m + half)).abs() <= 1e-6 * sd,
+            "{c}"
+        );
+        let measured = c["measured"].as_f64().unwrap();
+        assert_eq!(
+            c["ci95_contains_measured"].as_bool().unwrap(),
+            (ci[0]..=ci[1]).contains(&measured)
+        );
+    }
     // The bulk-density response is the bulk-density test's reading, not the lifting
     // cylinder's fill: its verification values are exactly the verification_bulk records'.
     let mut bulk_values: Vec<f64> = stage("verification_bulk")

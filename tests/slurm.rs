@@ -10,6 +10,8 @@
 //! Needs Debian's slurm-wlm and munge and root (`.ci/run` installs them). Without them the
 //! test says why and passes, except under CI=true, where it fails.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -202,7 +204,7 @@ fn start_hold_and_kill(out: &Path, cl: &Cluster) -> String {
 }
 
 /// Run the command to its end, calling `on_line` on each stderr line as it comes.
-fn run_watching(mut cmd: Command, mut on_line: impl FnMut(&str)) -> (bool, String) {
+fn run_watching(mut cmd: Command, mut on_line: impl FnMut(&str)) -> (Option<i32>, String) {
     let mut child = cmd
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -215,7 +217,7 @@ fn run_watching(mut cmd: Command, mut on_line: impl FnMut(&str)) -> (bool, Strin
         all.push_str(&line);
         all.push('\n');
     }
-    (child.wait().unwrap().success(), all)
+    (child.wait().unwrap().code(), all)
 }
 
 #[test]
@@ -252,13 +254,13 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     let local = root.join("local");
     let t = Instant::now();
     let o = calibrate(&local, None).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    common::assert_calibration_exit(o.status.code(), &String::from_utf8_lossy(&o.stderr), &local);
     let local_s = t.elapsed().as_secs_f64();
     let plain = root.join("slurm");
     let t = Instant::now();
     let o = calibrate(&plain, Some(&cl)).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "{err}");
+    common::assert_calibration_exit(o.status.code(), &err, &plain);
     eprintln!(
         "wall: local {local_s:.1} s, Slurm {:.1} s",
         t.elapsed().as_secs_f64()
@@ -325,13 +327,13 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     let resumed = root.join("resumed");
     let id = start_hold_and_kill(&resumed, &cl);
     let mut released = false;
-    let (ok, err) = run_watching(calibrate(&resumed, Some(&cl)), |line| {
+    let (code, err) = run_watching(calibrate(&resumed, Some(&cl)), |line| {
         if line.contains("still queued or running") && !released {
             slurm_cmd(&cl, "scontrol", &["release", &id]);
             released = true;
         }
     });
-    assert!(ok, "{err}");
+    common::assert_calibration_exit(code, &err, &resumed);
     assert!(released, "the restart did not find the held job: {err}");
     assert_eq!(answer(&resumed), answer(&local));
     let subs = submitted(&resumed);
@@ -359,7 +361,7 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     // The restart resubmits the lost runs; cancel that array too: lost twice, the stage
     // stops, naming both losses.
     let mut again = None;
-    let (ok, err) = run_watching(calibrate(&lost, Some(&cl)), |line| {
+    let (code, err) = run_watching(calibrate(&lost, Some(&cl)), |line| {
         if again.is_none()
             && line.contains("stage screening: ")
             && line.contains("runs submitted as Slurm job")
@@ -375,7 +377,11 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
         }
     });
     let again = again.expect("the lost runs were resubmitted");
-    assert!(!ok, "a run lost twice must stop the stage: {err}");
+    assert_eq!(code, Some(1), "a run lost twice must stop the stage: {err}");
+    assert!(
+        !lost.join("calibration.json").exists(),
+        "a stopped stage writes no calibration"
+    );
     assert!(
         err.contains("was lost twice")
             && err.contains(&format!("Slurm job {id} ended CANCELLED"))
@@ -384,8 +390,8 @@ fn slurm_calibration_matches_local_and_survives_a_killed_orchestrator_and_lost_t
     );
     // Started again, it tries once more (losses before a start count once) and ends with
     // the local answer.
-    let (ok, err) = run_watching(calibrate(&lost, Some(&cl)), |_| {});
-    assert!(ok, "{err}");
+    let (code, err) = run_watching(calibrate(&lost, Some(&cl)), |_| {});
+    common::assert_calibration_exit(code, &err, &lost);
     let named: Vec<&str> = err
         .lines()
         .filter(|l| {

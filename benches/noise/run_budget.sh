@@ -11,17 +11,24 @@
 #   rim       the 98 mm cylinder with 822 seeds: 1400 x 84 / 143 cm^3, the bore's volume
 #             at the measured bulk density, so the fill reaches about the rim
 # HOLD (default 1.0 s) is simulation.pile_hold_time; RIGS picks a subset ("overflow tall").
+# SET="PATH=VALUE ..." runs every rig with those `gpudem run --set` changes, into RIG$TAG
+# (common random numbers: the same seeds at another design point, e.g.
+# SET="interactions.seed_seed.rolling_friction=0.56" TAG=_G056 RIGS=rim).
 set -euo pipefail
 out=${1:?usage: run_budget.sh OUT [SEEDS] [JOBS]}
 seeds=${2:-12}
 jobs=${3:-2}
 hold=${HOLD:-1.0}
 rigs=${RIGS:-"overflow tall rim"}
+set_args=""
+for a in ${SET:-}; do set_args="$set_args --set $a"; done
+tag=${TAG:-}
+[ -n "${SET:-}" ] && [ -z "$tag" ] && { echo "SET needs a TAG (the runs' folder suffix)" >&2; exit 2; }
 gpudem=${GPUDEM:-target/release/gpudem}
 base=${BASE:-configs/ginseng_repose.toml}
 mkdir -p "$out"
 for rig in $rigs; do
-  cfg="$out/$rig.toml"
+  cfg="$out/$rig$tag.toml"
   case $rig in
     overflow) sed -e 's/^max_time = .*/max_time = 12.0/' "$base" ;;
     tall) sed -e 's/^cylinder_height = 0.098 /cylinder_height = 0.180 /' \
@@ -35,13 +42,13 @@ done
 jobs_list=()
 for s in $(seq 1 "$seeds"); do
   for rig in $rigs; do
-    jobs_list+=("$rig $s")
+    jobs_list+=("$rig$tag $s")
   done
 done
 printf '%s\n' "${jobs_list[@]}" | xargs -r -P "$jobs" -L 1 sh -c '
-  out=$0; gpudem=$1; rig=$2; s=$3; d="$out/$rig/seed_$s"
+  out=$0; gpudem=$1; set_args=$2; rig=$3; s=$4; d="$out/$rig/seed_$s"
   [ -f "$d/result.json" ] && [ -f "$d/final.dump" ] && exit 0
   mkdir -p "$d"
-  "$gpudem" run "$out/$rig.toml" --backend cpu --threads 1 --seed "$s" --out "$d" --json \
+  "$gpudem" run "$out/$rig.toml" --backend cpu --threads 1 --seed "$s" --out "$d" --json $set_args \
     > "$d/run.json" 2> "$d/run.log" || echo "$rig seed $s failed (see $d/run.log)" >&2
-' "$out" "$gpudem"
+' "$out" "$gpudem" "$set_args"

@@ -173,10 +173,19 @@ pub struct ResponseCheck {
     pub measured: f64,
     /// The surface's prediction at the optimum.
     pub predicted: f64,
+    /// Verification runs.
+    pub runs: usize,
     /// Mean over the verification runs.
     pub mean: f64,
-    /// Their standard deviation.
+    /// Their sample standard deviation (n - 1).
+    #[serde(rename = "sd")]
     pub std: f64,
+    /// 95 % confidence interval of the runs' mean, Student's t with n - 1 degrees of
+    /// freedom (`[NaN, NaN]` below two runs).
+    pub ci95: [f64; 2],
+    /// Whether `ci95` contains `measured`: the verified model reaches the measured value
+    /// within its runs' precision (`calibrate` exits 1 when a response's does not).
+    pub ci95_contains_measured: bool,
     /// |mean - measured| / measured, %.
     pub relative_error_percent: f64,
     /// The runs' values.

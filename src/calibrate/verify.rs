@@ -48,13 +48,17 @@ impl Chain<'_> {
                 let values: Vec<f64> = points.iter().map(|p| p.values[k]).collect();
                 let (m, sd) = mean_std(&values);
                 let measured = self.targets[k];
+                let half = t_half_width(sd, values.len());
                 ResponseCheck {
                     response: r.name().into(),
                     unit: r.unit().into(),
                     measured,
                     predicted: predicted[k],
+                    runs: values.len(),
                     mean: m,
                     std: sd,
+                    ci95: [m - half, m + half],
+                    ci95_contains_measured: (m - measured).abs() <= half,
                     relative_error_percent: 100.0 * (m - measured).abs() / measured,
                     values,
                 }
@@ -78,18 +82,25 @@ impl Chain<'_> {
             let _ = std::fs::copy(&src, self.charts.join(format!("verification_pile_{i}.png")));
         }
         self.md.push_str(
-            "## 5. Verification\n\n| response | runs | mean +/- sd | predicted | measured | relative error % |\n|---|---|---|---|---|---|\n",
+            "## 5. Verification\n\n| response | runs | mean +/- sd | 95 % CI of the mean | predicted | measured | in the CI | relative error % |\n|---|---|---|---|---|---|---|---|\n",
         );
         for c in &verification.responses {
             self.md.push_str(&format!(
-                "| {} ({}) | {} | {:.2} +/- {:.2} | {:.2} | {} | {:.2} |\n",
+                "| {} ({}) | {} | {:.2} +/- {:.2} | [{:.2}, {:.2}] | {:.2} | {} | {} | {:.2} |\n",
                 c.response,
                 c.unit,
                 fmt_list(&c.values, 2),
                 c.mean,
                 c.std,
+                c.ci95[0],
+                c.ci95[1],
                 c.predicted,
                 c.measured,
+                if c.ci95_contains_measured {
+                    "yes"
+                } else {
+                    "**no**"
+                },
                 c.relative_error_percent
             ));
         }
@@ -111,23 +122,14 @@ impl Chain<'_> {
             );
             // Does the verified model reach the measured value? A 95 % t interval of the
             // runs' mean (n - 1 degrees of freedom).
-            let half = if n > 1 {
-                use statrs::distribution::{ContinuousCDF, StudentsT};
-                StudentsT::new(0.0, 1.0, (n - 1) as f64)
-                    .map(|t| t.inverse_cdf(0.975))
-                    .unwrap_or(f64::NAN)
-                    * c.std
-                    / (n as f64).sqrt()
-            } else {
-                f64::NAN
-            };
+            let half = (c.ci95[1] - c.ci95[0]) / 2.0;
             self.judge(
                 "verification",
                 &format!(
                     "the measured {} lies within the runs' 95 % interval",
                     c.response
                 ),
-                (c.mean - c.measured).abs() <= half,
+                c.ci95_contains_measured,
                 format!(
                     "measured {} against {:.2} +/- {half:.2} {}",
                     c.measured, c.mean, c.unit
@@ -152,4 +154,19 @@ impl Chain<'_> {
             .push(serde_json::json!({"stage": "verification", "runs": points}));
         Ok(verification)
     }
+}
+
+/// Half-width of the 95 % confidence interval of a mean of `n` values of sample SD `sd`:
+/// Student's t quantile 0.975 with n - 1 degrees of freedom x sd / sqrt(n); NaN below two
+/// values.
+pub(crate) fn t_half_width(sd: f64, n: usize) -> f64 {
+    if n < 2 {
+        return f64::NAN;
+    }
+    use statrs::distribution::{ContinuousCDF, StudentsT};
+    StudentsT::new(0.0, 1.0, (n - 1) as f64)
+        .map(|t| t.inverse_cdf(0.975))
+        .unwrap_or(f64::NAN)
+        * sd
+        / (n as f64).sqrt()
 }

@@ -68,6 +68,26 @@ pub fn calibrate(
         },
     )?;
     print_calibration(&rep, &cfg, &out);
+    // The project's rule: 1 when a check failed. Every file is written by now.
+    let missed: Vec<String> = rep
+        .verification
+        .responses
+        .iter()
+        .filter(|c| !c.ci95_contains_measured)
+        .map(|c| {
+            format!(
+                "{}: measured {} outside the verification's 95 % CI [{:.2}, {:.2}] {} ({} runs)",
+                c.response, c.measured, c.ci95[0], c.ci95[1], c.unit, c.runs
+            )
+        })
+        .collect();
+    if !missed.is_empty() {
+        return Err(CmdError::CheckFailed(format!(
+            "the calibrated model does not reach the measurements: {}; see {}",
+            missed.join("; "),
+            out.join("report.md").display()
+        )));
+    }
     Ok(())
 }
 
@@ -194,8 +214,22 @@ fn print_calibration(rep: &crate::calibrate::CalibrationReport, cfg: &Config, ou
     );
     for c in &rep.verification.responses {
         println!(
-            "verification: {} {:.2} +/- {:.2} {} ({:.2} % from the measured {}; predicted {:.2})",
-            c.response, c.mean, c.std, c.unit, c.relative_error_percent, c.measured, c.predicted
+            "verification: {} {:.2} +/- {:.2} {} over {} runs, 95 % CI [{:.2}, {:.2}] ({}; {:.2} % from the measured {}; predicted {:.2})",
+            c.response,
+            c.mean,
+            c.std,
+            c.unit,
+            c.runs,
+            c.ci95[0],
+            c.ci95[1],
+            if c.ci95_contains_measured {
+                "holds the measured value"
+            } else {
+                "misses the measured value"
+            },
+            c.relative_error_percent,
+            c.measured,
+            c.predicted
         );
     }
     let cal = &cfg.scene().calibration;

@@ -27,3 +27,28 @@ pub fn gpu_or_skip(test: &str) -> Option<GpuContext> {
         }
     }
 }
+
+/// The exit status of a finished `gpudem calibrate` into `out` follows its verification
+/// (the project's rule, 1 when a check failed): 0 when every response's 95 % CI contains its
+/// measured value, 1 with the reason on stderr when one does not; `calibration.json` and
+/// `report.md` are written either way.
+pub fn assert_calibration_exit(code: Option<i32>, stderr: &str, out: &std::path::Path) {
+    let text = std::fs::read(out.join("calibration.json"))
+        .unwrap_or_else(|e| panic!("calibration.json not written ({e}): {stderr}"));
+    let cal: serde_json::Value = serde_json::from_slice(&text).unwrap();
+    assert!(out.join("report.md").exists(), "report.md not written");
+    let responses = cal["verification"]["responses"].as_array().unwrap();
+    assert!(!responses.is_empty());
+    let reached = responses
+        .iter()
+        .all(|r| r["ci95_contains_measured"].as_bool().unwrap());
+    if reached {
+        assert_eq!(code, Some(0), "every CI holds its measured value: {stderr}");
+    } else {
+        assert_eq!(code, Some(1), "a CI misses its measured value: {stderr}");
+        assert!(
+            stderr.contains("does not reach the measurements"),
+            "{stderr}"
+        );
+    }
+}

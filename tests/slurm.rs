@@ -462,8 +462,6 @@ fn slurm_options_are_refused_before_anything_is_submitted() {
 /// refused (exit 1) with nothing written.
 #[test]
 fn the_worker_runs_a_gpu_task_as_one_batch_and_refuses_what_is_not_its_plan() {
-    #[path = "common/mod.rs"]
-    mod common;
     use gpudem::calibrate::slurm::{PLAN_FORMAT, Plan, PlanRun, WorkerBackend};
     if common::gpu_or_skip("worker GPU task").is_none() {
         return;

@@ -72,6 +72,10 @@ enum Command {
         /// available). The result is the same bits for every count.
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
+        /// Apply a calibration's parameters (`calibration.json`'s `final_parameters`, as
+        /// `gpudem calibrate` writes it) before any `--set`.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
         /// A one-off change of any config field, PATH=VALUE by its dotted TOML path
         /// (`--set rig.cylinder_height=0.18 --set simulation.pile_hold_time=1`); the
         /// changed scene passes every rule again.
@@ -339,6 +343,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             seed,
             out,
             threads,
+            calibration,
             set,
             json,
         } => commands::run(
@@ -347,7 +352,7 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             seed,
             out.as_deref(),
             threads,
-            &set,
+            (calibration.as_deref(), &set),
             json,
         ),
         Command::Parity {

@@ -303,5 +303,66 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
     ] {
         assert!(named(prefix) >= 1, "{prefix}");
     }
+
+    // The calibration carries its model: the scene and its bulk-density run as TOML with
+    // the final parameters applied. Saved elsewhere and loaded, each is the config with
+    // the calibration applied (`run --calibration`), its rig the lifting cylinder's or the
+    // bulk-density rig's.
+    use gpudem::config::Config;
+    let cal_json = out.join("calibration.json");
+    let applied = Config::load(&cfg)
+        .unwrap()
+        .with_calibration(&cal_json)
+        .unwrap();
+    for (key, rig) in [
+        ("scene_toml", applied.scene().rig.clone()),
+        (
+            "bulk_scene_toml",
+            applied
+                .scene()
+                .calibration
+                .bulk_density_rig
+                .clone()
+                .unwrap(),
+        ),
+    ] {
+        let text = rep["model"][key]
+            .as_str()
+            .unwrap_or_else(|| panic!("model.{key}"));
+        let elsewhere = root.join("elsewhere");
+        std::fs::create_dir_all(&elsewhere).unwrap();
+        let file = elsewhere.join(format!("{key}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let model = Config::load(&file).unwrap();
+        let want = applied.modified(|s| s.rig = rig).unwrap();
+        assert_eq!(model.scene(), want.scene(), "{key}");
+        assert_eq!(model.hash_hex(), want.hash_hex(), "{key}");
+        for (path, v) in rep["final_parameters"].as_object().unwrap() {
+            assert_eq!(model.parameter(path), v.as_f64(), "{key}: {path}");
+        }
+    }
+    // `run --calibration` with a file that is not one, or whose parameter the scene lacks.
+    let not_cal = root.join("not_cal.json");
+    std::fs::write(&not_cal, "{\"final\": 1}").unwrap();
+    let bad_path = root.join("bad_cal.json");
+    std::fs::write(&bad_path, "{\"final_parameters\": {\"rig.nothing\": 1.0}}").unwrap();
+    for (file, expect) in [
+        (&not_cal, "no `final_parameters` object"),
+        (
+            &bad_path,
+            "final_parameters.rig.nothing = 1: not a numeric model parameter",
+        ),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
+            .arg("run")
+            .arg(&cfg)
+            .arg("--calibration")
+            .arg(file)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(expect), "{err}");
+    }
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -143,6 +143,50 @@ pub struct CalibrationReport {
     pub warnings: Vec<String>,
     /// Wall time, s.
     pub wall_time_s: f64,
+    /// The calibrated model as scene files `gpudem run` takes.
+    pub model: CalibratedModel,
+}
+
+/// The calibrated model as scene files: the config at full size (its own rig, whatever
+/// profile the chain ran) with the final parameters applied and the files it names made
+/// absolute, so that `gpudem run` on either text, saved anywhere, reproduces the model.
+#[derive(Debug, Clone, Serialize)]
+pub struct CalibratedModel {
+    /// TOML of the lifting-cylinder run.
+    pub scene_toml: String,
+    /// TOML of its bulk-density run (`calibration.bulk_density_rig` as the rig), where
+    /// the config has one.
+    pub bulk_scene_toml: Option<String>,
+}
+
+impl CalibratedModel {
+    /// `full_size` (the config as written) with `parameters` (config path -> value) set.
+    pub fn of(
+        full_size: &Config,
+        parameters: &BTreeMap<String, f64>,
+    ) -> anyhow::Result<CalibratedModel> {
+        let mut cfg = full_size.clone();
+        for (path, v) in parameters {
+            cfg = cfg
+                .with_model_parameter(path, *v)
+                .map_err(|e| anyhow::anyhow!("final parameter {path} = {v}: {e}"))?;
+        }
+        let cfg = cfg.with_absolute_files()?;
+        let text = |c: &Config| {
+            toml::to_string(c.scene()).map_err(|e| anyhow::anyhow!("the scene as TOML: {e}"))
+        };
+        let bulk_scene_toml = match &cfg.scene().calibration.bulk_density_rig {
+            Some(rig) => {
+                let rig = rig.clone();
+                Some(text(&cfg.modified(|s| s.rig = rig)?)?)
+            }
+            None => None,
+        };
+        Ok(CalibratedModel {
+            scene_toml: text(&cfg)?,
+            bulk_scene_toml,
+        })
+    }
 }
 
 /// Verification runs at the optimum.
@@ -408,6 +452,16 @@ impl<'a> Chain<'a> {
 
 /// Run the chain.
 pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<CalibrationReport> {
+    calibrate_model(cfg, cfg, opt)
+}
+
+/// [`calibrate`] on `cfg` (the profile's scene: the quick rig or the config as written),
+/// reporting the model at `full_size` (the config as written) in `calibration.json`.
+pub fn calibrate_model(
+    cfg: &Config,
+    full_size: &Config,
+    opt: &CalibrateOptions,
+) -> anyhow::Result<CalibrationReport> {
     let start = std::time::Instant::now();
     let s = cfg.scene();
     let responses = s.calibration.responses.clone();
@@ -486,7 +540,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
         ));
     }
     let report = CalibrationReport {
-        final_parameters,
+        final_parameters: final_parameters.clone(),
         verification,
         stages: chain.stages,
         target_angle_deg: s.measured.repose_angle_deg,
@@ -504,6 +558,7 @@ pub fn calibrate(cfg: &Config, opt: &CalibrateOptions) -> anyhow::Result<Calibra
             .collect(),
         evidence: chain.evidence,
         wall_time_s: start.elapsed().as_secs_f64(),
+        model: CalibratedModel::of(full_size, &final_parameters)?,
     };
     let mut md = chain.md;
     md.push_str(&format!(

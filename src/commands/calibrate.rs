@@ -55,8 +55,9 @@ pub fn calibrate(
     claim_out_folder(&out, &hash_file, &hash)?;
     let threads = threads.unwrap_or_else(crate::parallel::available_threads);
     announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), slurm.as_ref(), threads)?;
-    let rep = crate::calibrate::calibrate(
+    let rep = crate::calibrate::calibrate_model(
         &run_cfg,
+        &cfg,
         &crate::calibrate::CalibrateOptions {
             out: out.clone(),
             threads,

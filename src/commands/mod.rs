@@ -302,10 +302,14 @@ pub fn run(
     seed: Option<u64>,
     out: Option<&Path>,
     threads: Option<usize>,
-    set: &[String],
+    (calibration, set): (Option<&Path>, &[String]),
     json: bool,
 ) -> CmdResult {
-    let cfg = Config::load(config)?.with_settings(set)?;
+    let mut cfg = Config::load(config)?;
+    if let Some(c) = calibration {
+        cfg = cfg.with_calibration(c)?;
+    }
+    let cfg = cfg.with_settings(set)?;
     let threads =
         crate::parallel::Threads::new(threads.unwrap_or_else(crate::parallel::available_threads))
             .map_err(CmdError::Other)?;

@@ -336,6 +336,75 @@ impl Config {
         Ok(Config::made(scene, &source))
     }
 
+    /// A copy whose named files (`rig.cylinder_mesh`, `geometry.meshes`,
+    /// `rig.factory.packing`) are absolute paths, so that its text read from anywhere names
+    /// the same files (canonical where the file exists).
+    pub fn with_absolute_files(&self) -> Result<Config, ConfigError> {
+        let abs = |f: &str| {
+            let p = self.resolve(f);
+            let p = std::fs::canonicalize(&p)
+                .unwrap_or_else(|_| std::env::current_dir().map(|d| d.join(&p)).unwrap_or(p));
+            p.display().to_string()
+        };
+        self.modified(|s| {
+            if let Some(m) = &mut s.rig.cylinder_mesh {
+                m.file = abs(&m.file);
+            }
+            for m in &mut s.geometry.meshes {
+                m.file = abs(&m.file);
+            }
+            if let Some(p) = &mut s.rig.factory.packing {
+                *p = abs(p);
+            }
+        })
+    }
+
+    /// A copy with a calibration's parameters applied: `calibration.json`'s
+    /// `final_parameters` (config path -> value), as `gpudem calibrate` writes it. Refused
+    /// with the file and the path: a file that is not a calibration, a parameter this scene
+    /// does not have, a value that breaks a rule.
+    pub fn with_calibration(&self, file: &Path) -> Result<Config, ConfigError> {
+        let io = |message: String| ConfigError::Io {
+            path: file.display().to_string(),
+            message,
+        };
+        let text = crate::util::read_text_bounded(
+            file,
+            crate::util::limits::CONFIG_BYTES * 64,
+            "calibration",
+        )
+        .map_err(|e| io(e.reason()))?;
+        let json: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| io(format!("not JSON: {e}")))?;
+        let Some(params) = json.get("final_parameters").and_then(|p| p.as_object()) else {
+            return Err(io(
+                "no `final_parameters` object: not a calibration.json of `gpudem calibrate`".into(),
+            ));
+        };
+        let mut cfg = self.clone();
+        for (path, v) in params {
+            let Some(v) = v.as_f64() else {
+                return Err(ConfigError::Invalid(vec![Violation {
+                    path: format!("{}: final_parameters.{path}", file.display()),
+                    value: v.to_string(),
+                    rule: "not a number".into(),
+                }]));
+            };
+            cfg = cfg.with_model_parameter(path, v).map_err(|e| match e {
+                ConfigError::Invalid(v) => ConfigError::Invalid(
+                    v.into_iter()
+                        .map(|mut x| {
+                            x.path = format!("{}: final_parameters.{}", file.display(), x.path);
+                            x
+                        })
+                        .collect(),
+                ),
+                e => e,
+            })?;
+        }
+        Ok(cfg)
+    }
+
     /// A copy with one calibratable parameter (see [`CALIBRATABLE_PARAMETERS`]) set.
     pub fn with_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {
         if !CALIBRATABLE_PARAMETERS.contains(&path) {

@@ -21,7 +21,8 @@ fn embedded_config_is_valid_and_carries_the_papers_numbers() {
     assert_eq!(s.rig.cylinder_inner_diameter, 0.033);
     assert_eq!(s.rig.cylinder_height, 0.098);
     assert_eq!(s.rig.lift_speed, 0.05);
-    assert_eq!(s.rig.factory.count, 1400);
+    // The bore filled to its rim (the paper's EDEM model generated 1400, which overflow).
+    assert_eq!(s.rig.factory.count, 822);
     assert_eq!(s.rig.factory.rate, 5000.0);
     assert_eq!(s.calibration.factors.len(), 8);
     // E = 2 G (1 + nu) = 2 * 1.66 MPa * 1.31 = 4.35 MPa, the paper's measured 4.36 MPa.
@@ -143,7 +144,7 @@ fn every_material_rule_is_enforced() {
             "simulation.gravity = [0.0, 0.0, 0.0]: must point down (negative z, the larger component): a repose test piles seeds on the plate under gravity",
         ),
         (
-            "count = 1400 ",
+            "count = 822 ",
             "count = 1000000000 ",
             "rig.factory.count = 1000000000: the factory needs count / rate = 2.000e5 s to insert them at 5000 seeds/s, more than simulation.max_time (8 s)",
         ),
@@ -168,7 +169,7 @@ fn every_material_rule_is_enforced() {
             "rig.cylinder_height = 0.005: must exceed the largest seed length (0.00688 m): a lower cylinder holds no bed",
         ),
         (
-            "count = 1400 ",
+            "count = 822 ",
             "count = 900000 ",
             "rig.factory.count = 900000: count x effects.shape.spheres_per_seed = 4500000 spheres; at most 4000000: each sphere holds about 1 kB of state (neighbour list, two spring tables), so a larger scene needs more than 4 GB",
         ),

@@ -162,9 +162,41 @@ def main():
                           "corr_rest_final_36v": r})
             print(f"| {rig} | {w[0]:.2f}-{w[1]:.2f} | {len(pairs)} | {statistics.mean(d4):+.2f} +/- {statistics.stdev(d4):.2f} | "
                   f"{statistics.mean(d36):+.2f} +/- {statistics.stdev(d36):.2f} | {r:.2f} |")
+    # Common random numbers: a rig run again at another design point (folder RIG_TAG) with
+    # the same seeds; the pairs' correlation and the standard error of the effect with the
+    # pairing (SD of the differences / sqrt n) and without it (as if the seeds differed:
+    # sqrt(sd_a^2 + sd_b^2) / sqrt n).
+    print()
+    print("| rig | point B | moment | n | mean A | mean B | effect B - A | corr(A, B) | SE of the effect, paired | unpaired |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    crn = []
+    for rig in rigs:
+        for other in rigs:
+            if not other.startswith(rig + "_"):
+                continue
+            for moment in MOMENTS:
+                a, b = table.get((rig, WINDOWS[0], moment)), table.get((other, WINDOWS[0], moment))
+                if not a or not b:
+                    continue
+                by = {p["seed"]: p for p in b}
+                pairs = [(p["v4"], by[p["seed"]]["v4"]) for p in a if p["seed"] in by]
+                n = len(pairs)
+                if n < 3:
+                    continue
+                x, y = [p[0] for p in pairs], [p[1] for p in pairs]
+                d = [q - p for p, q in pairs]
+                r = statistics.correlation(x, y)
+                se_p = statistics.stdev(d) / math.sqrt(n)
+                se_u = math.sqrt(statistics.variance(x) + statistics.variance(y)) / math.sqrt(n)
+                crn.append({"rig": rig, "point_b": other, "moment": moment, "runs": n,
+                            "mean_a": statistics.mean(x), "mean_b": statistics.mean(y),
+                            "effect": statistics.mean(d), "corr": r,
+                            "se_paired": se_p, "se_unpaired": se_u})
+                print(f"| {rig} | {other} | {moment} | {n} | {statistics.mean(x):.2f} | {statistics.mean(y):.2f} | "
+                      f"{statistics.mean(d):+.2f} | {r:.2f} | {se_p:.2f} | {se_u:.2f} |")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": report, "creep": creep}, f, indent=1)
+            json.dump({"rows": report, "creep": creep, "crn": crn}, f, indent=1)
 
 
 if __name__ == "__main__":

@@ -107,6 +107,32 @@ pub fn bulk_density_method(bulk: Option<&Config>) -> String {
     }
 }
 
+/// The lifting-cylinder rig in words, with whether its fill fits the bore at the measured
+/// bulk density (a fill that does not spills over the rim, and the spilled apron lowers
+/// and scatters the angle: benches/noise/README.md).
+pub fn rig_sentence(cfg: &Config) -> String {
+    let s = cfg.scene();
+    let r = &s.rig;
+    let bore = std::f64::consts::PI * (r.cylinder_inner_diameter / 2.0).powi(2) * r.cylinder_height;
+    let need = f64::from(r.factory.count) * s.measured.thousand_seed_weight
+        / 1000.0
+        / s.measured.bulk_density;
+    format!(
+        "Rig: a {:.0} x {:.0} mm lifting cylinder, {} seeds, lifted at {:.0} mm/s; the seeds fill {:.0} cm^3 at the measured bulk density, the bore holds {:.0} cm^3{}.",
+        r.cylinder_inner_diameter * 1e3,
+        r.cylinder_height * 1e3,
+        r.factory.count,
+        r.lift_speed * 1e3,
+        need * 1e6,
+        bore * 1e6,
+        if need > 1.02 * bore {
+            " (the fill overflows: seeds spill over the rim and lie as an apron under the pile, which lowers and scatters the angle)"
+        } else {
+            ""
+        }
+    )
+}
+
 fn bulk_rig_runs(cfg: &Config) -> bool {
     let cal = &cfg.scene().calibration;
     cal.bulk_density_rig.is_some() && cal.responses.contains(&ResponseKind::BulkDensity)
@@ -487,8 +513,13 @@ pub fn calibrate_model(
         stages: Vec::new(),
         evidence: Vec::new(),
     };
+    if cfg != full_size {
+        chain.md.push_str(
+            "**A demonstration, not a calibration:** this chain ran on a reduced scene (`--profile quick`: the quick rig of 100 seeds), whose angle is noise-dominated; calibrate at full size (`--profile paper`) for parameters to use.\n\n",
+        );
+    }
     chain.md.push_str(&format!(
-        "# gpudem calibration\n\nConfig `{}` (hash {}), backend {}.\n\nTargets (measured): {}. Bulk density: {bulk_density_method}.\n\n",
+        "# gpudem calibration\n\nConfig `{}` (hash {}), backend {}.\n\nTargets (measured): {}. Bulk density: {bulk_density_method}.\n\n{}\n\n",
         cfg.source,
         cfg.hash_hex(),
         match &opt.gpu {
@@ -500,7 +531,8 @@ pub fn calibrate_model(
             .zip(&targets)
             .map(|(r, t)| format!("{} {t} {} (`{}`)", r.column(), r.unit(), r.measured_key()))
             .collect::<Vec<_>>()
-            .join(", ")
+            .join(", "),
+        rig_sentence(cfg)
     ));
 
     let sc = chain.screening()?;

@@ -9,9 +9,10 @@ pub enum Profile {
     /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm). `calibrate`'s main
     /// job, two responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
     Quick,
-    /// The config's scene as written (the paper's 1400 seeds). `calibrate`: 130 runs in 78
-    /// min on 2 cores (CPU reference; measured 1 h 17 min 53 s with the cores partly
-    /// shared); `diagnose`: about 3.4 min of one core a run, with its bulk-density test.
+    /// The config's scene as written (the embedded config: 822 seeds filling the paper's
+    /// 33 x 98 mm cylinder to its rim; about 1.5-2 min of one core a run). With the
+    /// earlier 1400 spilling seeds, `calibrate` took 130 runs in 78 min on 2 cores (CPU
+    /// reference; measured 1 h 17 min 53 s with the cores partly shared).
     Paper,
 }
 
@@ -68,6 +69,11 @@ pub fn calibrate(
             ),
         },
     )?;
+    if profile == Profile::Quick {
+        println!(
+            "note: --profile quick is a demonstration, not a calibration (100 seeds: the angle is noise-dominated); --profile paper calibrates at full size"
+        );
+    }
     print_calibration(&rep, &cfg, &out);
     // The project's rule: 1 when a check failed. Every file is written by now.
     let missed: Vec<String> = rep

@@ -228,7 +228,7 @@ pub fn diagnose(a: &DiagnoseArgs) -> CmdResult {
             Profile::Quick =>
                 "a quick-profile run takes ~20-60 s of one core (100 seeds at the model's condition; cohesive runs are the slow ones)",
             Profile::Paper =>
-                "full size: a run of the paper's 1400 seeds takes ~3-5 min of one core on the CPU reference (204-303 s measured with the cores shared), its bulk-density test ~7 s",
+                "full size: a run of the config's rig takes ~1.5-2 min of one core on the CPU reference for the embedded config's 822 seeds (3-5 min for 1400), its bulk-density test ~7 s",
         }
     );
     if a.selftest {

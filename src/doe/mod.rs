@@ -7,6 +7,7 @@ pub mod analysis;
 pub mod charts;
 pub mod design;
 pub mod fit;
+pub mod gp;
 pub mod model;
 pub mod optimize;
 pub mod saved_model;

@@ -8,6 +8,7 @@ pub mod charts;
 pub mod design;
 pub mod fit;
 pub mod gp;
+pub mod mcmc;
 pub mod model;
 pub mod optimize;
 pub mod saved_model;

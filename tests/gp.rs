@@ -103,6 +103,43 @@ fn fitted_hyperparameters_are_at_least_as_likely_as_scikit_learns() {
 }
 
 #[test]
+fn the_noise_estimated_from_replicates_is_scikit_learns_fixed_noise_fit() {
+    let r = reference();
+    let (x, y) = (vecs(&r["x"]), nums(&r["y"]));
+    // Pure error: the 5 replicated points, numpy's sums (1e-12: a sum of 10 squares).
+    let (ss, dof) = gpudem::doe::fit::pure_error(&x, &y);
+    let want = r["pure_error_variance"].as_f64().unwrap();
+    assert_eq!(dof as u64, r["pure_error_dof"].as_u64().unwrap());
+    assert!((ss / dof as f64 - want).abs() <= 1e-12 * want);
+    let b = &r["bounds"];
+    let pair = |v: &serde_json::Value| (v[0].as_f64().unwrap(), v[1].as_f64().unwrap());
+    let bounds = GpBounds {
+        signal_variance: pair(&b["signal_variance"]),
+        length_scales: pair(&b["length_scales"]),
+        noise_variance: pair(&b["noise_variance"]),
+    };
+    let gp = Gp::fit_with_replicate_noise(&x, &y, bounds, 8).unwrap();
+    assert_eq!(gp.hyper().noise_variance, ss / dof as f64);
+    let sk = r["fitted_given_noise_log_marginal_likelihood"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        gp.log_marginal_likelihood() >= sk - 1e-6,
+        "{} against {sk}",
+        gp.log_marginal_likelihood()
+    );
+    let want = hyper(&r["fitted_given_noise"]);
+    let close = |a: f64, b: f64| (a - b).abs() <= 0.01 * b.abs();
+    assert!(close(gp.hyper().signal_variance, want.signal_variance));
+    for (a, b) in gp.hyper().length_scales.iter().zip(&want.length_scales) {
+        assert!(close(*a, *b), "{a} against {b}");
+    }
+    // Without a replicate there is no estimate, and none is assumed.
+    let e = Gp::fit_with_replicate_noise(&x[..15], &y[..15], bounds, 2).unwrap_err();
+    assert!(e.to_string().contains("no replicated setting"), "{e}");
+}
+
+#[test]
 fn nelder_mead_finds_the_rosenbrock_minimum() {
     let rosen = |p: &[f64]| (1.0 - p[0]).powi(2) + 100.0 * (p[1] - p[0] * p[0]).powi(2);
     let (f, x) = nelder_mead(&rosen, &[-1.2, 1.0], 0.5, 5000, 1e-14);

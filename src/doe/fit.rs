@@ -275,6 +275,22 @@ pub fn replicate_groups(x: &[Vec<f64>]) -> Vec<Vec<usize>> {
     groups
 }
 
+/// The pure-error sum of squares of `y` over the replicated settings of `x` (within each
+/// group of identical rows, about the group's mean) and its degrees of freedom (the runs
+/// less the groups): the variance of one run is SS / dof where dof > 0.
+pub fn pure_error(x: &[Vec<f64>], y: &[f64]) -> (f64, usize) {
+    let groups = replicate_groups(x);
+    let dof = groups.iter().map(|g| g.len() - 1).sum();
+    let ss = groups
+        .iter()
+        .map(|g| {
+            let m = g.iter().map(|&i| y[i]).sum::<f64>() / g.len() as f64;
+            g.iter().map(|&i| (y[i] - m).powi(2)).sum::<f64>()
+        })
+        .sum();
+    (ss, dof)
+}
+
 /// Fit `terms` (which must include the intercept first) to runs `x` (coded factor
 /// values, one row per run) and responses `y`.
 pub fn fit(factors: &[String], terms: &[Term], x: &[Vec<f64>], y: &[f64]) -> Result<Fit, DoeError> {
@@ -465,15 +481,7 @@ fn coefficient_table(
 fn lack_of_fit_rows(x: &[Vec<f64>], y: &[f64], sse: f64, df_res: usize) -> Vec<AnovaRow> {
     let undefined = |why: &str| Some(why.to_string());
     let mut anova = Vec::new();
-    let groups = replicate_groups(x);
-    let df_pe: usize = groups.iter().map(|g| g.len() - 1).sum();
-    let sspe: f64 = groups
-        .iter()
-        .map(|g| {
-            let m = g.iter().map(|&i| y[i]).sum::<f64>() / g.len() as f64;
-            g.iter().map(|&i| (y[i] - m).powi(2)).sum::<f64>()
-        })
-        .sum();
+    let (sspe, df_pe) = pure_error(x, y);
     if df_pe == 0 {
         anova.push(AnovaRow {
             source: "Lack of Fit".into(),

@@ -121,15 +121,70 @@ impl Gp {
     /// Nelder-Mead on their logarithms from `starts` points (the first the bounds'
     /// geometric centre, the others spread deterministically over the box).
     pub fn fit(x: &[Vec<f64>], y: &[f64], bounds: GpBounds, starts: usize) -> Result<Gp, GpError> {
+        Self::fit_inner(x, y, bounds, None, starts)
+    }
+
+    /// As [`Gp::fit`] with the noise variance given, not fitted: the rule for a
+    /// calibration (the noise is estimated from replicates, never assumed), with
+    /// [`Gp::fit_with_replicate_noise`] the usual way to call it.
+    pub fn fit_given_noise(
+        x: &[Vec<f64>],
+        y: &[f64],
+        noise_variance: f64,
+        bounds: GpBounds,
+        starts: usize,
+    ) -> Result<Gp, GpError> {
+        if !(noise_variance.is_finite() && noise_variance >= 0.0) {
+            return Err(GpError::Data(format!(
+                "noise variance {noise_variance}: must be finite and >= 0"
+            )));
+        }
+        Self::fit_inner(x, y, bounds, Some(noise_variance), starts)
+    }
+
+    /// [`Gp::fit_given_noise`] with the noise variance of one run estimated from the data's
+    /// replicates (pure error, [`crate::doe::fit::pure_error`]); refused where no setting
+    /// of `x` is replicated.
+    pub fn fit_with_replicate_noise(
+        x: &[Vec<f64>],
+        y: &[f64],
+        bounds: GpBounds,
+        starts: usize,
+    ) -> Result<Gp, GpError> {
+        if x.len() != y.len() {
+            return Err(GpError::Data(format!(
+                "{} inputs and {} responses: need as many",
+                x.len(),
+                y.len()
+            )));
+        }
+        let (ss, dof) = crate::doe::fit::pure_error(x, y);
+        if dof == 0 {
+            return Err(GpError::Data(
+                "no replicated setting: the noise variance cannot be estimated (run some design points twice)".into(),
+            ));
+        }
+        Self::fit_given_noise(x, y, ss / dof as f64, bounds, starts)
+    }
+
+    fn fit_inner(
+        x: &[Vec<f64>],
+        y: &[f64],
+        bounds: GpBounds,
+        fixed_noise: Option<f64>,
+        starts: usize,
+    ) -> Result<Gp, GpError> {
         let d = x.first().map_or(0, Vec::len);
+        // The searched parameters: log s2, log l_d, and log n2 unless it is given.
+        let free_noise = usize::from(fixed_noise.is_none());
         let lo: Vec<f64> = std::iter::once(bounds.signal_variance.0)
             .chain(std::iter::repeat_n(bounds.length_scales.0, d))
-            .chain(std::iter::once(bounds.noise_variance.0))
+            .chain(std::iter::repeat_n(bounds.noise_variance.0, free_noise))
             .map(f64::ln)
             .collect();
         let hi: Vec<f64> = std::iter::once(bounds.signal_variance.1)
             .chain(std::iter::repeat_n(bounds.length_scales.1, d))
-            .chain(std::iter::once(bounds.noise_variance.1))
+            .chain(std::iter::repeat_n(bounds.noise_variance.1, free_noise))
             .map(f64::ln)
             .collect();
         if lo
@@ -144,7 +199,7 @@ impl Gp {
         let hyper_of = |t: &[f64]| GpHyper {
             signal_variance: t[0].exp(),
             length_scales: t[1..=d].iter().map(|v| v.exp()).collect(),
-            noise_variance: t[d + 1].exp(),
+            noise_variance: fixed_noise.unwrap_or_else(|| t[d + 1].exp()),
         };
         let clamp = |t: &mut [f64]| {
             for ((v, a), b) in t.iter_mut().zip(&lo).zip(&hi) {

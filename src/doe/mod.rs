@@ -4,6 +4,7 @@
 //! ([`charts`]). Reproduces the paper's Tables 9 and 13 and Eq. 5 (see `tests/doe_paper.rs`).
 
 pub mod analysis;
+pub mod batch;
 pub mod charts;
 pub mod design;
 pub mod fit;

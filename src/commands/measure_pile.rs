@@ -31,6 +31,7 @@ pub struct PileReading {
     pub views: Vec<View>,
     /// A cone fitted to the pile's whole top surface over the same height window
     /// ([`crate::measure::cone`]): every azimuth at once (`None` where no pile is found).
+    /// A diagnostic of the pile's shape: on real piles it reads below the views.
     pub cone: Option<crate::measure::cone::ConeFit>,
     /// The views and window used: the config's, or `--views` / `--window`.
     pub views_count: u32,
@@ -134,7 +135,7 @@ pub fn measure_pile_cmd(
     }
     if let Some(c) = &reading.cone {
         println!(
-            "  cone fitted to the whole surface: {:.2} deg ({} cells, rms {:.2} mm, axis at {:.1}, {:.1} mm)",
+            "  cone fitted to the whole surface (a shape diagnostic, not the paper's angle: it reads below the views on real piles): {:.2} deg ({} cells, rms {:.2} mm, axis at {:.1}, {:.1} mm)",
             c.angle_deg,
             c.cells,
             1000.0 * c.rms_m,

@@ -4,8 +4,12 @@
 //! The paper's definition is the slope of a side view's flank. A side view of a cone of
 //! half-angle (90 deg - alpha) shows two straight flanks of slope tan(alpha) from every
 //! azimuth, wherever the apex lies, so a cone fitted to the whole surface reads the same
-//! angle as the views of that cone; on a real pile it averages the flanks of every azimuth
-//! instead of the few that are rendered. The fit:
+//! angle as the views of that cone (tests/measure.rs: within 0.01 deg). On a real pile it is
+//! NOT the paper's angle: a pile is no cone (its surface height at one radius varies by
+//! 10-20 mm with azimuth), a side view's silhouette is the envelope of its highest ridges,
+//! and the mean surface lies below it: on the full-size piles of benches/noise the cone read
+//! 31.2 deg where the views read 38.8, with a surface residual of about 3 mm. A diagnostic
+//! of a pile's shape, not an estimator of its repose angle. The fit:
 //!
 //! 1. the top surface h(x, y) on a square grid of `CELL_M` cells: the highest point of any
 //!    sphere over the cell's centre (z + sqrt(r^2 - d^2));

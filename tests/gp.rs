@@ -41,6 +41,16 @@ fn hyper(v: &serde_json::Value) -> GpHyper {
     }
 }
 
+/// The reference's hyperparameter bounds.
+fn bounds(b: &serde_json::Value) -> GpBounds {
+    let pair = |v: &serde_json::Value| (v[0].as_f64().unwrap(), v[1].as_f64().unwrap());
+    GpBounds {
+        signal_variance: pair(&b["signal_variance"]),
+        length_scales: pair(&b["length_scales"]),
+        noise_variance: pair(&b["noise_variance"]),
+    }
+}
+
 #[test]
 fn with_the_same_hyperparameters_the_emulator_is_scikit_learns() {
     let r = reference();
@@ -75,13 +85,7 @@ fn with_the_same_hyperparameters_the_emulator_is_scikit_learns() {
 fn fitted_hyperparameters_are_at_least_as_likely_as_scikit_learns() {
     let r = reference();
     let (x, y) = (vecs(&r["x"]), nums(&r["y"]));
-    let b = &r["bounds"];
-    let pair = |v: &serde_json::Value| (v[0].as_f64().unwrap(), v[1].as_f64().unwrap());
-    let bounds = GpBounds {
-        signal_variance: pair(&b["signal_variance"]),
-        length_scales: pair(&b["length_scales"]),
-        noise_variance: pair(&b["noise_variance"]),
-    };
+    let bounds = bounds(&r["bounds"]);
     let gp = Gp::fit(&x, &y, bounds, 8).unwrap();
     let sk = r["fitted_log_marginal_likelihood"].as_f64().unwrap();
     eprintln!(
@@ -111,13 +115,7 @@ fn the_noise_estimated_from_replicates_is_scikit_learns_fixed_noise_fit() {
     let want = r["pure_error_variance"].as_f64().unwrap();
     assert_eq!(dof as u64, r["pure_error_dof"].as_u64().unwrap());
     assert!((ss / dof as f64 - want).abs() <= 1e-12 * want);
-    let b = &r["bounds"];
-    let pair = |v: &serde_json::Value| (v[0].as_f64().unwrap(), v[1].as_f64().unwrap());
-    let bounds = GpBounds {
-        signal_variance: pair(&b["signal_variance"]),
-        length_scales: pair(&b["length_scales"]),
-        noise_variance: pair(&b["noise_variance"]),
-    };
+    let bounds = bounds(&r["bounds"]);
     let gp = Gp::fit_with_replicate_noise(&x, &y, bounds, 8).unwrap();
     assert_eq!(gp.hyper().noise_variance, ss / dof as f64);
     let sk = r["fitted_given_noise_log_marginal_likelihood"]

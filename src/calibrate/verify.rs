@@ -160,13 +160,8 @@ impl Chain<'_> {
 /// Student's t quantile 0.975 with n - 1 degrees of freedom x sd / sqrt(n); NaN below two
 /// values.
 pub(crate) fn t_half_width(sd: f64, n: usize) -> f64 {
-    if n < 2 {
-        return f64::NAN;
+    match crate::doe::fit::t_crit(n.saturating_sub(1)) {
+        Some(t) => t * sd / (n as f64).sqrt(),
+        None => f64::NAN,
     }
-    use statrs::distribution::{ContinuousCDF, StudentsT};
-    StudentsT::new(0.0, 1.0, (n - 1) as f64)
-        .map(|t| t.inverse_cdf(0.975))
-        .unwrap_or(f64::NAN)
-        * sd
-        / (n as f64).sqrt()
 }

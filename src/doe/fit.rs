@@ -136,7 +136,9 @@ fn t_p(t: f64, df: usize) -> Option<f64> {
         .map(|d| 2.0 * d.sf(t.abs()))
 }
 
-fn t_crit(df: usize) -> Option<f64> {
+/// Student's t quantile 0.975 with `df` degrees of freedom (None for none): the
+/// half-width factor of a two-sided 95 % interval.
+pub(crate) fn t_crit(df: usize) -> Option<f64> {
     if df == 0 {
         return None;
     }

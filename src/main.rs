@@ -307,6 +307,17 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
+        /// After the screening: the paper's steepest ascent, CCD and optimum, or Gaussian-process
+        /// emulators with batches of runs and the posterior by MCMC (bayes).
+        #[arg(long, value_enum, default_value_t = gpudem::calibrate::Method::Paper)]
+        method: gpudem::calibrate::Method,
+        /// Bayes: most design points of the whole chain (screening and verification included).
+        #[arg(long, value_parser = at_least_one)]
+        budget_runs: Option<usize>,
+        /// Bayes: most minutes of runs (their wall times over the threads; resumed runs count
+        /// what they took).
+        #[arg(long)]
+        budget_minutes: Option<f64>,
         #[command(flatten)]
         exec: ExecArgs,
     },
@@ -513,6 +524,9 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             profile,
             out,
             threads,
+            method,
+            budget_runs,
+            budget_minutes,
             exec,
             ..
         } => commands::calibrate(
@@ -521,6 +535,11 @@ fn dispatch(cli: Cli) -> commands::CmdResult {
             profile,
             out.as_deref(),
             threads,
+            &gpudem::calibrate::Plan {
+                method,
+                budget_runs,
+                budget_minutes,
+            },
             &exec.options(),
         ),
         Command::Worker {

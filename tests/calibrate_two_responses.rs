@@ -10,40 +10,6 @@ mod common;
 
 use std::process::Command;
 
-fn two_response_config(dir: &std::path::Path) -> std::path::PathBuf {
-    let base = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/data/tiny_calibration.toml"
-    ))
-    .unwrap();
-    let mut text = base.replacen(
-        "[calibration]\n",
-        "[calibration]\nresponses = [\"repose_angle\", \"bulk_density\"]\n",
-        1,
-    );
-    assert_ne!(text, base, "the fixture has a [calibration] table");
-    text.push_str(
-        r#"
-[calibration.bulk_density_rig]
-test = "bulk_density"
-cylinder_inner_diameter = 0.011
-cylinder_height = 0.011
-cylinder_wall_thickness = 0.002
-lift_speed = 0.05
-plate_size = 0.08
-
-[calibration.bulk_density_rig.factory]
-count = 45
-rate = 5000.0
-region_radius = 0.0045
-drop_height = 0.01
-"#,
-    );
-    let p = dir.join("two.toml");
-    std::fs::write(&p, text).unwrap();
-    p
-}
-
 fn records(p: &std::path::Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(p)
         .unwrap()
@@ -57,7 +23,7 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
     let root = std::env::temp_dir().join(format!("gpudem-cal2-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     std::fs::create_dir_all(&root).unwrap();
-    let cfg = two_response_config(&root);
+    let cfg = common::two_response_config(&root);
     let out = root.join("out");
     let o = Command::new(env!("CARGO_BIN_EXE_gpudem"))
         .args(["calibrate"])

@@ -38,6 +38,7 @@
 //!
 //! The runs go through [`runner`]: recorded as they finish, resumed, failed runs rerun once.
 
+pub mod bayes;
 mod ccd;
 mod optimum;
 pub mod runner;
@@ -46,6 +47,7 @@ pub mod slurm;
 mod steepest;
 mod verify;
 
+pub use bayes::{Method, Plan, Posterior};
 pub use runner::{
     CalibrateOptions, Executor, GpuEngine, MAX_BATCH_SPHERES, PlannedRun, RunRecord, run_planned,
 };
@@ -171,6 +173,11 @@ pub struct CalibrationReport {
     pub wall_time_s: f64,
     /// The calibrated model as scene files `gpudem run` takes.
     pub model: CalibratedModel,
+    /// The method (`paper`, `bayes`).
+    pub method: Method,
+    /// The calibrated parameters' posterior (`bayes`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub posterior: Option<Posterior>,
 }
 
 /// The calibrated model as scene files: the config at full size (its own rig, whatever
@@ -303,6 +310,8 @@ struct Screening {
     effects: Vec<Vec<crate::doe::analysis::Effect>>,
     /// The responses at the design centre.
     centre: Vec<f64>,
+    /// Its design points.
+    points: Vec<Point>,
 }
 
 /// The chain's state: the config, the responses, the store and the report being written.
@@ -488,6 +497,16 @@ pub fn calibrate_model(
     full_size: &Config,
     opt: &CalibrateOptions,
 ) -> anyhow::Result<CalibrationReport> {
+    calibrate_planned(cfg, full_size, opt, &Plan::default())
+}
+
+/// [`calibrate_model`] by `plan`'s method within its budget.
+pub fn calibrate_planned(
+    cfg: &Config,
+    full_size: &Config,
+    opt: &CalibrateOptions,
+    plan: &Plan,
+) -> anyhow::Result<CalibrationReport> {
     let start = std::time::Instant::now();
     let s = cfg.scene();
     let responses = s.calibration.responses.clone();
@@ -536,14 +555,61 @@ pub fn calibrate_model(
     ));
 
     let sc = chain.screening()?;
-    let ranges = chain.steepest(&sc)?;
-    let (analyses, ranges) = chain.ccd(&sc.chosen, &ranges)?;
-    let Optimum {
-        actual: optimum,
-        coded,
-        predicted,
-    } = chain.optimise(&analyses, &sc.chosen, &ranges)?;
-    let verification = chain.verify(&optimum, &coded, &analyses, &predicted)?;
+    let (optimum, verification, posterior) = match plan.method {
+        Method::Paper => {
+            let ranges = chain.steepest(&sc)?;
+            let (analyses, ranges) = chain.ccd(&sc.chosen, &ranges)?;
+            let Optimum {
+                actual: optimum,
+                coded,
+                predicted,
+            } = chain.optimise(&analyses, &sc.chosen, &ranges)?;
+            let interval = |k: usize, n: usize| analyses[k].prediction_interval(&coded, n);
+            let verification = chain.verify(
+                &optimum,
+                &verify::VerifyPlan {
+                    stage: "verification",
+                    heading: "5. Verification",
+                    seed0: 300,
+                    runs: 4,
+                    max_runs: 4,
+                    step: 1,
+                    predicted,
+                    model: "surface",
+                    interval: &interval,
+                },
+            )?;
+            (optimum, verification, None)
+        }
+        Method::Bayes => {
+            let screened = sc.points.clone();
+            let b = chain.bayes(&sc, &screened, plan)?;
+            let interval =
+                |k: usize, n: usize| Some(bayes::emulator_interval(&b.targets[k], &b.map_coded, n));
+            // The verification's runs: at least VERIFY_RUNS, within what the budget leaves.
+            let used = screened.len() + b.posterior.history.last().map_or(0, |h| h.points);
+            let max_runs = plan.budget_runs.map_or(bayes::MAX_VERIFY_RUNS, |r| {
+                r.saturating_sub(used)
+                    .clamp(bayes::VERIFY_RUNS, bayes::MAX_VERIFY_RUNS)
+            });
+            let verification = chain.verify(
+                &b.optimum,
+                &verify::VerifyPlan {
+                    stage: "bayes_verification",
+                    heading: "4. Verification at the posterior's mode (fresh seeds)",
+                    seed0: 50_000,
+                    runs: bayes::verification_runs_needed(&chain.responses, &b.targets)
+                        .min(max_runs),
+                    max_runs,
+                    step: opt.threads.max(1),
+                    predicted: b.predicted.clone(),
+                    model: "emulator",
+                    interval: &interval,
+                },
+            )?;
+            (b.optimum, verification, Some(b.posterior))
+        }
+    };
 
     let mut final_parameters = BTreeMap::new();
     for f in &s.calibration.factors {
@@ -591,6 +657,8 @@ pub fn calibrate_model(
         evidence: chain.evidence,
         wall_time_s: start.elapsed().as_secs_f64(),
         model: CalibratedModel::of(full_size, &final_parameters)?,
+        method: plan.method,
+        posterior,
     };
     let mut md = chain.md;
     md.push_str(&format!(

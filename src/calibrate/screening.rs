@@ -94,6 +94,7 @@ impl Chain<'_> {
             chosen,
             effects,
             centre,
+            points,
         })
     }
 

@@ -3,23 +3,58 @@
 
 use super::*;
 
+/// How a method verifies its optimum: the stage, the runs, and its model's prediction.
+pub(super) struct VerifyPlan<'p> {
+    /// Stage name in the store (`verification` for the paper's chain).
+    pub(super) stage: &'p str,
+    /// The report's section heading.
+    pub(super) heading: &'p str,
+    /// Factory seeds: the config's seed + `seed0` + the run's index.
+    pub(super) seed0: u64,
+    /// Runs first made.
+    pub(super) runs: usize,
+    /// Most runs: more are added, `step` at a time, while some response's 95 % half-width
+    /// is above its goal margin (1 deg, 10 kg/m^3). `runs` here: a fixed count.
+    pub(super) max_runs: usize,
+    /// Runs added at a time.
+    pub(super) step: usize,
+    /// The model's prediction of each response at the optimum.
+    pub(super) predicted: Vec<f64>,
+    /// What predicts it, in words (`surface`, `emulator`).
+    pub(super) model: &'p str,
+    /// The model's 95 % prediction interval of the mean of `n` runs of response `k`:
+    /// `interval(k, n)`.
+    pub(super) interval: &'p dyn Fn(usize, usize) -> Option<(f64, f64)>,
+}
+
 impl Chain<'_> {
     pub(super) fn verify(
         &mut self,
         optimum: &BTreeMap<String, f64>,
-        coded: &[f64],
-        analyses: &[Analysis],
-        predicted: &[f64],
+        plan: &VerifyPlan,
     ) -> anyhow::Result<Verification> {
-        let jobs: Vec<Job> = (0..4)
-            .map(|i| Job {
-                cfg: None,
-                index: i,
-                factors: optimum.clone(),
-                seed: self.cfg.scene().simulation.seed + 300 + i as u64,
-            })
-            .collect();
-        let points = self.run_points("verification", &jobs)?;
+        let mut n = plan.runs;
+        let points = loop {
+            let jobs: Vec<Job> = (0..n)
+                .map(|i| Job {
+                    cfg: None,
+                    index: i,
+                    factors: optimum.clone(),
+                    seed: self.cfg.scene().simulation.seed + plan.seed0 + i as u64,
+                })
+                .collect();
+            let points = self.run_points(plan.stage, &jobs)?;
+            let wide = self.responses.iter().enumerate().any(|(k, r)| {
+                let v: Vec<f64> = points.iter().map(|p| p.values[k]).collect();
+                let half = t_half_width(mean_std(&v).1, v.len());
+                half.is_nan() || half > goal_margin(*r)
+            });
+            if !wide || n >= plan.max_runs {
+                break points;
+            }
+            n = (n + plan.step.max(1)).min(plan.max_runs);
+        };
+        let predicted = &plan.predicted;
         let angles: Vec<f64> = points
             .iter()
             .map(|p| {
@@ -72,18 +107,19 @@ impl Chain<'_> {
             angles_deg: angles.clone(),
             responses,
         };
-        for i in 0..4 {
+        for i in 0..points.len().min(4) {
             let src = self
                 .opt
                 .out
                 .join("runs")
-                .join(format!("verification_{i:02}"))
+                .join(format!("{}_{i:02}", plan.stage))
                 .join("pile_0.png");
             let _ = std::fs::copy(&src, self.charts.join(format!("verification_pile_{i}.png")));
         }
-        self.md.push_str(
-            "## 5. Verification\n\n| response | runs | mean +/- sd | 95 % CI of the mean | predicted | measured | in the CI | relative error % |\n|---|---|---|---|---|---|---|---|\n",
-        );
+        self.md.push_str(&format!(
+            "## {}\n\n| response | runs | mean +/- sd | 95 % CI of the mean | predicted | measured | in the CI | relative error % |\n|---|---|---|---|---|---|---|---|\n",
+            plan.heading
+        ));
         for c in &verification.responses {
             self.md.push_str(&format!(
                 "| {} ({}) | {} | {:.2} +/- {:.2} | [{:.2}, {:.2}] | {:.2} | {} | {} | {:.2} |\n",
@@ -107,10 +143,13 @@ impl Chain<'_> {
         self.md.push('\n');
         for (k, c) in verification.responses.clone().iter().enumerate() {
             let n = c.values.len();
-            let pi = analyses[k].prediction_interval(coded, n);
+            let pi = (plan.interval)(k, n);
             self.judge(
                 "verification",
-                &format!("the {} surface predicts the verification runs", c.response),
+                &format!(
+                    "the {} {} predicts the verification runs",
+                    c.response, plan.model
+                ),
                 pi.is_some_and(|(lo, hi)| (lo..=hi).contains(&c.mean)),
                 match pi {
                     Some((lo, hi)) => format!(
@@ -151,7 +190,7 @@ impl Chain<'_> {
             ));
         }
         self.stages
-            .push(serde_json::json!({"stage": "verification", "runs": points}));
+            .push(serde_json::json!({"stage": plan.stage, "runs": points}));
         Ok(verification)
     }
 }

@@ -24,8 +24,21 @@ pub fn calibrate(
     profile: Profile,
     out: Option<&Path>,
     threads: Option<usize>,
+    plan: &crate::calibrate::Plan,
     exec: &ExecutorOptions,
 ) -> CmdResult {
+    if let Some(m) = plan.budget_minutes.filter(|m| !(m.is_finite() && *m > 0.0)) {
+        return Err(CmdError::BadInput(format!(
+            "--budget-minutes {m}: must be a number of minutes > 0"
+        )));
+    }
+    if plan.method == crate::calibrate::Method::Paper
+        && (plan.budget_runs.is_some() || plan.budget_minutes.is_some())
+    {
+        return Err(CmdError::BadInput(
+            "--budget-runs and --budget-minutes bound --method bayes; the paper's chain runs its fixed stages".into(),
+        ));
+    }
     let cfg = Config::load_or_default(config)?;
     refuse_non_repose(&cfg, "calibrate")?;
     if cfg.scene().calibration.factors.len() < 2 {
@@ -52,11 +65,27 @@ pub fn calibrate(
     // The engine is part of the identity: GPU and CPU runs are the same physics but not
     // the same bits, and one calibration must not mix them. The executor is not: a run is
     // the same wherever it runs.
-    let hash = format!("{} {:?} {engine}", run_cfg.hash_hex(), profile);
+    // A bayes calibration is another identity (the paper's keeps its old one).
+    let hash = format!(
+        "{} {:?} {engine}{}",
+        run_cfg.hash_hex(),
+        profile,
+        match plan.method {
+            crate::calibrate::Method::Paper => "",
+            crate::calibrate::Method::Bayes => " bayes",
+        }
+    );
     claim_out_folder(&out, &hash_file, &hash)?;
     let threads = threads.unwrap_or_else(crate::parallel::available_threads);
-    announce_calibration_plan(&run_cfg, profile, gpu.as_ref(), slurm.as_ref(), threads)?;
-    let rep = crate::calibrate::calibrate_model(
+    announce_calibration_plan(
+        &run_cfg,
+        profile,
+        plan,
+        gpu.as_ref(),
+        slurm.as_ref(),
+        threads,
+    )?;
+    let rep = crate::calibrate::calibrate_planned(
         &run_cfg,
         &cfg,
         &crate::calibrate::CalibrateOptions {
@@ -68,6 +97,7 @@ pub fn calibrate(
                 crate::calibrate::Executor::from,
             ),
         },
+        plan,
     )?;
     if profile == Profile::Quick {
         println!(
@@ -132,6 +162,7 @@ fn claim_out_folder(out: &Path, hash_file: &Path, hash: &str) -> Result<(), CmdE
 fn announce_calibration_plan(
     run_cfg: &Config,
     profile: Profile,
+    plan: &crate::calibrate::Plan,
     gpu: Option<&crate::calibrate::GpuEngine<'_>>,
     slurm: Option<&crate::calibrate::slurm::SlurmExecutor>,
     threads: usize,
@@ -175,29 +206,83 @@ fn announce_calibration_plan(
         ),
         (None, None) => (threads, format!("the CPU reference with {threads} threads")),
     };
-    eprintln!(
-        "gpudem: the chain runs on {engine}\n\
-         responses: {}\n\
-         plan ({profile:?} profile): screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept) per replicate, up to {} replicates while a surface is not supported, verification 4 = {}-{} design points of {} seeds ({} spheres){} = {fewest}-{most} runs;\n\
-         estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all {} ({:.2e} s per sphere-step)",
-        cal.responses
-            .iter()
-            .map(|r| r.name())
-            .collect::<Vec<_>>()
-            .join(", "),
-        crate::calibrate::ccd_runs(2),
-        crate::calibrate::ccd_runs(cal.factors.len().min(3)),
-        cal.max_ccd_replicates,
-        fewest / per_point,
-        most / per_point,
+    let seeds = format!(
+        "of {} seeds ({} spheres){}",
         s.rig.factory.count,
         spheres,
         match bulk {
             Some((_, n)) => format!(", each with a bulk-density run of {n} seeds"),
             None => String::new(),
-        },
+        }
+    );
+    let (stages, fewest, most) = match plan.method {
+        crate::calibrate::Method::Paper => (
+            format!(
+                "screening 13 design points, steepest ascent 5, central composite {}-{} (two or three factors kept) per replicate, up to {} replicates while a surface is not supported, verification 4 = {}-{} design points {seeds}",
+                crate::calibrate::ccd_runs(2),
+                crate::calibrate::ccd_runs(cal.factors.len().min(3)),
+                cal.max_ccd_replicates,
+                fewest / per_point,
+                most / per_point,
+            ),
+            fewest / per_point,
+            most / per_point,
+        ),
+        crate::calibrate::Method::Bayes => {
+            use crate::calibrate::bayes::*;
+            let k = cal.factors.len().min(3);
+            let first = |k: usize| 13 + CENTRE_REPLICATES + 3 * k;
+            let lo = first(2) + VERIFY_RUNS;
+            let hi = plan
+                .budget_runs
+                .unwrap_or(first(k) + MAX_BATCHES * threads.max(1) + MAX_VERIFY_RUNS);
+            (
+                format!(
+                    "screening 13 design points, a first design of {}-{} (the centre {CENTRE_REPLICATES} times and 3 points per factor kept), batches of {} until the posterior's credible intervals stop shrinking{}, verification {VERIFY_RUNS}-{MAX_VERIFY_RUNS} = {lo}-{hi} design points {seeds}",
+                    CENTRE_REPLICATES + 6,
+                    CENTRE_REPLICATES + 3 * k,
+                    threads.max(1),
+                    match (plan.budget_runs, plan.budget_minutes) {
+                        (None, None) => format!(" (at most {MAX_BATCHES} batches)"),
+                        (r, m) => format!(
+                            " or the budget ({})",
+                            [
+                                r.map(|r| format!("{r} design points")),
+                                m.map(|m| format!("{m} min of runs"))
+                            ]
+                            .into_iter()
+                            .flatten()
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                        ),
+                    }
+                ),
+                lo,
+                hi,
+            )
+        }
+    };
+    let minutes = point_s * most as f64 / threads as f64 / 60.0;
+    eprintln!(
+        "gpudem: the chain runs on {engine}\n\
+         responses: {}\n\
+         plan ({profile:?} profile, method {:?}): {stages} = {}-{} runs;\n\
+         estimate (CPU reference probe): ~{:.0} s per design point, ~{:.0} min in all at most{} {} ({:.2e} s per sphere-step)",
+        cal.responses
+            .iter()
+            .map(|r| r.name())
+            .collect::<Vec<_>>()
+            .join(", "),
+        plan.method,
+        fewest * per_point,
+        most * per_point,
         point_s,
-        point_s * (most / per_point) as f64 / threads as f64 / 60.0,
+        plan.budget_minutes.map_or(minutes, |m| minutes.min(m)),
+        if plan.budget_minutes.is_some_and(|m| m < minutes) {
+            " (the budget)"
+        } else {
+            ""
+        },
         if slurm.is_some() {
             "one run after another (the Slurm tasks share it out)".to_string()
         } else {

@@ -10,8 +10,10 @@ use plotters::prelude::*;
 use std::path::Path;
 
 mod contour;
+mod posterior;
 use contour::band_color;
 pub use contour::{ContourSpec, contour, contour_of, contour_target};
+pub use posterior::{posterior_corner, posterior_ridge};
 
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 

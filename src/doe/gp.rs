@@ -263,6 +263,14 @@ impl Gp {
 
 const PRIMES: [u64; 8] = [2, 3, 5, 7, 11, 13, 17, 19];
 
+/// Point `i` of the Halton sequence in `d` dimensions (bases 2, 3, 5, ...), in [0, 1)^d:
+/// a deterministic, evenly spread design (point 0 is the origin). At most 8 dimensions.
+pub fn halton(i: u64, d: usize) -> Vec<f64> {
+    (0..d)
+        .map(|k| radical_inverse(i, PRIMES[k % PRIMES.len()]))
+        .collect()
+}
+
 /// The van der Corput radical inverse of `i` in `base`, in [0, 1).
 fn radical_inverse(mut i: u64, base: u64) -> f64 {
     let (mut f, mut r) = (1.0, 0.0);

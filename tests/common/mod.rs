@@ -52,3 +52,40 @@ pub fn assert_calibration_exit(code: Option<i32>, stderr: &str, out: &std::path:
         );
     }
 }
+
+/// The 30-seed fixture (tests/data/tiny_calibration.toml) against two responses, the
+/// repose angle and the bulk density of a 45-seed, 11 mm bulk-density rig, written to
+/// `dir/two.toml`: a config for the chain's wiring, not for calibrated values.
+pub fn two_response_config(dir: &std::path::Path) -> std::path::PathBuf {
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/data/tiny_calibration.toml"
+    ))
+    .unwrap();
+    let mut text = base.replacen(
+        "[calibration]\n",
+        "[calibration]\nresponses = [\"repose_angle\", \"bulk_density\"]\n",
+        1,
+    );
+    assert_ne!(text, base, "the fixture has a [calibration] table");
+    text.push_str(
+        r#"
+[calibration.bulk_density_rig]
+test = "bulk_density"
+cylinder_inner_diameter = 0.011
+cylinder_height = 0.011
+cylinder_wall_thickness = 0.002
+lift_speed = 0.05
+plate_size = 0.08
+
+[calibration.bulk_density_rig.factory]
+count = 45
+rate = 5000.0
+region_radius = 0.0045
+drop_height = 0.01
+"#,
+    );
+    let p = dir.join("two.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}

@@ -289,14 +289,16 @@ enum Command {
         #[command(subcommand)]
         command: DoeCommand,
     },
-    /// The whole calibration chain (screening, steepest ascent, CCD, optimum, verification).
+    /// The whole calibration: the paper's screening, then a Bayesian calibration on Gaussian-
+    /// process emulators (or the paper's steepest ascent, CCD and optimum), verified.
     Calibrate {
         /// Material config (default: the embedded ginseng config).
         config: Option<PathBuf>,
         #[command(flatten)]
         sim: SimArgs,
-        /// Scene size: quick (100 seeds) or paper (the config's scene).
-        #[arg(long, value_enum, default_value_t = commands::Profile::Quick)]
+        /// Scene size: paper (the config's scene, the default) or quick (100 seeds, a smoke
+        /// test: its report says it is a demonstration, not a calibration).
+        #[arg(long, value_enum, default_value_t = commands::Profile::Paper)]
         profile: commands::Profile,
         /// Output directory (re-running into it resumes).
         #[arg(long)]
@@ -307,9 +309,10 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long, value_parser = at_least_one)]
         threads: Option<usize>,
-        /// After the screening: the paper's steepest ascent, CCD and optimum, or Gaussian-process
-        /// emulators with batches of runs and the posterior by MCMC (bayes).
-        #[arg(long, value_enum, default_value_t = gpudem::calibrate::Method::Paper)]
+        /// After the screening: Gaussian-process emulators with batches of runs and the
+        /// posterior by MCMC (bayes, the default), or the paper's steepest ascent, CCD and
+        /// optimum (paper).
+        #[arg(long, value_enum, default_value_t = gpudem::calibrate::Method::Bayes)]
         method: gpudem::calibrate::Method,
         /// Bayes: most design points of the whole chain (screening and verification included).
         #[arg(long, value_parser = at_least_one)]

@@ -14,6 +14,8 @@ fn calibrate(out: &std::path::Path) -> Command {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/data/tiny_calibration.toml"
         ),
+        "--method",
+        "paper",
         "--profile",
         "paper",
         "--backend",

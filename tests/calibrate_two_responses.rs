@@ -29,6 +29,8 @@ fn a_two_response_calibration_fits_both_and_verifies_both() {
         .args(["calibrate"])
         .arg(&cfg)
         .args([
+            "--method",
+            "paper",
             "--profile",
             "paper",
             "--backend",

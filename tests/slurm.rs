@@ -96,6 +96,8 @@ fn calibrate(out: &Path, slurm: Option<&Cluster>) -> Command {
             env!("CARGO_MANIFEST_DIR"),
             "/tests/data/tiny_calibration.toml"
         ),
+        "--method",
+        "paper",
         "--profile",
         "paper",
         "--backend",

@@ -15,7 +15,8 @@
 //! 5. The next batch (one design point per worker) where the likelihood's variance under the
 //!    emulators is largest ([`crate::doe::batch::next_batch`]: MAXV, kriging believer).
 //!    Back to 3, until every parameter's 95 % credible interval changed (shrank or grew) by
-//!    less than [`SHRINK_STOP`] over each of the last two batches, or the budget
+//!    less than [`SHRINK_STOP`] while the design points grew by half ([`GROWTH`]): a
+//!    scale-free rule, since one batch among many moves little by itself), or the budget
 //!    (`--budget-runs`, `--budget-minutes`, each keeping room for the verification runs the
 //!    run noise needs), or [`MAX_BATCHES`].
 //! 6. The point verified: the posterior's mode (MAP: Nelder-Mead on the log density from the
@@ -39,9 +40,11 @@ use crate::doe::mcmc::{self, EnsembleOptions, Marginal, Samples};
 
 /// Centre replicates of the first design (their pure error is each emulator's noise).
 pub const CENTRE_REPLICATES: usize = 6;
-/// Stop when no credible interval changed by this fraction or more over each of the last
-/// two batches.
+/// Stop when no credible interval changed by this fraction or more while the design points
+/// grew by [`GROWTH`]: more runs would not change what the data say.
 pub const SHRINK_STOP: f64 = 0.10;
+/// The growth of the design points over which [`SHRINK_STOP`] is judged (1.5: by half).
+pub const GROWTH: f64 = 1.5;
 /// Most batches after the first design.
 pub const MAX_BATCHES: usize = 25;
 /// Fewest verification runs (more while a half-width is above its goal margin).
@@ -336,7 +339,7 @@ impl Chain<'_> {
         let ranges: Ranges = sel.iter().map(|f| (f.low, f.high)).collect();
         let batch = self.opt.threads.max(1);
         self.md.push_str(&format!(
-            "## 2. Emulators and batches of runs (method bayes)\n\nThe box: {} over their screening ranges; the other factors at the config's values. A first design of the centre {CENTRE_REPLICATES} times (different seeds: the run noise) and {} Halton points, then batches of {batch} (one per worker) where the likelihood's variance under the emulators is largest. Stopping rule: every 95 % credible interval changes by less than {:.0} % over each of the last two batches, or the budget ({}), or {MAX_BATCHES} batches.\n\n",
+            "## 2. Emulators and batches of runs (method bayes)\n\nThe box: {} over their screening ranges; the other factors at the config's values. A first design of the centre {CENTRE_REPLICATES} times (different seeds: the run noise) and {} Halton points, then batches of {batch} (one per worker) where the likelihood's variance under the emulators is largest. Stopping rule: every 95 % credible interval changes by less than {:.0} % while the design points grow by half, or the budget ({}), or {MAX_BATCHES} batches.\n\n",
             sel.iter()
                 .map(|f| format!("{} ({}, [{}, {}])", f.symbol, f.parameter, f.low, f.high))
                 .collect::<Vec<_>>()
@@ -375,37 +378,36 @@ impl Chain<'_> {
                 points: points.len(),
                 widths_coded: widths,
             });
-            // Each batch's largest relative change of a width (shrinking or growing).
-            let shrinks: Vec<f64> = history
-                .windows(2)
-                .map(|w| {
-                    w[0].widths_coded
-                        .iter()
-                        .zip(&w[1].widths_coded)
-                        .map(|(a, b)| ((a - b) / a).abs())
-                        .fold(0.0, f64::max)
-                })
-                .collect();
+            // The largest relative change of a width (shrinking or growing) since the
+            // emulators had 1 / GROWTH of the points they have now.
+            let now = history.last().expect("a record");
+            let change = history
+                .iter()
+                .rev()
+                .find(|h| h.points as f64 * GROWTH <= now.points as f64)
+                .map(|h| {
+                    (
+                        h.points,
+                        h.widths_coded
+                            .iter()
+                            .zip(&now.widths_coded)
+                            .map(|(a, b)| ((a - b) / a).abs())
+                            .fold(0.0, f64::max),
+                    )
+                });
             let reserve = verification_runs_needed(&self.responses, &targets);
             let used = screened.len() + points.len();
             let all: Vec<&Point> = screened.iter().chain(&points).collect();
             let minutes = self.minutes_of(&all);
             let per_point = minutes / used as f64;
-            if shrinks.len() >= 2
-                && shrinks[shrinks.len() - 2..]
-                    .iter()
-                    .all(|s| *s < SHRINK_STOP)
-            {
+            if let Some((then, c)) = change.filter(|c| c.1 < SHRINK_STOP) {
                 break (
                     targets,
                     samples,
                     format!(
-                        "converged: the credible intervals changed by at most {} over the last two batches (< {:.0} % each)",
-                        shrinks[shrinks.len() - 2..]
-                            .iter()
-                            .map(|s| format!("{:.1} %", 100.0 * s))
-                            .collect::<Vec<_>>()
-                            .join(" and "),
+                        "converged: the credible intervals changed by at most {:.1} % from {then} to {} design points (< {:.0} % while the points grew by half or more)",
+                        100.0 * c,
+                        points.len(),
                         100.0 * SHRINK_STOP
                     ),
                 );
@@ -543,7 +545,7 @@ impl Chain<'_> {
             );
             map.insert(f.parameter.clone(), to_actual(k, map_coded[k]));
         }
-        let identifiability = identify(
+        let mut identifiability = identify(
             &samples.points,
             &sel.iter().map(|f| f.symbol.clone()).collect::<Vec<_>>(),
             &sel.iter().map(|f| f.parameter.clone()).collect::<Vec<_>>(),
@@ -585,21 +587,28 @@ impl Chain<'_> {
                     100.0 * inside
                 ),
             );
-            let (mu, s2) = t.gp.predict(map_coded);
-            let tol = 2.0 * (s2 + t.measured_variance).sqrt();
+            let (ok, mu, tol) = reaches(t, map_coded);
             self.judge(
                 "bayes",
                 &format!(
                     "the emulator reaches the measured {} inside the box",
                     r.column()
                 ),
-                (mu - t.measured).abs() <= tol,
+                ok,
                 format!(
                     "at the mode {mu:.2} against the measured {} (tolerance {tol:.2} {}: 2 x the emulator's and the measurement's SD)",
                     t.measured,
                     r.unit()
                 ),
             );
+        }
+        if identifiability.fixed == 0 {
+            let reached = targets.iter().all(|t| reaches(t, map_coded).0);
+            identifiability.statement.push_str(if reached {
+                " Every response is reached inside the box within the measurements' and the emulators' uncertainty: the whole box is compatible with the measurements at this noise, and the verified mode is one point of it, not the answer."
+            } else {
+                " Some target is not reached inside the box (see the evidence): every setting misses it alike, so the posterior is flat for want of a fit, not for a wealth of them."
+            });
         }
         self.judge(
             "bayes",
@@ -796,14 +805,20 @@ pub fn identify(
         2 => "a surface".to_string(),
         k => format!("a {k}-dimensional set"),
     };
-    let statement = format!(
-        "{responses} response(s) and {d} factors: the data fix {fixed} of the posterior's {d} directions (posterior SD below half the prior's), so they fix {shape}{}.",
-        if free == 0 {
-            String::new()
-        } else {
-            " in the box, not a point: the parameters along it trade off and give the same responses within their noise".into()
-        }
-    );
+    let statement = if fixed == 0 {
+        format!(
+            "{responses} response(s) and {d} factors: the data fix none of the posterior's {d} directions (each posterior SD at least half the prior's): the posterior is close to the prior over the screening box."
+        )
+    } else {
+        format!(
+            "{responses} response(s) and {d} factors: the data fix {fixed} of the posterior's {d} directions (posterior SD below half the prior's), so they fix {shape}{}.",
+            if free == 0 {
+                String::new()
+            } else {
+                " in the box, not a point: the parameters along it trade off and give the same responses within their noise".into()
+            }
+        )
+    };
     let next_measurement = directions.iter().rev().find(|x| !x.fixed).map(|x| {
         let k = (0..d)
             .max_by(|a, b| x.vector[*a].abs().total_cmp(&x.vector[*b].abs()))
@@ -822,6 +837,14 @@ pub fn identify(
         statement,
         next_measurement,
     })
+}
+
+/// Whether the emulator reaches its measured value at `u`: |mu - m| <= 2 sqrt(s2 + v)
+/// (the emulator's and the measurement's SD). Returns (reached, mu, the tolerance).
+fn reaches(t: &Target, u: &[f64]) -> (bool, f64, f64) {
+    let (mu, s2) = t.gp.predict(u);
+    let tol = 2.0 * (s2 + t.measured_variance).sqrt();
+    ((mu - t.measured).abs() <= tol, mu, tol)
 }
 
 /// Leave-one-out check of an emulator with its hyperparameters kept: the fraction of runs

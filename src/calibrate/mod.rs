@@ -36,6 +36,11 @@
 //! the surface's 95 % prediction interval for the mean of 4 runs, and whether the measured
 //! value lies in the runs' 95 % t interval.
 //!
+//! `--method bayes` ([`bayes`]) keeps stage 1 and replaces stages 2-5: Gaussian-process
+//! emulators over the kept factors' screening box, batches of runs where the likelihood's
+//! variance is largest, the posterior by MCMC with its identifiability, and the mode
+//! verified with as many fresh runs as the run noise needs.
+//!
 //! The runs go through [`runner`]: recorded as they finish, resumed, failed runs rerun once.
 
 pub mod bayes;

@@ -6,13 +6,14 @@ use super::*;
 /// Calibration profiles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Profile {
-    /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm). `calibrate`'s main
-    /// job, two responses, in about 5 min on 2 cores (CPU reference; measured 4 min 36 s).
+    /// The quick rig (src/scene/quick.rs: 100 seeds, 16.3 x 48.5 mm): a smoke test whose
+    /// report says on its first line that it is a demonstration, not a calibration (the
+    /// paper's chain on it took 4 min 36 s on 2 cores, CPU reference).
     Quick,
     /// The config's scene as written (the embedded config: 822 seeds filling the paper's
-    /// 33 x 98 mm cylinder to its rim; about 1.5-2 min of one core a run). With the
-    /// earlier 1400 spilling seeds, `calibrate` took 130 runs in 78 min on 2 cores (CPU
-    /// reference; measured 1 h 17 min 53 s with the cores partly shared).
+    /// 33 x 98 mm cylinder to its rim; about 50 s of one core a run, 5 s its bulk-density
+    /// test). The default. `--method bayes` took 51 design points in 29 min on 2 cores
+    /// (CPU reference, December 2026).
     Paper,
 }
 
@@ -322,6 +323,22 @@ fn print_calibration(rep: &crate::calibrate::CalibrationReport, cfg: &Config, ou
             c.relative_error_percent,
             c.measured,
             c.predicted
+        );
+    }
+    if let Some(p) = &rep.posterior {
+        for (path, m) in &p.parameters {
+            println!(
+                "posterior: {path} mean {:.4}, sd {:.4}, 95 % credible interval [{:.4}, {:.4}]",
+                m.mean, m.sd, m.q025, m.q975
+            );
+        }
+        println!(
+            "identifiability: {}{}",
+            p.identifiability.statement,
+            p.identifiability
+                .next_measurement
+                .as_ref()
+                .map_or(String::new(), |m| format!(" Next: {m}."))
         );
     }
     let cal = &cfg.scene().calibration;

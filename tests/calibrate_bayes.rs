@@ -32,8 +32,8 @@ fn a_bayes_calibration_samples_a_posterior_within_its_budget_and_resumes() {
     std::fs::create_dir_all(&root).unwrap();
     let cfg = common::two_response_config(&root);
     let out = root.join("out");
-    let budget = 60usize;
-    let args = ["--method", "bayes", "--budget-runs", "60"];
+    let budget = 70usize;
+    let args = ["--method", "bayes", "--budget-runs", "70"];
     let o = calibrate(&cfg, &out, &args);
     let stderr = String::from_utf8_lossy(&o.stderr).to_string();
     common::assert_calibration_exit(o.status.code(), &stderr, &out);
@@ -140,7 +140,7 @@ fn a_bayes_calibration_samples_a_posterior_within_its_budget_and_resumes() {
     }
     // The verification: fresh runs at the mode, as many as the emulators' run noise needs
     // for a 95 % half-width within the goal margin (1 deg, 10 kg/m^3; at least 8, at most
-    // 24), the batches having kept room for them within the budget.
+    // 32), the batches having kept room for them within the budget.
     let t975 = |dof: f64| {
         use statrs::distribution::{ContinuousCDF, StudentsT};
         StudentsT::new(0.0, 1.0, dof).unwrap().inverse_cdf(0.975)
@@ -156,9 +156,9 @@ fn a_bayes_calibration_samples_a_posterior_within_its_budget_and_resumes() {
         let sd = post["run_noise"][r["response"].as_str().unwrap()][0]
             .as_f64()
             .unwrap();
-        let needed = (8..=24)
+        let needed = (8..=32)
             .find(|&k| t975(k as f64 - 1.0) * sd / (k as f64).sqrt() <= margin)
-            .unwrap_or(24);
+            .unwrap_or(32);
         assert!(
             n >= needed,
             "{n} verification runs, the run noise {sd} needs {needed}"

@@ -49,8 +49,10 @@ pub const GROWTH: f64 = 1.5;
 pub const MAX_BATCHES: usize = 25;
 /// Fewest verification runs (more while a half-width is above its goal margin).
 pub const VERIFY_RUNS: usize = 8;
-/// Most verification runs.
-pub const MAX_VERIFY_RUNS: usize = 24;
+/// Most verification runs: at 2.5 deg per run (the full-size main job's verification SD,
+/// 2026-12-24), a 1 deg half-width needs 28 (t(0.975, 27) x 2.49 / sqrt(28) = 0.97; 24
+/// gave 1.05).
+pub const MAX_VERIFY_RUNS: usize = 32;
 /// Candidate points the batches are picked from (a Halton set over the box).
 const CANDIDATES: u64 = 1024;
 
@@ -978,7 +980,7 @@ mod tests {
 
     /// 1.5 deg per run needs 12 runs for a half-width <= 1 deg: t(0.975, 11) = 2.201,
     /// 2.201 x 1.5 / sqrt(12) = 0.953, while 11 give 2.228 x 1.5 / sqrt(11) = 1.008.
-    /// 0.5 deg per run: the floor of 8. 5 deg: the ceiling of 24.
+    /// 0.5 deg per run: the floor of 8. 5 deg: the ceiling of 32.
     #[test]
     fn the_verification_runs_follow_the_run_noise() {
         let target = |sd: f64| Target {

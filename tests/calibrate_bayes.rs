@@ -187,7 +187,11 @@ fn a_bayes_calibration_samples_a_posterior_within_its_budget_and_resumes() {
     );
 
     // Budgets bound the bayes method only, and must be positive.
-    let o3 = calibrate(&cfg, &root.join("paper"), &["--budget-runs", "40"]);
+    let o3 = calibrate(
+        &cfg,
+        &root.join("paper"),
+        &["--method", "paper", "--budget-runs", "40"],
+    );
     assert_eq!(o3.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o3.stderr).contains("--method bayes"));
     let o4 = calibrate(

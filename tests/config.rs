@@ -661,6 +661,24 @@ fn set_changes_any_field_by_its_path_and_refuses_what_does_not_fit() {
     assert!(s.measurement.dumps);
     assert_eq!(s.calibration.factors[6].high, 0.6);
     assert_ne!(c.hash_hex(), cfg.hash_hex());
+    // An element of a list of numbers by its index.
+    let g = set(&["simulation.gravity.2=-9.8", "simulation.gravity.0=0.1"]).unwrap();
+    assert_eq!(g.scene().simulation.gravity, [0.1, 0.0, -9.8]);
+    // Which paths name a number (`doe run` takes those as factors): one the scene holds,
+    // an element of a list of numbers, an optional number left at its default.
+    for (path, yes) in [
+        ("rig.cylinder_height", true),
+        ("rig.factory.count", true),
+        ("simulation.gravity.2", true),
+        ("simulation.pile_hold_time", true),
+        ("simulation.gravity.3", false),
+        ("rig.colour", false),
+        ("effects.rolling_friction.model", false),
+        ("rig.factory", false),
+        ("rigs.count", false),
+    ] {
+        assert_eq!(cfg.has_numeric_field(path), yes, "{path}");
+    }
     // Refusals name the path, the value and the rule.
     let cases = [
         (
@@ -692,6 +710,18 @@ fn set_changes_any_field_by_its_path_and_refuses_what_does_not_fit() {
             "rig.cylinder_height = : --set takes PATH=VALUE (no `=`)",
         ),
         ("rig..x=1", "rig..x = 1: not a dotted field path"),
+        (
+            "simulation.gravity.3=1",
+            "simulation.gravity.3 = 1: `simulation.gravity` is a list of 3: index it by 0-2",
+        ),
+        (
+            "simulation.gravity.z=1",
+            "simulation.gravity.z = 1: `simulation.gravity` is a list of 3: index it by 0-2",
+        ),
+        (
+            "simulation.gravity.0=up",
+            "simulation.gravity.0 = up: the element holds 0.0: give a number",
+        ),
     ];
     for (a, expect) in cases {
         let e = set(&[a]).unwrap_err().to_string();

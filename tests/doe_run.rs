@@ -136,6 +136,17 @@ fn bad_designs_are_refused_with_line_column_and_rule() {
             "`materials.seed.colour` is not a numeric parameter",
         ),
         ("interactions.seed_seed.static_friction\n", "no rows"),
+        // A dotted column that names no number of the scene is refused, not ignored.
+        (
+            "rig.cylinder_hieght\n0.1\n",
+            "`rig.cylinder_hieght` is not a numeric parameter",
+        ),
+        (
+            "meter.cell_depth\n0.004\n",
+            "`meter.cell_depth` is not a numeric parameter",
+        ),
+        // A field of the scene by its dotted path, its value checked by the scene's rules.
+        ("rig.factory.count\n0\n", "line 2: "),
     ];
     for (k, (csv, want)) in cases.iter().enumerate() {
         let design = dir.join(format!("d{k}.csv"));

@@ -43,7 +43,7 @@ fn write(dir: &Path, text: &str) -> PathBuf {
 
 #[test]
 fn meter_sections_are_refused_with_their_field_value_and_rule() {
-    let cases: [(&[(&str, &str)], &str); 10] = [
+    let cases: [(&[(&str, &str)], &str); 14] = [
         (
             &[("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, 1.0, -9.81]")],
             "simulation.gravity = [0.0, 1.0, -9.81]: a seed meter needs gravity along -z",
@@ -86,6 +86,34 @@ fn meter_sections_are_refused_with_their_field_value_and_rule() {
         (
             &[("belt_height = 0.030", "belt_height = 0.06")],
             "meter.belt_height = 0.06: must be below the wheel's bottom",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\nstrike_off_angle_deg = 5.0",
+            )],
+            "meter.strike_off_angle_deg = 5: must be within 10-80 deg of the rim's direction of travel",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\nstrike_off_angle_deg = 25.0",
+            )],
+            "meter.strike_off_angle_deg = 25: must be at least 10 deg above the fill zone's end (20 deg)",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\nstrike_off_rise = -0.001",
+            )],
+            "meter.strike_off_rise = -0.001: must be >= 0",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\ncell_chamfer = 0.005",
+            )],
+            "meter.cell_chamfer = 0.005: must be below the cell's depth (0.0045 m)",
         ),
     ];
     let dir = tmp("refused");
@@ -294,5 +322,70 @@ fn a_wheel_speed_sweep_runs_through_doe_run_with_its_chart() {
         assert!([0.0, 50.0, 100.0].contains(&v), "{row:?}");
     }
     assert!(dir.join("out/responses.png").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A design column that is one of the meter's dimensions (here the strike-off ramp's
+/// angle, a field the shipped meters leave at its default) regenerates the meter's STL
+/// files per row: each row runs on the generator's output for its own value, under
+/// OUT/geometry/, and the rows are different scenes.
+#[test]
+fn a_geometry_column_of_doe_run_regenerates_the_meter_per_row() {
+    let dir = tmp("geometry_rows");
+    let cfg = write(
+        &dir,
+        &quick_text(&[
+            ("cells_counted = 12", "cells_counted = 1"),
+            ("settle_time = 0.3 ", "settle_time = 0.1 "),
+        ]),
+    );
+    let design = dir.join("rows.csv");
+    std::fs::write(&design, "run,meter.strike_off_angle_deg\n1,45\n2,35\n").unwrap();
+    let out = gpudem()
+        .args(["doe", "run"])
+        .arg(&design)
+        .arg("--scene")
+        .arg(&cfg)
+        .args(["--backend", "cpu", "--threads", "2", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let base = Config::load(&cfg).unwrap();
+    let mut want: Vec<Vec<u8>> = ["45", "35"]
+        .iter()
+        .map(|a| {
+            let c = base
+                .with_settings(&[format!("meter.strike_off_angle_deg={a}")])
+                .unwrap();
+            gpudem::scene::meter::geometry_files(&c).unwrap().1
+        })
+        .collect();
+    assert_ne!(want[0], want[1], "the angle changes the housing");
+    let mut got: Vec<Vec<u8>> = std::fs::read_dir(dir.join("out/geometry"))
+        .unwrap()
+        .map(|e| std::fs::read(e.unwrap().path().join("housing.stl")).unwrap())
+        .collect();
+    want.sort();
+    got.sort();
+    assert_eq!(got, want, "one generated housing per row, the generator's");
+    // Each row is its own scene (the config hash covers the generated files).
+    let text = std::fs::read_to_string(dir.join("out/runs.jsonl")).unwrap();
+    assert_eq!(text.lines().count(), 2);
+    let hashes: std::collections::BTreeSet<String> = std::fs::read_dir(dir.join("out/runs"))
+        .unwrap()
+        .map(|e| {
+            let r: serde_json::Value = serde_json::from_str(
+                &std::fs::read_to_string(e.unwrap().path().join("result.json")).unwrap(),
+            )
+            .unwrap();
+            r["config_hash"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert_eq!(hashes.len(), 2, "{hashes:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

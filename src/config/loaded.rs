@@ -240,9 +240,38 @@ impl Config {
         })
     }
 
+    /// Whether a dotted field path of the scene, as `with_settings` takes it
+    /// (`meter.factory.count`, `meter.fill_zone_deg.1`), names a number: one the scene holds,
+    /// or an optional numeric field left at its default (`meter.strike_off_angle_deg`).
+    pub fn has_numeric_field(&self, path: &str) -> bool {
+        let mut json = self.scene_json();
+        let keys: Vec<&str> = path.split('.').collect();
+        let mut node = &mut json;
+        for (depth, key) in keys.iter().enumerate() {
+            node = match node {
+                serde_json::Value::Object(m) if !m.contains_key(*key) => {
+                    // Absent: a field at its default if a number there fits the scene.
+                    if depth + 1 != keys.len() {
+                        return false;
+                    }
+                    m.insert(key.to_string(), serde_json::json!(1));
+                    return serde_json::from_value::<SceneFile>(json).is_ok();
+                }
+                serde_json::Value::Object(m) => m.get_mut(*key).expect("present"),
+                serde_json::Value::Array(v) => match key.parse::<usize>() {
+                    Ok(i) if i < v.len() => &mut v[i],
+                    _ => return false,
+                },
+                _ => return false,
+            };
+        }
+        node.is_number()
+    }
+
     /// A copy with `PATH=VALUE` assignments applied (`gpudem run --set`): any field of the
     /// scene by its dotted TOML path (`rig.cylinder_height=0.18`, `rig.factory.count=822`,
-    /// `simulation.pile_hold_time=1.0`, `effects.rolling_friction.model=...`). VALUE is
+    /// `simulation.pile_hold_time=1.0`, `effects.rolling_friction.model=...`; an element of
+    /// a list by its index: `meter.fill_zone_deg.0=-60`). VALUE is
     /// read as JSON where it parses (a number, `true`, `false`, a quoted string) and as a
     /// string otherwise; a field that takes a number is given a number. The result passes
     /// every rule again. Refused, with the path and the rule: an assignment without `=`, a
@@ -305,6 +334,33 @@ impl Config {
                 };
             }
             let last = keys[keys.len() - 1];
+            // An element of a list of numbers (`meter.fill_zone_deg.1`) by its index.
+            if let serde_json::Value::Array(v) = node {
+                let section = keys[..keys.len() - 1].join(".");
+                let n = v.len();
+                let Some(old) = last.parse::<usize>().ok().and_then(|i| v.get_mut(i)) else {
+                    return Err(bad(
+                        path,
+                        text,
+                        format!(
+                            "`{section}` is a list of {n}: index it by 0-{}",
+                            n.max(1) - 1
+                        ),
+                    ));
+                };
+                if !(old.is_number() && value.is_number()) {
+                    return Err(bad(
+                        path,
+                        text,
+                        format!("the element holds {old}: give a number"),
+                    ));
+                }
+                *old = value;
+                if let Err(e) = serde_json::from_value::<SceneFile>(json.clone()) {
+                    return Err(bad(path, text, format!("does not fit the scene: {e}")));
+                }
+                continue;
+            }
             let serde_json::Value::Object(m) = node else {
                 return Err(bad(path, text, "its parent is not a section".into()));
             };

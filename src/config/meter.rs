@@ -32,6 +32,12 @@ pub struct Meter {
     pub cell_width: f64,
     /// A cell's depth below the rim (at its middle), m.
     pub cell_depth: f64,
+    /// A 45 deg chamfer on each cell's trailing edge (the end wall that the rim carries
+    /// last), m: the wall's top this much lower, cut at 45 deg back to the rim.
+    /// A seed lying over the edge, half in the pocket, is then lifted out by the
+    /// strike-off instead of hooked on the edge. Default 0: a square edge.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub cell_chamfer: f64,
     /// Where cell 0's middle is before the wheel turns, degrees.
     #[serde(default)]
     pub first_cell_deg: f64,
@@ -53,6 +59,23 @@ pub struct Meter {
     pub hopper_top_width: f64,
     /// How far the hopper's top reaches beyond the throat upstream and downstream, m.
     pub hopper_flare: f64,
+    /// Height of the strike-off ramp at the foot of the throat's downstream wall, m:
+    /// it rises from the guard's radius at the fill zone's end, then the wall is vertical
+    /// (at most half the way to the throat's top). Default 0.004; 0 = no ramp (a vertical
+    /// wall).
+    #[serde(
+        default = "default_strike_off_rise",
+        skip_serializing_if = "is_default_strike_off_rise"
+    )]
+    pub strike_off_rise: f64,
+    /// Angle of the strike-off ramp to the rim's direction of travel at the fill zone's
+    /// end, degrees (default 45): the ramp turns what stands above a cell up and back into
+    /// the hopper; at least 10 deg steeper than the rim there, so that it rises.
+    #[serde(
+        default = "default_strike_off_angle",
+        skip_serializing_if = "is_default_strike_off_angle"
+    )]
+    pub strike_off_angle_deg: f64,
     /// The seeds poured into the hopper.
     pub factory: MeterFactory,
     /// Simulated time after the factory's last seed before cells are counted, s: a cell
@@ -86,6 +109,33 @@ pub struct MeterFactory {
     pub rate: f64,
 }
 
+/// The strike-off ramp's height when not given, m (the first meters' fixed 4 mm).
+pub const DEFAULT_STRIKE_OFF_RISE: f64 = 0.004;
+/// The strike-off ramp's angle when not given, degrees (the first meters' fixed 45 deg).
+pub const DEFAULT_STRIKE_OFF_ANGLE_DEG: f64 = 45.0;
+
+fn default_strike_off_rise() -> f64 {
+    DEFAULT_STRIKE_OFF_RISE
+}
+
+fn default_strike_off_angle() -> f64 {
+    DEFAULT_STRIKE_OFF_ANGLE_DEG
+}
+
+// Not serialised at their defaults, so that the meters written before these were
+// config keep their identity (`Config::hash_hex`).
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+fn is_default_strike_off_rise(v: &f64) -> bool {
+    *v == DEFAULT_STRIKE_OFF_RISE
+}
+
+fn is_default_strike_off_angle(v: &f64) -> bool {
+    *v == DEFAULT_STRIKE_OFF_ANGLE_DEG
+}
+
 impl Meter {
     /// Angle of the rim a cell's length spans, half of it, rad (the pocket's end walls
     /// meet the rim at its middle +/- this).
@@ -93,5 +143,25 @@ impl Meter {
         (0.5 * self.cell_length / self.wheel_radius)
             .clamp(-1.0, 1.0)
             .asin()
+    }
+
+    /// Angle of the rim from a cell's middle back to where its opening starts behind it
+    /// (its trailing edge: where the chamfer meets the rim), rad. In the cell's frame
+    /// (along its middle radius h, along the rim t) the chamfer runs at 45 deg from the
+    /// trailing wall's top, (t, h) = (-L/2, R cos b - c), to the rim's circle t^2 + h^2 =
+    /// R^2, at t = -L/2 - d: 2 d^2 + 2 d (L/2 + R cos b - c) + c^2 - 2 R c cos b = 0.
+    pub fn cell_trailing_angle(&self) -> f64 {
+        let r = self.wheel_radius;
+        let hl = 0.5 * self.cell_length;
+        let c = self.cell_chamfer;
+        let d = if c > 0.0 {
+            let top = r * self.cell_half_angle().cos();
+            let b = 2.0 * (hl + top - c);
+            let q = c * c - 2.0 * top * c;
+            (-b + (b * b - 8.0 * q).max(0.0).sqrt()) / 4.0
+        } else {
+            0.0
+        };
+        ((hl + d) / r).clamp(-1.0, 1.0).asin()
     }
 }

@@ -17,7 +17,7 @@ use std::path::Path;
 pub use effects::*;
 use loaded::parameter_mut;
 pub use loaded::{CALIBRATABLE_PARAMETERS, CONFIG_HASH_VERSION, Config};
-pub use meter::{Meter, MeterFactory};
+pub use meter::{DEFAULT_STRIKE_OFF_ANGLE_DEG, DEFAULT_STRIKE_OFF_RISE, Meter, MeterFactory};
 pub use validate::{ConfigError, Violation};
 
 /// The paper's full scene, embedded so that `gpudem` runs without any file.

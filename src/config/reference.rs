@@ -462,6 +462,17 @@ fn probed_rules_of(keys: &[KeyDoc]) -> BTreeMap<String, Vec<String>> {
     copy(&mut walled, "materials", "aluminium", "steel");
     copy(&mut walled, "interactions", "seed_aluminium", "seed_steel");
     scenes.push(("ginseng_repose.toml with a steel wall".to_string(), walled));
+    // The shipped meter with the options it leaves at their defaults given (a chamfered
+    // cell, the strike-off's ramp), so that their keys are probed too.
+    if let Some((_, meter)) = scenes.iter().find(|(n, _)| n.as_str() == "seed_meter.toml") {
+        let mut m = meter.clone();
+        if let Some(t) = m.get_mut("meter").and_then(Value::as_object_mut) {
+            t.insert("cell_chamfer".into(), serde_json::json!(0.001));
+            t.insert("strike_off_rise".into(), serde_json::json!(0.003));
+            t.insert("strike_off_angle_deg".into(), serde_json::json!(40.0));
+        }
+        scenes.push(("seed_meter.toml with its options".to_string(), m));
+    }
     let broken = |v: &Value| -> Vec<super::Violation> {
         match serde_json::from_value::<SceneFile>(v.clone()) {
             Ok(s) => match super::validate::validate(&s) {

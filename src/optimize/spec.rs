@@ -166,6 +166,13 @@ impl ObjectiveSpec {
     }
 }
 
+/// Whether a field of the scene (a dotted path) is one of the meter's dimensions, which
+/// its generated STL files depend on (`meter.*` but the factory's fill and the run's
+/// counting settings).
+pub fn is_geometry_path(path: &str) -> bool {
+    path.starts_with("meter.") && !path.starts_with("meter.factory.")
+}
+
 impl FactorSpec {
     /// The factor's actual value at coded `c` in [-1, 1] (rounded for an integer factor).
     pub fn actual(&self, c: f64) -> f64 {
@@ -175,7 +182,7 @@ impl FactorSpec {
 
     /// Whether the factor changes the meter's generated geometry.
     pub fn is_geometry(&self) -> bool {
-        self.path.starts_with("meter.") && !self.path.starts_with("meter.factory.")
+        is_geometry_path(&self.path)
     }
 }
 

@@ -95,6 +95,14 @@ pub struct MeterResult {
     pub seeds_crushed: u32,
     /// Where each was crushed, degrees from the top in the sense of rotation.
     pub crushed_at_deg: Vec<f64>,
+    /// Each crushed seed's centre against the wheel when it was crushed: its height above
+    /// the rim, mm (negative: inside a cell's pocket, whose floor is at minus the cell's
+    /// depth).
+    pub crushed_above_rim_mm: Vec<f64>,
+    /// Each crushed seed's centre's offset along the rim from the nearest cell's middle,
+    /// mm, positive ahead of it in the sense of rotation (within half the cell's length:
+    /// over the pocket).
+    pub crushed_from_cell_mm: Vec<f64>,
     /// Seeds placed by the factory.
     pub seeds_placed: u32,
     /// Seeds the factory could not place (no room in its region).
@@ -245,8 +253,8 @@ pub fn run_meter_on<S: Sim>(
             }
             next_vtk += vtk_dt;
         }
-        count.crush(w);
         let th = turned(w, wheel, t);
+        count.crush(w, th);
         if count.start_counting(t, th) {
             let t0 = count.fill_end.expect("counting starts after the fill");
             phase_times.insert("settling the hopper".to_string(), t - t0);
@@ -435,6 +443,8 @@ impl Ended<'_> {
             seeds_in_meter: in_meter,
             seeds_crushed: count.parked.len() as u32,
             crushed_at_deg: count.crushed_at,
+            crushed_above_rim_mm: count.crushed_place.iter().map(|p| p.0 * 1e3).collect(),
+            crushed_from_cell_mm: count.crushed_place.iter().map(|p| p.1 * 1e3).collect(),
             seeds_placed: rig.factory.inserted,
             seeds_not_placed: rig.factory.not_placed,
             phase_times_s: phase_times,

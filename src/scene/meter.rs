@@ -30,29 +30,29 @@ use glam::DVec3;
 /// radius departs from the arc by 0.01 mm, under a thousandth of a seed).
 const MAX_FACET: f64 = 3.0 * std::f64::consts::PI / 180.0;
 
-/// Height of the strike-off ramp at the foot of the throat's downstream wall, m.
-pub const RAMP_RISE: f64 = 0.004;
-
 /// The strike-off ramp at the foot of the throat's downstream wall, as (up, side)
 /// coordinates of its foot (on the guard's radius at the fill zone's end) and of its top
-/// (`RAMP_RISE` higher, or half the way to the throat's top), m. It rises at 45 deg to the
-/// rim's direction of travel there, so that a seed a cell's trailing wall pushes into it
-/// slides up and back into the hopper (pushed along the rim, a seed climbs a face at
-/// angle a with friction mu while a + atan(mu) < 90 deg: 45 + 29 for the seed on
-/// aluminium), instead of being wedged against the cell: a vertical wall there (a = 70
-/// deg at a 20 deg fill-zone end) jammed seeds standing proud of their cells until they
-/// shot out (measured: runs ended at 50 m/s).
+/// (`meter.strike_off_rise` higher, or half the way to the throat's top), m. It rises at
+/// `meter.strike_off_angle_deg` (45 deg unless given) to the rim's direction of travel
+/// there, so that a seed a cell's trailing wall pushes into it slides up and back into the
+/// hopper (pushed along the rim, a seed climbs a face at angle a with friction mu while
+/// a + atan(mu) < 90 deg: 45 + 29 for the seed on aluminium), instead of being wedged
+/// against the cell: a vertical wall there (a = 70 deg at a 20 deg fill-zone end) jammed
+/// seeds standing proud of their cells until they shot out (measured: runs ended at
+/// 50 m/s).
 pub fn ramp(m: &Meter) -> [f64; 4] {
     let rg = m.wheel_radius + m.guard_clearance;
     let a = m.fill_zone_deg[1].to_radians();
     let (u0, s0) = (rg * a.cos(), rg * a.sin());
-    // The rim's travel there (-sin a, cos a) in (up, side), turned 45 deg outwards.
+    // The rim's travel there, (-sin a, cos a) in (up, side), turned by the ramp's angle
+    // outwards (towards the radial direction (cos a, sin a)).
+    let b = m.strike_off_angle_deg.to_radians();
     let (du, ds) = (
-        (a.cos() - a.sin()) / 2f64.sqrt(),
-        (a.cos() + a.sin()) / 2f64.sqrt(),
+        -a.sin() * b.cos() + a.cos() * b.sin(),
+        a.cos() * b.cos() + a.sin() * b.sin(),
     );
     let top = m.wheel_radius + m.hopper_throat_height;
-    let rise = RAMP_RISE.min(0.5 * (top - u0)).max(0.0);
+    let rise = m.strike_off_rise.min(0.5 * (top - u0)).max(0.0);
     let run = if du > 1e-9 { rise / du } else { 0.0 };
     [u0, s0, u0 + run * du, s0 + run * ds]
 }
@@ -150,13 +150,19 @@ pub fn cell_angle(m: &Meter, k: u32) -> f64 {
 pub fn wheel_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
     let (r, hw, hc) = (m.wheel_radius, 0.5 * m.wheel_width, 0.5 * m.cell_width);
     let beta = m.cell_half_angle();
+    // Where the opening starts behind the cell's middle (beyond its chamfer).
+    let back = if m.cell_chamfer > 0.0 {
+        m.cell_trailing_angle()
+    } else {
+        beta
+    };
     let mut out = Vec::new();
     let bands = [(-hw, -hc), (-hc, hc), (hc, hw)];
     for k in 0..m.cells {
         let c = cell_angle(m, k);
         let next = cell_angle(m, k + 1);
         // The opening: the rim's side strips only, then the pocket.
-        let opening = arc_steps(c - beta, c + beta, 2);
+        let opening = arc_steps(c - back, c + beta, 2);
         for w in opening.windows(2) {
             for (xa, xb) in [bands[0], bands[2]] {
                 quad(
@@ -169,7 +175,7 @@ pub fn wheel_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
             }
         }
         // The rim between this cell and the next: all three strips.
-        for w in arc_steps(c + beta, next - beta, 1).windows(2) {
+        for w in arc_steps(c + beta, next - back, 1).windows(2) {
             for (xa, xb) in bands {
                 quad(
                     &mut out,
@@ -196,20 +202,46 @@ pub fn wheel_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
             floor(hl, hc),
             floor(-hl, hc),
         );
-        for (tau, psi) in [(-hl, c - beta), (hl, c + beta)] {
+        // The trailing wall's top: on the rim, or where the chamfer cuts it.
+        let wall_top = |x: f64| {
+            if m.cell_chamfer > 0.0 {
+                f.center + f.axis * x + mid * (r * beta.cos() - m.cell_chamfer) + tangent * (-hl)
+            } else {
+                f.point(c - beta, r, x)
+            }
+        };
+        quad(
+            &mut out,
+            floor(-hl, -hc),
+            floor(-hl, hc),
+            wall_top(hc),
+            wall_top(-hc),
+        );
+        quad(
+            &mut out,
+            floor(hl, -hc),
+            floor(hl, hc),
+            f.point(c + beta, r, hc),
+            f.point(c + beta, r, -hc),
+        );
+        if m.cell_chamfer > 0.0 {
             quad(
                 &mut out,
-                floor(tau, -hc),
-                floor(tau, hc),
-                f.point(psi, r, hc),
-                f.point(psi, r, -hc),
+                wall_top(-hc),
+                wall_top(hc),
+                f.point(c - back, r, hc),
+                f.point(c - back, r, -hc),
             );
         }
         for x in [-hc, hc] {
-            // Convex: floor's two ends, then the arc from the leading end back.
+            // Convex: floor's two ends, then the arc from the leading end back (and the
+            // chamfer's foot on the trailing wall).
             let f0 = floor(-hl, x);
             let mut ring = vec![floor(hl, x)];
             ring.extend(opening.iter().rev().map(|psi| f.point(*psi, r, x)));
+            if m.cell_chamfer > 0.0 {
+                ring.push(wall_top(x));
+            }
             for w in ring.windows(2) {
                 out.push([f0, w[0], w[1]]);
             }
@@ -455,6 +487,7 @@ mod tests {
             cell_width: 0.006,
             cell_depth: 0.0045,
             first_cell_deg: 0.0,
+            cell_chamfer: 0.0,
             fill_zone_deg: [-35.0, 20.0],
             release_deg: 180.0,
             guard_clearance: 0.001,
@@ -462,6 +495,8 @@ mod tests {
             hopper_height: 0.04,
             hopper_top_width: 0.04,
             hopper_flare: 0.01,
+            strike_off_rise: crate::config::DEFAULT_STRIKE_OFF_RISE,
+            strike_off_angle_deg: crate::config::DEFAULT_STRIKE_OFF_ANGLE_DEG,
             factory: crate::config::MeterFactory {
                 count: 10,
                 rate: 100.0,
@@ -472,6 +507,87 @@ mod tests {
             forward_speed: 0.5,
             belt_height: 0.02,
         }
+    }
+
+    /// The strike-off ramp rises from the guard's radius at the fill zone's end, at its
+    /// angle to the rim's direction of travel there, by its rise (or half the way to the
+    /// throat's top): checked against the closed form for three angles and two rises.
+    #[test]
+    fn the_strike_off_ramp_has_its_angle_and_rise() {
+        for (angle, rise, fill_end) in [
+            (45.0, 0.004, 20.0),
+            (30.0, 0.004, 20.0),
+            (20.0, 0.002, -10.0),
+            (45.0, 0.1, 20.0),
+        ] {
+            let mut m = meter();
+            m.strike_off_angle_deg = angle;
+            m.strike_off_rise = rise;
+            m.fill_zone_deg[1] = fill_end;
+            let [u0, s0, u1, s1] = ramp(&m);
+            let a = f64::to_radians(fill_end);
+            let rg = m.wheel_radius + m.guard_clearance;
+            assert!((u0 - rg * a.cos()).abs() < 1e-12 && (s0 - rg * a.sin()).abs() < 1e-12);
+            let top = m.wheel_radius + m.hopper_throat_height;
+            let want_rise = rise.min(0.5 * (top - u0));
+            assert!(
+                (u1 - u0 - want_rise).abs() < 1e-12,
+                "{angle}: rise {}",
+                u1 - u0
+            );
+            // Its angle to the travel (-sin a, cos a) in (up, side).
+            let (du, ds) = (u1 - u0, s1 - s0);
+            let along = -a.sin() * du + a.cos() * ds;
+            let outward = a.cos() * du + a.sin() * ds;
+            let got = outward.atan2(along).to_degrees();
+            assert!((got - angle).abs() < 1e-9, "{angle}: got {got}");
+        }
+    }
+
+    /// A chamfered trailing edge: the wall's top `cell_chamfer` below the rim, a face at
+    /// 45 deg in the cell's frame from it back to the rim, the rest of the wheel as before
+    /// (no degenerate facet, the rim's reach, the floor's corners).
+    #[test]
+    fn a_chamfered_cell_has_its_45_degree_face_on_the_trailing_edge() {
+        let (mut m, f) = (meter(), frame());
+        m.cell_chamfer = 0.001;
+        let w = wheel_triangles(&m, &f);
+        let c = cell_angle(&m, 0);
+        let (mid, tangent) = (
+            f.up * c.cos() + f.side * c.sin(),
+            -f.up * c.sin() + f.side * c.cos(),
+        );
+        let mut chamfer = Vec::new();
+        for t in &w {
+            let area = (t[1] - t[0]).cross(t[2] - t[0]).length();
+            assert!(area > 1e-12, "degenerate triangle {t:?}");
+            let n = (t[1] - t[0]).cross(t[2] - t[0]).normalize();
+            let centre = (t[0] + t[1] + t[2]) / 3.0 - f.center;
+            let near_cell0 = centre.dot(tangent).abs() < 0.01 && centre.dot(mid) > 0.0;
+            let half = std::f64::consts::FRAC_1_SQRT_2;
+            if near_cell0
+                && (n.dot(mid).abs() - half).abs() < 1e-9
+                && (n.dot(tangent).abs() - half).abs() < 1e-9
+            {
+                chamfer.push(*t);
+            }
+        }
+        assert_eq!(chamfer.len(), 2, "one quad at 45 deg on cell 0");
+        let hl = 0.5 * m.cell_length;
+        let top = m.wheel_radius * m.cell_half_angle().cos() - m.cell_chamfer;
+        for v in chamfer.iter().flatten() {
+            let (t, h) = ((*v - f.center).dot(tangent), (*v - f.center).dot(mid));
+            // On the trailing wall's cut top, or on the rim behind it.
+            let on_wall = (t + hl).abs() < 1e-12 && (h - top).abs() < 1e-12;
+            let on_rim = ((t * t + h * h).sqrt() - m.wheel_radius).abs() < 1e-12 && t < -hl;
+            assert!(on_wall || on_rim, "({t}, {h})");
+        }
+        let reach = w
+            .iter()
+            .flatten()
+            .map(|v| f.polar(*v).1)
+            .fold(0.0f64, f64::max);
+        assert!((reach - m.wheel_radius).abs() < 1e-12);
     }
 
     fn frame() -> WheelFrame {

@@ -13,7 +13,11 @@ pub struct RunArgs {
     /// The design: a CSV with a header row (as `doe design --csv` writes). Factor columns
     /// are config paths (`interactions.seed_seed.static_friction`,
     /// `geometry.meshes.wheel.motion.rpm`, ...) in actual units; where a column `P_actual`
-    /// exists it is used for `P` (and `P` is taken as coded). Other columns are kept.
+    /// exists it is used for `P` (and `P` is taken as coded). Any other numeric field of
+    /// the scene is a factor too, by its dotted path as `run --set` takes it
+    /// (`meter.factory.count`, `meter.fill_zone_deg.1`); a meter's dimensions regenerate
+    /// its STL files per row (under OUT/geometry/). A dotted column that names no number
+    /// of the scene is refused; other columns are kept.
     pub design: PathBuf,
     /// The scene config the rows modify.
     #[arg(long)]
@@ -48,12 +52,23 @@ pub const RESPONSE_COLUMNS: [&str; 2] = ["repose_angle_deg", "bulk_density_kg_m3
 /// `gpudem doe run DESIGN --scene CONFIG`.
 pub fn run_cmd(a: &RunArgs) -> CmdResult {
     let cfg = crate::config::Config::load(&a.scene)?;
-    let design = read_design(a, &cfg)?;
     let out = a
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out/doe_run"));
+    let mut design = read_design(a, &cfg)?;
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
+    if design
+        .factors
+        .iter()
+        .any(|(_, p)| crate::optimize::spec::is_geometry_path(p))
+    {
+        // Each row's meter STL files, under OUT/geometry/ by their contents' digest.
+        for run in &mut design.runs {
+            run.cfg = crate::optimize::with_generated_geometry(&run.cfg, &out)
+                .map_err(CmdError::Other)?;
+        }
+    }
     let meter = cfg.scene().meter.is_some();
     let sim = crate::commands::SimOptions {
         backend: a.backend,
@@ -151,6 +166,9 @@ fn read_design(a: &RunArgs, cfg: &crate::config::Config) -> Result<DesignRows, C
         .map(str::to_string)
         .collect();
     let factors = factor_columns(a, cfg, &headers)?;
+    let geometry = factors
+        .iter()
+        .any(|(_, p)| crate::optimize::spec::is_geometry_path(p));
     let mut rows: Vec<Vec<String>> = Vec::new();
     let mut runs = Vec::new();
     for (r, rec) in rd.records().enumerate() {
@@ -159,6 +177,7 @@ fn read_design(a: &RunArgs, cfg: &crate::config::Config) -> Result<DesignRows, C
         let row: Vec<String> = rec.iter().map(str::to_string).collect();
         let mut run_cfg = cfg.clone();
         let mut labels = BTreeMap::new();
+        let mut sets = Vec::new();
         for (k, path) in &factors {
             let cell = row.get(*k).map(String::as_str).unwrap_or("");
             let v: f64 = cell.parse().map_err(|_| {
@@ -168,10 +187,23 @@ fn read_design(a: &RunArgs, cfg: &crate::config::Config) -> Result<DesignRows, C
                     headers[*k]
                 ))
             })?;
-            run_cfg = run_cfg.with_model_parameter(path, v).map_err(|e| {
+            if cfg.parameter(path).is_some() {
+                run_cfg = run_cfg.with_model_parameter(path, v).map_err(|e| {
+                    CmdError::BadInput(format!("{} line {line}: {e}", a.design.display()))
+                })?;
+            } else {
+                sets.push(format!("{path}={cell}"));
+            }
+            labels.insert(path.clone(), v);
+        }
+        run_cfg = run_cfg
+            .with_settings(&sets)
+            .map_err(|e| CmdError::BadInput(format!("{} line {line}: {e}", a.design.display())))?;
+        if geometry {
+            // The generator's own rules at this row, before anything is written.
+            crate::scene::meter::geometry_files(&run_cfg).map_err(|e| {
                 CmdError::BadInput(format!("{} line {line}: {e}", a.design.display()))
             })?;
-            labels.insert(path.clone(), v);
         }
         runs.push(crate::calibrate::PlannedRun {
             key: format!("doe/row{r}"),
@@ -214,11 +246,11 @@ fn factor_columns(
             None if headers.iter().any(|o| *o == format!("{h}_actual")) => continue,
             None => h.clone(),
         };
-        if cfg.parameter(&path).is_some() {
+        if cfg.parameter(&path).is_some() || cfg.has_numeric_field(&path) {
             factors.push((k, path));
-        } else if h.ends_with("_actual") {
+        } else if h.ends_with("_actual") || path.contains('.') {
             return Err(CmdError::BadInput(format!(
-                "{}: column `{h}`: `{path}` is not a numeric parameter of {} (one of {}, the effect strengths, or geometry.meshes.NAME.scale / .motion.rpm / .motion.start / .motion.stop)",
+                "{}: column `{h}`: `{path}` is not a numeric parameter of {} (one of {}, the effect strengths, geometry.meshes.NAME.scale / .motion.rpm / .motion.start / .motion.stop, or any number of the scene by its dotted path as `run --set` takes it)",
                 a.design.display(),
                 a.scene.display(),
                 crate::config::CALIBRATABLE_PARAMETERS.join(", ")

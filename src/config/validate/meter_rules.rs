@@ -148,14 +148,15 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
             );
         } else if m.cells > 0 {
             let pitch = std::f64::consts::TAU / f64::from(m.cells);
-            if 2.0 * m.cell_half_angle() >= 0.8 * pitch {
+            let opening = m.cell_half_angle() + m.cell_trailing_angle();
+            if opening >= 0.8 * pitch {
                 c.fail(
                     "meter.cells",
                     m.cells,
                     &format!(
                         "too many for cells {} m long on a {r} m rim: each takes {:.1} deg of the {:.1} deg between cells, and at least a fifth must be rim",
                         m.cell_length,
-                        2.0 * m.cell_half_angle().to_degrees(),
+                        opening.to_degrees(),
                         pitch.to_degrees()
                     ),
                 );
@@ -203,12 +204,47 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
             ),
         );
     }
+    c.non_negative("meter.cell_chamfer", m.cell_chamfer);
+    if m.cell_chamfer.is_finite() && m.cell_depth.is_finite() && m.cell_chamfer >= m.cell_depth {
+        c.fail(
+            "meter.cell_chamfer",
+            m.cell_chamfer,
+            &format!(
+                "must be below the cell's depth ({} m): it cuts the trailing wall's top edge",
+                m.cell_depth
+            ),
+        );
+    }
+    c.non_negative("meter.strike_off_rise", m.strike_off_rise);
+    if m.strike_off_rise.is_finite() && m.strike_off_rise > MAX_RIG_LENGTH {
+        c.fail(
+            "meter.strike_off_rise",
+            m.strike_off_rise,
+            &format!("must be at most {MAX_RIG_LENGTH}"),
+        );
+    }
+    let angle = m.strike_off_angle_deg;
+    if !(angle.is_finite() && (10.0..=80.0).contains(&angle)) {
+        c.fail(
+            "meter.strike_off_angle_deg",
+            angle,
+            "must be within 10-80 deg of the rim's direction of travel",
+        );
+    }
     let [a, b] = m.fill_zone_deg;
     if !(a.is_finite() && b.is_finite() && -80.0 < a && a < b && b < 40.0) {
         c.fail(
             "meter.fill_zone_deg",
             format!("{:?}", m.fill_zone_deg),
-            "must be [upstream, downstream] with -80 < upstream < downstream < 40: the hopper's throat stands on the top of the wheel, and the strike-off ramp at its downstream end rises at 45 deg to the rim",
+            "must be [upstream, downstream] with -80 < upstream < downstream < 40: the hopper's throat stands on the top of the wheel",
+        );
+    } else if (10.0..=80.0).contains(&m.strike_off_angle_deg) && m.strike_off_angle_deg - b < 10.0 {
+        c.fail(
+            "meter.strike_off_angle_deg",
+            m.strike_off_angle_deg,
+            &format!(
+                "must be at least 10 deg above the fill zone's end ({b} deg): the rim there runs {b} deg below the horizontal, and the strike-off ramp must rise at least 10 deg from it"
+            ),
         );
     } else if !(m.release_deg.is_finite() && m.release_deg > b && m.release_deg < a + 360.0) {
         c.fail(

@@ -38,6 +38,10 @@ pub(super) struct Count<'a> {
     /// Crushed seeds, parked apart, and where they were crushed (deg from the top).
     pub(super) parked: Vec<usize>,
     pub(super) crushed_at: Vec<f64>,
+    /// Where each crushed seed's centre was against the wheel: (its height above the
+    /// rim, m, negative inside a cell's pocket; its offset along the rim from the nearest
+    /// cell's middle, m, positive ahead of it in the sense of rotation).
+    pub(super) crushed_place: Vec<(f64, f64)>,
     /// Per body: looks in a row above the crush force.
     squeezed: Vec<u32>,
     /// When the last cell was counted, s.
@@ -79,6 +83,7 @@ impl<'a> Count<'a> {
             uncounted: 0,
             parked: Vec::new(),
             crushed_at: Vec::new(),
+            crushed_place: Vec::new(),
             squeezed: Vec::new(),
             last_count_t: f64::INFINITY,
         }
@@ -103,7 +108,7 @@ impl<'a> Count<'a> {
     /// in a row, or at once when it already moves at [`CRUSH_SPEED`]; an impact's peak
     /// lasts a fraction of a millisecond): parked apart and at rest far from the meter,
     /// above the floor, at every look.
-    pub(super) fn crush(&mut self, w: &mut World) {
+    pub(super) fn crush(&mut self, w: &mut World, turned: f64) {
         self.squeezed.resize(w.bodies.len(), 0);
         for (b, body) in w.bodies.iter().enumerate() {
             let pressed = w
@@ -119,8 +124,14 @@ impl<'a> Count<'a> {
                 self.squeezed[b] >= CRUSH_LOOKS || (pressed && body.vel.length() > CRUSH_SPEED);
             if crushed && !self.parked.contains(&b) {
                 self.parked.push(b);
-                self.crushed_at
-                    .push(self.frame.polar(body.pos.as_dvec3()).0.to_degrees());
+                let (psi, rho, _) = self.frame.polar(body.pos.as_dvec3());
+                self.crushed_at.push(psi.to_degrees());
+                let pitch = std::f64::consts::TAU / f64::from(self.m.cells);
+                let rel = (psi - turned - self.m.first_cell_deg.to_radians())
+                    .rem_euclid(std::f64::consts::TAU);
+                let off = rel - (rel / pitch).round() * pitch;
+                self.crushed_place
+                    .push((rho - self.m.wheel_radius, rho * off.sin()));
             }
         }
         for (k, b) in self.parked.iter().enumerate() {

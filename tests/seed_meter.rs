@@ -43,7 +43,7 @@ fn write(dir: &Path, text: &str) -> PathBuf {
 
 #[test]
 fn meter_sections_are_refused_with_their_field_value_and_rule() {
-    let cases: [(&[(&str, &str)], &str); 14] = [
+    let cases: [(&[(&str, &str)], &str); 17] = [
         (
             &[("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, 1.0, -9.81]")],
             "simulation.gravity = [0.0, 1.0, -9.81]: a seed meter needs gravity along -z",
@@ -114,6 +114,27 @@ fn meter_sections_are_refused_with_their_field_value_and_rule() {
                 "cells_counted = 12\ncell_chamfer = 0.005",
             )],
             "meter.cell_chamfer = 0.005: must be below the cell's depth (0.0045 m)",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\nstrike_off_clearance = 0.003\nguard_lead_in_deg = 10.0",
+            )],
+            "meter.strike_off_clearance = 0.003: must be at least the guard's clearance (0.001 m) and below the thinnest seed (0.00248 m)",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\nstrike_off_clearance = 0.002",
+            )],
+            "meter.guard_lead_in_deg = 0: must be > 0 when the strike-off's gap is wider than the guard's",
+        ),
+        (
+            &[(
+                "cells_counted = 12",
+                "cells_counted = 12\nguard_lead_in_deg = 170.0",
+            )],
+            "meter.guard_lead_in_deg = 170: must be within 0-90 deg",
         ),
     ];
     let dir = tmp("refused");

@@ -59,6 +59,16 @@ pub struct Meter {
     pub hopper_top_width: f64,
     /// How far the hopper's top reaches beyond the throat upstream and downstream, m.
     pub hopper_flare: f64,
+    /// Gap between the rim and the strike-off's foot (the edge where the throat's
+    /// downstream wall meets the guard), m (default: `guard_clearance`). Wider than the
+    /// guard's, the guard narrows from it to its own over `guard_lead_in_deg`, pressing a
+    /// seed that stands proud of its cell down into it instead of catching it on an edge.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub strike_off_clearance: Option<f64>,
+    /// The arc over which the guard narrows from `strike_off_clearance` to
+    /// `guard_clearance`, degrees from the fill zone's end (default 0: no lead-in).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub guard_lead_in_deg: f64,
     /// Height of the strike-off ramp at the foot of the throat's downstream wall, m:
     /// it rises from the guard's radius at the fill zone's end, then the wall is vertical
     /// (at most half the way to the throat's top). Default 0.004; 0 = no ramp (a vertical
@@ -143,6 +153,11 @@ impl Meter {
         (0.5 * self.cell_length / self.wheel_radius)
             .clamp(-1.0, 1.0)
             .asin()
+    }
+
+    /// The gap between the rim and the strike-off's foot, m.
+    pub fn strike_off_gap(&self) -> f64 {
+        self.strike_off_clearance.unwrap_or(self.guard_clearance)
     }
 
     /// Angle of the rim from a cell's middle back to where its opening starts behind it

@@ -470,6 +470,8 @@ fn probed_rules_of(keys: &[KeyDoc]) -> BTreeMap<String, Vec<String>> {
             t.insert("cell_chamfer".into(), serde_json::json!(0.001));
             t.insert("strike_off_rise".into(), serde_json::json!(0.003));
             t.insert("strike_off_angle_deg".into(), serde_json::json!(40.0));
+            t.insert("strike_off_clearance".into(), serde_json::json!(0.002));
+            t.insert("guard_lead_in_deg".into(), serde_json::json!(10.0));
         }
         scenes.push(("seed_meter.toml with its options".to_string(), m));
     }

@@ -41,7 +41,7 @@ const MAX_FACET: f64 = 3.0 * std::f64::consts::PI / 180.0;
 /// seeds standing proud of their cells until they shot out (measured: runs ended at
 /// 50 m/s).
 pub fn ramp(m: &Meter) -> [f64; 4] {
-    let rg = m.wheel_radius + m.guard_clearance;
+    let rg = m.wheel_radius + m.strike_off_gap();
     let a = m.fill_zone_deg[1].to_radians();
     let (u0, s0) = (rg * a.cos(), rg * a.sin());
     // The rim's travel there, (-sin a, cos a) in (up, side), turned by the ramp's angle
@@ -260,14 +260,31 @@ pub fn housing_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
     // A point by its (up, side, axis) coordinates relative to the centre.
     let at = |u: f64, s: f64, x: f64| f.center + f.up * u + f.side * s + f.axis * x;
     let mut out = Vec::new();
-    // Guard.
-    for w in arc_steps(a_out, release, 1).windows(2) {
+    // Guard: from the strike-off's gap narrowing to its own over the lead-in, if any.
+    let lead = m.guard_lead_in_deg.to_radians();
+    let rs = m.wheel_radius + m.strike_off_gap();
+    let mut guard: Vec<(f64, f64)> = Vec::new();
+    if lead > 0.0 {
+        for psi in arc_steps(a_out, a_out + lead, 1) {
+            guard.push((psi, rs + (rg - rs) * (psi - a_out) / lead));
+        }
+        guard.pop();
+        guard.extend(
+            arc_steps(a_out + lead, release, 1)
+                .into_iter()
+                .map(|p| (p, rg)),
+        );
+    } else {
+        guard.extend(arc_steps(a_out, release, 1).into_iter().map(|p| (p, rg)));
+    }
+    for w in guard.windows(2) {
+        let ((p0, r0), (p1, r1)) = (w[0], w[1]);
         quad(
             &mut out,
-            f.point(w[0], rg, -hw),
-            f.point(w[1], rg, -hw),
-            f.point(w[1], rg, hw),
-            f.point(w[0], rg, hw),
+            f.point(p0, r0, -hw),
+            f.point(p1, r1, -hw),
+            f.point(p1, r1, hw),
+            f.point(p0, r0, hw),
         );
     }
     // Throat walls, from just over the rim to the hopper's bottom. The upstream one is
@@ -321,7 +338,7 @@ pub fn housing_triangles(m: &Meter, f: &WheelFrame) -> Vec<Tri> {
         quad(&mut out, b[k], b[j], t[j], t[k]);
     }
     // Side plates: they close the throat, the rim and the guard at the wheel's faces.
-    let reach = rg + 0.005;
+    let reach = rg.max(rs) + 0.005;
     for x in [-hw, hw] {
         quad(
             &mut out,
@@ -495,6 +512,8 @@ mod tests {
             hopper_height: 0.04,
             hopper_top_width: 0.04,
             hopper_flare: 0.01,
+            strike_off_clearance: None,
+            guard_lead_in_deg: 0.0,
             strike_off_rise: crate::config::DEFAULT_STRIKE_OFF_RISE,
             strike_off_angle_deg: crate::config::DEFAULT_STRIKE_OFF_ANGLE_DEG,
             factory: crate::config::MeterFactory {
@@ -588,6 +607,45 @@ mod tests {
             .map(|v| f.polar(*v).1)
             .fold(0.0f64, f64::max);
         assert!((reach - m.wheel_radius).abs() < 1e-12);
+    }
+
+    /// A strike-off wider than the guard: the ramp's foot at its gap, the guard narrowing
+    /// linearly to its own clearance over the lead-in, and its own clearance after.
+    #[test]
+    fn the_guard_narrows_from_the_strike_offs_gap_over_its_lead_in() {
+        let (mut m, f) = (meter(), frame());
+        m.strike_off_clearance = Some(0.002);
+        m.guard_lead_in_deg = 10.0;
+        let rs = m.wheel_radius + 0.002;
+        let rg = m.wheel_radius + m.guard_clearance;
+        let [u0, s0, _, _] = ramp(&m);
+        assert!(
+            (u0.hypot(s0) - rs).abs() < 1e-12,
+            "the ramp's foot at the gap"
+        );
+        let (a, lead) = (m.fill_zone_deg[1], m.guard_lead_in_deg);
+        let mut seen = (false, false);
+        for t in housing_triangles(&m, &f) {
+            for v in t {
+                let (psi, rho, _) = f.polar(v);
+                let deg = psi.to_degrees();
+                if rho > m.wheel_radius + 0.003 || !(a - 1e-9..=179.0).contains(&deg) {
+                    continue; // not the guard
+                }
+                let want = if deg < a + lead {
+                    seen.0 = true;
+                    rs + (rg - rs) * (deg - a) / lead
+                } else {
+                    seen.1 = true;
+                    rg
+                };
+                assert!(
+                    (rho - want).abs() < 1e-9,
+                    "at {deg} deg: {rho} against {want}"
+                );
+            }
+        }
+        assert!(seen.0 && seen.1, "vertices on the lead-in and after it");
     }
 
     fn frame() -> WheelFrame {

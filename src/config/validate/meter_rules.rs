@@ -215,6 +215,42 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
             ),
         );
     }
+    if let Some(gap) = m.strike_off_clearance {
+        let thinnest = s.particles.thickness.min;
+        if !(gap.is_finite() && gap >= m.guard_clearance && gap < thinnest) {
+            c.fail(
+                "meter.strike_off_clearance",
+                gap,
+                &format!(
+                    "must be at least the guard's clearance ({} m) and below the thinnest seed ({thinnest} m): a seed lying flat on the rim must not pass under the strike-off",
+                    m.guard_clearance
+                ),
+            );
+        } else if gap > m.guard_clearance && m.guard_lead_in_deg <= 0.0 {
+            c.fail(
+                "meter.guard_lead_in_deg",
+                m.guard_lead_in_deg,
+                "must be > 0 when the strike-off's gap is wider than the guard's: the guard narrows from one to the other over it",
+            );
+        }
+    }
+    let lead = m.guard_lead_in_deg;
+    if !(lead.is_finite() && (0.0..=90.0).contains(&lead)) {
+        c.fail("meter.guard_lead_in_deg", lead, "must be within 0-90 deg");
+    } else if lead > 0.0
+        && m.release_deg.is_finite()
+        && m.fill_zone_deg[1].is_finite()
+        && m.fill_zone_deg[1] + lead >= m.release_deg
+    {
+        c.fail(
+            "meter.guard_lead_in_deg",
+            lead,
+            &format!(
+                "must end before the release point ({} deg, the fill zone ending at {} deg)",
+                m.release_deg, m.fill_zone_deg[1]
+            ),
+        );
+    }
     c.non_negative("meter.strike_off_rise", m.strike_off_rise);
     if m.strike_off_rise.is_finite() && m.strike_off_rise > MAX_RIG_LENGTH {
         c.fail(

@@ -274,14 +274,6 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
             format!("{:?}", m.fill_zone_deg),
             "must be [upstream, downstream] with -80 < upstream < downstream < 40: the hopper's throat stands on the top of the wheel",
         );
-    } else if (10.0..=80.0).contains(&m.strike_off_angle_deg) && m.strike_off_angle_deg - b < 10.0 {
-        c.fail(
-            "meter.strike_off_angle_deg",
-            m.strike_off_angle_deg,
-            &format!(
-                "must be at least 10 deg above the fill zone's end ({b} deg): the rim there runs {b} deg below the horizontal, and the strike-off ramp must rise at least 10 deg from it"
-            ),
-        );
     } else if !(m.release_deg.is_finite() && m.release_deg > b && m.release_deg < a + 360.0) {
         c.fail(
             "meter.release_deg",
@@ -289,6 +281,22 @@ pub(super) fn meter_rules(s: &SceneFile, c: &mut Checker) {
             &format!(
                 "must lie after the fill zone's end ({b} deg) and before its start one turn on ({} deg)",
                 a + 360.0
+            ),
+        );
+    }
+    if a.is_finite()
+        && b.is_finite()
+        && -80.0 < a
+        && a < b
+        && b < 40.0
+        && (10.0..=80.0).contains(&m.strike_off_angle_deg)
+        && m.strike_off_angle_deg - b < 10.0
+    {
+        c.fail(
+            "meter.strike_off_angle_deg",
+            m.strike_off_angle_deg,
+            &format!(
+                "must be at least 10 deg above the fill zone's end ({b} deg): the rim there runs {b} deg below the horizontal, and the strike-off ramp must rise at least 10 deg from it"
             ),
         );
     }

@@ -11,7 +11,8 @@
 //!   cell's middle radius). Only the rim is meshed: the housing's side plates are the
 //!   wheel's faces.
 //! - **housing** (fixed): the guard, a cylinder of R + `guard_clearance` from the fill
-//!   zone's end to the release point (it keeps the seeds in their cells); the throat's two
+//!   zone's end to the release point (it keeps the seeds in their cells; with
+//!   `strike_off_clearance` wider, it narrows to that over `guard_lead_in_deg`); the throat's two
 //!   vertical walls, standing on the rim (clearance below them) at the fill zone's ends,
 //!   `hopper_throat_height` above the rim's top; the hopper, flaring from the throat to a
 //!   top `hopper_top_width` wide across and `hopper_flare` longer at each end,
@@ -31,7 +32,8 @@ use glam::DVec3;
 const MAX_FACET: f64 = 3.0 * std::f64::consts::PI / 180.0;
 
 /// The strike-off ramp at the foot of the throat's downstream wall, as (up, side)
-/// coordinates of its foot (on the guard's radius at the fill zone's end) and of its top
+/// coordinates of its foot (at the fill zone's end, `meter.strike_off_clearance` over the
+/// rim: the guard's clearance unless given) and of its top
 /// (`meter.strike_off_rise` higher, or half the way to the throat's top), m. It rises at
 /// `meter.strike_off_angle_deg` (45 deg unless given) to the rim's direction of travel
 /// there, so that a seed a cell's trailing wall pushes into it slides up and back into the

@@ -41,6 +41,21 @@ fn write(dir: &Path, text: &str) -> PathBuf {
     p
 }
 
+/// `gpudem doe run DESIGN --scene CFG` on the CPU reference (2 threads) into `out`, which
+/// must succeed.
+fn doe_run(design: &Path, cfg: &Path, out: &Path) {
+    let o = gpudem()
+        .args(["doe", "run"])
+        .arg(design)
+        .arg("--scene")
+        .arg(cfg)
+        .args(["--backend", "cpu", "--threads", "2", "--out"])
+        .arg(out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 #[test]
 fn meter_sections_are_refused_with_their_field_value_and_rule() {
     let cases: [(&[(&str, &str)], &str); 17] = [
@@ -306,20 +321,7 @@ fn a_wheel_speed_sweep_runs_through_doe_run_with_its_chart() {
         "run,geometry.meshes.wheel.motion.rpm\n1,40\n2,60\n",
     )
     .unwrap();
-    let out = gpudem()
-        .args(["doe", "run"])
-        .arg(&design)
-        .arg("--scene")
-        .arg(&cfg)
-        .args(["--backend", "cpu", "--threads", "2", "--out"])
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    doe_run(&design, &cfg, &dir.join("out"));
     let text = std::fs::read_to_string(dir.join("out/design_results.csv")).unwrap();
     let mut lines = text.lines();
     let head: Vec<&str> = lines.next().unwrap().split(',').collect();
@@ -362,20 +364,7 @@ fn a_geometry_column_of_doe_run_regenerates_the_meter_per_row() {
     );
     let design = dir.join("rows.csv");
     std::fs::write(&design, "run,meter.strike_off_angle_deg\n1,45\n2,35\n").unwrap();
-    let out = gpudem()
-        .args(["doe", "run"])
-        .arg(&design)
-        .arg("--scene")
-        .arg(&cfg)
-        .args(["--backend", "cpu", "--threads", "2", "--out"])
-        .arg(dir.join("out"))
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    doe_run(&design, &cfg, &dir.join("out"));
     let base = Config::load(&cfg).unwrap();
     let mut want: Vec<Vec<u8>> = ["45", "35"]
         .iter()

@@ -146,7 +146,9 @@ pub struct RollingFrictionEffect {
     pub viscous_damping: f64,
 }
 
-fn is_zero(x: &f64) -> bool {
+/// Whether an optional number is at its default 0 (not serialised then, so that configs
+/// written before the option keep their identity).
+pub(super) fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 

@@ -36,7 +36,7 @@ pub struct Meter {
     /// last), m: the wall's top this much lower, cut at 45 deg back to the rim.
     /// A seed lying over the edge, half in the pocket, is then lifted out by the
     /// strike-off instead of hooked on the edge. Default 0: a square edge.
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "super::effects::is_zero")]
     pub cell_chamfer: f64,
     /// Where cell 0's middle is before the wheel turns, degrees.
     #[serde(default)]
@@ -67,10 +67,10 @@ pub struct Meter {
     pub strike_off_clearance: Option<f64>,
     /// The arc over which the guard narrows from `strike_off_clearance` to
     /// `guard_clearance`, degrees from the fill zone's end (default 0: no lead-in).
-    #[serde(default, skip_serializing_if = "is_zero")]
+    #[serde(default, skip_serializing_if = "super::effects::is_zero")]
     pub guard_lead_in_deg: f64,
     /// Height of the strike-off ramp at the foot of the throat's downstream wall, m:
-    /// it rises from the guard's radius at the fill zone's end, then the wall is vertical
+    /// it rises from the strike-off's foot at the fill zone's end, then the wall is vertical
     /// (at most half the way to the throat's top). Default 0.004; 0 = no ramp (a vertical
     /// wall).
     #[serde(
@@ -134,10 +134,6 @@ fn default_strike_off_angle() -> f64 {
 
 // Not serialised at their defaults, so that the meters written before these were
 // config keep their identity (`Config::hash_hex`).
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
-}
-
 fn is_default_strike_off_rise(v: &f64) -> bool {
     *v == DEFAULT_STRIKE_OFF_RISE
 }

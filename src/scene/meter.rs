@@ -454,6 +454,17 @@ pub fn cell_holding(m: &Meter, f: &WheelFrame, p: DVec3, turned: f64, reach: f64
     if x.abs() > 0.5 * m.cell_width || rho > m.wheel_radius + reach {
         return None;
     }
+    let (k, off) = nearest_cell(m, psi, turned);
+    // Along the rim at the centre's distance: the pocket's walls are parallel, so the
+    // offset across the cell's middle radius is rho sin(off).
+    let (along, radial) = (rho * off.sin(), rho * off.cos());
+    (along.abs() <= 0.5 * m.cell_length && radial >= m.wheel_radius - m.cell_depth).then_some(k)
+}
+
+/// The cell nearest the angle `psi` (rad from the top) with the wheel turned by `turned`
+/// rad, and `psi`'s angle from that cell's middle, rad (in (-pi, pi], positive ahead of it
+/// in the sense of rotation).
+pub fn nearest_cell(m: &Meter, psi: f64, turned: f64) -> (u32, f64) {
     let pitch = std::f64::consts::TAU / f64::from(m.cells);
     // The angle in the wheel's rest frame, from cell 0.
     let rel = (psi - turned - m.first_cell_deg.to_radians()).rem_euclid(std::f64::consts::TAU);
@@ -464,10 +475,7 @@ pub fn cell_holding(m: &Meter, f: &WheelFrame, p: DVec3, turned: f64, reach: f64
     } else {
         off
     };
-    // Along the rim at the centre's distance: the pocket's walls are parallel, so the
-    // offset across the cell's middle radius is rho sin(off).
-    let (along, radial) = (rho * off.sin(), rho * off.cos());
-    (along.abs() <= 0.5 * m.cell_length && radial >= m.wheel_radius - m.cell_depth).then_some(k)
+    (k, off)
 }
 
 /// Turning a point `p` (m) of the wheel by its motion at time `t` needs the wheel's angle;

@@ -58,11 +58,7 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
         .unwrap_or_else(|| PathBuf::from("out/doe_run"));
     let mut design = read_design(a, &cfg)?;
     crate::util::ensure_writable_dir(&out, "--out").map_err(CmdError::BadInput)?;
-    if design
-        .factors
-        .iter()
-        .any(|(_, p)| crate::optimize::spec::is_geometry_path(p))
-    {
+    if design.geometry {
         // Each row's meter STL files, under OUT/geometry/ by their contents' digest.
         for run in &mut design.runs {
             run.cfg = crate::optimize::with_generated_geometry(&run.cfg, &out)
@@ -147,6 +143,8 @@ pub fn run_cmd(a: &RunArgs) -> CmdResult {
 struct DesignRows {
     headers: Vec<String>,
     factors: Vec<(usize, String)>,
+    /// Whether a factor is one of a meter's dimensions (its STL files made per row).
+    geometry: bool,
     rows: Vec<Vec<String>>,
     runs: Vec<crate::calibrate::PlannedRun>,
 }
@@ -222,6 +220,7 @@ fn read_design(a: &RunArgs, cfg: &crate::config::Config) -> Result<DesignRows, C
     Ok(DesignRows {
         headers,
         factors,
+        geometry,
         rows,
         runs,
     })

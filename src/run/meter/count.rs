@@ -4,7 +4,7 @@
 
 use super::{CRUSH_LOOKS, CRUSH_SPEED, CountedCell};
 use crate::config::Meter;
-use crate::scene::meter::{WheelFrame, cell_angle, cell_holding};
+use crate::scene::meter::{WheelFrame, cell_angle, cell_holding, nearest_cell};
 use crate::state::World;
 
 /// What a meter run has counted so far.
@@ -126,10 +126,7 @@ impl<'a> Count<'a> {
                 self.parked.push(b);
                 let (psi, rho, _) = self.frame.polar(body.pos.as_dvec3());
                 self.crushed_at.push(psi.to_degrees());
-                let pitch = std::f64::consts::TAU / f64::from(self.m.cells);
-                let rel = (psi - turned - self.m.first_cell_deg.to_radians())
-                    .rem_euclid(std::f64::consts::TAU);
-                let off = rel - (rel / pitch).round() * pitch;
+                let (_, off) = nearest_cell(self.m, psi, turned);
                 self.crushed_place
                     .push((rho - self.m.wheel_radius, rho * off.sin()));
             }

@@ -248,6 +248,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
         let mpair = vec4<f32>(md_f(hh + 22u), md_f(hh + 23u), md_f(hh + 24u), md_f(hh + 25u));
         let mu_r_m = md_f(hh + 26u);
         let coh_m = md_f(hh + 27u);
+        // A compliant mesh's yield force, N (0: rigid).
+        let fy_m = md_f(hh + 28u);
         for (var it = first; it < last; it++) {
             let tri = mesh_data[items + it];
             let rec = tris + tri * TRI_WORDS;
@@ -275,7 +277,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>) {
             let key = key0 + tri;
             let vi = ci_vel + cross(ci_w, point - ci_pos.xyz);
             let inp = ContactIn(
-                normal, si.w - dist, vi - wv, si.w, ci_w, ci_pos.w,
+                normal, yielded_overlap(si.w - dist, fy_m, mpair.x, si.w), vi - wv, si.w, ci_w, ci_pos.w,
                 length(point - ci_pos.xyz), si.w, -1.0, dt);
             var src_q = NO_SLOT;
             for (var q = 0u; q < n_old; q++) {

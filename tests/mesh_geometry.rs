@@ -114,6 +114,36 @@ fn a_mesh_of_its_own_material_gets_the_seeds_pair_against_it() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A compliant mesh's yield force reaches its wall (the contact law's cap: closed forms
+/// in `gpudem validate`'s "mesh yielding" cases, on both engines); a rigid mesh has none;
+/// and the yield force is part of the scene's identity.
+#[test]
+fn a_meshs_yield_force_reaches_its_wall_and_the_configs_identity() {
+    let dir = tmp("yield");
+    square(&dir, "sq.stl");
+    let mesh = |extra: &str| {
+        format!(
+            "[[geometry.meshes]]\nname = \"a\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\n{extra}\n"
+        )
+    };
+    let rigid = scene(&dir, &mesh("")).unwrap();
+    let soft = scene(&dir, &mesh("yield_force = 0.25")).unwrap();
+    assert_eq!(
+        gpudem::scene::rig::mesh_wall(&rigid, 0, 0.01)
+            .unwrap()
+            .yield_force,
+        0.0
+    );
+    assert_eq!(
+        gpudem::scene::rig::mesh_wall(&soft, 0, 0.01)
+            .unwrap()
+            .yield_force,
+        0.25
+    );
+    assert_ne!(rigid.hash_hex(), soft.hash_hex());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn mesh_specs_are_refused_with_their_field_value_and_rule() {
     let dir = tmp("refused");
@@ -124,6 +154,14 @@ fn mesh_specs_are_refused_with_their_field_value_and_rule() {
     };
     let cases = [
         (mesh("scale = 0.0"), "geometry.meshes[0].scale = 0"),
+        (
+            mesh("yield_force = 0.0"),
+            "geometry.meshes[0].yield_force = 0: must be > 0",
+        ),
+        (
+            mesh("yield_force = -0.5"),
+            "geometry.meshes[0].yield_force = -0.5: must be > 0",
+        ),
         (
             mesh("").replace("\"aluminium\"", "\"steel\""),
             "geometry.meshes[0].material = steel: must be \"aluminium\" or a material of the config ([materials.steel]",

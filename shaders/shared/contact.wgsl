@@ -40,6 +40,17 @@ fn rolling_inertia(inp: ContactIn) -> f32 {
     return 1.4 * inp.m_eff * inp.radius1 * r2;
 }
 
+// The overlap the law sees against a compliant wall yielding at fy, N (0: rigid):
+// capped at Hertz's overlap for that force, (3 fy / (4 E* sqrt R))^(2/3)
+// (yielded_overlap() in src/physics/contact.rs).
+fn yielded_overlap(overlap: f32, fy: f32, e_star: f32, radius: f32) -> f32 {
+    if (fy <= 0.0) {
+        return overlap;
+    }
+    let d_y = pow(3.0 * fy / (4.0 * e_star * sqrt(radius)), f32(2.0) / f32(3.0));
+    return min(overlap, d_y);
+}
+
 // pair: (E*, G*, beta, mu_s); mu_r: rolling friction coefficient (0 = off);
 // cohesion: cohesion energy density k, J/m^3 (0 = off); rolling_model: ROLLING_CDT or
 // ROLLING_EPSD; limit: LIMIT_SPRING_AND_DAMPING or LIMIT_SPRING; roll_visc: the EPSD

@@ -101,6 +101,16 @@ pub struct MeshSpec {
     /// Prescribed motion (default: fixed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub motion: Option<MotionSpec>,
+    /// A compliant wall's yield force, N (default: none, a rigid wall): the elastic
+    /// normal force of a sphere's contact with this mesh stops growing at this value, as
+    /// a brush's bristles bend or a foam liner gives way, and a sphere driven harder
+    /// presses on into it against that force (it springs back as the sphere leaves). The
+    /// overlap the contact law sees is capped at Hertz's overlap for this force,
+    /// (3 F / (4 E* sqrt R))^(2/3), so the tangential and rolling parts follow it. A
+    /// seed wedged between a prescribed wheel and a rigid edge is squeezed without bound;
+    /// against a wall yielding at F it is not squeezed beyond about F.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub yield_force: Option<f64>,
 }
 
 fn one() -> f64 {

@@ -16,7 +16,7 @@
 //!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
 use crate::parallel::SPHERES_PER_CHUNK;
-use crate::physics::contact::{ContactInput, hertz_mindlin};
+use crate::physics::contact::{ContactInput, hertz_mindlin, yielded_overlap};
 use crate::state::{
     Body, BodyTerm, Contribution, MAX_SPEED, MESH_KEY, SimError, WALL_KEY, World, wall_contacts,
 };
@@ -405,7 +405,9 @@ impl World {
             for &(hit, wv) in mesh_hits.iter() {
                 let key = MESH_KEY + first_triangle + hit.triangle;
                 let on = Some((m, first_triangle, hit.triangle));
-                surface_hits.push((key, hit.normal, hit.overlap, hit.point, wv, pair, on));
+                // A compliant mesh: the law sees at most its yield overlap.
+                let overlap = yielded_overlap(hit.overlap, mesh.yield_force, pair.e_star, ri);
+                surface_hits.push((key, hit.normal, overlap, hit.point, wv, pair, on));
             }
             first_triangle += mesh.triangles() as u32;
         }

@@ -55,6 +55,22 @@
 use crate::config::{PairCoefficients, RollingModel, RollingRadius, TangentialLimit};
 use glam::Vec3;
 
+/// The overlap a contact law sees against a compliant wall that yields at `yield_force`
+/// (N; 0 or less: rigid, `overlap` unchanged), for a sphere of radius `radius` (m) and
+/// the pair's effective modulus `e_star` (Pa): `overlap` capped at Hertz's overlap for
+/// that force, delta_y = (3 F / (4 E* sqrt R))^(2/3), m. Beyond it the elastic normal
+/// force stays at F (4/3 E* sqrt(R) delta_y^(3/2) = F) however far the sphere presses in,
+/// and it springs back the same way (the plateau is elastic: the damping alone
+/// dissipates). The WGSL pipeline applies the same formula
+/// (shaders/shared/contact.wgsl, `yielded_overlap`).
+pub fn yielded_overlap(overlap: f32, yield_force: f32, e_star: f32, radius: f32) -> f32 {
+    if yield_force <= 0.0 {
+        return overlap;
+    }
+    let d_y = (3.0 * yield_force / (4.0 * e_star * radius.sqrt())).powf(2.0 / 3.0);
+    overlap.min(d_y)
+}
+
 /// Damping ratio from the coefficient of restitution, EDEM/Tsuji form:
 /// beta = ln e / sqrt(ln^2 e + pi^2). Zero for e = 1 (undamped).
 pub fn beta(restitution: f32) -> f32 {

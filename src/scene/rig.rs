@@ -216,6 +216,7 @@ pub fn mesh_wall(cfg: &Config, k: usize, cell: f32) -> Result<crate::state::Mesh
         })?;
         wall.pair = Some(seed_against(s, m, c));
     }
+    wall.yield_force = spec.yield_force.unwrap_or(0.0) as f32;
     Ok(wall)
 }
 

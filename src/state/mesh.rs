@@ -269,6 +269,10 @@ pub struct MeshWall {
     /// The seed's contact parameters against it; None: the world's seed-wall pair (the
     /// rig's aluminium).
     pub pair: Option<crate::physics::contact::PairParams>,
+    /// A compliant wall's yield force, N (0: rigid): the elastic normal force of a
+    /// contact with it stops at this (`physics::contact::yielded_overlap`; the config's
+    /// `geometry.meshes[k].yield_force`).
+    pub yield_force: f32,
 }
 
 impl MeshWall {
@@ -285,6 +289,7 @@ impl MeshWall {
             grid: Arc::new(grid),
             motion,
             pair: None,
+            yield_force: 0.0,
         }
     }
 

@@ -98,6 +98,12 @@ pub(super) enum Floor {
         /// Its static friction coefficient.
         mu_s: f64,
     },
+    /// [`Floor::MeshPlate`] that yields: a compliant wall whose elastic force stops at
+    /// `yield_force` (N; `MeshWall::yield_force`).
+    MeshPlateYielding {
+        /// Its yield force, N.
+        yield_force: f32,
+    },
 }
 
 impl Floor {
@@ -128,6 +134,16 @@ impl Floor {
                     0.01,
                 );
                 plate.pair = Some(pair(&m.seed, &m.al, 0.2, mu_s, 0.0));
+                w.meshes.push(plate);
+            }
+            Floor::MeshPlateYielding { yield_force } => {
+                let mut plate = crate::state::MeshWall::new(
+                    "plate",
+                    mesh::plate(),
+                    crate::state::MeshMotion::Fixed,
+                    0.01,
+                );
+                plate.yield_force = yield_force;
                 w.meshes.push(plate);
             }
         }

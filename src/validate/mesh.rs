@@ -154,6 +154,7 @@ fn mesh_cases_inner(engine: Engine<'_>) -> Vec<Case> {
         0.01,
         "m/s^2",
     ));
+    out.extend(yielding_cases(engine));
     let mu_r = 0.41;
     out.push(relative_case(
         "mesh: rolling sphere: angular deceleration (5/7) mu_r g / R",
@@ -166,6 +167,70 @@ fn mesh_cases_inner(engine: Engine<'_>) -> Vec<Case> {
         5.0 / 7.0 * mu_r * 9.81 / R,
         0.02,
         "rad/s^2, CDT torque mu_r F_n R_i",
+    ));
+    out
+}
+
+/// A compliant mesh (`geometry.meshes[k].yield_force`): a sphere of weight W let go on a
+/// plate that yields at F rests at Hertz's overlap for W where F > W, and where F < W
+/// sinks into it at g (1 - F / W) (the elastic force stays at F; no damping, e = 1).
+fn yielding_cases(engine: Engine<'_>) -> Vec<Case> {
+    let m = mats();
+    let g = 9.81f64;
+    let tpl = sphere_template(R, m.seed.density, 64);
+    let weight = tpl.mass * g;
+    let sphere_on = |e: f64, yield_force: f64| {
+        let pw = pair(&m.seed, &m.al, e, 0.5, 0.0);
+        let mut w = World::new(
+            Vec3::new(0.0, 0.0, -g as f32),
+            m.step(R) as f32,
+            pw,
+            pw,
+            options(false),
+        );
+        Floor::MeshPlateYielding {
+            yield_force: yield_force as f32,
+        }
+        .install(&mut w);
+        let t = w.add_template(tpl.clone());
+        // Touching the plate on a face, at rest.
+        w.add_body(
+            t,
+            Vec3::new(0.003, 0.006, R as f32),
+            Quat::IDENTITY,
+            Vec3::ZERO,
+            Vec3::ZERO,
+        );
+        (Stepper::new(engine, w), f64::from(pw.e_star))
+    };
+    let hertz = |f: f64, e_star: f64| (3.0 * f / (4.0 * e_star * R.sqrt())).powf(2.0 / 3.0);
+    let mut out = Vec::new();
+    // Holding: F = 2 W, damped (e = 0.2) to rest.
+    let (mut s, e_star) = sphere_on(0.2, 2.0 * weight);
+    s.run_until(0.05);
+    let rest = R - f64::from(s.world().bodies[0].pos.z);
+    out.push(relative_case(
+        "mesh yielding at 2 W: a sphere rests at Hertz's overlap for W, (3 W / (4 E* sqrt R))^(2/3)",
+        rest,
+        hertz(weight, e_star),
+        0.01,
+        "m (an ulp of the centre's height is 2e-4 of the overlap)",
+    ));
+    // Sinking: F = W / 2, undamped; timed once the overlap is well past the yield's.
+    let (mut s, e_star) = sphere_on(1.0, 0.5 * weight);
+    let past = 2.0 * hertz(0.5 * weight, e_star);
+    while R - f64::from(s.world().bodies[0].pos.z) < past {
+        s.steps(1);
+    }
+    let (v1, t1) = (f64::from(s.world().bodies[0].vel.z), s.world().time);
+    s.run_until(t1 + 0.015);
+    let w = s.world();
+    out.push(relative_case(
+        "mesh yielding at W / 2: a sphere sinks into it at g (1 - F / W)",
+        -(f64::from(w.bodies[0].vel.z) - v1) / (w.time - t1),
+        g * 0.5,
+        0.005,
+        "m/s^2 (f32 velocity sums over ~500 steps)",
     ));
     out
 }

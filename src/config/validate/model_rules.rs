@@ -242,6 +242,9 @@ pub(super) fn model_rules(s: &SceneFile) -> Vec<Violation> {
             );
         }
         c.positive(&at("scale"), m.scale);
+        if let Some(f) = m.yield_force {
+            c.positive(&at("yield_force"), f);
+        }
         for (f, v) in [("rotate_deg", m.rotate_deg), ("translate", m.translate)] {
             for (i, x) in v.iter().enumerate() {
                 c.finite(&format!("{}[{i}]", at(f)), *x);

@@ -25,7 +25,8 @@
 //! 20 the mesh's first triangle in its world's numbering (meshes in order, as the CPU
 //! reference's history keys); 21 triangles; 22-25 the seed's pair against the mesh's
 //! material (E* Pa, G* Pa, beta, mu_s), 26-27 (mu_r, cohesion energy density J/m^3), the
-//! world's seed-wall pair where the mesh has none of its own; 28-31 unused.
+//! world's seed-wall pair where the mesh has none of its own; 28 the mesh's yield force
+//! N (0: rigid; `MeshWall::yield_force`); 29-31 unused.
 
 use super::layout::NEVER;
 use crate::physics::contact::PairParams;
@@ -284,6 +285,7 @@ impl MeshTable {
             h[25] = f(pair.mu_s);
             h[26] = f(pair.mu_r);
             h[27] = f(pair.cohesion);
+            h[28] = f(m.yield_force);
             out.extend(h);
         }
         Ok(out)

@@ -116,7 +116,7 @@ fn a_mesh_of_its_own_material_gets_the_seeds_pair_against_it() {
 
 /// A compliant mesh's yield force reaches its wall (the contact law's cap: closed forms
 /// in `gpudem validate`'s "mesh yielding" cases, on both engines); a rigid mesh has none;
-/// and the yield force is part of the scene's identity.
+/// the yield force is part of the scene's identity and a design factor.
 #[test]
 fn a_meshs_yield_force_reaches_its_wall_and_the_configs_identity() {
     let dir = tmp("yield");
@@ -141,6 +141,27 @@ fn a_meshs_yield_force_reaches_its_wall_and_the_configs_identity() {
         0.25
     );
     assert_ne!(rigid.hash_hex(), soft.hash_hex());
+    // A design factor (`doe run`, `optimize`) where the file sets one; a rigid mesh has
+    // none to vary, and a bad value is refused by the rule.
+    let softer = soft
+        .with_model_parameter("geometry.meshes.a.yield_force", 0.05)
+        .unwrap();
+    assert_eq!(
+        gpudem::scene::rig::mesh_wall(&softer, 0, 0.01)
+            .unwrap()
+            .yield_force,
+        0.05
+    );
+    assert!(
+        rigid
+            .with_model_parameter("geometry.meshes.a.yield_force", 0.05)
+            .is_err()
+    );
+    let e = soft
+        .with_model_parameter("geometry.meshes.a.yield_force", -1.0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("geometry.meshes[0].yield_force = -1"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -69,8 +69,9 @@ fn wall_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f6
     }
 }
 
-/// `geometry.meshes.NAME.scale`, `.motion.rpm`, `.motion.start` and `.motion.stop` of the
-/// mesh named NAME (a stop must be set in the file to be varied).
+/// `geometry.meshes.NAME.scale`, `.motion.rpm`, `.motion.start`, `.motion.stop` and
+/// `.yield_force` of the mesh named NAME (a stop or a yield force must be set in the file
+/// to be varied).
 fn mesh_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f64> {
     let rest = path.strip_prefix("geometry.meshes.")?;
     let m = s.geometry.meshes.iter_mut().find(|m| {
@@ -80,6 +81,7 @@ fn mesh_parameter_mut<'a>(s: &'a mut SceneFile, path: &str) -> Option<&'a mut f6
     let field = &rest[m.name.len() + 1..];
     match (field, &mut m.motion) {
         ("scale", _) => Some(&mut m.scale),
+        ("yield_force", _) => m.yield_force.as_mut(),
         ("motion.rpm", Some(MotionSpec::Rotate { rpm, .. })) => Some(rpm),
         (
             "motion.start",
@@ -480,7 +482,7 @@ impl Config {
     /// strengths `effects.cohesion.energy_density`, `effects.size_distribution.std_scale`
     /// and `effects.rolling_friction.viscous_damping`,
     /// a mesh's `geometry.meshes.NAME.scale` / `.motion.rpm` / `.motion.start` /
-    /// `.motion.stop`, and a wall material's own `materials.NAME.poisson_ratio` /
+    /// `.motion.stop` / `.yield_force`, and a wall material's own `materials.NAME.poisson_ratio` /
     /// `.shear_modulus` and `interactions.seed_NAME.restitution` / `.static_friction` /
     /// `.rolling_friction`.
     pub fn with_model_parameter(&self, path: &str, value: f64) -> Result<Config, ConfigError> {

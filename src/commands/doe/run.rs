@@ -249,7 +249,7 @@ fn factor_columns(
             factors.push((k, path));
         } else if h.ends_with("_actual") || path.contains('.') {
             return Err(CmdError::BadInput(format!(
-                "{}: column `{h}`: `{path}` is not a numeric parameter of {} (one of {}, the effect strengths, geometry.meshes.NAME.scale / .motion.rpm / .motion.start / .motion.stop, or any number of the scene by its dotted path as `run --set` takes it)",
+                "{}: column `{h}`: `{path}` is not a numeric parameter of {} (one of {}, the effect strengths, geometry.meshes.NAME.scale / .motion.rpm / .motion.start / .motion.stop / .yield_force, or any number of the scene by its dotted path as `run --set` takes it)",
                 a.design.display(),
                 a.scene.display(),
                 crate::config::CALIBRATABLE_PARAMETERS.join(", ")

@@ -265,6 +265,22 @@ fn the_quick_meter_counts_its_cells_in_order() {
     assert_eq!(r["multiple_index_percent"].as_f64().unwrap(), mu);
     assert_eq!(r["missing_index_percent"].as_f64().unwrap(), mi);
     assert!((q + mu + mi - 100.0).abs() < 1e-9);
+    // Where the misses arise: each cell's pocket was looked into before the strike-off on
+    // the same turn (a pocket holds one or two seeds' centres, never none in every cell of
+    // a run whose cells mostly carry one), and the summary is the share found empty there.
+    let before: Vec<u64> = cells
+        .iter()
+        .map(|c| c["seeds_before_strike_off"].as_u64().unwrap())
+        .collect();
+    assert!(before.iter().all(|n| *n <= 3), "{before:?}");
+    let filled = before.iter().filter(|n| **n > 0).count();
+    let carried_one = seeds.iter().filter(|n| **n > 0).count();
+    assert!(filled * 2 >= carried_one, "{before:?} against {seeds:?}");
+    let empty = 100.0 * (12 - filled) as f64 / 12.0;
+    assert_eq!(
+        r["missing_before_strike_off_percent"].as_f64().unwrap(),
+        empty
+    );
     // Every seed a counted cell carried reached the belt (or is reported as not).
     let carried: u32 = seeds.iter().sum();
     let landed = r["seeds_on_belt"].as_u64().unwrap() as u32;
@@ -398,4 +414,35 @@ fn a_geometry_column_of_doe_run_regenerates_the_meter_per_row() {
         .collect();
     assert_eq!(hashes.len(), 2, "{hashes:?}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// benches/meter/compliant's scene is the shipped meter with a yielding housing and
+/// nothing else changed (its runs are compared with the shipped meter's in
+/// benches/meter/README.md): the same keys and values but its name, the same mesh files,
+/// and the housing's `yield_force`.
+#[test]
+fn the_compliant_meter_is_the_shipped_one_with_a_yielding_housing() {
+    let soft_path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/benches/meter/compliant/seed_meter_compliant.toml"
+    );
+    let shipped = Config::load(Path::new(FULL)).unwrap();
+    let soft = Config::load(Path::new(soft_path)).unwrap();
+    let (a, mut b) = (shipped.scene().clone(), soft.scene().clone());
+    assert_eq!(b.geometry.meshes.len(), a.geometry.meshes.len());
+    for (x, y) in a.geometry.meshes.iter().zip(b.geometry.meshes.iter_mut()) {
+        let real = |c: &Config, f: &str| std::fs::canonicalize(c.resolve(f)).unwrap();
+        assert_eq!(real(&shipped, &x.file), real(&soft, &y.file), "{}", x.name);
+        y.file = x.file.clone();
+    }
+    let housing = b
+        .geometry
+        .meshes
+        .iter_mut()
+        .find(|m| m.name == "housing")
+        .unwrap();
+    assert_eq!(housing.yield_force, Some(0.1));
+    housing.yield_force = None;
+    b.name = a.name.clone();
+    assert_eq!(a, b);
 }

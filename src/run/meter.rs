@@ -45,7 +45,17 @@ pub struct CountedCell {
     pub time_s: f64,
     /// Seeds it carried there.
     pub seeds: u32,
+    /// Seeds whose centre was inside its pocket (below the rim) as its middle came
+    /// [`BEFORE_STRIKE_OFF_DEG`] before the fill zone's end, on the same turn: a cell
+    /// empty there was not filled; one that held a seed there and none at the release
+    /// lost it at the strike-off or on the guard.
+    pub seeds_before_strike_off: u32,
 }
+
+/// How far before the fill zone's end (deg) a cell's pocket is looked into for
+/// [`CountedCell::seeds_before_strike_off`]: upstream of where the strike-off catches seeds
+/// (1-5 deg before the end, benches/meter/README.md).
+pub const BEFORE_STRIKE_OFF_DEG: f64 = 8.0;
 
 /// `result.json` of a seed-meter run.
 #[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
@@ -62,6 +72,10 @@ pub struct MeterResult {
     pub multiple_index_percent: f64,
     /// Cells that carried none, %.
     pub missing_index_percent: f64,
+    /// Where the misses arise: counted cells whose pocket held no seed before the
+    /// strike-off (`cells[].seeds_before_strike_off` 0: not filled), %; the rest of the
+    /// missing index is cells that held one there and lost it on the way to the release.
+    pub missing_before_strike_off_percent: f64,
     /// Coefficient of variation of the qualified spacings on the belt, % (ISO 7256-1's
     /// precision); None with fewer than two qualified spacings.
     pub spacing_cv_percent: Option<f64>,
@@ -428,6 +442,13 @@ impl Ended<'_> {
             qualified_index_percent: qualified,
             multiple_index_percent: multiple,
             missing_index_percent: missing,
+            missing_before_strike_off_percent: 100.0
+                * count
+                    .cells
+                    .iter()
+                    .filter(|c| c.seeds_before_strike_off == 0)
+                    .count() as f64
+                / count.cells.len().max(1) as f64,
             spacing_cv_percent: cv,
             spacing_multiple_percent: sp_multiple,
             spacing_miss_percent: sp_miss,

@@ -2,7 +2,7 @@
 //! seeds, where those seeds land on the belt, and the seeds crushed at a jam. Advanced at
 //! every look, in the order of the module doc.
 
-use super::{CRUSH_LOOKS, CRUSH_SPEED, CountedCell};
+use super::{BEFORE_STRIKE_OFF_DEG, CRUSH_LOOKS, CRUSH_SPEED, CountedCell};
 use crate::config::Meter;
 use crate::scene::meter::{WheelFrame, cell_angle, cell_holding, nearest_cell};
 use crate::state::World;
@@ -21,6 +21,11 @@ pub(super) struct Count<'a> {
     /// Each cell's next count: the wheel angle at which its leading edge reaches the
     /// release point, rad.
     next_event: Vec<f64>,
+    /// Each cell's next look before the strike-off: the wheel angle at which its middle
+    /// comes [`BEFORE_STRIKE_OFF_DEG`] before the fill zone's end, rad; and the seeds in
+    /// its pocket at its last such look (taken by its next count).
+    next_before: Vec<f64>,
+    before: Vec<Option<u32>>,
     /// The wheel angle at which counting began, rad.
     pub(super) count_from: Option<f64>,
     /// When the factory placed its last seed, s.
@@ -60,12 +65,16 @@ impl<'a> Count<'a> {
         let beta = m.cell_half_angle();
         let release = m.release_deg.to_radians();
         let tau = std::f64::consts::TAU;
-        let next_event = (0..m.cells)
-            .map(|k| {
-                let first = release - beta - cell_angle(m, k);
-                first + tau * ((now_turned - first) / tau).ceil().max(0.0)
-            })
-            .collect();
+        let next = |at: f64| -> Vec<f64> {
+            (0..m.cells)
+                .map(|k| {
+                    let first = at - cell_angle(m, k);
+                    first + tau * ((now_turned - first) / tau).ceil().max(0.0)
+                })
+                .collect()
+        };
+        let next_event = next(release - beta);
+        let next_before = next((m.fill_zone_deg[1] - BEFORE_STRIKE_OFF_DEG).to_radians());
         Count {
             m,
             frame,
@@ -74,6 +83,8 @@ impl<'a> Count<'a> {
             reach: m.guard_clearance + max_thickness,
             belt: m.belt_height,
             next_event,
+            before: vec![None; next_before.len()],
+            next_before,
             count_from: None,
             fill_end: None,
             cells: Vec::new(),
@@ -156,6 +167,20 @@ impl<'a> Count<'a> {
     /// (their seeds tracked) when that edge entered the fill zone after counting began.
     pub(super) fn count_cells(&mut self, w: &World, th: f64, t: f64) {
         let tau = std::f64::consts::TAU;
+        for k in 0..self.next_before.len() {
+            while th >= self.next_before[k] {
+                self.next_before[k] += tau;
+                let inside = w
+                    .bodies
+                    .iter()
+                    .filter(|b| {
+                        cell_holding(self.m, &self.frame, b.pos.as_dvec3(), th, 0.0)
+                            == Some(k as u32)
+                    })
+                    .count();
+                self.before[k] = Some(inside as u32);
+            }
+        }
         for k in 0..self.next_event.len() {
             while th >= self.next_event[k] {
                 let entered = self.next_event[k] - (self.release - self.entry);
@@ -180,6 +205,9 @@ impl<'a> Count<'a> {
                     cell: k as u32,
                     time_s: t,
                     seeds: n,
+                    // Its look on this turn (the fill zone's end lies between its entry,
+                    // after counting began, and the release).
+                    seeds_before_strike_off: self.before[k].take().unwrap_or(0),
                 });
                 self.last_count_t = t;
             }

@@ -108,7 +108,7 @@ pub struct MeshSpec {
     /// overlap the contact law sees is capped at Hertz's overlap for this force,
     /// (3 F / (4 E* sqrt R))^(2/3), so the tangential and rolling parts follow it. A
     /// seed wedged between a prescribed wheel and a rigid edge is squeezed without bound;
-    /// against a wall yielding at F it is not squeezed beyond about F.
+    /// against a wall yielding at F, by about F per contact at most.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub yield_force: Option<f64>,
 }

@@ -219,7 +219,8 @@ fn yielding_cases(engine: Engine<'_>) -> Vec<Case> {
     // Sinking: F = W / 2, undamped; timed once the overlap is well past the yield's.
     let (mut s, e_star) = sphere_on(1.0, 0.5 * weight);
     let past = 2.0 * hertz(0.5 * weight, e_star);
-    while R - f64::from(s.world().bodies[0].pos.z) < past {
+    // (Bounded: a plate that holds the sphere never lets it past; the case then fails.)
+    while R - f64::from(s.world().bodies[0].pos.z) < past && s.world().time < 0.01 {
         s.steps(1);
     }
     let (v1, t1) = (f64::from(s.world().bodies[0].vel.z), s.world().time);

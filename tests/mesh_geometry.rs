@@ -35,6 +35,13 @@ fn square(dir: &Path, name: &str) {
     std::fs::write(dir.join(name), gpudem::scene::stl::write(&tris, true)).unwrap();
 }
 
+/// One aluminium mesh `a` on sq.stl (metres) with `extra` TOML lines in its table.
+fn mesh(extra: &str) -> String {
+    format!(
+        "[[geometry.meshes]]\nname = \"a\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\n{extra}\n"
+    )
+}
+
 /// A wall material of its own, and the seed's coefficients against it.
 const STEEL: &str =
     "[materials.steel]\ndensity = 7850.0\npoisson_ratio = 0.3\nshear_modulus = 7.9e10\n";
@@ -121,37 +128,22 @@ fn a_mesh_of_its_own_material_gets_the_seeds_pair_against_it() {
 fn a_meshs_yield_force_reaches_its_wall_and_the_configs_identity() {
     let dir = tmp("yield");
     square(&dir, "sq.stl");
-    let mesh = |extra: &str| {
-        format!(
-            "[[geometry.meshes]]\nname = \"a\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\n{extra}\n"
-        )
+    let yield_of = |c: &Config| {
+        gpudem::scene::rig::mesh_wall(c, 0, 0.01)
+            .unwrap()
+            .yield_force
     };
     let rigid = scene(&dir, &mesh("")).unwrap();
     let soft = scene(&dir, &mesh("yield_force = 0.25")).unwrap();
-    assert_eq!(
-        gpudem::scene::rig::mesh_wall(&rigid, 0, 0.01)
-            .unwrap()
-            .yield_force,
-        0.0
-    );
-    assert_eq!(
-        gpudem::scene::rig::mesh_wall(&soft, 0, 0.01)
-            .unwrap()
-            .yield_force,
-        0.25
-    );
+    assert_eq!(yield_of(&rigid), 0.0);
+    assert_eq!(yield_of(&soft), 0.25);
     assert_ne!(rigid.hash_hex(), soft.hash_hex());
     // A design factor (`doe run`, `optimize`) where the file sets one; a rigid mesh has
     // none to vary, and a bad value is refused by the rule.
     let softer = soft
         .with_model_parameter("geometry.meshes.a.yield_force", 0.05)
         .unwrap();
-    assert_eq!(
-        gpudem::scene::rig::mesh_wall(&softer, 0, 0.01)
-            .unwrap()
-            .yield_force,
-        0.05
-    );
+    assert_eq!(yield_of(&softer), 0.05);
     assert!(
         rigid
             .with_model_parameter("geometry.meshes.a.yield_force", 0.05)
@@ -168,11 +160,6 @@ fn a_meshs_yield_force_reaches_its_wall_and_the_configs_identity() {
 #[test]
 fn mesh_specs_are_refused_with_their_field_value_and_rule() {
     let dir = tmp("refused");
-    let mesh = |body: &str| {
-        format!(
-            "[[geometry.meshes]]\nname = \"a\"\nfile = \"sq.stl\"\nunits = \"m\"\nmaterial = \"aluminium\"\n{body}\n"
-        )
-    };
     let cases = [
         (mesh("scale = 0.0"), "geometry.meshes[0].scale = 0"),
         (

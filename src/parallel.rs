@@ -202,10 +202,17 @@ impl Drop for RunTicket {
 }
 
 /// Spheres per chunk of the force loop: fixed, so that the chunks (and the order their
-/// contributions are summed in) are the same for every thread count. 256 spheres are
-/// about 50 us of contact work in a seed bed: enough to hide the pool's hand-off (a few
-/// us), small enough to balance 2-16 threads on a 1400-seed pile (about 28 chunks).
-pub const SPHERES_PER_CHUNK: usize = 256;
+/// contributions are summed in) are the same for every thread count. 64 spheres are
+/// about 12 us of contact work in a seed bed: enough to hide the pool's hand-off (a few
+/// us), small enough that the last chunks of a loop keep both threads busy (a 1400-seed
+/// pile has about 110). Measured on the 2-core VM (tall paper scene, 2 threads, three
+/// rounds, December 2026): 18.1-18.8 s at 64, 18.5-21.1 s at 128, 19.6-24.6 s at 256;
+/// 32 was slower again (18.9-21.9 s).
+pub const SPHERES_PER_CHUNK: usize = 64;
+
+/// Bodies per chunk of the passes over the bodies (`World::spheres_and`) and per group
+/// of the force sums (`cpu::dem`): as [`SPHERES_PER_CHUNK`], small enough to balance.
+pub const BODIES_PER_CHUNK: usize = 64;
 
 #[cfg(test)]
 mod tests {

@@ -15,7 +15,7 @@
 //!   energy and angular momentum within 2.1e-5 and 1.1e-5 relative over 1e4 steps at
 //!   |w| dt = 0.01 rad (f32 rounding dominates; RK4's truncation error is ~(w dt)^5 per step).
 
-use crate::parallel::SPHERES_PER_CHUNK;
+use crate::parallel::{BODIES_PER_CHUNK, SPHERES_PER_CHUNK};
 use crate::physics::contact::{ContactInput, hertz_mindlin, yielded_overlap};
 use crate::state::{
     Body, BodyTerm, Contribution, MAX_SPEED, MESH_KEY, SimError, WALL_KEY, World, wall_contacts,
@@ -76,20 +76,35 @@ impl World {
     ///    give the same bits.
     ///
     /// Each chunk writes its contacts' new history into its own map in the first pass
-    /// (`state::history`).
+    /// (`state::history`). A step ([`World::step`]) moves each group's bodies in the
+    /// second pass, once their sums are made.
+    ///
+    /// The spheres, the bodies' world angular velocities and whether the candidate list
+    /// is stale come from one pass over the bodies ([`World::spheres_and`]): a step is
+    /// three parallel loops (and the list's build when it is stale), each a hand-off
+    /// between the threads.
     pub fn compute_forces(&mut self) {
+        self.forces_then_move(None);
+    }
+
+    /// [`World::compute_forces`], then, with `dt`, every body moved by one step of `dt`
+    /// under its force and torque ([`integrate`]); on several threads, each group of
+    /// bodies as soon as its sums are made (in the same pass). The first body left in a
+    /// bad state ([`sound`]), if any.
+    fn forces_then_move(&mut self, dt: Option<f32>) -> Option<usize> {
         let n = self.bodies.len();
-        let spheres = self.spheres();
-        self.candidates.refresh_on(&spheres, &self.threads);
-        let mut w_world = vec![Vec3::ZERO; n];
-        {
-            let mut parts: Vec<_> = w_world.chunks_mut(256).collect();
-            self.threads.for_each_slot(&mut parts, |c, part| {
-                for (k, w) in part.iter_mut().enumerate() {
-                    *w = self.bodies[c * 256 + k].w_world();
-                }
-            });
-        }
+        // One pass over the bodies: their spheres, and with each chunk's, its bodies' world
+        // angular velocities and whether a listed sphere of it has moved (cpu::pairs).
+        let (spheres, made) = self.spheres_and(|c, part| {
+            let bodies = self.bodies.iter().skip(c * BODIES_PER_CHUNK);
+            let first = self.bodies[c * BODIES_PER_CHUNK].first_sphere as usize;
+            let w: Vec<Vec3> = bodies.take(BODIES_PER_CHUNK).map(Body::w_world).collect();
+            (w, self.candidates.moved(first, part))
+        });
+        let moved = made.iter().any(|m| m.1);
+        let w_world: Vec<Vec3> = made.into_iter().flat_map(|m| m.0).collect();
+        self.candidates
+            .refresh_moved(&spheres, moved, &self.threads);
         let t_f64 = self.time;
         let poses: Vec<crate::state::mesh::MeshPose> =
             self.meshes.iter().map(|m| m.posed(t_f64)).collect();
@@ -101,6 +116,7 @@ impl World {
         // Each chunk of spheres writes its contacts' history into its own map (the maps
         // of two steps ago, emptied: no allocation in the steady state).
         let n_chunks = spheres.len().div_ceil(SPHERES_PER_CHUNK);
+        let mut bad = None;
         let mut maps = std::mem::take(&mut self.history_spare).take_chunks(n_chunks);
         let sums = if self.threads.count() == 1 {
             // One thread: each contribution is summed as it is made (the same sums in the
@@ -115,6 +131,9 @@ impl World {
                 });
             }
             sums.add_gravity(&self.bodies, self.gravity);
+            if let Some(dt) = dt {
+                bad = integrate(&mut self.bodies, 0, &sums.force, &sums.torque, dt);
+            }
             sums
         } else {
             // Each chunk sorts its contributions' body terms by the group of bodies they
@@ -149,14 +168,31 @@ impl World {
                         });
                     }
                 });
-            let parts = self.threads.map(groups.count, |g| {
-                let mut sums = Sums::range(groups.first(g).min(n), groups.first(g + 1).min(n));
-                for (buckets, _, _) in &chunks {
-                    buckets[g].iter().for_each(|t| sums.add_term(t));
-                }
-                sums.add_gravity(&self.bodies, self.gravity);
-                sums
-            });
+            // Each group's bodies, to move them once their sums are made.
+            let mut parts: Vec<(&mut [Body], Option<Sums>, Option<usize>)> = Vec::new();
+            let mut rest = self.bodies.as_mut_slice();
+            for g in 0..groups.count {
+                let len = groups.first(g + 1).min(n) - groups.first(g).min(n);
+                let (mine, tail) = rest.split_at_mut(len);
+                parts.push((mine, None, None));
+                rest = tail;
+            }
+            let gravity = self.gravity;
+            self.threads
+                .for_each_slot(&mut parts, |g, (bodies, sums, bad)| {
+                    let first = groups.first(g).min(n);
+                    let mut s = Sums::range(first, first + bodies.len());
+                    for (buckets, _, _) in &chunks {
+                        buckets[g].iter().for_each(|t| s.add_term(t));
+                    }
+                    s.add_gravity(bodies, gravity);
+                    if let Some(dt) = dt {
+                        *bad = integrate(bodies, first, &s.force, &s.torque, dt);
+                    }
+                    *sums = Some(s);
+                });
+            bad = parts.iter().find_map(|p| p.2);
+            let parts = parts.into_iter().map(|p| p.1.expect("every group ran"));
             let mut sums = Sums::range(0, 0);
             parts.into_iter().for_each(|p| sums.append(p));
             sums.contacts = chunks.iter().map(|c| c.2).sum();
@@ -185,12 +221,13 @@ impl World {
         self.torque_scale = tscale;
         self.force_rounding = fround;
         self.torque_rounding = tround;
+        bad
     }
 }
 
-/// The groups of bodies whose sums the threads make apart (several threads): at most 64
-/// runs of consecutive bodies, about 256 each (fewer and the lists are many and short),
-/// cut by the body count alone.
+/// The groups of bodies whose sums the threads make apart (several threads): at most 256
+/// runs of consecutive bodies, about [`BODIES_PER_CHUNK`] each (fewer and the lists are
+/// many and short), cut by the body count alone.
 struct GroupOf {
     count: usize,
     per: usize,
@@ -198,7 +235,7 @@ struct GroupOf {
 
 impl GroupOf {
     fn new(bodies: usize) -> GroupOf {
-        let count = bodies.div_ceil(256).clamp(1, 64);
+        let count = bodies.div_ceil(BODIES_PER_CHUNK).clamp(1, 256);
         GroupOf {
             count,
             per: bodies.div_ceil(count).max(1),
@@ -272,11 +309,10 @@ impl Sums {
         self.tround[b] += t.torque_rounding;
     }
 
-    /// Each body's weight added to its force, after its contacts (of `bodies`, the
-    /// world's).
+    /// Each body's weight added to its force, after its contacts (`bodies`: these
+    /// sums' bodies).
     fn add_gravity(&mut self, bodies: &[Body], gravity: Vec3) {
-        let mine = &bodies[self.first..self.first + self.force.len()];
-        for (f, b) in self.force.iter_mut().zip(mine) {
+        for (f, b) in self.force.iter_mut().zip(bodies) {
             *f += gravity * b.mass;
         }
     }
@@ -479,34 +515,8 @@ impl World {
 
     /// Advance one step. Stops with an error on a non-finite or exploding state.
     pub fn step(&mut self) -> Result<(), SimError> {
-        self.compute_forces();
         let dt = self.dt;
-        let (forces, torques) = (&self.forces, &self.torques);
-        // Each body on its own (the threads cannot change a bit of it), in chunks that
-        // also find their first body in a bad state: the first of all is the serial
-        // scan's.
-        const BODIES: usize = 64;
-        let mut chunks: Vec<(usize, &mut [Body], Option<usize>)> = self
-            .bodies
-            .chunks_mut(BODIES)
-            .enumerate()
-            .map(|(c, b)| (c * BODIES, b, None))
-            .collect();
-        self.threads
-            .for_each_slot(&mut chunks, |_, (first, bodies, bad)| {
-                for (k, b) in bodies.iter_mut().enumerate() {
-                    let i = *first + k;
-                    b.vel += forces[i] / b.mass * dt;
-                    b.pos += b.vel * dt;
-                    let (q, w) = rotate_rk4(b.q, b.w_body, b.inertia, torques[i], dt);
-                    b.q = q;
-                    b.w_body = w;
-                    if bad.is_none() && !sound(b) {
-                        *bad = Some(i);
-                    }
-                }
-            });
-        let bad = chunks.iter().find_map(|c| c.2);
+        let bad = self.forces_then_move(Some(dt));
         self.time += f64::from(dt);
         self.steps += 1;
         if let Some(i) = bad {
@@ -527,6 +537,31 @@ impl World {
         }
         Ok(())
     }
+}
+
+/// Move `bodies` (the world's from body `first` on) by one step of `dt` under their
+/// summed world-frame `force` (N) and `torque` (N m), each on its own: semi-implicit
+/// Euler for the centre, RK4 for the orientation and body-frame spin ([`rotate_rk4`]).
+/// The first (world index) left in a bad state ([`sound`]), if any.
+fn integrate(
+    bodies: &mut [Body],
+    first: usize,
+    force: &[Vec3],
+    torque: &[Vec3],
+    dt: f32,
+) -> Option<usize> {
+    let mut bad = None;
+    for (k, b) in bodies.iter_mut().enumerate() {
+        b.vel += force[k] / b.mass * dt;
+        b.pos += b.vel * dt;
+        let (q, w) = rotate_rk4(b.q, b.w_body, b.inertia, torque[k], dt);
+        b.q = q;
+        b.w_body = w;
+        if bad.is_none() && !sound(b) {
+            bad = Some(first + k);
+        }
+    }
+    bad
 }
 
 /// A body's state is finite and below [`MAX_SPEED`].

@@ -124,7 +124,32 @@ impl CandidatePairs {
 
     /// [`CandidatePairs::refresh`] on `threads` (the same list for every thread count).
     pub fn refresh_on(&mut self, spheres: &[(Vec3, f32, u32)], threads: &Threads) -> bool {
-        match self.standing(spheres, threads) {
+        // Chunk by chunk on the threads (a yes or no: the same for every count).
+        let chunks = self
+            .built
+            .len()
+            .min(spheres.len())
+            .div_ceil(SPHERES_PER_CHUNK);
+        let moved = threads
+            .map(chunks, |c| {
+                let first = c * SPHERES_PER_CHUNK;
+                let end = (first + SPHERES_PER_CHUNK).min(spheres.len());
+                self.moved(first, &spheres[first..end])
+            })
+            .into_iter()
+            .any(|m| m);
+        self.refresh_moved(spheres, moved, threads)
+    }
+
+    /// [`CandidatePairs::refresh_on`], where the caller has already found whether a
+    /// listed sphere has moved ([`CandidatePairs::moved`] over all of them, in any parts).
+    pub fn refresh_moved(
+        &mut self,
+        spheres: &[(Vec3, f32, u32)],
+        moved: bool,
+        threads: &Threads,
+    ) -> bool {
+        match self.standing(spheres, moved) {
             Standing::Valid => false,
             Standing::Grown => {
                 self.append(spheres);
@@ -138,32 +163,26 @@ impl CandidatePairs {
         }
     }
 
+    /// Whether a sphere of `part` (the spheres from index `first` on, as they are now)
+    /// differs from the one listed at its index in radius or body, or has moved more than
+    /// half the skin from where it was listed (spheres past the listed ones: no).
+    pub fn moved(&self, first: usize, part: &[(Vec3, f32, u32)]) -> bool {
+        let half = self.skin * 0.5;
+        let listed = self.built.get(first..).unwrap_or(&[]);
+        part.iter().zip(listed).any(|(now, then)| {
+            now.1 != then.1 || now.2 != then.2 || (now.0 - then.0).length_squared() > half * half
+        })
+    }
+
     /// The partners j > i of sphere `i`, ascending.
     pub fn partners(&self, i: usize) -> &[u32] {
         &self.partners[self.start[i] as usize..self.start[i + 1] as usize]
     }
 
-    fn standing(&self, spheres: &[(Vec3, f32, u32)], threads: &Threads) -> Standing {
+    fn standing(&self, spheres: &[(Vec3, f32, u32)], moved: bool) -> Standing {
         if spheres.len() < self.built.len() || self.start.len() != self.built.len() + 1 {
             return Standing::Stale;
         }
-        let half = self.skin * 0.5;
-        // Chunk by chunk on the threads (a yes or no: the same for every count).
-        let chunks = self.built.len().div_ceil(SPHERES_PER_CHUNK);
-        let moved = threads
-            .map(chunks, |c| {
-                let r = c * SPHERES_PER_CHUNK..((c + 1) * SPHERES_PER_CHUNK).min(self.built.len());
-                spheres[r.clone()]
-                    .iter()
-                    .zip(&self.built[r])
-                    .any(|(now, then)| {
-                        now.1 != then.1
-                            || now.2 != then.2
-                            || (now.0 - then.0).length_squared() > half * half
-                    })
-            })
-            .into_iter()
-            .any(|m| m);
         match (moved, spheres.len() > self.built.len()) {
             (true, _) => Standing::Stale,
             (false, true) => Standing::Grown,

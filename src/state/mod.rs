@@ -4,6 +4,7 @@
 //! the GPU runner (`crate::gpu::dem`, whose mirrors are these worlds) both work on it; the
 //! scene layer builds it. It depends only on the contact law's parameter types.
 
+use crate::parallel::BODIES_PER_CHUNK;
 use crate::physics::contact::{ContactHistory, LawOptions, PairParams};
 use glam::{Quat, Vec3};
 use serde::Serialize;
@@ -632,41 +633,42 @@ impl World {
 
     /// World positions and radii of every sphere, with their body.
     pub fn spheres(&self) -> Vec<(Vec3, f32, u32)> {
-        let push = |out: &mut Vec<(Vec3, f32, u32)>, bi: usize, b: &Body| {
-            for e in &self.templates[b.template as usize].elements {
-                out.push((
-                    b.pos + b.q * Vec3::from_array(e.offset),
-                    e.radius,
-                    bi as u32,
-                ));
-            }
-        };
-        let mut out = Vec::with_capacity(self.sphere_count());
-        if self.threads.count() == 1 {
-            for (bi, b) in self.bodies.iter().enumerate() {
-                push(&mut out, bi, b);
-            }
-            return out;
-        }
-        // Bodies in chunks of 256 on the world's threads, each chunk writing its own
-        // part of the list (where its first sphere is: the element counts before it).
-        const BODIES: usize = 256;
-        out.resize(self.sphere_count(), (Vec3::ZERO, 0.0, 0));
-        let mut parts: Vec<&mut [(Vec3, f32, u32)]> = Vec::new();
+        self.spheres_and(|_, _| ()).0
+    }
+
+    /// [`World::spheres`], made chunk by chunk of [`BODIES_PER_CHUNK`] bodies on the
+    /// world's threads, each chunk writing its own part of the list (from its first body's
+    /// first sphere), and `f(c, part)` for each chunk c and its part of the list, on the
+    /// same thread just after: the list, and each chunk's `f` in chunk order (the same for
+    /// every thread count).
+    pub fn spheres_and<T: Send>(
+        &self,
+        f: impl Fn(usize, &[(Vec3, f32, u32)]) -> T + Sync,
+    ) -> (Vec<(Vec3, f32, u32)>, Vec<T>) {
+        let mut out = vec![(Vec3::ZERO, 0.0, 0); self.sphere_count()];
+        let chunks = self.bodies.len().div_ceil(BODIES_PER_CHUNK);
+        let mut parts = Vec::with_capacity(chunks);
         let mut rest = out.as_mut_slice();
-        for c in 0..self.bodies.len().div_ceil(BODIES) {
-            let first = self.bodies[c * BODIES].first_sphere as usize;
+        for c in 0..chunks {
+            let first = self.bodies[c * BODIES_PER_CHUNK].first_sphere as usize;
             let end = self
                 .bodies
-                .get((c + 1) * BODIES)
+                .get((c + 1) * BODIES_PER_CHUNK)
                 .map_or(self.sphere_count(), |b| b.first_sphere as usize);
             let (part, tail) = rest.split_at_mut(end - first);
-            parts.push(part);
+            parts.push((part, None));
             rest = tail;
         }
-        self.threads.for_each_slot(&mut parts, |c, part| {
+        self.threads.for_each_slot(&mut parts, |c, (part, made)| {
             let mut k = 0;
-            for (bi, b) in self.bodies.iter().enumerate().skip(c * BODIES).take(BODIES) {
+            let first = c * BODIES_PER_CHUNK;
+            for (bi, b) in self
+                .bodies
+                .iter()
+                .enumerate()
+                .skip(first)
+                .take(BODIES_PER_CHUNK)
+            {
                 for e in &self.templates[b.template as usize].elements {
                     part[k] = (
                         b.pos + b.q * Vec3::from_array(e.offset),
@@ -676,8 +678,13 @@ impl World {
                     k += 1;
                 }
             }
+            *made = Some(f(c, part));
         });
-        out
+        let made = parts
+            .into_iter()
+            .map(|(_, m)| m.expect("every chunk ran"))
+            .collect();
+        (out, made)
     }
 
     /// Total kinetic energy, J.

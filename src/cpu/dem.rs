@@ -225,9 +225,10 @@ impl World {
     }
 }
 
-/// The groups of bodies whose sums the threads make apart (several threads): at most 256
-/// runs of consecutive bodies, about [`BODIES_PER_CHUNK`] each (fewer and the lists are
-/// many and short), cut by the body count alone.
+/// The groups of bodies whose sums the threads make apart (several threads): runs of
+/// consecutive bodies, about [`BODIES_PER_CHUNK`] each (fewer and the lists are many and
+/// short) and at most 64 (each chunk keeps a list per group: a dense bed of 1M spheres
+/// took 307 MB at 2 threads with 256 groups, 238 MB with 64), cut by the body count alone.
 struct GroupOf {
     count: usize,
     per: usize,
@@ -235,7 +236,7 @@ struct GroupOf {
 
 impl GroupOf {
     fn new(bodies: usize) -> GroupOf {
-        let count = bodies.div_ceil(BODIES_PER_CHUNK).clamp(1, 256);
+        let count = bodies.div_ceil(BODIES_PER_CHUNK).clamp(1, 64);
         GroupOf {
             count,
             per: bodies.div_ceil(count).max(1),

@@ -95,9 +95,8 @@ impl World {
         let n = self.bodies.len();
         // One pass over the bodies: their spheres, and with each chunk's, its bodies' world
         // angular velocities and whether a listed sphere of it has moved (cpu::pairs).
-        let (spheres, made) = self.spheres_and(|c, part| {
+        let (spheres, made) = self.spheres_and(|c, first, part| {
             let bodies = self.bodies.iter().skip(c * BODIES_PER_CHUNK);
-            let first = self.bodies[c * BODIES_PER_CHUNK].first_sphere as usize;
             let w: Vec<Vec3> = bodies.take(BODIES_PER_CHUNK).map(Body::w_world).collect();
             (w, self.candidates.moved(first, part))
         });

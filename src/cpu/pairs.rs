@@ -119,30 +119,14 @@ impl CandidatePairs {
     /// `skin_fraction` times the largest radius) where it is stale, the new spheres' pairs
     /// added where spheres were only appended; true if it changed.
     pub fn refresh(&mut self, spheres: &[(Vec3, f32, u32)]) -> bool {
-        self.refresh_on(spheres, &Threads::default())
+        let moved = self.moved(0, spheres);
+        self.refresh_moved(spheres, moved, &Threads::default())
     }
 
-    /// [`CandidatePairs::refresh`] on `threads` (the same list for every thread count).
-    pub fn refresh_on(&mut self, spheres: &[(Vec3, f32, u32)], threads: &Threads) -> bool {
-        // Chunk by chunk on the threads (a yes or no: the same for every count).
-        let chunks = self
-            .built
-            .len()
-            .min(spheres.len())
-            .div_ceil(SPHERES_PER_CHUNK);
-        let moved = threads
-            .map(chunks, |c| {
-                let first = c * SPHERES_PER_CHUNK;
-                let end = (first + SPHERES_PER_CHUNK).min(spheres.len());
-                self.moved(first, &spheres[first..end])
-            })
-            .into_iter()
-            .any(|m| m);
-        self.refresh_moved(spheres, moved, threads)
-    }
-
-    /// [`CandidatePairs::refresh_on`], where the caller has already found whether a
-    /// listed sphere has moved ([`CandidatePairs::moved`] over all of them, in any parts).
+    /// [`CandidatePairs::refresh`] on `threads` (the same list for every thread count),
+    /// where the caller has already found whether a listed sphere has moved
+    /// ([`CandidatePairs::moved`] over all of them, in any parts: the world does it in its
+    /// pass over the bodies).
     pub fn refresh_moved(
         &mut self,
         spheres: &[(Vec3, f32, u32)],

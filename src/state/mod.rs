@@ -633,17 +633,17 @@ impl World {
 
     /// World positions and radii of every sphere, with their body.
     pub fn spheres(&self) -> Vec<(Vec3, f32, u32)> {
-        self.spheres_and(|_, _| ()).0
+        self.spheres_and(|_, _, _| ()).0
     }
 
     /// [`World::spheres`], made chunk by chunk of [`BODIES_PER_CHUNK`] bodies on the
     /// world's threads, each chunk writing its own part of the list (from its first body's
-    /// first sphere), and `f(c, part)` for each chunk c and its part of the list, on the
-    /// same thread just after: the list, and each chunk's `f` in chunk order (the same for
-    /// every thread count).
+    /// first sphere), and `f(c, first, part)` for each chunk c, the index of its first
+    /// sphere and its part of the list, on the same thread just after: the list, and each
+    /// chunk's `f` in chunk order (the same for every thread count).
     pub fn spheres_and<T: Send>(
         &self,
-        f: impl Fn(usize, &[(Vec3, f32, u32)]) -> T + Sync,
+        f: impl Fn(usize, usize, &[(Vec3, f32, u32)]) -> T + Sync,
     ) -> (Vec<(Vec3, f32, u32)>, Vec<T>) {
         let mut out = vec![(Vec3::ZERO, 0.0, 0); self.sphere_count()];
         let chunks = self.bodies.len().div_ceil(BODIES_PER_CHUNK);
@@ -656,33 +656,33 @@ impl World {
                 .get((c + 1) * BODIES_PER_CHUNK)
                 .map_or(self.sphere_count(), |b| b.first_sphere as usize);
             let (part, tail) = rest.split_at_mut(end - first);
-            parts.push((part, None));
+            parts.push((first, part, None));
             rest = tail;
         }
-        self.threads.for_each_slot(&mut parts, |c, (part, made)| {
-            let mut k = 0;
-            let first = c * BODIES_PER_CHUNK;
-            for (bi, b) in self
-                .bodies
-                .iter()
-                .enumerate()
-                .skip(first)
-                .take(BODIES_PER_CHUNK)
-            {
-                for e in &self.templates[b.template as usize].elements {
-                    part[k] = (
-                        b.pos + b.q * Vec3::from_array(e.offset),
-                        e.radius,
-                        bi as u32,
-                    );
-                    k += 1;
+        self.threads
+            .for_each_slot(&mut parts, |c, (first, part, made)| {
+                let mut k = 0;
+                for (bi, b) in self
+                    .bodies
+                    .iter()
+                    .enumerate()
+                    .skip(c * BODIES_PER_CHUNK)
+                    .take(BODIES_PER_CHUNK)
+                {
+                    for e in &self.templates[b.template as usize].elements {
+                        part[k] = (
+                            b.pos + b.q * Vec3::from_array(e.offset),
+                            e.radius,
+                            bi as u32,
+                        );
+                        k += 1;
+                    }
                 }
-            }
-            *made = Some(f(c, part));
-        });
+                *made = Some(f(c, *first, part));
+            });
         let made = parts
             .into_iter()
-            .map(|(_, m)| m.expect("every chunk ran"))
+            .map(|(_, _, m)| m.expect("every chunk ran"))
             .collect();
         (out, made)
     }
